@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
-	$(PY) -c "import tpf, numpy, scipy, filterpy, rerun, nbval"
+	$(PY) -c "import tpf, numpy, scipy, numba, filterpy, rerun, nbval"
 	touch $(STAMP)
 
 test: install pytest nbval

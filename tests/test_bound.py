@@ -21,6 +21,7 @@ from tpf.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bound
 from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
+from tpf import rigcore
 from tpf.rig import VirtualRig
 
 
@@ -66,18 +67,17 @@ def test_casadi_dynamics_equal_the_rigs_step(heated_b):
             assert got[2] == 0.0 and got[3] == 0.0 and ref[2] == 0.0 and ref[3] == 0.0
 
 
-def test_casadi_thermal_rates_equal_the_rigs_closures():
-    """Fibre A's node rates against the rig's own ``rates`` and ``h_conv`` closures (no differencing)."""
+def test_casadi_thermal_rates_equal_the_rigs_core():
+    """Fibre A's node rates against the rig's own compiled ``h_conv`` and rates (no differencing)."""
     rig = VirtualRig(camera=False)
-    cells = dict(zip(rig._advance.__code__.co_freevars, (c.cell_contents for c in rig._advance.__closure__)))
-    h_conv, rates_a, cond_a = cells["h_conv"], cells["rates_a"], cells["cond_a"]
+    c, a = rig._c, rigcore.FIBRE_A
     f = rig_rates_function(rig.params, smooth_K=0.0)
     rng = np.random.default_rng(3)
     ta = 25.0
     tak4 = (ta + 273.15) ** 4
     for x, va, vb in _random_states(rng, 20):
-        gw, gf = cond_a(h_conv(x[0], ta, cells["ra_a"], cells["kd_a"], cells["re_a"]))
-        ref = rates_a(x[0], x[1], va, gw, gf, ta, tak4)
+        gw, gf = rigcore.conductances(c, a, rigcore.h_conv(c, a, x[0], ta))
+        ref = rigcore._rates(c, a, x[0], x[1], va, gw, gf, ta, tak4)
         got = np.asarray(f(x, [va * va, vb * vb], ta)).ravel()[:2]
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0.0)
 

@@ -12,12 +12,16 @@ The batch gives the **same numbers** as the single-run path
 evaluated in the same order, on the same floating-point values.
 
 * **Physics**: the rate equations of the two thermal nodes are not written
-  again: :func:`tpf.rig._make_rates` is pure arithmetic, so it is called with
+  again: :func:`tpf.rigcore.node_rates` is pure arithmetic (the rig runs it
+  compiled), so it is called here (through :func:`tpf.rig._make_rates`) with
   a :class:`~tpf.rig._Fibre` whose attributes are arrays, one value per run.
-  What the rig writes with branches for speed (the convection coefficient,
-  the Heun step with its shortcut for an undriven fibre, the stiffness floor,
-  the DA board and amplifier, the bridges, AD board and encoder) is written
-  here with :func:`numpy.where`, each line beside the rig's. The rest state
+  What the rig's compiled core (:mod:`tpf.rigcore`) writes with branches
+  (the convection coefficient, the Heun step with its shortcut for an
+  undriven fibre, the stiffness floor, the DA board and amplifier, the
+  bridges, AD board and encoder) is written here with :func:`numpy.where`,
+  each line beside the core's. Two implementations, one compiled scalar and
+  one vectorised, agreeing to the last bit (``tests/test_batch.py``), check
+  each other. The rest state
   of each run (the fixed point of ``VirtualRig._steady``) is taken from a
   :class:`~tpf.rig.VirtualRig` built with that run's parameters.
 * **Noise**: each run has its own ``np.random.default_rng(seed)`` drawing
@@ -355,7 +359,7 @@ class BatchedRig:
             key = (p, a)
             if key not in cache:
                 rig = VirtualRig(p, seed=0, ambient=a, camera=False)
-                cache[key] = (list(rig._x), rig._v_a, rig._enc_zero[0], rig._theta_zero_deg,
+                cache[key] = (list(rig._x), rig._v_a, rig._encoder_zero_deg, rig._theta_zero_deg,
                               rig._a, rig._b)
             rest.append(cache[key])
         x0 = np.array([r[0] for r in rest]).T
@@ -368,7 +372,7 @@ class BatchedRig:
         self._fa = _fibre_arrays(fa)
         self._fb = _fibre_arrays(fb)
         col = np.array
-        # ---- constants of rig._make_advance, computed per run exactly as the rig computes them
+        # ---- constants of rigcore.pack (the integrator), computed per run exactly as the rig computes them
         air = [p.chamber_air_speed_m_per_s for p in params]
         self._t0 = col([p.ambient_C for p in params])   # torque-free temperature
         self._r2 = col([p.bridge.R2_ohm for p in params])
@@ -382,13 +386,13 @@ class BatchedRig:
         # the rate equations themselves: rig._make_rates, unchanged, on array-valued constants
         self._rates_a, self._cond_a = _make_rates(self._fa, self._r2)
         self._rates_b, self._cond_b = _make_rates(self._fb, self._r2)
-        # ---- constants of rig._make_drive
+        # ---- constants of rigcore.drive
         ins = [p.instruments for p in params]
         self._dac_lsb = col([i.dac_lsb_V for i in ins])
         self._amp_max_V = col([i.amplifier_max_V for i in ins])
         self._amp_max_A = col([i.amplifier_max_A for i in ins])
         self._g_ref = col([1.0 / (2.0 * p.bridge.R1_ohm) for p in params])
-        # ---- constants of rig._make_reader
+        # ---- constants of rigcore.read
         self._gain = col([p.bridge.gain for p in params])
         self._adc_lsb = col([i.adc_lsb_V for i in ins])
         self._lim = col([i.adc_range_V for i in ins])
@@ -421,7 +425,7 @@ class BatchedRig:
 
     # ------------------------------------------------------------------ instruments
     def _drive(self, f: _Fibre, v_cmd: np.ndarray, tw: np.ndarray) -> np.ndarray:
-        """rig._make_drive: DA quantisation and amplifier limits, ``v_cmd -> v_applied``."""
+        """rigcore.drive: DA quantisation and amplifier limits, ``v_cmd -> v_applied``."""
         lsb = self._dac_lsb
         v = np.floor(v_cmd / lsb + 0.5) * lsb                      # v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
         v = np.minimum(v, self._amp_max_V)                         # if v > v_max: v = v_max
@@ -430,7 +434,7 @@ class BatchedRig:
         return np.where(v_cmd > 0.0, v, 0.0)                       # if not v_cmd > 0.0: return 0.0
 
     def _bridge(self, f: _Fibre, v_e: np.ndarray, tw: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """rig._make_reader, one bridge: amplifier output with noise, offset, AD clipping and quantisation."""
+        """rigcore._bridge, one bridge: amplifier output with noise, offset, AD clipping and quantisation."""
         v = self._sigma * noise                                                        # v = sigma * nbuf[i]
         r2 = self._r2
         if v_e is not self._zeros:                                                     # (not all undriven)
@@ -443,7 +447,7 @@ class BatchedRig:
         return np.floor(v / lsb + 0.5) * lsb                       # ((v / lsb + 0.5) // 1.0) * lsb
 
     def _read(self, v_a: np.ndarray, v_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """rig._make_reader: ``(v_out, v_out_opposing, angle_deg)`` at the current state (camera off)."""
+        """rigcore.read: ``(v_out, v_out_opposing, angle_deg)`` at the current state (camera off)."""
         x = self._x
         n0, n1 = self._normals()
         va = self._bridge(self._fa, v_a, x[0], n0)
@@ -459,7 +463,7 @@ class BatchedRig:
     # ------------------------------------------------------------------ physics
     def _h_conv(self, tw: np.ndarray, ta: np.ndarray, ra_k: np.ndarray, kd: np.ndarray,
                 re_k: np.ndarray) -> np.ndarray:
-        """rig._make_advance.h_conv: mixed convection, Churchill-Chu with Churchill-Bernstein."""
+        """rigcore.h_conv: mixed convection, Churchill-Chu with Churchill-Bernstein."""
         p = self._pow
         film = 0.5 * (tw + ta) + KELVIN                      # film = 0.5 * (tw + ta) + k_c
         x = film / KELVIN                                    # x = film / k_c
@@ -472,7 +476,7 @@ class BatchedRig:
         return nu * kd * p(x, 0.81)                          # return nu * kd * x**0.81
 
     def _advance(self, va: np.ndarray, vb: np.ndarray, ta: np.ndarray, h: float) -> None:
-        """rig._make_advance.advance: one Heun step of both fibres and the joint, in place."""
+        """rigcore.advance: one Heun step of both fibres and the joint, in place."""
         x = self._x
         tw_a, tf_a, tw_b, tf_b, th = x
         tak = ta + KELVIN

@@ -56,7 +56,7 @@ the gaps to the controllers. The optimal inputs are validated on the
 open loop on a noise-free rig, they give the bound's RMS.
 
 The physics here is written a second time, in CasADi, mirroring
-:func:`tpf.rig._make_rates` and :func:`tpf.rig._make_advance` line by line
+:func:`tpf.rigcore.node_rates` and :func:`tpf.rigcore.advance` line by line
 (the rig's step freezes the convection coefficient over a 10 ms step; the
 continuous-time rates here evaluate it at the current winding temperature,
 which is what the rig's step converges to). ``tests/test_bound.py`` checks the
@@ -185,7 +185,7 @@ class BoundSettings:
 
 # --------------------------------------------------------------------------- the physics, in CasADi
 def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
-    """Mixed convection coefficient, mirroring ``h_conv`` in :func:`tpf.rig._make_advance`."""
+    """Mixed convection coefficient, mirroring :func:`tpf.rigcore.h_conv`."""
     film = 0.5 * (tw + ta) + KELVIN
     x = film / KELVIN
     d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
@@ -220,7 +220,7 @@ def _fibre_rates(ca, f: _Fibre, r2: float, air_speed: float, tw, tf, v2, ta, smo
 
 
 def _joint_rate(ca, a: _Fibre, b: _Fibre, t0: float, tf_a, tf_b, th):
-    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig._make_advance`."""
+    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rigcore.advance`."""
     sa = 1.0 - a.beta_k * (tf_a - t0)
     sb = 1.0 - b.beta_k * (tf_b - t0)
     kk = a.k0 * ca.fmax(sa, 0.2) + b.k0 * ca.fmax(sb, 0.2)
@@ -242,7 +242,7 @@ def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
     -------
     casadi.Function
         ``rates(x, u, ta) -> dx`` with ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``
-        (degC and rad, as :func:`tpf.rig._make_advance`), ``u = [V_A^2, V_B^2]``
+        (degC and rad, as :func:`tpf.rigcore.advance`), ``u = [V_A^2, V_B^2]``
         the squared drives [V^2] and ``ta`` the ambient temperature [degC];
         ``dx`` in K/s and rad/s. The torque-free temperature is
         ``params.ambient_C``, as on the rig.

@@ -24,6 +24,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .arrays import rows_array
 from .errors import ParameterError
 from .estimate import ModelEstimator, TemperatureEstimator
 from .models import AngleInverse
@@ -127,9 +128,10 @@ class EstimatedTemperatureController:
         self._dT_d_prev = 0.0
         self._inverse.reset()
         self.estimator.start(first.v_out, self._v_last)
-        self._log = {k: [] for k in _TRACE_KEYS}
-        self._append = tuple(self._log[k].append for k in _TRACE_KEYS)
+        self._log: list[tuple] = []  # one row per command: the values of _TRACE_KEYS
+        self._append = self._log.append
         self._consts = (c.dt_s, c.kp, c.ki, c.v_min_V, c.v_max_V, self.max_rise_K)
+        self._pi_consts = (c.dt_s, c.kp, c.ki)
         self._limits = (c.v_min_V, c.v_max_V, self.max_rise_K)
         self.fault = FAULT_NONE
 
@@ -165,13 +167,7 @@ class EstimatedTemperatureController:
         self.fault = fault
         self._dT_d_prev = dT_d
         self._v_last = v
-        a_dT_d, a_dT_est, a_u_ff, a_u_fb, a_R, a_fault = self._append
-        a_dT_d(dT_d)
-        a_dT_est(dT_est)
-        a_u_ff(u_ff)
-        a_u_fb(u_fb)
-        a_R(est.R)
-        a_fault(fault)
+        self._append((dT_d, dT_est, u_ff, u_fb, est.R, fault))
         return v, 0.0
 
     def _pi(self, e: float, u_ff: float) -> float:
@@ -181,7 +177,7 @@ class EstimatedTemperatureController:
         feed-forward of the same sample; subclasses use it for anti-windup
         (:class:`tpf.variants.VariantController`).
         """
-        dt, kp, ki = self._consts[:3]
+        dt, kp, ki = self._pi_consts
         integral = self._integral = self._integral + e * dt
         return kp * e + ki * integral
 
@@ -200,7 +196,8 @@ class EstimatedTemperatureController:
         return lim if u > lim else (-lim if u < -lim else u)
 
     def trace(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v, dtype=float) for k, v in self._log.items()}
+        rows = rows_array(self._log, len(_TRACE_KEYS))
+        return {k: rows[:, j] for j, k in enumerate(_TRACE_KEYS)}
 
 
 def feedback_controller(thermal: ThermalModel, angle: AngleModel, bridge: Bridge, **kwargs) -> EstimatedTemperatureController:

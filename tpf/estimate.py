@@ -24,6 +24,7 @@ __all__ = ["EstimatorOptions", "TemperatureEstimator", "ModelEstimator", "R_O_ME
 
 R_O_METHODS = ("rest_mean", "first_sample", "given")
 INPUT_ALIGNMENTS = ("previous", "lagged")
+_NAN = float("nan")
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,8 @@ class ModelEstimator:
         self._r2 = bridge.R2_ohm
         self._r3x2 = 2.0 * bridge.R3_ohm
         self._r4 = bridge.R4_ohm
+        self._bridge_consts = (self._v_clip, self._r3x2, self._r4, self._r2)
+        self._lagged = self.options.input_alignment == "lagged"
         self.R = self.dR = self.estimate = 0.0
         self.R_o = float("nan")
         self.ready = False
@@ -147,17 +150,18 @@ class ModelEstimator:
 
     # eq. (14), inlined for speed
     def _resistance(self, v_out: float, v_e: float) -> float:
-        clip = self._v_clip
+        clip, r3x2, r4, r2 = self._bridge_consts
         if not -clip < v_out < clip:  # at an AD rail (or not a number): no resistance to be had
-            return float("nan")
-        den = self._r3x2 * v_out + self._r4 * v_e
+            return _NAN
+        den = r3x2 * v_out + r4 * v_e
         if den == 0.0 or v_e <= 0.0:
-            return float("nan")
-        return (self._r4 * v_e - self._r3x2 * v_out) / den * self._r2
+            return _NAN
+        return (r4 * v_e - r3x2 * v_out) / den * r2
 
     def start(self, v_out: float, v_e: float) -> None:
         """Begin a run with its first reading."""
         opt = self.options
+        self._lagged = opt.input_alignment == "lagged"
         R = self._resistance(v_out, v_e)
         self.R = R
         self.estimate = 0.0
@@ -208,7 +212,7 @@ class ModelEstimator:
         b1, b2, b3, b4, b5 = self._b
         new = b1 * self._prev_out + b2 * dR + b3 * dV2 + b4 * dR * dR + b5 * dR * dV2
         self._prev_out = new
-        if self.options.input_alignment == "lagged":
+        if self._lagged:
             out, self._lag = self._lag, new
         else:
             out = new

@@ -12,13 +12,13 @@ periods, and :meth:`RunResult.rms` scores it over the periodic response.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from .arrays import rows_array
 from .control import Controller, EstimatedTemperatureController
 from .errors import ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
@@ -243,7 +243,7 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         reading = step(va, vb)
     if truth is not None:
         truth[n] = snap()
-        tr = np.array(truth, dtype=float)
+        tr = rows_array(truth, len(truth[0]))
         wire, fibre, ang_true = tr[:n, 0], tr[:n, 1], np.degrees(tr[:n, 4])
         v_applied = tr[1:, 5]
         extra = {"fibre_opposing_C": tr[:n, 3], "wire_opposing_C": tr[:n, 2], "v_applied_opposing_V": tr[1:, 6]}

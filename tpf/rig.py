@@ -35,6 +35,12 @@ Instruments: DA board (16 bit) and power amplifier (0..35 V, 3 A), bridge
 amplifier with noise, offset and the AD board's 16-bit quantisation, a
 quantised encoder zeroed at reset, and a thermographic camera with noise,
 gain and offset errors. All noise comes from one seeded generator.
+
+Speed: the integrator and the instruments, the hot path of every run, are
+compiled with Numba (:mod:`tpf.rigcore`); a sample costs about 2 us from
+Python, against about 10 us for the same arithmetic in plain Python. The
+first use in a fresh checkout compiles them (a few seconds, once: Numba
+caches the machine code beside the sources).
 """
 
 from __future__ import annotations
@@ -47,11 +53,13 @@ import numpy as np
 
 from .errors import ParameterError
 from .params import Bridge, FibreParams, RigParams
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, STEFAN_BOLTZMANN, mixed_convection_h
+from . import rigcore
+from .physics import KELVIN, STEFAN_BOLTZMANN, mixed_convection_h
+from .rigcore import node_rates
 
 __all__ = ["Reading", "TrueState", "Rig", "VirtualRig"]
 
-_NOISE_CHUNK = 4096
+_NOISE_CHUNK = rigcore.NOISE_CHUNK
 _DEG = 180.0 / math.pi
 
 
@@ -147,8 +155,11 @@ class _Fibre:
 
 
 def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]], Callable[[float], tuple[float, float]]]:
-    """Rates of change [K/s] of one fibre's two nodes, and its loss conductances; constants bound for speed."""
-    k_c = KELVIN
+    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rigcore.node_rates`), and its loss conductances.
+
+    The constants are bound; they may be arrays (one value per run), as in
+    :mod:`tpf.batch`.
+    """
     r20, alpha, gwf, aw, af = f.r20, f.alpha, f.gwf, f.aw, f.af
     g_lead, g_end, esw, esf = f.g_lead, f.g_end, f.eps_sigma_w, f.eps_sigma_f
     inv_cw, inv_cf = 1.0 / f.cw, 1.0 / f.cf
@@ -160,102 +171,9 @@ def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]
         return hc * aw + g_lead, hc * af + g_end
 
     def rates(tw: float, tf: float, v: float, gw: float, gf: float, ta: float, tak4: float) -> tuple[float, float]:
-        R = r0 + r20a * tw
-        s = R + r2
-        twk = tw + k_c
-        tfk = tf + k_c
-        twk *= twk
-        tfk *= tfk
-        q_wf = gwf * (tw - tf)
-        dw = (v * v * R / (s * s) - q_wf - gw * (tw - ta) - esw * (twk * twk - tak4)) * inv_cw
-        df = (q_wf - gf * (tf - ta) - esf * (tfk * tfk - tak4)) * inv_cf
-        return dw, df
+        return node_rates(tw, tf, v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
 
     return rates, conductances
-
-
-def _make_advance(a: _Fibre, b: _Fibre, t0: float, r2: float, air_speed: float) -> Callable[..., None]:
-    """Build the integrator: one Heun step of both fibres and the joint, in place.
-
-    The returned function ``advance(x, va, vb, ta, h)`` updates the state list
-    ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` over a step of ``h`` seconds
-    with drives ``va``, ``vb`` held and ambient ``ta``. Constants are bound
-    as closure variables: the rig's step is the hot path of every run.
-
-    The convection coefficient of each fibre is evaluated once per step, at
-    the winding's temperature at the start (it varies weakly with
-    temperature and barely changes in 10 ms); all other terms are evaluated
-    at both Heun stages.
-    """
-    k_c = KELVIN
-    cc_num = _CC_NUM
-    ra_a = _RA_CONST * a.d_out**3
-    ra_b = _RA_CONST * b.d_out**3
-    kd_a = 0.0241 / a.d_out
-    kd_b = 0.0241 / b.d_out
-    # Reynolds number at 0 degC; at film temperature T it is divided by (T/T0)^1.75
-    re_a = air_speed * a.d_out / _NU0
-    re_b = air_speed * b.d_out / _NU0
-    cb_factor = _CB_FACTOR
-    ca, cb = a.c, b.c
-    ka0, kb0 = a.k0, b.k0
-    bka, bkb = a.beta_k, b.beta_k
-    inv_bsum = 1.0 / (a.b + b.b)
-    rates_a, cond_a = _make_rates(a, r2)
-    rates_b, cond_b = _make_rates(b, r2)
-
-    def h_conv(tw: float, ta: float, ra_k: float, kd: float, re_k: float) -> float:
-        # mixed_convection_h, inlined: Churchill-Chu natural and Churchill-Bernstein
-        # forced convection, combined as Nu^3 = Nu_N^3 + Nu_F^3
-        film = 0.5 * (tw + ta) + k_c
-        x = film / k_c
-        d = tw - ta if tw > ta else ta - tw
-        root = 0.60 + cc_num * (ra_k * d / (film * x**3.5)) ** 0.16666666666666666
-        nu = root * root
-        if re_k > 0.0:
-            nu_f = 0.3 + cb_factor * (re_k / x**1.75) ** 0.5
-            nu = (nu * nu * nu + nu_f * nu_f * nu_f) ** 0.3333333333333333
-        return nu * kd * x**0.81
-
-    def advance(x: list, va: float, vb: float, ta: float, h: float) -> None:
-        tw_a, tf_a, tw_b, tf_b, th = x
-        tak = ta + k_c
-        tak *= tak
-        tak4 = tak * tak
-        hh = 0.5 * h
-        gw, gf = cond_a(h_conv(tw_a, ta, ra_a, kd_a, re_a))
-        k1w, k1f = rates_a(tw_a, tf_a, va, gw, gf, ta, tak4)
-        pw_a = tw_a + h * k1w
-        pf_a = tf_a + h * k1f
-        k2w, k2f = rates_a(pw_a, pf_a, va, gw, gf, ta, tak4)
-        x[0] = tw_a + hh * (k1w + k2w)
-        x[1] = tf_a + hh * (k1f + k2f)
-        # An undriven fibre at ambient exchanges no heat: its rates are exactly zero.
-        if vb == 0.0 and tw_b == ta and tf_b == ta:
-            pf_b = tf_b
-        else:
-            gw, gf = cond_b(h_conv(tw_b, ta, ra_b, kd_b, re_b))
-            k1w, k1f = rates_b(tw_b, tf_b, vb, gw, gf, ta, tak4)
-            pw_b = tw_b + h * k1w
-            pf_b = tf_b + h * k1f
-            k2w, k2f = rates_b(pw_b, pf_b, vb, gw, gf, ta, tak4)
-            x[2] = tw_b + hh * (k1w + k2w)
-            x[3] = tf_b + hh * (k1f + k2f)
-        # the joint, at both stages
-        # stiffness k = k0 (1 - beta (T_f - T_0)), floored at 0.2 k0 (conditional
-        # expressions rather than max(): this is the hot path)
-        sa = 1.0 - bka * (tf_a - t0)
-        sb = 1.0 - bkb * (tf_b - t0)
-        kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
-        k1 = (ca * (tf_a - t0) - cb * (tf_b - t0) - kk * th) * inv_bsum
-        pth = th + h * k1
-        sa = 1.0 - bka * (pf_a - t0)
-        sb = 1.0 - bkb * (pf_b - t0)
-        kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
-        k2 = (ca * (pf_a - t0) - cb * (pf_b - t0) - kk * pth) * inv_bsum
-        x[4] = th + hh * (k1 + k2)
-
-    return advance
 
 
 class VirtualRig:
@@ -303,18 +221,18 @@ class VirtualRig:
         self._ambient_const = float(ambient) if not callable(ambient) else float(ambient(0.0))
         self._a = _Fibre(self.params.active)
         self._b = _Fibre(self.params.opposing)
-        self._dac_lsb = self.params.instruments.dac_lsb_V
         self._enc_res = self.params.instruments.encoder_resolution_deg
         self._r2 = self.bridge.R2_ohm
         self._t0 = self.params.ambient_C  # temperature at which the fibres are torque-free
-        # mutable state shared with the closures below (updated in place by reset)
-        self._x = [0.0] * 5                        # T_w,A, T_f,A, T_w,B, T_f,B [degC], theta [rad]
-        self._noise_state: list = [None, None, 0]  # generator, buffer of normals, next index
-        self._enc_zero = [0.0]
-        self._advance = _make_advance(self._a, self._b, self._t0, self._r2, self.params.chamber_air_speed_m_per_s)
-        self._drive_a = self._make_drive(self._a)
-        self._drive_b = self._make_drive(self._b)
-        self._read = self._make_reader()
+        # the compiled core's array: state, constants (the encoder zero among them, set by reset), noise chunk
+        self._c = rigcore.pack(self._a, self._b, self._r2, self._t0, self.params.chamber_air_speed_m_per_s,
+                               self.params.instruments, self.bridge, self._ambient_const, self.sample_period_s)
+        self._state = self._c[:rigcore.SNAPSHOT]  # a view: the snapshot's values
+        self._clock = [0]            # samples since reset
+        self._amb = [self._ambient_const]  # ambient at the latest reading [degC]
+        self._noise: list = [None, 0]  # generator, index in the chunk of the next normal
+        self.step = self._make_step()
+        self.snapshot = self._state.tolist
         self.reset()
 
     # ------------------------------------------------------------------ helpers
@@ -322,88 +240,49 @@ class VirtualRig:
         """Chamber temperature at time ``t`` [degC]."""
         return self._ambient_fn(t) if self._ambient_fn is not None else self._ambient_const
 
-    def _make_drive(self, f: _Fibre) -> Callable[[float, float], float]:
-        """DA quantisation and power-amplifier limits for one fibre: ``drive(v_cmd, T_w) -> v_applied``."""
-        ins = self.params.instruments
-        lsb = self._dac_lsb
-        v_max, i_max = ins.amplifier_max_V, ins.amplifier_max_A
-        r2, g_ref = self._r2, 1.0 / (2.0 * self.bridge.R1_ohm)
-        r20, alpha = f.r20, f.alpha
+    def _normals(self, count: int) -> int:
+        """Index in the noise chunk of the next ``count`` normals (drawing a new chunk when too few are left).
 
-        def drive(v_cmd: float, tw: float) -> float:
-            if not v_cmd > 0.0:  # also catches nan: the amplifier is unipolar
-                return 0.0
-            v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
-            if v > v_max:
-                v = v_max
-            g = 1.0 / (r20 * (1.0 + alpha * (tw - 20.0)) + r2) + g_ref
-            if v * g > i_max:  # current limit of the amplifier
-                v = i_max / g
-            return v
-
-        return drive
-
-    def _make_reader(self) -> Callable[[float, float, float], Reading]:
-        """Build ``read(v_a, v_b, ta) -> Reading``: every instrument sampled at the current state.
-
-        Each bridge: ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2)`` plus offset and
-        noise, clipped to the AD range and quantised to the nearest count; the
-        encoder quantised and zeroed at reset; the camera with its gain,
-        offset, noise and resolution. This is the hot path: constants are
-        bound in the closure, both bridge channels are written out, and
-        rounding is done by floor division (``round()`` costs twice as much).
+        Each reading takes two (the bridges), a third for the camera;
+        ``np.random.default_rng(seed)`` draws them ``4096`` at a time.
         """
+        ns = self._noise
+        i = ns[1]
+        if i > _NOISE_CHUNK - count:
+            self._c[rigcore.NOISE:] = ns[0].standard_normal(_NOISE_CHUNK)
+            i = 0
+        ns[1] = i + count
+        return i
+
+    def _camera(self, ta: float) -> float:
+        """The thermographic camera's reading of the active fibre [degC]: gain, offset, noise, resolution."""
         ins = self.params.instruments
-        a, b = self._a, self._b
-        x = self._x
-        ns = self._noise_state
-        r2, gain, lsb, lim = self._r2, self.bridge.gain, ins.adc_lsb_V, ins.adc_range_V
-        top = lim - lsb
-        offset, sigma = ins.bridge_offset_V, ins.bridge_noise_V
-        ra20, raa, rb20, rba = a.r20, a.alpha, b.r20, b.alpha
-        res = ins.encoder_resolution_deg
-        zero = self._enc_zero
-        camera = self.camera
-        w, cam_gain, cam_off = ins.camera_wire_weight, ins.camera_gain, ins.camera_offset_K
-        cam_sigma, cam_res = ins.camera_noise_K, ins.camera_resolution_K
-        chunk = _NOISE_CHUNK
-        nan = math.nan
+        i = self._normals(1)
+        c = self._c
+        tw_a, tf_a, normal = float(c[rigcore.TW_A]), float(c[rigcore.TF_A]), float(c[rigcore.NOISE + i])
+        w = ins.camera_wire_weight
+        surface = w * tw_a + (1.0 - w) * tf_a
+        cam = ta + ins.camera_gain * (surface - ta) + ins.camera_offset_K + ins.camera_noise_K * normal
+        res = ins.camera_resolution_K
+        return round(cam / res) * res if res > 0 else cam
 
-        def read(v_a: float, v_b: float, ta: float) -> Reading:
-            tw_a, tf_a, tw_b, _, th = x
-            i = ns[2]
-            if i >= chunk - 1:
-                ns[1] = ns[0].standard_normal(chunk).tolist()
-                i = 0
-            ns[2] = i + 2
-            nbuf = ns[1]
-            v = sigma * nbuf[i]
-            if v_a > 0.0:
-                v += gain * v_a * (r2 / (ra20 * (1.0 + raa * (tw_a - 20.0)) + r2) - 0.5) + offset
-            v = top if v > top else (-lim if v < -lim else v)
-            va = ((v / lsb + 0.5) // 1.0) * lsb
-            v = sigma * nbuf[i + 1]
-            if v_b > 0.0:
-                v += gain * v_b * (r2 / (rb20 * (1.0 + rba * (tw_b - 20.0)) + r2) - 0.5) + offset
-            v = top if v > top else (-lim if v < -lim else v)
-            vb = ((v / lsb + 0.5) // 1.0) * lsb
-            theta_deg = th * _DEG
-            angle = (((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg) - zero[0]
-            if camera:
-                i = ns[2]
-                if i >= chunk:
-                    ns[1] = ns[0].standard_normal(chunk).tolist()
-                    i = 0
-                ns[2] = i + 1
-                surface = w * tw_a + (1.0 - w) * tf_a
-                cam = ta + cam_gain * (surface - ta) + cam_off + cam_sigma * ns[1][i]
-                if cam_res > 0:
-                    cam = round(cam / cam_res) * cam_res
-            else:
-                cam = nan
-            return _new_reading(Reading, (va, vb, angle, cam))
+    def _read(self, v_a: float, v_b: float, ta: float) -> Reading:
+        """Every instrument sampled at the current state (:func:`tpf.rigcore.read`, then the camera)."""
+        va, vb, angle = rigcore.read(self._c, self._normals(2), v_a, v_b)
+        return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
-        return read
+    def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
+        """One Heun step of ``h`` seconds of the state ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``, in place.
+
+        The rig's own integrator (:func:`tpf.rigcore.advance`) on a copy of
+        its array, for analyses that probe it (e.g. its rates, by
+        differencing): ``x`` need not be the rig's state, which is untouched.
+        """
+        c = self._c.copy()
+        idx = [rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH]
+        c[idx] = x[:5]
+        rigcore.advance(c, float(va), float(vb), float(ta), float(h))
+        x[:5] = c[idx].tolist()
 
     def _steady(self, f: _Fibre, v: float, ta: float) -> tuple[float, float]:
         """Steady temperatures of one fibre under a constant drive (fixed point)."""
@@ -433,55 +312,107 @@ class VirtualRig:
     def reset(self) -> Reading:
         """Return to rest (settled at the rest voltage, at ambient) and re-seed the noise."""
         rng = np.random.default_rng(self.seed)
-        self._noise_state[:] = [rng, rng.standard_normal(_NOISE_CHUNK).tolist(), 0]
-        self._k = 0
-        self._ta = self.ambient_at(0.0)
-        self._v_a = self._drive_a(self.params.rest_voltage_V, self._ta)
-        self._v_b = 0.0
+        c = self._c
+        c[rigcore.NOISE:] = rng.standard_normal(_NOISE_CHUNK)
+        self._noise[:] = [rng, 0]
+        self._clock[0] = 0
+        ta = self._amb[0] = self.ambient_at(0.0)
+        v_a = rigcore.drive(c, rigcore.FIBRE_A, float(self.params.rest_voltage_V), ta)
         a, b = self._a, self._b
-        tw_a, tf_a = self._steady(a, self._v_a, self._ta)
-        tw_b = tf_b = self._ta
+        tw_a, tf_a = self._steady(a, v_a, ta)
+        tw_b = tf_b = ta
         # torque balance at rest (tiny, from the rest drive's heating)
         t0 = self._t0
         th = (a.c * (tf_a - t0) - b.c * (tf_b - t0)) / (a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0))
-        self._x[:] = [tw_a, tf_a, tw_b, tf_b, th]
         res = self._enc_res
         theta_deg = th * _DEG
-        self._enc_zero[0] = ((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg
+        c[rigcore.ENCODER_ZERO] = ((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg
         self._theta_zero_deg = theta_deg
-        return self._read(self._v_a, self._v_b, self._ta)
+        th_rest = theta_deg / _DEG
+        c[:rigcore.SNAPSHOT + 2] = [tw_a, tf_a, tw_b, tf_b, th - th_rest, v_a, 0.0, th, th_rest]
+        return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
-        """Apply the drives for one sample period; return the reading at its end."""
-        x = self._x
-        va = self._v_a = self._drive_a(v_in, x[0])
-        vb = self._v_b = self._drive_b(v_in_opposing, x[2])
+        """Apply the drives for one sample period; return the reading at its end.
+
+        (Each rig replaces this method by the closure :meth:`_make_step`
+        builds, which does the same with its constants bound: it is the hot
+        path of every run.)
+        """
+        return self._make_step()(v_in, v_in_opposing)
+
+    def _make_step(self) -> Callable[..., Reading]:
+        """Build ``step(v_in, v_in_opposing=0.0)`` for this rig (see :meth:`step`)."""
+        c, clock, ns = self._c, self._clock, self._noise
         dt = self.sample_period_s
-        self._k += 1
-        if self._ambient_fn is None and self.substeps == 1:
-            self._advance(x, va, vb, self._ambient_const, dt)
-        else:
-            n = self.substeps
-            h = dt / n
-            t = (self._k - 1) * dt
-            for i in range(n):
-                self._advance(x, va, vb, self.ambient_at(t + i * h), h)
-            self._ta = self.ambient_at(self._k * dt)
-        return self._read(va, vb, self._ta)
+        n = self.substeps
+        h = dt / n
+        fast = self._ambient_fn is None and n == 1 and not self.camera
+        ta = self._ambient_const
+        last = _NOISE_CHUNK - 2
+        core_step, drive, advance = rigcore.step, rigcore.drive, rigcore.advance
+        fibre_a, fibre_b, noise = rigcore.FIBRE_A, rigcore.FIBRE_B, rigcore.NOISE
+        tw_a, tw_b, v_a, v_b = rigcore.TW_A, rigcore.TW_B, rigcore.V_A, rigcore.V_B
+        ambient_at, read, amb = self.ambient_at, self._read, self._amb
+        new, nan = _new_reading, math.nan
+
+        def step(v_in: float, v_in_opposing: float = 0.0) -> Reading:
+            k = clock[0] = clock[0] + 1
+            if fast:  # constant ambient, one sub-step, no camera: all of it compiled
+                i = ns[1]
+                if i > last:
+                    c[noise:] = ns[0].standard_normal(_NOISE_CHUNK)
+                    i = 0
+                ns[1] = i + 2
+                va, vb, angle = core_step(c, i, float(v_in), float(v_in_opposing))
+                # (the one nan object: readings compare equal as tuples, as with the camera fitted)
+                return new(Reading, (va, vb, angle, nan))
+            va = c[v_a] = drive(c, fibre_a, float(v_in), c[tw_a])
+            vb = c[v_b] = drive(c, fibre_b, float(v_in_opposing), c[tw_b])
+            t = (k - 1) * dt
+            for j in range(n):
+                advance(c, va, vb, float(ambient_at(t + j * h)), h)
+            t_now = amb[0] = ambient_at(k * dt) if self._ambient_fn is not None else ta
+            return read(va, vb, t_now)
+
+        return step
 
     #: Names of the values :meth:`snapshot` returns, in order.
     SNAPSHOT_FIELDS = ("wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C", "angle_rad",
                        "v_applied_V", "v_applied_opposing_V")
 
-    def snapshot(self) -> tuple[float, ...]:
-        """The true state as a plain tuple (:attr:`SNAPSHOT_FIELDS`): cheap, for recording every sample."""
-        x = self._x
-        return (x[0], x[1], x[2], x[3], x[4] - self._theta_zero_deg / _DEG, self._v_a, self._v_b)
+    def snapshot(self) -> list[float]:
+        """The true state as a plain list (:attr:`SNAPSHOT_FIELDS`): cheap, for recording every sample.
+
+        (Each rig binds this to its state's ``tolist``.)
+        """
+        return self._state.tolist()
+
+    @property
+    def _x(self) -> list[float]:
+        """``[T_w,A, T_f,A, T_w,B, T_f,B, theta]``: the integrator's state (theta absolute)."""
+        c = self._c
+        return [float(c[i]) for i in (rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH)]
+
+    @property
+    def _v_a(self) -> float:
+        """Drive applied to the active fibre over the latest sample [V]."""
+        return float(self._c[rigcore.V_A])
+
+    @property
+    def _v_b(self) -> float:
+        """Drive applied to the opposing fibre over the latest sample [V]."""
+        return float(self._c[rigcore.V_B])
+
+    @property
+    def _encoder_zero_deg(self) -> float:
+        """The encoder count taken as zero at reset [deg]."""
+        return float(self._c[rigcore.ENCODER_ZERO])
 
     @property
     def time_s(self) -> float:
         """Time of the latest reading [s]."""
-        return self._k * self.sample_period_s
+        return self._clock[0] * self.sample_period_s
 
     @property
     def state(self) -> TrueState:
@@ -491,5 +422,5 @@ class VirtualRig:
             wire_C=tw_a, fibre_C=tf_a, wire_opposing_C=tw_b, fibre_opposing_C=tf_b,
             angle_deg=th * _DEG - self._theta_zero_deg,
             R_ohm=self._a.resistance(tw_a), R_opposing_ohm=self._b.resistance(tw_b),
-            v_applied_V=self._v_a, v_applied_opposing_V=self._v_b, ambient_C=self._ta,
+            v_applied_V=self._v_a, v_applied_opposing_V=self._v_b, ambient_C=self._amb[0],
         )

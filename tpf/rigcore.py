@@ -1,0 +1,266 @@
+"""The virtual rig's hot path, compiled: integrator and instruments for one sample.
+
+:class:`tpf.rig.VirtualRig` spends nearly all of a closed-loop run in these
+few functions (the DA board and amplifier, one Heun step of the two fibres'
+thermal nodes and the joint, the two bridges, the AD board and the encoder).
+In plain Python they cost about 8 us a sample, most of the 10 us a sample a
+1,000-times-real-time loop can spend on everything; compiled with Numba they
+cost well under one. They are the rig's physics itself, not a copy of it:
+the rig has no other implementation.
+
+The arithmetic is written in exactly the order of plain Python's (so that the
+vectorised mirror in :mod:`tpf.batch` and the recorded data agree with it to
+the last bit), and the constants arrive in one float array laid out by
+:func:`pack` (offsets below). Powers take their exponents from that array:
+a literal ``** 0.5`` would let the compiler substitute ``sqrt``, which can
+differ from ``pow`` in the last bit.
+
+The rate equations of one fibre's two thermal nodes, :func:`node_rates`, are
+plain Python arithmetic compiled unchanged: :mod:`tpf.batch` calls the same
+source on NumPy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+
+__all__ = ["node_rates", "pack", "h_conv", "conductances", "drive", "advance", "read", "step",
+           "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
+
+# ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
+# state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
+# snapshot, in this order), then the absolute angle theta [rad] and the angle at rest [rad]
+(TW_A, TF_A, TW_B, TF_B, ANGLE, V_A, V_B, TH, TH_REST) = range(9)
+SNAPSHOT = 7
+_C = 9
+(R0, R20A, GWF, AW, AF, GLEAD, GEND, ESW, ESF, ICW, ICF, RA, KD, RE, R20, ALPHA, K0, BETA, CT) = range(19)
+_NF = 19
+FIBRE_A = _C
+FIBRE_B = _C + _NF
+_S = _C + 2 * _NF
+(R2, T0, IBSUM, DA_LSB, V_MAX, I_MAX, G_REF, GAIN, AD_LSB, LIM, TOP, OFFSET, SIGMA, RES, ZERO,
+ E35, E16, E175, E05, E13, E081, TA, DT) = range(_S, _S + 23)
+ENCODER_ZERO = ZERO
+NOISE = _S + 23
+NOISE_CHUNK = 4096
+_N = NOISE + NOISE_CHUNK
+K_C = KELVIN
+CC_NUM = _CC_NUM
+CB_FACTOR = _CB_FACTOR
+_DEG = 180.0 / math.pi
+
+
+def node_rates(tw, tf, v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
+    """Rates of change [K/s] of one fibre's winding and fibre nodes (see :mod:`tpf.rig`).
+
+    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w`` and
+    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with the
+    Joule power ``P = v^2 R / (R + R2)^2`` and ``R = r0 + r20a T_w`` (the
+    copper law); ``tak4`` is ``(T_a + 273.15)^4``. Pure arithmetic: works on
+    floats and on NumPy arrays alike.
+    """
+    R = r0 + r20a * tw
+    s = R + r2
+    twk = tw + K_C
+    tfk = tf + K_C
+    twk *= twk
+    tfk *= tfk
+    q_wf = gwf * (tw - tf)
+    dw = (v * v * R / (s * s) - q_wf - gw * (tw - ta) - esw * (twk * twk - tak4)) * inv_cw
+    df = (q_wf - gf * (tf - ta) - esf * (tfk * tfk - tak4)) * inv_cf
+    return dw, df
+
+
+_node_rates = njit(cache=True)(node_rates)
+
+
+def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
+         dt_s: float) -> np.ndarray:
+    """A rig's array, its constants filled in: fibres ``a`` (active) and ``b`` (opposing), bridge, instruments.
+
+    ``a`` and ``b`` are :class:`tpf.rig._Fibre`; every value is computed by
+    the same expression as the plain-Python rig used, so the floats are equal.
+    ``ambient_C`` and ``dt_s`` are those of :func:`step` (constant ambient).
+    The state and the noise are set by the rig's ``reset``.
+    """
+    c = np.zeros(_N)
+    for off, f in ((FIBRE_A, a), (FIBRE_B, b)):
+        r20a = f.r20 * f.alpha
+        c[off + R0] = f.r20 - 20.0 * r20a
+        c[off + R20A] = r20a
+        c[off + GWF] = f.gwf
+        c[off + AW] = f.aw
+        c[off + AF] = f.af
+        c[off + GLEAD] = f.g_lead
+        c[off + GEND] = f.g_end
+        c[off + ESW] = f.eps_sigma_w
+        c[off + ESF] = f.eps_sigma_f
+        c[off + ICW] = 1.0 / f.cw
+        c[off + ICF] = 1.0 / f.cf
+        c[off + RA] = _RA_CONST * f.d_out**3
+        c[off + KD] = 0.0241 / f.d_out
+        # Reynolds number at 0 degC; at film temperature T it is divided by (T/T0)^1.75
+        c[off + RE] = air_speed * f.d_out / _NU0
+        c[off + R20] = f.r20
+        c[off + ALPHA] = f.alpha
+        c[off + K0] = f.k0
+        c[off + BETA] = f.beta_k
+        c[off + CT] = f.c
+    c[R2] = r2
+    c[T0] = t0
+    c[IBSUM] = 1.0 / (a.b + b.b)
+    c[DA_LSB] = instruments.dac_lsb_V
+    c[V_MAX] = instruments.amplifier_max_V
+    c[I_MAX] = instruments.amplifier_max_A
+    c[G_REF] = 1.0 / (2.0 * bridge.R1_ohm)
+    c[GAIN] = bridge.gain
+    c[AD_LSB] = instruments.adc_lsb_V
+    c[LIM] = instruments.adc_range_V
+    c[TOP] = instruments.adc_range_V - instruments.adc_lsb_V
+    c[OFFSET] = instruments.bridge_offset_V
+    c[SIGMA] = instruments.bridge_noise_V
+    c[RES] = instruments.encoder_resolution_deg
+    c[E35], c[E16], c[E175], c[E05], c[E13], c[E081] = 3.5, 0.16666666666666666, 1.75, 0.5, 0.3333333333333333, 0.81
+    c[TA] = ambient_C
+    c[DT] = dt_s
+    return c
+
+
+@njit(cache=True)
+def h_conv(c, f, tw, ta):
+    """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.physics.mixed_convection_h`).
+
+    Churchill-Chu natural and Churchill-Bernstein forced convection, combined
+    as ``Nu^3 = Nu_N^3 + Nu_F^3``, air properties at the film temperature.
+    """
+    film = 0.5 * (tw + ta) + K_C
+    x = film / K_C
+    d = tw - ta if tw > ta else ta - tw
+    root = 0.60 + CC_NUM * (c[f + RA] * d / (film * x ** c[E35])) ** c[E16]
+    nu = root * root
+    re_k = c[f + RE]
+    if re_k > 0.0:
+        nu_f = 0.3 + CB_FACTOR * (re_k / x ** c[E175]) ** c[E05]
+        nu = (nu * nu * nu + nu_f * nu_f * nu_f) ** c[E13]
+    return nu * c[f + KD] * x ** c[E081]
+
+
+@njit(cache=True)
+def conductances(c, f, hc):
+    """Loss conductances [W/K] of fibre ``f``'s winding and fibre for a convection coefficient."""
+    return hc * c[f + AW] + c[f + GLEAD], hc * c[f + AF] + c[f + GEND]
+
+
+@njit(cache=True)
+def _rates(c, f, tw, tf, v, gw, gf, ta, tak4):
+    return _node_rates(tw, tf, v, gw, gf, ta, tak4, c[f + R0], c[f + R20A], c[R2], c[f + GWF],
+                       c[f + ESW], c[f + ESF], c[f + ICW], c[f + ICF])
+
+
+@njit(cache=True)
+def drive(c, f, v_cmd, tw):
+    """DA quantisation and power-amplifier limits for fibre ``f``: the applied voltage [V]."""
+    if not v_cmd > 0.0:  # also catches nan: the amplifier is unipolar
+        return 0.0
+    lsb = c[DA_LSB]
+    v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
+    if v > c[V_MAX]:
+        v = c[V_MAX]
+    g = 1.0 / (c[f + R20] * (1.0 + c[f + ALPHA] * (tw - 20.0)) + c[R2]) + c[G_REF]
+    if v * g > c[I_MAX]:  # current limit of the amplifier
+        v = c[I_MAX] / g
+    return v
+
+
+@njit(cache=True)
+def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
+    """One Heun step of fibre ``f``'s two nodes: the new ``(T_w, T_f)`` and the predictor's ``T_f``."""
+    gw, gf = conductances(c, f, h_conv(c, f, tw, ta))
+    k1w, k1f = _rates(c, f, tw, tf, v, gw, gf, ta, tak4)
+    pw = tw + h * k1w
+    pf = tf + h * k1f
+    k2w, k2f = _rates(c, f, pw, pf, v, gw, gf, ta, tak4)
+    hh = 0.5 * h
+    return tw + hh * (k1w + k2w), tf + hh * (k1f + k2f), pf
+
+
+@njit(cache=True)
+def advance(c, va, vb, ta, h):
+    """One Heun step of both fibres and the joint over ``h`` seconds, in place.
+
+    ``c`` is the rig's array (state and constants), drives ``va``, ``vb``
+    held, ambient ``ta``. The convection coefficient of each fibre is evaluated
+    once per step, at the winding's temperature at the start (it varies
+    weakly with temperature and barely changes in 10 ms); all other terms are
+    evaluated at both Heun stages.
+    """
+    tw_a, tf_a, tw_b, tf_b, th = c[TW_A], c[TF_A], c[TW_B], c[TF_B], c[TH]
+    t0 = c[T0]
+    tak = ta + K_C
+    tak *= tak
+    tak4 = tak * tak
+    hh = 0.5 * h
+    c[TW_A], c[TF_A], pf_a = _heun_fibre(c, FIBRE_A, tw_a, tf_a, va, ta, tak4, h)
+    # An undriven fibre at ambient exchanges no heat: its rates are exactly zero.
+    if vb == 0.0 and tw_b == ta and tf_b == ta:
+        pf_b = tf_b
+    else:
+        c[TW_B], c[TF_B], pf_b = _heun_fibre(c, FIBRE_B, tw_b, tf_b, vb, ta, tak4, h)
+    # the joint, at both stages: stiffness k = k0 (1 - beta (T_f - T_0)), floored at 0.2 k0
+    ka0, kb0 = c[FIBRE_A + K0], c[FIBRE_B + K0]
+    bka, bkb = c[FIBRE_A + BETA], c[FIBRE_B + BETA]
+    ca, cb = c[FIBRE_A + CT], c[FIBRE_B + CT]
+    inv_bsum = c[IBSUM]
+    sa = 1.0 - bka * (tf_a - t0)
+    sb = 1.0 - bkb * (tf_b - t0)
+    kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
+    k1 = (ca * (tf_a - t0) - cb * (tf_b - t0) - kk * th) * inv_bsum
+    pth = th + h * k1
+    sa = 1.0 - bka * (pf_a - t0)
+    sb = 1.0 - bkb * (pf_b - t0)
+    kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
+    k2 = (ca * (pf_a - t0) - cb * (pf_b - t0) - kk * pth) * inv_bsum
+    th = c[TH] = th + hh * (k1 + k2)
+    c[ANGLE] = th - c[TH_REST]
+
+
+@njit(cache=True)
+def _bridge(c, f, v_e, tw, normal):
+    """One bridge: ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2)`` + offset + noise, clipped and quantised by the AD board."""
+    v = c[SIGMA] * normal
+    if v_e > 0.0:
+        r2 = c[R2]
+        v += c[GAIN] * v_e * (r2 / (c[f + R20] * (1.0 + c[f + ALPHA] * (tw - 20.0)) + r2) - 0.5) + c[OFFSET]
+    top, lim = c[TOP], c[LIM]
+    v = top if v > top else (-lim if v < -lim else v)
+    lsb = c[AD_LSB]
+    return ((v / lsb + 0.5) // 1.0) * lsb
+
+
+@njit(cache=True)
+def read(c, i, v_a, v_b):
+    """The bridges' AD readings and the encoder angle: ``(v_out, v_out_opposing, angle_deg)``.
+
+    ``c[NOISE + i]`` and ``c[NOISE + i + 1]`` are the two bridges' standard
+    normals; the encoder is quantised and zeroed at ``c[ENCODER_ZERO]``.
+    """
+    va = _bridge(c, FIBRE_A, v_a, c[TW_A], c[NOISE + i])
+    vb = _bridge(c, FIBRE_B, v_b, c[TW_B], c[NOISE + i + 1])
+    theta_deg = c[TH] * _DEG
+    res = c[RES]
+    angle = (((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg) - c[ZERO]
+    return va, vb, angle
+
+
+@njit(cache=True)
+def step(c, i, v_in, v_in_opposing):
+    """One sample at the constant ambient ``c[TA]``: drives (the applied ones stored), one Heun step, readings."""
+    va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
+    vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
+    advance(c, va, vb, c[TA], c[DT])
+    return read(c, i, va, vb)
