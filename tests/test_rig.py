@@ -52,6 +52,34 @@ def test_closed_loop_integration_agrees_with_the_finer_reference(identified):
     assert np.max(np.abs(res[0].fibre_true_C - res[1].fibre_true_C)) < 0.01
 
 
+def test_compiled_sample_equals_the_general_path():
+    """The one-call compiled sample (constant ambient, no camera) against the step-by-step path.
+
+    A constant given as a function of time sends the rig down the general
+    path (drive, integrator and instruments called one by one, the ambient
+    looked up every sample): readings, states and snapshots must agree to the
+    last bit, both fibres driven, across a refill of the noise chunk.
+    """
+    volts = _drive_profile(2300)
+    fast = VirtualRig(seed=3, camera=False)
+    general = VirtualRig(seed=3, camera=False, ambient=lambda t: 25.0)
+    for rig in (fast, general):
+        rig.reset()
+    for k, v in enumerate(volts):
+        opposing = 1.5 if (k // 500) % 2 else 0.0
+        assert fast.step(float(v), opposing) == general.step(float(v), opposing)
+        assert fast.snapshot() == general.snapshot()
+    assert fast.state == general.state
+    assert fast.time_s == general.time_s == pytest.approx(23.0)
+
+
+def test_rig_accepts_any_real_number_as_a_command_and_refuses_others():
+    a, b = VirtualRig(seed=1, camera=False), VirtualRig(seed=1, camera=False)
+    assert a.step(np.float64(2.0), np.int64(0)) == b.step(2, 0)
+    with pytest.raises((TypeError, ValueError)):
+        a.step("two")
+
+
 def test_same_seed_repeats_exactly_and_seeds_differ():
     volts = _drive_profile(800)
     a, b, c = (VirtualRig(seed=s) for s in (7, 7, 8))

@@ -15,7 +15,7 @@ from .identify import identify
 from .loop import make_controller, run
 from .rig import VirtualRig
 
-__all__ = ["bench", "closed_loop_times"]
+__all__ = ["bench", "closed_loop_times", "rig_only_times"]
 
 
 def closed_loop_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None) -> list[float]:
@@ -23,6 +23,7 @@ def closed_loop_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None
     from .cli import default_data_dir
 
     ident = identify(data_dir if data_dir is not None else default_data_dir())
+    _warm_up(ident)
     times = []
     for seed in range(repeats):
         rig = VirtualRig(seed=seed, camera=False)
@@ -33,11 +34,42 @@ def closed_loop_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None
     return times
 
 
+def _warm_up(ident) -> None:
+    """One short untimed run: loads (or, in a fresh checkout, compiles) the rig's compiled core first."""
+    rig = VirtualRig(seed=0, camera=False)
+    run(rig, make_controller("proposed", ident.thermal, ident.angle, rig), lambda t: desired_angle_deg(t, 0.03), 1.0)
+
+
+def rig_only_times(repeats: int = 9, duration_s: float = 100.0) -> list[float]:
+    """Wall times [s] of the rig alone for ``duration_s``: the same steps as a closed loop, without the controller.
+
+    The commands are those of one proposed-controller run, played back open
+    loop, so the rig does the same work; the difference from
+    :func:`closed_loop_times` is the controller's and the runner's share.
+    """
+    from .cli import default_data_dir
+
+    ident = identify(default_data_dir())
+    rig = VirtualRig(seed=0, camera=False)
+    ctrl = make_controller("proposed", ident.thermal, ident.angle, rig)
+    commands = run(rig, ctrl, lambda t: desired_angle_deg(t, 0.03), duration_s).v_in_V.tolist()
+    times = []
+    for seed in range(repeats):
+        rig = VirtualRig(seed=seed, camera=False)
+        step = rig.step
+        t0 = time.perf_counter()
+        for v in commands:
+            step(v, 0.0)
+        times.append(time.perf_counter() - t0)
+    return times
+
+
 def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> dict[str, float]:
     """The benchmark figures (the ``bench --json`` contract).
 
     ``closed_loop_100s_median_s``: median wall time of one 100 s closed loop
-    (10,000 steps, rig included). ``batched_1000x100s_median_s``: median wall
+    (10,000 steps, rig included). ``rig_only_100s_median_s``: the rig's share
+    (:func:`rig_only_times`). ``batched_1000x100s_median_s``: median wall
     time of 1,000 such runs advanced together (:func:`tpf.batch.bench_batched`).
     """
     if repeats < 1 or batched_repeats < 1:
@@ -49,6 +81,7 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "closed_loop_100s_min_s": min(times),
         "closed_loop_100s_max_s": max(times),
         "real_time_factor": 100.0 / med,
+        "rig_only_100s_median_s": statistics.median(rig_only_times(repeats)),
         "repeats": repeats,
     }
     if batched:
