@@ -18,45 +18,48 @@ from .rig import VirtualRig
 __all__ = ["bench", "closed_loop_times", "rig_only_times"]
 
 
-def closed_loop_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None) -> list[float]:
-    """Wall times [s] of ``repeats`` closed-loop runs of ``duration_s`` (rig, proposed controller, recording)."""
+def _proposed_run(ident, seed: int, duration_s: float):
+    """The benchmark's run: the proposed controller tracking 0.03 Hz on a virtual rig (camera off)."""
+    rig = VirtualRig(seed=seed, camera=False)
+    return run(rig, make_controller("proposed", ident.thermal, ident.angle, rig),
+               lambda t: desired_angle_deg(t, 0.03), duration_s)
+
+
+def _identified(data_dir=None):
+    """The models identified from ``data_dir`` (default: the committed data), after one short untimed run.
+
+    The untimed run loads (or, in a fresh checkout, compiles) the rig's
+    compiled core, so that no timed run pays for it.
+    """
     from .cli import default_data_dir
 
     ident = identify(data_dir if data_dir is not None else default_data_dir())
-    _warm_up(ident)
+    _proposed_run(ident, 0, 1.0)
+    return ident
+
+
+def closed_loop_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None) -> list[float]:
+    """Wall times [s] of ``repeats`` closed-loop runs of ``duration_s`` (rig, proposed controller, recording)."""
+    ident = _identified(data_dir)
     times = []
     for seed in range(repeats):
-        rig = VirtualRig(seed=seed, camera=False)
-        ctrl = make_controller("proposed", ident.thermal, ident.angle, rig)
         t0 = time.perf_counter()
-        run(rig, ctrl, lambda t: desired_angle_deg(t, 0.03), duration_s)
+        _proposed_run(ident, seed, duration_s)
         times.append(time.perf_counter() - t0)
     return times
 
 
-def _warm_up(ident) -> None:
-    """One short untimed run: loads (or, in a fresh checkout, compiles) the rig's compiled core first."""
-    rig = VirtualRig(seed=0, camera=False)
-    run(rig, make_controller("proposed", ident.thermal, ident.angle, rig), lambda t: desired_angle_deg(t, 0.03), 1.0)
-
-
-def rig_only_times(repeats: int = 9, duration_s: float = 100.0) -> list[float]:
+def rig_only_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None) -> list[float]:
     """Wall times [s] of the rig alone for ``duration_s``: the same steps as a closed loop, without the controller.
 
     The commands are those of one proposed-controller run, played back open
     loop, so the rig does the same work; the difference from
     :func:`closed_loop_times` is the controller's and the runner's share.
     """
-    from .cli import default_data_dir
-
-    ident = identify(default_data_dir())
-    rig = VirtualRig(seed=0, camera=False)
-    ctrl = make_controller("proposed", ident.thermal, ident.angle, rig)
-    commands = run(rig, ctrl, lambda t: desired_angle_deg(t, 0.03), duration_s).v_in_V.tolist()
+    commands = _proposed_run(_identified(data_dir), 0, duration_s).v_in_V.tolist()
     times = []
     for seed in range(repeats):
-        rig = VirtualRig(seed=seed, camera=False)
-        step = rig.step
+        step = VirtualRig(seed=seed, camera=False).step
         t0 = time.perf_counter()
         for v in commands:
             step(v, 0.0)
