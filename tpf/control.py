@@ -130,7 +130,6 @@ class EstimatedTemperatureController:
         self.estimator.start(first.v_out, self._v_last)
         self._log: list[tuple] = []  # one row per command: the values of _TRACE_KEYS
         self._append = self._log.append
-        self._consts = (c.dt_s, c.kp, c.ki, c.v_min_V, c.v_max_V, self.max_rise_K)
         self._pi_consts = (c.dt_s, c.kp, c.ki)
         self._limits = (c.v_min_V, c.v_max_V, self.max_rise_K)
         self.fault = FAULT_NONE

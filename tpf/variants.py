@@ -111,7 +111,8 @@ class VariantController(EstimatedTemperatureController):
         """Eq. (9) with the anti-windup rule (the parent's plain PI for ``"none"``)."""
         if self.anti_windup == "none":
             return super()._pi(e, u_ff)
-        dt, kp, ki, v_min, v_max, _ = self._consts
+        dt, kp, ki = self._pi_consts
+        v_min, v_max, _ = self._limits
         integral = self._integral + e * dt
         u_fb = kp * e + ki * integral  # eq. (9)
         vd2 = u_ff + u_fb  # eq. (12)
