@@ -1,4 +1,15 @@
-"""The batched simulation gives the single-run simulation's numbers, run for run."""
+"""The batched simulation gives the single-run simulation's numbers, run for run.
+
+The batched rig and controller are NumPy; the single run is the compiled
+(Numba) rig and the plain-Python controller. Their arithmetic is the same, but
+NumPy's SIMD kernels for exp, log and pow round differently on some CPUs
+(AVX-512) from the scalar functions Numba calls, so the rig's continuous states
+may differ by an ulp. The instruments quantise what the controller sees (AD
+board, encoder): an ulp of the state crosses a quantiser step with a
+probability of about 1e-13 per sample, so readings, estimates and commands
+agree, and the scores with them. :func:`tpf.reproducibility.compare_runs` checks
+exactly that, to the tolerances of :data:`tpf.reproducibility.TOLERANCES`.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +23,7 @@ from tpf.estimate import EstimatorOptions
 from tpf.experiments import step_voltage
 from tpf.loop import run, tracking_run
 from tpf.params import ControllerConfig, RigParams
+from tpf.reproducibility import CONTINUOUS_SIGNALS, QUANTISED_SIGNALS, TOLERANCES, compare_runs
 from tpf.rig import VirtualRig
 
 # signals compared between the two paths (RunResult attribute names)
@@ -19,9 +31,13 @@ SIGNALS = ("theta_d_deg", "angle_deg", "angle_true_deg", "dT_d_K", "dT_est_K", "
            "wire_true_C", "v_in_V", "v_applied_V", "u_ff", "u_fb", "R_ohm", "fault")
 
 
-def _single(spec: RunSpec):
-    """The same run through tpf.loop, on its own VirtualRig."""
-    rig = VirtualRig(spec.rig_params, seed=spec.seed, ambient=spec.ambient_C, camera=False)
+def _single(spec: RunSpec, nudge: bool = False):
+    """The same run through tpf.loop, on its own VirtualRig (``nudge``: its initial state one ulp warmer)."""
+    params = spec.rig_params if spec.rig_params is not None else RigParams()
+    ambient = spec.ambient_C if spec.ambient_C is not None else params.ambient_C
+    if nudge:
+        ambient = float(np.nextafter(ambient, np.inf))
+    rig = VirtualRig(spec.rig_params, seed=spec.seed, ambient=ambient, camera=False)
     ctrl = spec.controller.build(rig.bridge)
     if spec.duration_s is None and spec.trajectory_deg is None:
         return tracking_run(ctrl, spec.frequency_Hz, rig=rig, seed=spec.seed)
@@ -70,18 +86,47 @@ def batch(specs):
     return tracking_batch(specs, record="all")
 
 
-def test_batched_equals_single_run_exactly(specs, batch):
+@pytest.mark.parametrize("nudge", [False, True], ids=["as is", "single run one ulp warmer"])
+def test_batched_agrees_with_single_run(specs, batch, nudge):
+    """Readings and commands agree throughout, true states to 1e-12, scores to the closed-loop tolerance.
+
+    The nudged variant starts the single run's rig one ulp warmer: every
+    machine then sees the ulp-level state differences that NumPy's AVX-512
+    kernels cause, so a test that relied on bit equality fails everywhere.
+    """
     for i, spec in enumerate(specs):
-        single = _single(spec)
+        single = _single(spec, nudge=nudge)
         mine = batch.run_result(i)
         assert mine.controller == single.controller
         assert mine.rms_window_s == pytest.approx(single.rms_window_s)
         for name in SIGNALS:
-            a, b = getattr(single, name), getattr(mine, name)
-            assert a.shape == b.shape, (i, name)
-            np.testing.assert_array_equal(b, a, err_msg=f"run {i} ({spec.controller.label}): {name}")
-        assert batch.rms()[i] == single.rms()
-        assert batch.phase_lag_s()[i] == single.phase_lag_s()
+            assert getattr(single, name).shape == getattr(mine, name).shape, (i, name)
+        cmp = compare_runs(single, mine)
+        label = f"run {i} ({spec.controller.label}): {cmp.describe()}"
+        assert cmp.first_divergence is None, label
+        assert cmp.agrees(), label
+        for name in QUANTISED_SIGNALS:
+            np.testing.assert_array_equal(getattr(mine, name), getattr(single, name), err_msg=label)
+        for name in CONTINUOUS_SIGNALS:
+            np.testing.assert_allclose(getattr(mine, name), getattr(single, name), rtol=TOLERANCES["states"].value,
+                                       atol=TOLERANCES["states"].value, err_msg=label)
+        assert abs(batch.rms()[i] - single.rms()) <= TOLERANCES["rms_deg"].value
+        assert abs(batch.phase_lag_s()[i] - single.phase_lag_s()) <= TOLERANCES["phase_lag_s"].value
+
+
+def test_a_diverging_loop_is_told_apart(identified):
+    """compare_runs can fail: a one-ulp change of the controller's model sends the loop down another path."""
+    th, an = identified.thermal, identified.angle
+    a = tracking_run("proposed", 0.06, th, an, seed=1)
+    b = tracking_run("proposed", 0.06, th.replace(b1=float(np.nextafter(th.b1, 2.0))), an, seed=1)
+    same = compare_runs(a, a)
+    assert same.first_divergence is None and same.max_state_rel == 0.0 and same.agrees()
+    other = compare_runs(a, b)
+    assert other.first_divergence is not None
+    assert other.max_signal_diff["v_in_V"] > 1e-3        # really another path: whole DA steps apart
+    assert other.agrees()                                # but the scores are within the measured tolerance
+    c = tracking_run("proposed", 0.06, th, an, seed=2)   # another noise seed is not within it
+    assert not compare_runs(a, c).agrees()
 
 
 def test_the_fault_paths_were_exercised(batch):
@@ -111,21 +156,27 @@ def test_open_loop_equals_virtual_rig_across_noise_refills():
     cmd = np.stack([step_voltage(t, 4.0, t_off=30.0), step_voltage(t, 2.4)], axis=1)
     opp = np.zeros_like(cmd)
     opp[1500:2500, 1] = 3.0
-    out = run_open_loop(BatchedRig(params, [21, 22], [25.0, 28.0]), cmd, opp)
-    for j in range(2):
-        rig = VirtualRig(params[j], seed=21 + j, ambient=(25.0, 28.0)[j], camera=False)
-        readings = [rig.reset()]
-        snaps = [rig.snapshot()]
-        for k in range(n):
-            readings.append(rig.step(cmd[k, j], opp[k, j]))
-            snaps.append(rig.snapshot())
-        np.testing.assert_array_equal(out["v_out_V"][j], [r.v_out for r in readings])
-        np.testing.assert_array_equal(out["v_out_opposing_V"][j], [r.v_out_opposing for r in readings])
-        np.testing.assert_array_equal(out["angle_deg"][j], [r.angle_deg for r in readings])
-        snaps = np.array(snaps)
-        np.testing.assert_array_equal(out["fibre_C"][j], snaps[:, 1])
-        np.testing.assert_array_equal(out["fibre_opposing_C"][j], snaps[:, 3])
-        np.testing.assert_array_equal(out["angle_true_deg"][j], np.degrees(snaps[:, 4]))
+    for nudge in (False, True):
+        ambients = [25.0, 28.0]
+        out = run_open_loop(BatchedRig(params, [21, 22], ambients), cmd, opp)
+        for j in range(2):
+            ambient = float(np.nextafter(ambients[j], np.inf)) if nudge else ambients[j]
+            rig = VirtualRig(params[j], seed=21 + j, ambient=ambient, camera=False)
+            readings = [rig.reset()]
+            snaps = [rig.snapshot()]
+            for k in range(n):
+                readings.append(rig.step(cmd[k, j], opp[k, j]))
+                snaps.append(rig.snapshot())
+            # quantised readings: equal (an ulp of the state crosses an AD or encoder step ~1e-13 of the time)
+            np.testing.assert_array_equal(out["v_out_V"][j], [r.v_out for r in readings])
+            np.testing.assert_array_equal(out["v_out_opposing_V"][j], [r.v_out_opposing for r in readings])
+            np.testing.assert_array_equal(out["angle_deg"][j], [r.angle_deg for r in readings])
+            # continuous states: to the ulp, not accumulated
+            snaps = np.array(snaps)
+            tol = TOLERANCES["states"].value
+            np.testing.assert_allclose(out["fibre_C"][j], snaps[:, 1], rtol=tol)
+            np.testing.assert_allclose(out["fibre_opposing_C"][j], snaps[:, 3], rtol=tol)
+            np.testing.assert_allclose(out["angle_true_deg"][j], np.degrees(snaps[:, 4]), rtol=tol, atol=tol)
 
 
 def test_workers_do_not_change_the_result(identified):

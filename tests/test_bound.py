@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -21,6 +22,7 @@ from tpf.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bound
 from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
+from tpf.reproducibility import TOLERANCES
 from tpf import rigcore
 from tpf.rig import VirtualRig
 
@@ -105,11 +107,17 @@ def test_stored_table_is_for_this_rig_and_covers_the_sweep(table):
 
 @pytest.mark.parametrize("antagonistic", [False, True])
 def test_one_stored_frequency_recomputes(table, antagonistic):
-    """A cold solve at 0.06 Hz matches the stored (warm-started) value."""
+    """A cold solve at 0.06 Hz matches the stored (warm-started, made on another machine) value.
+
+    To IPOPT's convergence tolerance (measured: about 1e-12), also on a rig one ulp off.
+    """
     stored = table.result(0.06, antagonistic)
-    fresh = solve_bound(0.06, antagonistic=antagonistic, settings=table.settings)
-    assert fresh.success
-    assert fresh.rms_deg == pytest.approx(stored.rms_deg, rel=1e-4, abs=1e-6)
+    p = RigParams()
+    nudged = dataclasses.replace(p, chamber_air_speed_m_per_s=float(np.nextafter(p.chamber_air_speed_m_per_s, 1.0)))
+    for params in (p, nudged):
+        fresh = solve_bound(0.06, antagonistic=antagonistic, params=params, settings=table.settings)
+        assert fresh.success
+        assert fresh.rms_deg == pytest.approx(stored.rms_deg, rel=TOLERANCES["bound"].value, abs=0.0)
 
 
 @pytest.mark.parametrize("antagonistic", [False, True])

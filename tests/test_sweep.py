@@ -14,6 +14,7 @@ from tpf.discussion import fit_line, fit_power_law, rise_time_s, vmax_study, win
 from tpf.errors import ParameterError
 from tpf.loop import make_controller, tracking_run
 from tpf.params import ControllerConfig
+from tpf.reproducibility import TOLERANCES
 from tpf.rig import VirtualRig
 from tpf.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
 from tpf.variants import VariantController
@@ -52,15 +53,17 @@ def test_sweep_shape_and_json(small_sweep):
 
 
 def test_sweep_factory_and_batch_agree(small_sweep):
-    """The batched 'proposed' and the single-run factory of the same controller give the same numbers."""
-    np.testing.assert_array_equal(small_sweep.rms_deg["proposed"], small_sweep.rms_deg["proposed (factory)"])
-    np.testing.assert_array_equal(small_sweep.phase_lag_s["proposed"], small_sweep.phase_lag_s["proposed (factory)"])
+    """The batched 'proposed' and the single-run factory of the same controller agree (two code paths)."""
+    np.testing.assert_allclose(small_sweep.rms_deg["proposed"], small_sweep.rms_deg["proposed (factory)"], rtol=0,
+                               atol=TOLERANCES["rms_deg"].value)
+    np.testing.assert_allclose(small_sweep.phase_lag_s["proposed"], small_sweep.phase_lag_s["proposed (factory)"],
+                               rtol=0, atol=TOLERANCES["phase_lag_s"].value)
 
 
 def test_sweep_matches_tracking_run(identified, small_sweep):
     r = tracking_run("feedback", FREQS[1], identified.thermal, identified.angle, seed=1)
-    assert small_sweep.rms_deg["feedback"][1, 0] == r.rms()
-    assert small_sweep.phase_lag_s["feedback"][1, 0] == r.phase_lag_s()
+    assert abs(small_sweep.rms_deg["feedback"][1, 0] - r.rms()) <= TOLERANCES["rms_deg"].value
+    assert abs(small_sweep.phase_lag_s["feedback"][1, 0] - r.phase_lag_s()) <= TOLERANCES["phase_lag_s"].value
 
 
 def test_error_grows_with_frequency_and_feedforward_helps(small_sweep):
