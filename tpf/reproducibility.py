@@ -237,13 +237,17 @@ class ReproducibilityReport:
             max(self.identification_rel.values()) <= TOLERANCES["identification"].value
 
     def table(self) -> str:
-        """The table as text (quantity, nominal, spread under a nudge, across seeds, tolerance, decimals)."""
+        """The table as text (quantity, nominal, spread under a nudge, across seeds, tolerance, decimals).
+
+        The nominal value is printed with the decimals of the last column.
+        """
         head = (f"{'quantity':46s} {'nominal':>9s} {'1-ulp nudge':>12s} {'seeds (sd)':>11s} "
                 f"{'tolerance':>10s} {'printed':>8s}")
         lines = [head]
         for r in self.rows:
             digits = "-" if r.tolerance.digits is None else f"{r.tolerance.digits} dec."
-            lines.append(f"{r.quantity + ' [' + r.unit + ']':46s} {r.nominal:9.4f} {r.nudge_spread:12.1e} "
+            nominal = f"{r.nominal:.{4 if r.tolerance.digits is None else r.tolerance.digits}f}"
+            lines.append(f"{r.quantity + ' [' + r.unit + ']':46s} {nominal:>9s} {r.nudge_spread:12.1e} "
                          f"{r.seed_spread:11.1e} {r.tolerance.value:10.0e} {digits:>8s}")
         return "\n".join(lines)
 
