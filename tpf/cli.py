@@ -158,11 +158,12 @@ def cmd_reproduce(args) -> int:
     print("Table III, RMS error [deg] (virtual rig, simulated; paper in brackets)")
     print(f"{'':18s}{'f = 0.03 Hz':>20s}{'f = 0.06 Hz':>20s}")
     for kind in kinds:
-        cells = [f"{rms[f][kind]:.3f}" + (f" ({PAPER_TABLE_III[f][kind]:.3f})" if kind in PAPER_TABLE_III[f] else "")
+        # two decimals: what is reproducible on every machine (tpf.reproducibility); the paper printed three
+        cells = [f"{rms[f][kind]:.2f}" + (f" ({PAPER_TABLE_III[f][kind]:.3f})" if kind in PAPER_TABLE_III[f] else "")
                  for f in FREQUENCIES]
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
-    print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.3f} K, Kalman filter {e['kalman']:.3f} K")
+    print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
     return 0
 
 
