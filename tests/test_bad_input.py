@@ -290,15 +290,19 @@ def test_interrupted_generate_data_leaves_only_whole_files(tmp_path, monkeypatch
     monkeypatch.setattr(texp, "run_step_experiment", flaky)
     with pytest.raises(KeyboardInterrupt):
         texp.generate_identification_data(tmp_path, voltages=(4.0, 3.0), trials=2)
-    written = sorted(p.name for p in tmp_path.iterdir())
-    assert written == ["step_4.0V_trial1.csv", "step_4.0V_trial2.csv"]   # no rig.json, no temporary file
-    for name in written:
-        assert len(read_trial(tmp_path / name, 0.01)) == 601                # each one whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == []   # a data set is written whole or not at all
+    calls["n"] = 10
+    files = texp.generate_identification_data(tmp_path, voltages=(4.0, 3.0), trials=2)
+    assert len(files) == 5 and _leftovers(tmp_path) == []
+    for path in files[:-1]:
+        assert len(read_trial(path, 0.01)) == 601                        # each one whole
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     with pytest.raises(OverwriteError):
         texp.generate_identification_data(tmp_path, voltages=(4.0, 3.0), trials=2)
-    calls["n"] = 10
-    files = texp.generate_identification_data(tmp_path, voltages=(4.0, 3.0), trials=2, force=True)
-    assert len(files) == 5 and _leftovers(tmp_path) == []
+    calls["n"] = 0
+    with pytest.raises(KeyboardInterrupt):                              # --force, interrupted: the old set stays
+        texp.generate_identification_data(tmp_path, seed=1, voltages=(4.0, 3.0), trials=2, force=True)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 def test_cli_generate_data_refuses_to_overwrite(tmp_path, capsys):
@@ -321,8 +325,6 @@ def test_cli_track_refuses_to_overwrite_a_recording(tmp_path, capsys):
 
 
 def test_interrupted_recording_leaves_nothing(tmp_path, monkeypatch):
-    import rerun as rr
-
     from tpf.loop import make_controller, run
     from tpf.record import save_rrd
     from tpf.rig import VirtualRig
@@ -332,12 +334,13 @@ def test_interrupted_recording_leaves_nothing(tmp_path, monkeypatch):
     res = run(rig, make_controller("feedback", th, ANGLE, rig), lambda t: 0.0 * t, 0.5)
     path = tmp_path / "run.rrd"
 
-    def boom(self, *args, **kwargs):
+    def boom(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(rr.RecordingStream, "save", boom)
+    monkeypatch.setattr(os, "fsync", boom)    # interrupted while the recording is being written out
     with pytest.raises(KeyboardInterrupt):
         save_rrd(res, path)
+    monkeypatch.undo()
     assert not path.exists() and _leftovers(tmp_path) == []
     path.write_bytes(b"old")
     with pytest.raises(OverwriteError):

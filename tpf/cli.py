@@ -21,7 +21,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .errors import TPFError
+from .errors import TPFError, one_line
+from .safeio import Terminated, check_writable_target, describe_os_error
+from .validate import check_run_request, check_seed
 
 __all__ = ["main", "build_parser", "default_data_dir", "PAPER_TABLE_III"]
 
@@ -171,8 +173,10 @@ def cmd_track(args) -> int:
         raise UsageError(f"tpf track: unknown controller {args.controller!r} (choose from {', '.join(CLI_CONTROLLERS)})")
     if not args.frequency > 0:
         raise UsageError(f"tpf track: --frequency must be > 0 Hz, got {args.frequency}")
-    if args.rrd is not None and Path(args.rrd).exists() and not args.force:
-        raise UsageError(f"tpf track: {args.rrd} already exists (use --force to overwrite)")
+    check_run_request(args.frequency, args.periods)  # the run's length, before anything is computed
+    check_seed(args.seed)
+    if args.rrd is not None:
+        check_writable_target(args.rrd, force=args.force)  # the target, before the simulation runs
     res = _Runner(Path(args.data)).track(args.controller, args.frequency, args.seed, args.periods)
     if args.rrd is not None:
         from .record import save_rrd
@@ -244,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
 
     g = sub.add_parser("generate-data", help="record the Table I step trials on the virtual rig")
-    g.add_argument("directory", type=Path)
+    g.add_argument("directory", type=_directory)
     g.add_argument("--seed", type=_seed, default=0)
     g.add_argument("--force", action="store_true", help="overwrite existing files")
     g.add_argument("--json", action="store_true")
@@ -313,6 +317,13 @@ _seed = _int_at_least(0, "seed ")            # a noise seed
 _positive_int = _int_at_least(1)
 
 
+def _directory(text: str) -> Path:
+    """An argparse type: a non-empty directory name (``Path("")`` would silently mean the working directory)."""
+    if not text:
+        raise argparse.ArgumentTypeError("an empty directory name ('') is not a directory")
+    return Path(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -321,14 +332,18 @@ def main(argv: list[str] | None = None) -> int:
             args.data = default_data_dir()
         return int(args.func(args) or 0)
     except UsageError as exc:
-        print(str(exc), file=sys.stderr)
+        print(one_line(str(exc)), file=sys.stderr)
         return 2
     except TPFError as exc:
         print(f"tpf: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # unreadable or unwritable paths
-        print(f"tpf: error: {exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename is not None else ""
+        print(one_line(f"tpf: error: {where}{describe_os_error(exc)}"), file=sys.stderr)
         return 2
+    except Terminated:
+        print("tpf: terminated; nothing half-written was left", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("tpf: interrupted", file=sys.stderr)
         return 130

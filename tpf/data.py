@@ -16,6 +16,15 @@ writes this schema can be identified by :mod:`tpf.identify`.
 
 Every problem found raises a :class:`~tpf.errors.TPFError` subclass whose
 message names the file and the problem.
+
+Limits (:mod:`tpf.validate`): a trial file holds at most 32 MiB, ``rig.json``
+at most 1 MiB, a directory at most 200 trial files; ``rig.json`` nests at most
+32 levels, its integers have at most 30 digits and it holds no ``NaN`` or
+``Infinity``; its resistors lie in 0.01 ohm .. 100 Mohm. A trial file's name
+must be exactly the canonical ASCII ``step_{V:.1f}V_trial{n}.csv`` (no
+``trial01``, ``04.0V`` or other digits), and a record must follow the step
+protocol: rest at ``v_min_V``, heating at the voltage its name gives, and
+cooling at ``v_min_V`` again, each at least :data:`MIN_PHASE_S` long.
 """
 
 from __future__ import annotations
@@ -26,15 +35,16 @@ import json
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import DataError, MissingFileError, OverwriteError, SchemaError
+from .errors import DataError, MissingFileError, ParameterError, SchemaError
 from .params import Bridge
+from .safeio import atomic_write_bytes, read_regular_file
+from .validate import MAX_RIG_JSON_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES, strict_json_loads
 
 __all__ = [
     "COLUMNS",
@@ -49,13 +59,25 @@ __all__ = [
     "read_directory",
     "write_trial",
     "write_rig_json",
+    "trial_csv_text",
+    "rig_json_text",
     "atomic_write_text",
     "AMBIENT_TOLERANCE_K",
+    "MIN_PHASE_S",
 ]
 
 COLUMNS = ("time_s", "v_in_V", "v_out_V", "temperature_C", "angle_deg")
 RIG_KEYS = ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm", "ambient_C", "v_min_V", "sample_period_s")
-TRIAL_PATTERN = re.compile(r"^step_(\d+\.\d)V_trial(\d+)\.csv$")
+TRIAL_PATTERN = re.compile(r"^step_(0|[1-9][0-9]*)\.([0-9])V_trial([1-9][0-9]*)\.csv$", re.ASCII)
+#: Any name that claims to be a trial file; it must then be the canonical one.
+_TRIAL_LIKE = re.compile(r"^step_(.+)V_trial(.+)\.csv$", re.IGNORECASE | re.DOTALL)
+
+# What rig.json may hold (resistors: those of Bridge; the rest catches wrong units and absurd values).
+_RIG_RANGES = {
+    "ambient_C": (-40.0, 100.0, "degC"),
+    "v_min_V": (0.0, 35.0, "V (the amplifier gives 0..35 V)"),
+    "sample_period_s": (1e-4, 10.0, "s"),
+}
 
 # Plausible ranges, to catch wrong units (a column in mV, kelvin instead of degC).
 _RANGES = {
@@ -138,12 +160,14 @@ class IdentificationData:
 def read_rig_json(path: str | os.PathLike) -> RigInfo:
     """Read and validate ``rig.json``."""
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise MissingFileError(f"{path}: rig.json is missing (it must hold {', '.join(RIG_KEYS)})")
+    data = read_regular_file(path, MAX_RIG_JSON_BYTES, "rig.json file")
     try:
-        raw = json.loads(path.read_text(encoding="utf-8-sig"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SchemaError(f"{path}: not valid JSON ({exc})") from None
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SchemaError(f"{path}: not valid JSON (not UTF-8 text at byte {exc.start})") from None
+    raw = strict_json_loads(text, str(path))
     if not isinstance(raw, dict):
         raise SchemaError(f"{path}: must hold a JSON object with keys {', '.join(RIG_KEYS)}")
     missing = [k for k in RIG_KEYS if k not in raw]
@@ -160,6 +184,13 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
             raise SchemaError(f"{path}: {key} must be > 0, got {values[key]}")
     if values["v_min_V"] < 0:
         raise SchemaError(f"{path}: v_min_V must be >= 0, got {values['v_min_V']}")
+    for key, (lo, hi, unit) in _RIG_RANGES.items():
+        if not lo <= values[key] <= hi:
+            raise SchemaError(f"{path}: {key} = {values[key]:g} is outside {lo:g}..{hi:g} {unit}")
+    try:
+        Bridge(**{k: values[k] for k in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm")})
+    except ParameterError as exc:
+        raise SchemaError(f"{path}: {exc}") from None
     extra = {k: v for k, v in raw.items() if k not in RIG_KEYS}
     return RigInfo(**values, extra=extra)
 
@@ -178,8 +209,6 @@ def read_trial(path: str | os.PathLike, sample_period_s: float | None = None) ->
     m = TRIAL_PATTERN.match(path.name)
     if not m:
         raise SchemaError(f"{path}: name does not match step_{{V:.1f}}V_trial{{n}}.csv")
-    if not path.is_file():
-        raise MissingFileError(f"{path}: file not found")
     text = _read_text(path)
     if not text.strip():
         raise DataError(f"{path}: file is empty")
@@ -194,7 +223,7 @@ def read_trial(path: str | os.PathLike, sample_period_s: float | None = None) ->
 def _read_text(path: Path) -> str:
     """The file's text (UTF-8; a byte-order mark, as spreadsheet programs write, is dropped)."""
     try:
-        return path.read_text(encoding="utf-8-sig")
+        return read_regular_file(path, MAX_TRIAL_FILE_BYTES, "trial file").decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise DataError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
 
@@ -216,8 +245,16 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
         if len(row) < len(header):
             raise DataError(f"{path}: line {lineno} has {len(row)} values, expected {len(header)}")
         try:
-            vals = [float(row[i]) for i in idx]
-        except ValueError:
+            cells = [row[i] for i in idx]
+            vals = [float(c) for c in cells]
+            joined = "".join(cells)
+            if "_" in joined or not joined.isascii():  # float() also reads "1_0" as 10 and non-ASCII digits
+                bad = next(c for c in cells if "_" in c or not c.isascii())
+                raise DataError(f"{path}: line {lineno}: {COLUMNS[cells.index(bad)]} is not a plain decimal "
+                                f"number ({bad!r})")
+        except ValueError as exc:
+            if isinstance(exc, DataError):
+                raise
             bad = next(COLUMNS[j] for j, i in enumerate(idx) if not _is_float(row[i]))
             cell = row[idx[COLUMNS.index(bad)]]
             what = "is empty" if not cell.strip() else f"is not a number ({cell!r})"
@@ -247,7 +284,7 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
         lo, hi, hint = _RANGES[col]
         if arr[:, j].min() < lo or arr[:, j].max() > hi:
             raise DataError(f"{path}: {col} spans {arr[:, j].min():.4g}..{arr[:, j].max():.4g}, outside {lo}..{hi}: expected {hint}")
-    return Trial(name=path.name, v_ref=float(m.group(1)), trial=int(m.group(2)),
+    return Trial(name=path.name, v_ref=float(f"{m.group(1)}.{m.group(2)}"), trial=int(m.group(3)),
                  time_s=t, v_in_V=arr[:, 1], v_out_V=arr[:, 2], temperature_C=arr[:, 3], angle_deg=arr[:, 4])
 
 
@@ -265,13 +302,76 @@ def read_directory(directory: str | os.PathLike) -> IdentificationData:
     if not directory.is_dir():
         raise MissingFileError(f"{directory}: not a directory")
     rig = read_rig_json(directory / "rig.json")
-    files = sorted(p for p in directory.iterdir() if TRIAL_PATTERN.match(p.name))
+    files = _trial_files(directory)
     if not files:
         raise MissingFileError(f"{directory}: no trial files named step_{{V:.1f}}V_trial{{n}}.csv")
     trials = tuple(read_trial(p, rig.sample_period_s) for p in files)
     for tr in trials:
         _check_ambient(directory / tr.name, tr, rig)
+        _check_protocol(directory / tr.name, tr, rig)
     return IdentificationData(directory=directory, rig=rig, trials=trials)
+
+
+def _trial_files(directory: Path) -> list[Path]:
+    """The directory's trial files, sorted; refuses non-canonical names, two files for one trial, too many."""
+    claims: dict[tuple[str, str], list[Path]] = {}
+    for p in sorted(directory.iterdir()):
+        like = _TRIAL_LIKE.match(p.name)
+        if like:
+            v_text, n_text = like.groups()
+            key = (v_text, n_text)
+            if re.fullmatch(r"[0-9]+(\.[0-9]+)?", v_text, re.ASCII) and re.fullmatch(r"[0-9]+", n_text, re.ASCII):
+                key = (f"{float(v_text):.1f}", str(int(n_text)))
+            claims.setdefault(key, []).append(p)
+    if len(claims) > MAX_TRIAL_FILES:
+        raise DataError(f"{directory}: {len(claims)} trial files, more than the limit of {MAX_TRIAL_FILES} "
+                        "(Table I has 15)")
+    files = []
+    for (v_text, n_text), paths in claims.items():
+        if len(paths) > 1:
+            raise SchemaError(f"{paths[0]}: claims the same trial as {', '.join(q.name for q in paths[1:])} "
+                              f"(trial {n_text} at {v_text} V); keep one of them")
+        p = paths[0]
+        if not TRIAL_PATTERN.match(p.name):
+            canonical = f"step_{v_text}V_trial{n_text}.csv"
+            hint = f": the canonical name is {canonical}" if TRIAL_PATTERN.match(canonical) else ""
+            raise SchemaError(f"{p}: not a canonical trial file name step_{{V:.1f}}V_trial{{n}}.csv "
+                              f"(ASCII digits, one decimal, no leading zeros){hint}")
+        files.append(p)
+    return sorted(files)
+
+
+#: Each phase of the step protocol (rest, heating, cooling) must last at least this long [s].
+MIN_PHASE_S = 1.0
+
+
+def _check_protocol(path: Path, trial: Trial, rig: RigInfo) -> None:
+    """The record follows eq. (15): rest at ``v_min_V``, a step to the voltage of its name, cooling at ``v_min_V``."""
+    v = trial.v_in_V
+    dt = rig.sample_period_s
+    need = max(2, int(math.ceil(MIN_PHASE_S / dt - 1e-9)))
+    tol = 0.05  # the name holds one decimal
+    heating = v > rig.v_min_V + tol
+    if not heating.any():
+        raise DataError(f"{path}: v_in_V never rises above v_min_V = {rig.v_min_V:g} V: no heating step "
+                        f"(a record needs rest, heating and cooling, eq. 15; it has {len(trial)} rows)")
+    first = int(np.argmax(heating))
+    last = len(v) - 1 - int(np.argmax(heating[::-1]))
+    if first < need:
+        raise DataError(f"{path}: only {first * dt:.4g} s of rest before the step, at least {MIN_PHASE_S:g} s needed")
+    if last - first + 1 < need:
+        raise DataError(f"{path}: heating lasts only {(last - first + 1) * dt:.4g} s, at least {MIN_PHASE_S:g} s "
+                        "needed")
+    cooling = len(v) - 1 - last
+    if cooling < need:
+        raise DataError(f"{path}: the record ends at {trial.time_s[-1]:.4g} s with {cooling * dt:.4g} s of "
+                        f"cooling, at least {MIN_PHASE_S:g} s needed: is it truncated? (eq. 15: rest, heating, "
+                        "cooling)")
+    v_step = float(np.median(v[first:last + 1]))
+    if abs(v_step - trial.v_ref) > tol:
+        raise DataError(f"{path}: the file name says {trial.v_ref:.1f} V, but v_in_V steps to {v_step:.4g} V")
+    if np.ptp(trial.v_out_V) == 0.0:
+        raise DataError(f"{path}: v_out_V is constant at {trial.v_out_V[0]:g} V: the bridge signal is missing")
 
 
 #: A record starts at rest: its first camera readings must lie within this
@@ -296,43 +396,34 @@ def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -
     """Write ``text`` to ``path`` atomically; refuse to replace a file unless ``force``.
 
     The text goes to a temporary file in the same directory, which is then
-    renamed over the target, so an interrupted write leaves no half-written
-    file behind.
+    renamed over the target, so an interrupted or failed write leaves no
+    half-written file behind (see :func:`tpf.safeio.atomic_write_bytes`;
+    missing parent directories are created).
     """
-    path = Path(path)
-    if path.exists() and not force:
-        raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    return atomic_write_bytes(path, text.encode("utf-8"), force=force, make_parents=True)
 
 
 def write_trial(path: str | os.PathLike, time_s, v_in_V, v_out_V, temperature_C, angle_deg,
                 force: bool = False) -> Path:
     """Write one trial CSV in the schema (fixed decimals, so files are reproducible)."""
+    return atomic_write_text(path, trial_csv_text(time_s, v_in_V, v_out_V, temperature_C, angle_deg), force=force)
+
+
+def trial_csv_text(time_s, v_in_V, v_out_V, temperature_C, angle_deg) -> str:
+    """The text of one trial CSV (what :func:`write_trial` writes)."""
     buf = io.StringIO()
     buf.write(",".join(COLUMNS) + "\n")
     for row in zip(time_s, v_in_V, v_out_V, temperature_C, angle_deg):
         t, vi, vo, tc, ang = row
         buf.write(f"{t:.2f},{vi:.6f},{vo:.6f},{tc:.2f},{ang:.4f}\n")
-    return atomic_write_text(path, buf.getvalue(), force=force)
+    return buf.getvalue()
 
 
 def write_rig_json(path: str | os.PathLike, info: RigInfo, force: bool = False) -> Path:
     """Write ``rig.json``."""
-    return atomic_write_text(path, json.dumps(info.to_dict(), indent=2) + "\n", force=force)
+    return atomic_write_text(path, rig_json_text(info), force=force)
+
+
+def rig_json_text(info: RigInfo) -> str:
+    """The text of ``rig.json`` (what :func:`write_rig_json` writes)."""
+    return json.dumps(info.to_dict(), indent=2) + "\n"

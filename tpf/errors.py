@@ -16,11 +16,26 @@ __all__ = [
     "SchemaError",
     "MissingFileError",
     "OverwriteError",
+    "FileAccessError",
+    "BusyError",
+    "one_line",
 ]
 
 
+def one_line(text: str) -> str:
+    """``text`` with control characters escaped (a newline in a path becomes ``\\n``): one printable line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
 class TPFError(Exception):
-    """Base class of every error raised by :mod:`tpf` on bad input."""
+    """Base class of every error raised by :mod:`tpf` on bad input.
+
+    Its message is always one line: control characters in it (a newline in a
+    file name, say) are shown escaped.
+    """
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
 
 
 class ParameterError(TPFError, ValueError):
@@ -41,3 +56,11 @@ class MissingFileError(TPFError, FileNotFoundError):
 
 class OverwriteError(TPFError, FileExistsError):
     """Writing would replace a file that already exists (pass ``force=True``)."""
+
+
+class FileAccessError(TPFError, OSError):
+    """A file cannot be read or written (disk full, size limit, permissions, not a regular file)."""
+
+
+class BusyError(TPFError, BlockingIOError):
+    """Another run is writing the same output (a concurrent ``generate-data``)."""

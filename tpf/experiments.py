@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import RigInfo, trial_filename, write_rig_json, write_trial
-from .errors import OverwriteError, ParameterError
+from .data import RigInfo, rig_json_text, trial_csv_text, trial_filename
+from .errors import ParameterError
 from .params import RigParams
 from .rig import Rig, VirtualRig
+from .safeio import AtomicDirectory
 
 __all__ = [
     "TABLE_I_VOLTAGES",
@@ -115,34 +116,39 @@ def generate_identification_data(directory: str | os.PathLike, seed: int = 0, pa
     params
         The rig (default: the calibrated :class:`~tpf.params.RigParams`).
     force
-        Overwrite existing files. Without it, nothing is written if any
-        target file exists.
+        Replace an existing data set. Without it, nothing is written if any
+        target file exists. Only the set's own files are replaced, and only
+        if they are regular files; other files in ``directory`` stay.
 
     Returns
     -------
     list of Path
         The files written.
+
+    The set is written whole or not at all (:class:`tpf.safeio.AtomicDirectory`):
+    into a staging directory first, installed only when every file is
+    written; an interrupt, a full disk or a second concurrent run (refused
+    with :class:`~tpf.errors.BusyError`) leaves the directory as it was.
     """
+    if str(directory) == "":
+        raise ParameterError("generate_identification_data: an empty directory name ('') is not a directory")
     params = params if params is not None else RigParams()
     directory = Path(directory)
-    targets = [directory / trial_filename(v, n) for v in voltages for n in range(1, trials + 1)]
-    targets.append(directory / "rig.json")
-    if not force:
-        existing = [p for p in targets if p.exists()]
-        if existing:
-            raise OverwriteError(f"{existing[0]}: already exists (use --force to overwrite)")
+    names = [trial_filename(v, n) for v in voltages for n in range(1, trials + 1)]
+    names.append("rig.json")
     written = []
     v_min = params.rest_voltage_V
-    for v in voltages:
-        for n in range(1, trials + 1):
-            rig = VirtualRig(params, seed=trial_seed(seed, v, n), camera=True)
-            rec = run_step_experiment(rig, v, v_min)
-            written.append(write_trial(directory / trial_filename(v, n), rec.time_s, rec.v_in_V, rec.v_out_V,
-                                       rec.temperature_C, rec.angle_deg, force=True))
-    b = params.bridge
-    info = RigInfo(R1_ohm=b.R1_ohm, R2_ohm=b.R2_ohm, R3_ohm=b.R3_ohm, R4_ohm=b.R4_ohm,
-                   ambient_C=params.ambient_C, v_min_V=v_min, sample_period_s=params.sample_period_s,
-                   extra={"simulated": True, "generator": "tpf.experiments.generate_identification_data",
-                          "seed": int(seed), "command": f"python -m tpf generate-data DIR --seed {int(seed)}"})
-    written.append(write_rig_json(directory / "rig.json", info, force=True))
+    with AtomicDirectory(directory, names, force=force, last="rig.json") as out:
+        for v in voltages:
+            for n in range(1, trials + 1):
+                rig = VirtualRig(params, seed=trial_seed(seed, v, n), camera=True)
+                rec = run_step_experiment(rig, v, v_min)
+                text = trial_csv_text(rec.time_s, rec.v_in_V, rec.v_out_V, rec.temperature_C, rec.angle_deg)
+                written.append(out.write(trial_filename(v, n), text.encode("utf-8")))
+        b = params.bridge
+        info = RigInfo(R1_ohm=b.R1_ohm, R2_ohm=b.R2_ohm, R3_ohm=b.R3_ohm, R4_ohm=b.R4_ohm,
+                       ambient_C=params.ambient_C, v_min_V=v_min, sample_period_s=params.sample_period_s,
+                       extra={"simulated": True, "generator": "tpf.experiments.generate_identification_data",
+                              "seed": int(seed), "command": f"python -m tpf generate-data DIR --seed {int(seed)}"})
+        written.append(out.write("rig.json", rig_json_text(info).encode("utf-8")))
     return written

@@ -1094,13 +1094,14 @@ class BadParameterCase:
     error: type[Exception] = ParameterError
 
 
-def make_valid_directory(directory: str | Path, seed: int = 0, duration_s: float = 8.0) -> Path:
+def make_valid_directory(directory: str | Path, seed: int = 0, duration_s: float = 42.0) -> Path:
     """Write a small, valid identification directory: two short step trials and ``rig.json``.
 
     The trials (4.0 V and 1.8 V, trial 1) are recorded on the virtual rig
     (:func:`tpf.experiments.run_step_experiment`) for ``duration_s``: the
-    5 s rest and the start of the step. Every :class:`BadFileCase` spoils a
-    copy of this.
+    5 s rest, the 35 s step and the start of the cooling (a record must hold
+    all three, :data:`tpf.data.MIN_PHASE_S`). Every :class:`BadFileCase`
+    spoils a copy of this.
     """
     directory = Path(directory)
     params = RigParams()

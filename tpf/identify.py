@@ -132,6 +132,16 @@ def _regressors(p: PreparedTrial) -> np.ndarray:
 # --------------------------------------------------------------------------- thermal fits
 def fit_thermal_equation_error(trials: list[PreparedTrial]) -> ThermalModel:
     """Least-squares fit of eq. (7) with the measured ``dT_{k-1}`` as a regressor."""
+    return ThermalModel(*map(float, _equation_error_coefficients(trials)), dt_s=trials[0].dt)
+
+
+def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
+    """``b1..b5`` of the equation-error fit, not yet validated as a model.
+
+    On noisy records the estimate is biased (the noisy ``dT_{k-1}``
+    regressor) and may even have ``b3 <= 0``; as a start value of the
+    output-error fit it need not be a valid model, only the fit's result is.
+    """
     rows, target = [], []
     for p in trials:
         reg = _regressors(p)
@@ -141,7 +151,7 @@ def fit_thermal_equation_error(trials: list[PreparedTrial]) -> ThermalModel:
     y = np.concatenate(target)
     coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     b1 = float(np.clip(coef[0], 0.0, 1.0 - 1e-9))
-    return ThermalModel(b1, *map(float, coef[1:]), dt_s=trials[0].dt)
+    return np.array([b1, *map(float, coef[1:])])
 
 
 def _oe_residuals_and_jac(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]):
@@ -173,16 +183,18 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
     regs = [_regressors(p) for p in trials]
     starts = []
     if initial is not None:
-        starts.append(initial)
-    ee = fit_thermal_equation_error(trials)
-    starts.append(ee.replace(b1=min(ee.b1, 0.999)))
+        starts.append(np.array([initial.b1, initial.b2, initial.b3, initial.b4, initial.b5]))
+    ee = _equation_error_coefficients(trials)  # a start value, not a model: not validated
+    ee[0] = min(ee[0], 0.999)
+    starts.append(ee)
     dt = trials[0].dt
     # physical start: C = 0.015 J/K, tau = 3 s, P = V^2 R / R2^2 (b3 ~ dt R_o/(C R2^2))
-    starts.append(ThermalModel(b1=float(np.exp(-dt / 3.0)), b2=0.0, b3=dt * 0.02 / 0.015, b4=0.0,
-                               b5=dt * 0.02 / 0.015, dt_s=dt))
+    starts.append(np.array([float(np.exp(-dt / 3.0)), 0.0, dt * 0.02 / 0.015, 0.0, dt * 0.02 / 0.015]))
     best = None
     for s in starts:
-        x0 = np.array([s.b1, s.b2, s.b3, s.b4, s.b5])
+        x0 = np.array(s, dtype=float)
+        if not np.isfinite(x0).all():
+            continue
         x0[0] = min(max(x0[0], 0.0), 1.0 - 1e-6)
 
         def fun(x):
@@ -198,7 +210,10 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x
-    return ThermalModel(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), dt_s=dt)
+    try:
+        return ThermalModel(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), dt_s=dt)
+    except ParameterError as exc:  # the fit's result is the model: validated here, and only here
+        raise DataError(f"the output-error fit of eq. (7) gives no valid model ({exc})") from None
 
 
 # --------------------------------------------------------------------------- angle fit

@@ -12,6 +12,7 @@ periods, and :meth:`RunResult.rms` scores it over the periodic response.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +26,7 @@ from .estimate import EstimatorOptions, ModelEstimator
 from .experiments import desired_angle_deg
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
 from .rig import Rig, VirtualRig
+from .validate import check_run_request, check_seed
 
 __all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]
@@ -306,10 +308,16 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
         The rig, or the parameters and noise seed of a virtual one (camera off:
         controllers never use it).
     """
-    if not frequency_Hz > 0:
-        raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")
-    if not 1 <= scored_periods <= periods:
+    dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
+    check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated
+    check_seed(seed)
+    if (isinstance(scored_periods, bool) or not isinstance(scored_periods, numbers.Integral)
+            or not 1 <= scored_periods <= periods):
         raise ParameterError("need 1 <= scored_periods <= periods")
+    if not isinstance(kind, str) and not (callable(getattr(kind, "command", None))
+                                          and callable(getattr(kind, "reset", None))):
+        raise ParameterError(f"kind must be a controller name ({', '.join(CONTROLLERS)}) or a controller object, "
+                             f"got {kind!r}")
     if rig is None:
         rig = VirtualRig(rig_params, seed=seed, camera=False)
     if isinstance(kind, str):

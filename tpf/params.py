@@ -77,6 +77,19 @@ class _Validated:
 
 
 # --------------------------------------------------------------------------- bridge
+#: Resistors a bench circuit can hold [ohm]: outside this, eq. (14) is ill-conditioned (a 1e-300 ohm R2 gives
+#: b2 = -49,563) or overflows (1e300 ohm).
+RESISTOR_RANGE_OHM = (0.01, 1e8)
+#: Converter resolutions the instruments may have [bits].
+CONVERTER_BITS = (1, 32)
+#: Smallest b3 of eq. (7) [K/V^2 per sample]: below it, a 4 V step heats the fibre by less than 2e-6 K per
+#: second at 100 Hz, and eq. (8), which divides by b3 + b5 dR, asks for more than 1e8 V^2 for a 0.1 K rise.
+MIN_B3 = 1e-9
+#: Largest magnitude of b2..b5 of eq. (7): beyond it a milliohm or a millivolt squared would move the
+#: estimate by more than a thousand kelvin in one sample.
+MAX_THERMAL_COEFFICIENT = 1e6
+
+
 @dataclass(frozen=True)
 class Bridge(_Validated):
     """The sensing module: one-gauge Wheatstone bridge and difference amplifier.
@@ -115,6 +128,11 @@ class Bridge(_Validated):
 
     def _validate(self) -> None:
         _check_positive(self, "R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm")
+        lo, hi = RESISTOR_RANGE_OHM
+        for name in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm"):
+            value = getattr(self, name)
+            if not lo <= value <= hi:
+                raise ParameterError(f"Bridge.{name} must be a resistor of {lo:g} to {hi:g} ohm, got {value!r}")
 
     @property
     def gain(self) -> float:
@@ -319,6 +337,12 @@ class Instruments(_Validated):
                            "camera_resolution_K")
         if not 0.0 <= self.camera_wire_weight <= 1.0:
             raise ParameterError("Instruments.camera_wire_weight must be in [0, 1]")
+        lo, hi = CONVERTER_BITS
+        for name in ("adc_bits", "dac_bits"):
+            value = getattr(self, name)
+            if not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+                raise ParameterError(f"Instruments.{name} must be a whole number of bits from {lo} to {hi}, "
+                                     f"got {value!r}")
 
     @property
     def adc_lsb_V(self) -> float:
@@ -481,6 +505,13 @@ class ThermalModel(_Validated):
         if not self.b3 > 0.0:
             raise ParameterError(f"ThermalModel.b3 must be > 0 (more drive must heat the fibre: b3 = "
                                  f"dt/(C_v + alpha S_c dt) df/dV^2, and eq. (8) divides by it), got {self.b3}")
+        if not MIN_B3 <= self.b3 <= MAX_THERMAL_COEFFICIENT:
+            raise ParameterError(f"ThermalModel.b3 must be from {MIN_B3:g} to {MAX_THERMAL_COEFFICIENT:g} K/V^2 "
+                                 f"(the drive must heat the fibre measurably), got {self.b3!r}")
+        for name in ("b2", "b4", "b5"):
+            if not abs(getattr(self, name)) <= MAX_THERMAL_COEFFICIENT:
+                raise ParameterError(f"ThermalModel.{name} must be at most {MAX_THERMAL_COEFFICIENT:g} in "
+                                     f"magnitude, got {getattr(self, name)!r}")
 
     def as_dict(self) -> dict[str, float]:
         return {"b1": self.b1, "b2": self.b2, "b3": self.b3, "b4": self.b4, "b5": self.b5}

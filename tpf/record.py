@@ -19,14 +19,14 @@ uncertainty band. Open a recording with ``rerun FILE.rrd``.
 from __future__ import annotations
 
 import os
-import tempfile
 import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import OverwriteError
+from .errors import ParameterError
+from .safeio import atomic_write_bytes, check_free_space, check_writable_target
 
 if TYPE_CHECKING:  # pragma: no cover
     from .loop import RunResult
@@ -65,9 +65,13 @@ def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | N
     result
         A closed-loop run.
     path
-        Target file. Refuses to replace an existing file unless ``force``; the
-        recording is written to a temporary file first and renamed, so an
-        interrupted write leaves nothing half-written.
+        Target file. Refuses to replace an existing file unless ``force``
+        (and never replaces anything but a regular file). The recording is
+        encoded in memory (rerun's memory sink), the free space checked, and
+        the bytes installed with :func:`tpf.safeio.atomic_write_bytes`
+        (mode 0666 less the umask, like the CSVs): a full disk, a file-size
+        limit or an interrupt leaves nothing half-written. (rerun's own file
+        sink can hang on a full disk.)
     recording_id
         Explicit id (default: derived from the controller, frequency and seed,
         so the same run always gets the same id).
@@ -76,34 +80,27 @@ def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | N
     """
     import rerun as rr
 
-    path = Path(path)
-    if path.exists() and not force:
-        raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
+    path = check_writable_target(path, force=force, make_parents=True)
     if recording_id is None:
         key = f"{result.controller}-{result.frequency_Hz}-{result.meta.get('seed')}"
         recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/{key}"))
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    memory = rec.memory_recording()
     series = {p: (v, SERIES[p][1], SERIES[p][2]) for p, v in series_of(result).items()}
     series.update(extra or {})
     time = rr.TimeColumn("time", duration=np.asarray(result.time_s, dtype=float))
     for entity, (values, name, colour) in series.items():
         values = np.asarray(values, dtype=float)
         if values.shape != result.time_s.shape:
-            raise ValueError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
+            rec.disconnect()
+            raise ParameterError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
         rec.log(entity, rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
         rec.send_columns(entity, indexes=[time], columns=rr.Scalars.columns(scalars=values))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        rec.save(tmp)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    data = memory.drain_as_bytes()  # flushes first; after disconnect() the sink would start a new stream
+    rec.disconnect()
+    if path.parent.is_dir():
+        check_free_space(path, len(data))
+    return atomic_write_bytes(path, data, force=force, make_parents=True)
 
 
 def read_rrd_counts(path: str | os.PathLike) -> dict[str, int]:

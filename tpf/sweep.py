@@ -39,9 +39,10 @@ import numpy as np
 
 from .batch import ControllerSpec, RunSpec, tracking_batch
 from .errors import ParameterError
-from .loop import tracking_run
+from .loop import DEFAULT_PERIODS, tracking_run
 from .params import AngleModel, RigParams, ThermalModel
 from .rig import VirtualRig
+from .validate import check_run_request
 
 __all__ = [
     "SWEEP_FREQUENCIES",
@@ -465,6 +466,8 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
     from .cli import default_data_dir
     from .identify import identify
 
+    for f in frequencies if frequencies is not None else ():
+        check_run_request(f, DEFAULT_PERIODS)  # every run's length, before anything is computed
     data_dir = data_dir if data_dir is not None else default_data_dir()
     ident = identify(data_dir)
     res = sweep(ident.thermal, ident.angle, frequencies=frequencies, controllers=controllers, seeds=seeds,

@@ -1,0 +1,172 @@
+"""Limits on what :mod:`tpf` accepts, checked before any work or allocation starts.
+
+Two kinds of input are bounded here:
+
+* **requests** (a tracking run's frequency, number of periods and seed): a
+  frequency must be a finite number above zero and below the Nyquist limit
+  ``1 / (2 dt)`` of the sampling period, and the run it asks for (the 5 s
+  rest plus ``periods / f``) must not exceed :data:`MAX_RUN_S`, so that
+  ``--frequency 1e-6`` is refused at once instead of running for minutes and
+  then running out of memory;
+* **files** (:mod:`tpf.data`): their size, the number of trial files in a
+  directory, and JSON, whose integers, nesting and non-finite constants are
+  bounded before Python's parser sees them (a 5,000-digit integer or 100,000
+  nested lists would otherwise raise ``ValueError`` or ``RecursionError``).
+
+Every refusal is a :class:`~tpf.errors.TPFError` subclass with a one-line
+message naming the value (and, for files, the file).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import re
+from typing import Any
+
+from .errors import ParameterError, SchemaError
+
+__all__ = [
+    "MAX_RUN_S",
+    "MAX_PERIODS",
+    "MAX_FREQUENCY_HZ",
+    "MAX_SEED",
+    "MAX_TRIAL_FILE_BYTES",
+    "MAX_RIG_JSON_BYTES",
+    "MAX_TRIAL_FILES",
+    "MAX_JSON_DEPTH",
+    "MAX_JSON_INTEGER_DIGITS",
+    "check_number",
+    "check_frequency",
+    "check_periods",
+    "check_seed",
+    "check_run_request",
+    "strict_json_loads",
+]
+
+#: Longest tracking run accepted [s]: an hour, 360,000 samples at 100 Hz (the default sweep's longest run, at
+#: 0.01 Hz, lasts 305 s; Table III's runs last 55 s and 105 s).
+MAX_RUN_S = 3600.0
+#: Most periods of the trajectory in one run.
+MAX_PERIODS = 1000
+#: Highest trajectory frequency accepted [Hz]. The fibre's thermal time constant is seconds (section III), so
+#: far below this it no longer follows at all; the bound keeps at least 20 samples per period at 10 ms and
+#: sits well under the 50 Hz Nyquist limit of the 10 ms sample, which is checked too.
+MAX_FREQUENCY_HZ = 5.0
+#: Largest noise seed (NumPy's generators take any non-negative integer; this keeps seeds printable).
+MAX_SEED = 2**63 - 1
+
+#: Largest trial CSV read [bytes]: a 70 s record at 100 Hz is about 0.3 MB; 32 MiB holds a two-hour record.
+MAX_TRIAL_FILE_BYTES = 32 * 1024 * 1024
+#: Largest ``rig.json`` read [bytes].
+MAX_RIG_JSON_BYTES = 1024 * 1024
+#: Most trial files in one directory (Table I has 15).
+MAX_TRIAL_FILES = 200
+#: Deepest nesting of JSON arrays and objects in ``rig.json``.
+MAX_JSON_DEPTH = 32
+#: Most digits of a JSON integer (a float holds about 17 significant digits).
+MAX_JSON_INTEGER_DIGITS = 30
+
+
+# --------------------------------------------------------------------------- requests
+def check_number(value: Any, name: str) -> float:
+    """``value`` as a finite float; refuse strings, booleans, ``None`` and non-finite values."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    try:
+        out = float(value)
+    except (OverflowError, ValueError):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ParameterError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def check_frequency(frequency_Hz: Any, dt_s: float = 0.01, name: str = "frequency") -> float:
+    """A trajectory frequency: finite, > 0, below the Nyquist limit of ``dt_s`` and :data:`MAX_FREQUENCY_HZ`."""
+    f = check_number(frequency_Hz, name)
+    if not f > 0:
+        raise ParameterError(f"{name} must be > 0 Hz, got {frequency_Hz!r}")
+    nyquist = 0.5 / dt_s
+    if f >= nyquist:
+        raise ParameterError(f"{name} {f:g} Hz is at or above the Nyquist limit {nyquist:g} Hz of the "
+                             f"{dt_s:g} s sample")
+    if f > MAX_FREQUENCY_HZ:
+        raise ParameterError(f"{name} {f:g} Hz is above the upper bound of {MAX_FREQUENCY_HZ:g} Hz "
+                             f"(the fibre's thermal time constant is seconds)")
+    return f
+
+
+def check_periods(periods: Any, name: str = "periods") -> int:
+    """A number of trajectory periods: an integer from 1 to :data:`MAX_PERIODS`."""
+    if isinstance(periods, bool) or not isinstance(periods, numbers.Integral):
+        raise ParameterError(f"{name} must be a whole number of periods, got {periods!r}")
+    if not 1 <= periods <= MAX_PERIODS:
+        raise ParameterError(f"{name} must be from 1 to {MAX_PERIODS}, got {periods}")
+    return int(periods)
+
+
+def check_seed(seed: Any, name: str = "seed") -> int | None:
+    """A noise seed: ``None`` or an integer from 0 to :data:`MAX_SEED`."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise ParameterError(f"{name} must be a non-negative integer, got {seed!r}")
+    if not 0 <= seed <= MAX_SEED:
+        raise ParameterError(f"{name} must be from 0 to {MAX_SEED}, got {seed}")
+    return int(seed)
+
+
+def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_s: float = 5.0) -> float:
+    """Check a tracking run's frequency and periods before anything is allocated; return its duration [s].
+
+    The run lasts ``rest_s + periods / frequency_Hz`` and must not exceed :data:`MAX_RUN_S`.
+    """
+    f = check_frequency(frequency_Hz, dt_s)
+    n = check_periods(periods)
+    duration = rest_s + n / f
+    if not duration <= MAX_RUN_S:
+        raise ParameterError(f"a run of {n} period(s) at {f:g} Hz lasts {duration:.4g} s, more than the limit of "
+                             f"{MAX_RUN_S:g} s (raise the frequency or lower the periods)")
+    return duration
+
+
+# --------------------------------------------------------------------------- JSON
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_BRACKET = re.compile(r"[\[\]{}]")
+
+
+def _json_depth(text: str) -> int:
+    depth = best = 0
+    for m in _BRACKET.finditer(_STRING.sub('""', text)):
+        depth += 1 if m.group() in "[{" else -1
+        best = max(best, depth)
+    return best
+
+
+def strict_json_loads(text: str, where: str) -> Any:
+    """Parse JSON with bounded nesting and integers and no ``NaN``/``Infinity`` constants.
+
+    ``where`` (the file) starts every message. Raises
+    :class:`~tpf.errors.SchemaError`.
+    """
+    depth = _json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise SchemaError(f"{where}: JSON nested {depth} levels deep, more than the limit of {MAX_JSON_DEPTH}")
+
+    def parse_int(digits: str) -> int:
+        if len(digits.lstrip("-")) > MAX_JSON_INTEGER_DIGITS:
+            raise SchemaError(f"{where}: an integer of {len(digits.lstrip('-')):,} digits, more than the limit "
+                              f"of {MAX_JSON_INTEGER_DIGITS}")
+        return int(digits)
+
+    def parse_constant(name: str) -> float:
+        raise SchemaError(f"{where}: {name} is not a finite number (JSON has no {name})")
+
+    try:
+        return json.loads(text, parse_int=parse_int, parse_constant=parse_constant)
+    except json.JSONDecodeError as exc:
+        raise SchemaError(f"{where}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    except RecursionError:  # pragma: no cover - the depth check comes first
+        raise SchemaError(f"{where}: JSON nested too deeply") from None
