@@ -28,8 +28,8 @@ import pytest
 
 from tpf import faults
 from tpf.cli import default_data_dir, main
-from tpf.data import read_directory, read_trial, trial_filename, write_rig_json, write_trial
-from tpf.errors import (BusyError, DataError, FileAccessError, MissingFileError, OverwriteError, ParameterError,
+from tpf.data import read_directory, write_rig_json, write_trial
+from tpf.errors import (BusyError, DataError, FileAccessError, OverwriteError, ParameterError,
                         SchemaError, TPFError)
 from tpf.identify import identify, prepare_trial
 from tpf.loop import tracking_run
@@ -40,7 +40,11 @@ from tpf.safeio import AtomicDirectory, Terminated, atomic_write_bytes
 REPO = Path(__file__).absolute().parent.parent
 ENV = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 TRIAL = "step_4.0V_trial1.csv"
-TRACK = ["track", "--controller", "proposed", "--frequency", "0.06", "--periods", "1"]
+
+
+def _track(data: Path) -> list:
+    """A short tracking run (one period) on models identified from the small valid directory."""
+    return ["track", "--controller", "proposed", "--frequency", "0.06", "--periods", "1", "--data", data]
 
 
 # --------------------------------------------------------------------------- helpers
@@ -91,39 +95,34 @@ def spoil(valid_dir, tmp_path):
     return d
 
 
-def _mount_tmpfs(directory: Path, options: str) -> None:
+def _mounted(directory: Path, options: str):
+    """Mount a tmpfs with ``options`` on ``directory``, yield it, unmount (skip where mounting is not permitted)."""
     directory.mkdir(exist_ok=True)
     proc = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(directory)], capture_output=True,
                           text=True)
     if proc.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here ({proc.stderr.strip() or 'mount failed'}): needs root and "
                     "mount permission")
+    yield directory
+    subprocess.run(["umount", "-l", str(directory)], check=False)
 
 
 @pytest.fixture()
 def small_disk(tmp_path):
-    """A mounted 200 kB tmpfs (skipped where mounting is not permitted)."""
-    d = tmp_path / "disk"
-    _mount_tmpfs(d, "size=200k")
-    yield d
-    subprocess.run(["umount", "-l", str(d)], check=False)
+    """A mounted 200 kB tmpfs."""
+    yield from _mounted(tmp_path / "disk", "size=200k")
 
 
 @pytest.fixture()
 def medium_disk(tmp_path):
     """A mounted 1 MB tmpfs: three trial files fit, the fourth does not."""
-    d = tmp_path / "disk"
-    _mount_tmpfs(d, "size=1m")
-    yield d
-    subprocess.run(["umount", "-l", str(d)], check=False)
+    yield from _mounted(tmp_path / "disk", "size=1m")
 
 
 @pytest.fixture()
 def read_only_disk(tmp_path):
-    d = tmp_path / "ro"
-    _mount_tmpfs(d, "ro,size=100k")
-    yield d
-    subprocess.run(["umount", "-l", str(d)], check=False)
+    """A mounted read-only tmpfs (even root cannot write there)."""
+    yield from _mounted(tmp_path / "ro", "ro,size=100k")
 
 
 def _file_size_limit(nbytes: int):
@@ -133,16 +132,16 @@ def _file_size_limit(nbytes: int):
 
 
 # =========================================================================== data lost or damaged
-def test_full_disk_track_rrd_fails_cleanly(small_disk):
+def test_full_disk_track_rrd_fails_cleanly(small_disk, valid_dir):
     rrd = small_disk / "x.rrd"
-    proc = _run([*TRACK, "--rrd", rrd], timeout=120)      # hung before: rerun's own file sink
+    proc = _run([*_track(valid_dir), "--rrd", rrd], timeout=120)      # hung before: rerun's own file sink
     _proc_one_line(proc, "x.rrd", "disk is full")
     assert os.listdir(small_disk) == []
 
 
-def test_file_size_limit_track_rrd_fails_cleanly(tmp_path):
+def test_file_size_limit_track_rrd_fails_cleanly(tmp_path, valid_dir):
     rrd = tmp_path / "x.rrd"
-    proc = _run([*TRACK, "--rrd", rrd], preexec_fn=_file_size_limit(300 * 1024), timeout=120)
+    proc = _run([*_track(valid_dir), "--rrd", rrd], preexec_fn=_file_size_limit(300 * 1024), timeout=120)
     _proc_one_line(proc, "x.rrd", "file-size limit")
     assert os.listdir(tmp_path) == []
 
@@ -165,8 +164,8 @@ def test_file_size_limit_generate_data_leaves_nothing(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-def test_read_only_directory_is_refused_before_work(read_only_disk, capsys):
-    cli(capsys, *TRACK, "--rrd", read_only_disk / "x.rrd", fragments=("x.rrd", "not writable"))
+def test_read_only_directory_is_refused_before_work(read_only_disk, capsys, valid_dir):
+    cli(capsys, *_track(valid_dir), "--rrd", read_only_disk / "x.rrd", fragments=("x.rrd", "not writable"))
     cli(capsys, "generate-data", read_only_disk / "set", fragments=("set", "not writable"))
 
 
@@ -214,6 +213,18 @@ def test_concurrent_generate_data_is_refused(tmp_path):
     first.communicate(timeout=120)
     assert first.returncode == 0
     assert json.loads((target / "rig.json").read_text())["seed"] == 2
+
+
+def test_sibling_data_sets_are_not_serialised(tmp_path):
+    """The lock is per data set: writing ``a`` does not refuse writing its sibling ``b``."""
+    with AtomicDirectory(tmp_path / "a", ["x"]) as out_a:
+        with AtomicDirectory(tmp_path / "b", ["x"]) as out_b:
+            out_a.write("x", b"a")
+            out_b.write("x", b"b")
+            with pytest.raises(BusyError):
+                AtomicDirectory(tmp_path / "a", ["x"]).__enter__()
+    assert sorted(os.listdir(tmp_path)) == ["a", "b"]     # no lock file, no staging left
+    assert (tmp_path / "a" / "x").read_bytes() == b"a" and (tmp_path / "b" / "x").read_bytes() == b"b"
 
 
 def _files(directory: Path) -> dict[str, bytes]:
@@ -271,10 +282,10 @@ def _mknod_char(path: Path, like: str) -> None:
 
 
 @pytest.mark.parametrize("like", ["/dev/null", "/dev/full"])
-def test_force_never_replaces_a_device_node(tmp_path, capsys, like):
+def test_force_never_replaces_a_device_node(tmp_path, capsys, like, valid_dir):
     node = tmp_path / "x.rrd"
     _mknod_char(node, like)
-    cli(capsys, *TRACK, "--rrd", node, "--force", fragments=("x.rrd", "character device"))
+    cli(capsys, *_track(valid_dir), "--rrd", node, "--force", fragments=("x.rrd", "character device"))
     assert stat.S_ISCHR(os.lstat(node).st_mode)
     d = tmp_path / "set"
     d.mkdir()
@@ -284,7 +295,7 @@ def test_force_never_replaces_a_device_node(tmp_path, capsys, like):
 
 
 @pytest.mark.parametrize("kind", ["fifo", "directory", "symlink_outside", "dangling_symlink"])
-def test_force_never_replaces_what_is_not_a_regular_file(tmp_path, capsys, kind):
+def test_force_never_replaces_what_is_not_a_regular_file(tmp_path, capsys, kind, valid_dir):
     d = tmp_path / "set"
     d.mkdir()
     outside = tmp_path / "outside.txt"
@@ -304,7 +315,7 @@ def test_force_never_replaces_what_is_not_a_regular_file(tmp_path, capsys, kind)
     assert outside.read_text() == "keep me\n" and os.listdir(d) == [TRIAL]
     rrd = tmp_path / "x.rrd"
     os.rename(target, rrd) if kind != "directory" else rrd.mkdir()
-    cli(capsys, *TRACK, "--rrd", rrd, "--force", fragments=("x.rrd", words))
+    cli(capsys, *_track(valid_dir), "--rrd", rrd, "--force", fragments=("x.rrd", words))
     assert outside.read_text() == "keep me\n"
 
 
@@ -327,15 +338,15 @@ def _umask() -> int:
     return mask
 
 
-def test_new_files_get_the_usual_mode(tmp_path, capsys):
+def test_new_files_get_the_usual_mode(tmp_path, capsys, valid_dir):
     rrd = tmp_path / "x.rrd"
-    assert main([*TRACK, "--rrd", str(rrd)]) == 0
+    assert main([str(a) for a in [*_track(valid_dir), "--rrd", rrd]]) == 0
     capsys.readouterr()
     assert os.stat(rrd).st_mode & 0o777 == 0o666 & ~_umask()   # was 0600 while CSVs got 0644
 
 
 @pytest.mark.parametrize("case", ["missing_parent", "parent_is_file", "exists", "is_directory", "empty_name"])
-def test_rrd_target_checked_before_the_run(tmp_path, capsys, monkeypatch, case):
+def test_rrd_target_checked_before_the_run(tmp_path, capsys, monkeypatch, case, valid_dir):
     import tpf.cli as tcli
 
     def no_run(*a, **k):
@@ -350,7 +361,7 @@ def test_rrd_target_checked_before_the_run(tmp_path, capsys, monkeypatch, case):
                      "exists": (tmp_path / "old.rrd", "--force"),
                      "is_directory": (tmp_path / "dir.rrd", "directory"),
                      "empty_name": ("", "not a file name")}[case]
-    cli(capsys, *TRACK, "--rrd", target, fragments=(words,))
+    cli(capsys, *_track(valid_dir), "--rrd", target, fragments=(words,))
     assert (tmp_path / "old.rrd").read_bytes() == b"old"
 
 
@@ -627,7 +638,7 @@ def test_control_characters_in_paths_stay_on_one_line(tmp_path, valid_dir, capsy
     (d / "rig.json").unlink()
     line = cli(capsys, "identify", d, fragments=("rig.json",))
     assert "\x1b" not in line and "\r" not in line
-    cli(capsys, *TRACK, "--rrd", tmp_path / name / "no" / "x.rrd", fragments=("does not exist",))
+    cli(capsys, *_track(valid_dir), "--rrd", tmp_path / name / "no" / "x.rrd", fragments=("does not exist",))
     cli(capsys, "generate-data", tmp_path / name / "no" / "d", fragments=("does not exist",))
     with pytest.raises(TPFError) as info:
         read_directory(d)
@@ -696,7 +707,7 @@ def test_identify_on_noisy_camera_data(tmp_path, identified):
     rng = np.random.default_rng(7)
     write_rig_json(tmp_path / "rig.json", src.rig)
     clean = {}
-    for tr in src.trials:
+    for tr in [t for t in src.trials if t.trial == 1]:     # one trial per voltage keeps the test fast
         p = prepare_trial(tr, src.rig.bridge, src.rig.v_min_V, src.rig.sample_period_s)
         clean[tr.name] = simulate_thermal(true, p.dR, p.dV2)
         camera = p.T_o + clean[tr.name] + rng.normal(0.0, 0.3, len(tr))
@@ -719,12 +730,13 @@ def test_an_invalid_start_value_does_not_stop_the_fit(identified, monkeypatch):
     start value, not a model, so it must not be validated; only the output-error result is."""
     import tpf.identify as tid
 
-    trials = list(identified.trials)
+    trials = [p for p in identified.trials if p.trial == 1]
+    reference = tid.fit_thermal_output_error(trials)
     start = tid._equation_error_coefficients(trials)
     start[2] = -0.0151
     with pytest.raises(ParameterError, match="b3"):
         ThermalModel(*start)                                 # not a valid model ...
     monkeypatch.setattr(tid, "_equation_error_coefficients", lambda tr: start.copy())
     th = tid.fit_thermal_output_error(trials)               # ... yet the fit starts from it and succeeds
-    assert th.b1 == pytest.approx(identified.thermal.b1, abs=1e-4)
-    assert th.b3 == pytest.approx(identified.thermal.b3, rel=0.01)
+    assert th.b1 == pytest.approx(reference.b1, abs=1e-5)
+    assert th.b3 == pytest.approx(reference.b3, rel=1e-3)

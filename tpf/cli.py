@@ -6,9 +6,13 @@ one JSON object whose shape is a public contract (keys may be added, never
 renamed).
 
 Bad input ends with exit status 2 and a one-line message on stderr, never a
-traceback. Commands that write files (``generate-data``, ``track --rrd``)
-write each file atomically and refuse to replace an existing one without
-``--force``.
+traceback (control characters in it are escaped). Commands that write files
+(``generate-data``, ``track --rrd``) check their targets before any work,
+write each file atomically (``generate-data`` the whole set at once, under a
+lock) and refuse to replace an existing one without ``--force``; ``--force``
+replaces only regular files (:mod:`tpf.safeio`). Requests are bounded before
+any work (:mod:`tpf.validate`). Ctrl-C exits with status 130, SIGTERM with
+143, leaving nothing half-written.
 """
 
 from __future__ import annotations

@@ -45,6 +45,7 @@ __all__ = [
     "check_free_space",
     "atomic_write_bytes",
     "directory_lock",
+    "lock_file",
     "AtomicDirectory",
     "read_regular_file",
     "file_kind",
@@ -294,6 +295,40 @@ def directory_lock(directory: Path, what: str) -> Iterator[None]:
         os.close(fd)  # closing releases the lock
 
 
+@contextmanager
+def lock_file(path: Path, what: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on the lock file ``path`` (created, and removed again when released).
+
+    A run that opened the file just before its holder removed it finds,
+    once it has the lock, that the name now means another file (or none),
+    and starts again; so two runs never both hold "the" lock.
+    """
+    for _ in range(100):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise FileAccessError(f"{what}: cannot create the lock file {path.name}: {describe_os_error(exc)}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise BusyError(f"{what}: another tpf run is writing it now; wait for it to finish") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    else:  # pragma: no cover - a hundred lost races in a row
+        raise BusyError(f"{what}: cannot take the lock {path.name}")
+    try:
+        yield
+    finally:
+        _unlink_quietly(path)  # while still holding it
+        os.close(fd)
+
+
 class AtomicDirectory:
     """Write a set of files into ``directory`` so that it holds either the old set or the new one, whole.
 
@@ -310,9 +345,9 @@ class AtomicDirectory:
 
     Only the files named in ``names`` are ever replaced, and only if they are
     regular files; without ``force`` none of them may exist. Other files in
-    the directory are left alone. A lock (:func:`directory_lock`, on the
-    directory, or on its parent while it does not exist yet) refuses a
-    second concurrent writer.
+    the directory are left alone. A lock (:func:`directory_lock` on the
+    directory, or, while it does not exist yet, :func:`lock_file` on a
+    hidden sibling lock file) refuses a second concurrent writer.
     """
 
     def __init__(self, directory: str | os.PathLike, names: Iterable[str], force: bool = False,
@@ -353,7 +388,8 @@ class AtomicDirectory:
         for _ in range(3):
             self._check()
             was_new = self._new
-            lock = directory_lock(self.directory.parent if was_new else self.directory, str(self.directory))
+            lock = (lock_file(self.directory.parent / f".{self.directory.name}.tpf-lock", str(self.directory))
+                    if was_new else directory_lock(self.directory, str(self.directory)))
             lock.__enter__()
             try:
                 self._check()  # again, under the lock: another run may have finished meanwhile
