@@ -80,11 +80,12 @@ class _Validated:
 #: Resistors a bench circuit can hold [ohm]: outside this, eq. (14) is ill-conditioned (a 1e-300 ohm R2 gives
 #: b2 = -49,563) or overflows (1e300 ohm).
 RESISTOR_RANGE_OHM = (0.01, 1e8)
-#: Converter resolutions the instruments may have [bits].
-CONVERTER_BITS = (1, 32)
-#: Smallest b3 of eq. (7) [K/V^2 per sample]: below it, a 4 V step heats the fibre by less than 2e-6 K per
-#: second at 100 Hz, and eq. (8), which divides by b3 + b5 dR, asks for more than 1e8 V^2 for a 0.1 K rise.
-MIN_B3 = 1e-9
+#: Converter resolutions the instruments may have [bits] (up to 64: a noise-free study uses 48 bits to
+#: switch quantisation off; beyond 64 the count 2^bits is no longer a sensible resolution).
+CONVERTER_BITS = (1, 64)
+#: Smallest b3 of eq. (7) [K/V^2 per sample]: below it, a 4 V step would need about twenty years at 100 Hz to
+#: heat the fibre by 1 K. (Eq. 8 divides by b3 + b5 dR; the controller bounds what that gives.)
+MIN_B3 = 1e-12
 #: Largest magnitude of b2..b5 of eq. (7): beyond it a milliohm or a millivolt squared would move the
 #: estimate by more than a thousand kelvin in one sample.
 MAX_THERMAL_COEFFICIENT = 1e6
