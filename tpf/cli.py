@@ -79,8 +79,10 @@ def _identify(directory: Path, method: str = "output_error"):
 
 
 def cmd_identify(args) -> int:
+    from .uncertainty import identify_report
+
     result = _identify(Path(args.directory), args.method)
-    out = result.to_json()
+    out = identify_report(result)
     if args.json:
         print(_dump(out))
         return 0
@@ -90,6 +92,12 @@ def cmd_identify(args) -> int:
     print(f"eq. (1):  c={an.c:.4g} N m/K  b={an.b:.4g} N m s/rad  k_s={an.k_s:.4g} N m/rad (scale fixed by k_s)")
     print(f"          c/k_s = {math.degrees(an.gain_rad_per_K):.4f} deg/K, b/k_s = {an.time_constant_s:.3f} s")
     print(f"fit:      temperature RMSE {fit.temperature_rmse_K:.3f} K, angle RMSE {fit.angle_rmse_deg:.3f} deg")
+    se = out["std_error"]
+    print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
+          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
+    print("leave one voltage out (fit on the others):  "
+          + "  ".join(f"{v} V: {q['temperature_rmse_K']:.3f} K / {q['angle_rmse_deg']:.3f} deg"
+                      for v, q in out["leave_one_voltage_out"].items()))
     return 0
 
 

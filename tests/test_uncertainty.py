@@ -1,0 +1,68 @@
+"""Uncertainty of the identified coefficients (tpf.uncertainty)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tpf.identify import fit_angle, fit_thermal_output_error
+from tpf import uncertainty as U
+
+
+def test_standard_errors_cover_the_truth_on_synthetic_data(identified):
+    """Eq. (7) and eq. (1) with known coefficients plus white noise: |error| < 2 SE most of the time."""
+    truth_T, truth_A = identified.thermal, identified.angle
+    xt = np.array([truth_T.b1, truth_T.b2, truth_T.b3, truth_T.b4, truth_T.b5])
+    at = np.array([truth_A.gain_rad_per_K, truth_A.time_constant_s])
+    z = []
+    for seed in range(8):
+        trials = U.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
+                                    encoder_noise_deg=0.02, seed=seed)
+        th = fit_thermal_output_error(trials)
+        an = fit_angle(trials, k_s=truth_A.k_s)
+        unc = U.identification_uncertainty(th, an, trials)
+        z.extend((unc["thermal"].values - xt) / unc["thermal"].robust_std_error)
+        z.extend((unc["angle"].values - at) / unc["angle"].robust_std_error)
+    z = np.abs(np.array(z))
+    # 56 normalised errors: a consistent estimate has ~95 % inside 2 SE and an RMS near 1
+    assert np.mean(z < 2.0) >= 0.8
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.6
+
+
+def test_white_standard_errors_are_too_small_for_the_angle_fit(identified):
+    """Camera noise enters eq. (1) as an input: its residual is coloured, the white SE undercovers."""
+    unc = U.angle_standard_errors(identified.angle, identified.trials)
+    assert np.all(unc.robust_std_error > 1.2 * unc.std_error)
+
+
+def test_profile_b1_has_its_minimum_at_the_fit(identified):
+    b1 = identified.thermal.b1
+    prof = U.profile_b1(identified.trials, b1 + np.array([-4e-5, 0.0, 4e-5]))
+    assert prof["rmse_K"][1] <= prof["rmse_K"].min() + 1e-6
+    assert prof["coefficients"][1, 0] == pytest.approx(identified.thermal.b2, rel=1e-3)
+    # along the valley b2 moves against b1 (the trade-off)
+    assert np.sign(prof["coefficients"][2, 0] - prof["coefficients"][0, 0]) == -1
+
+
+def test_combinations_are_sorted_and_unit(identified):
+    combos = U.combination_errors(U.thermal_standard_errors(identified.thermal, identified.trials))
+    errs = [e for _, e in combos]
+    assert errs == sorted(errs)
+    for d, _ in combos:
+        assert np.linalg.norm(d) == pytest.approx(1.0)
+
+
+def test_identify_json_has_std_error_and_leave_one_voltage_out(data_dir):
+    out = subprocess.run([sys.executable, "-m", "tpf", "identify", str(data_dir), "--json"],
+                         capture_output=True, text=True, check=True)
+    js = json.loads(out.stdout)
+    assert set(js["std_error"]) == {"b1", "b2", "b3", "b4", "b5", "c_over_k_s", "b_over_k_s"}
+    assert all(v > 0 for v in js["std_error"].values())
+    assert set(js["leave_one_voltage_out"]) == {"4.0", "3.6", "3.0", "2.4", "1.8"}
+    for q in js["leave_one_voltage_out"].values():
+        # measured: 0.107-0.141 K and 0.08-0.35 deg; a held-out voltage is predicted almost as well as fitted
+        assert 0.05 < q["temperature_rmse_K"] < 0.25
+        assert 0.02 < q["angle_rmse_deg"] < 0.6
+    assert js["b1"] == pytest.approx(0.9955, abs=5e-4)

@@ -1,0 +1,306 @@
+"""How certain the identified coefficients are (section III.B, eqs. 1 and 7).
+
+The paper reports point values only. This module adds, for the output-error
+fit of eq. (7) and the fit of eq. (1):
+
+* :func:`thermal_standard_errors` and :func:`angle_standard_errors`: the
+  linearised covariance ``s^2 (J^T J)^-1`` of a least-squares fit, with
+  ``J`` the exact Jacobian of the simulated output (for eq. 7 the recursive
+  filter the fit itself uses) and ``s^2`` the residual variance. It assumes
+  white, equal-variance residuals: honest for white camera noise (see the
+  coverage test in ``tests/test_uncertainty.py``), too small when the residual
+  is mostly slow model error, as on the virtual rig. Hence also
+* a *trial-robust* (cluster sandwich) covariance that lets the residual of
+  each trial be correlated in any way, and :func:`bootstrap_over_trials`,
+  which resamples whole trials and refits;
+* :func:`leave_one_voltage_out`: fit on four of the five Table I voltages,
+  test on the fifth, which tests generalisation rather than only new noise.
+
+The angle model is identified only up to a common scale of ``c, b, k_s``
+(see :mod:`tpf.identify`), so its uncertainties are given for the two ratios
+``c/k_s`` [rad/K] and ``b/k_s`` [s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
+
+import numpy as np
+from scipy import signal
+
+from .errors import DataError
+from .identify import (PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate, fit_angle,
+                       fit_thermal_output_error)
+from .models import simulate_angle, simulate_thermal
+from .params import AngleModel, ThermalModel
+
+__all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors", "angle_standard_errors",
+           "identification_uncertainty", "bootstrap_over_trials", "leave_one_voltage_out",
+           "synthetic_trials", "combination_errors", "profile_b1", "identify_report"]
+
+THERMAL_NAMES = ("b1", "b2", "b3", "b4", "b5")
+ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """Values, standard errors and correlations of some fitted coefficients.
+
+    Attributes
+    ----------
+    names
+        Coefficient names, in the order of the arrays.
+    values
+        The fitted values.
+    covariance
+        Linearised covariance ``s^2 (J^T J)^-1`` (white residuals).
+    robust_covariance
+        Cluster sandwich covariance with one cluster per trial
+        ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g) (J^T J)^-1``, which allows any
+        correlation of the residual within a trial.
+    residual_std
+        ``s``, the RMS residual corrected for the degrees of freedom.
+    n_samples
+        Number of residuals.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    covariance: np.ndarray
+    robust_covariance: np.ndarray
+    residual_std: float
+    n_samples: int
+
+    @property
+    def std_error(self) -> np.ndarray:
+        """Standard errors from :attr:`covariance`."""
+        return np.sqrt(np.diag(self.covariance))
+
+    @property
+    def robust_std_error(self) -> np.ndarray:
+        """Standard errors from :attr:`robust_covariance`."""
+        return np.sqrt(np.diag(self.robust_covariance))
+
+    def correlation(self, robust: bool = True) -> np.ndarray:
+        """Correlation matrix from :attr:`robust_covariance` (or :attr:`covariance`)."""
+        cov = self.robust_covariance if robust else self.covariance
+        se = np.sqrt(np.diag(cov))
+        return cov / np.outer(se, se)
+
+    def as_dict(self, robust: bool = True) -> dict[str, float]:
+        """``{name: standard error}``, trial-robust by default."""
+        se = self.robust_std_error if robust else self.std_error
+        return {n: float(s) for n, s in zip(self.names, se)}
+
+
+def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_params: int):
+    J = np.vstack(jacobians)
+    r = np.concatenate(residuals)
+    n = r.size
+    if n <= n_params:
+        raise DataError(f"{n} residuals cannot determine {n_params} coefficients")
+    # the pseudo-inverse via SVD: J^T J is badly conditioned (b1..b5 differ by orders of magnitude)
+    u, sv, vt = np.linalg.svd(J, full_matrices=False)
+    inv = (vt.T / sv**2) @ vt
+    s2 = float(r @ r) / (n - n_params)
+    meat = np.zeros((n_params, n_params))
+    for rg, Jg in zip(residuals, jacobians):
+        g = Jg.T @ rg
+        meat += np.outer(g, g)
+    groups = len(residuals)
+    # the usual small-sample factor of the cluster sandwich (G/(G-1) and (n-1)/(n-p))
+    small = groups / (groups - 1) * (n - 1) / (n - n_params) if groups > 1 else np.inf
+    return s2 * inv, small * (inv @ meat @ inv), float(np.sqrt(s2)), n
+
+
+def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+    """Uncertainty of ``b1..b5`` of an output-error fit of eq. (7) to ``trials``.
+
+    Uses the exact Jacobian of the recursive simulation at ``thermal`` (the
+    one :func:`tpf.identify.fit_thermal_output_error` iterates with).
+    """
+    trials = list(trials)
+    if not trials:
+        raise DataError("no trials")
+    x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
+    res, jac = [], []
+    for p in trials:
+        r, J = _oe_residuals_and_jac(x, [p], [_regressors(p)])
+        res.append(r)
+        jac.append(J)
+    cov, rob, s, n = _covariances(res, jac, 5)
+    return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
+
+
+def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
+    return simulate_angle(AngleModel(c=gain, b=tau, k_s=1.0), p.dT, p.dt)
+
+
+def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+    """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1).
+
+    Eq. (1) is driven by the camera's temperature rise, as in
+    :func:`tpf.identify.fit_angle`; the Jacobian is taken by central
+    differences (relative step 1e-6).
+    """
+    trials = list(trials)
+    if not trials:
+        raise DataError("no trials")
+    gain, tau = angle.gain_rad_per_K, angle.time_constant_s
+    res, jac = [], []
+    for p in trials:
+        base = _angle_sim(gain, tau, p)
+        cols = []
+        for j, v in enumerate((gain, tau)):
+            h = 1e-6 * v
+            args_hi = [gain, tau]
+            args_lo = [gain, tau]
+            args_hi[j] += h
+            args_lo[j] -= h
+            cols.append((_angle_sim(*args_hi, p) - _angle_sim(*args_lo, p)) / (2 * h))
+        res.append(base - p.theta)
+        jac.append(np.column_stack(cols))
+    cov, rob, s, n = _covariances(res, jac, 2)
+    return Uncertainty(ANGLE_NAMES, np.array([gain, tau]), cov, rob, s, n)
+
+
+def combination_errors(unc: Uncertainty, robust: bool = True) -> list[tuple[np.ndarray, float]]:
+    """The independent combinations of relative changes, best identified first.
+
+    With ``u_i = (x_i - x_i^hat) / |x_i^hat|`` the relative change of each
+    coefficient, the eigenvectors ``d`` of the covariance of ``u`` are the
+    combinations ``sum_i d_i u_i`` that the data determine independently, and
+    the square root of each eigenvalue is the relative standard error of that
+    combination. Returns ``(d, relative standard error)`` pairs.
+    """
+    cov = unc.robust_covariance if robust else unc.covariance
+    scale = np.abs(unc.values)
+    rel = cov / np.outer(scale, scale)
+    w, v = np.linalg.eigh(rel)
+    out = []
+    for k in np.argsort(w):
+        d = v[:, k] * np.sign(v[np.argmax(np.abs(v[:, k])), k])
+        out.append((d, float(np.sqrt(max(w[k], 0.0)))))
+    return out
+
+
+def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> dict[str, np.ndarray]:
+    """The output-error fit of eq. (7) with ``b1`` held at each of ``b1_values``.
+
+    With ``b1`` fixed, the simulated output of eq. (7) is linear in
+    ``b2..b5`` (each regressor passed through the same recursive filter), so
+    each point is one linear least-squares solve. Returns ``{"b1": ...,
+    "coefficients": (n, 4) array of b2..b5, "rmse_K": ...}``: the valley of
+    the cost along which b1 and b2 trade off.
+    """
+    trials = list(trials)
+    regs = [_regressors(p) for p in trials]
+    y = np.concatenate([p.dT for p in trials])
+    coefs, rmse = [], []
+    for b1 in b1_values:
+        A = np.vstack([signal.lfilter([1.0], [1.0, -float(b1)], r, axis=0) for r in regs])
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        coefs.append(x)
+        rmse.append(float(np.sqrt(np.mean((A @ x - y) ** 2))))
+    return {"b1": np.asarray(b1_values, float), "coefficients": np.array(coefs), "rmse_K": np.array(rmse)}
+
+
+def identification_uncertainty(thermal: ThermalModel, angle: AngleModel,
+                               trials: Sequence[PreparedTrial]) -> dict[str, Uncertainty]:
+    """Both uncertainties: ``{"thermal": ..., "angle": ...}``."""
+    return {"thermal": thermal_standard_errors(thermal, trials), "angle": angle_standard_errors(angle, trials)}
+
+
+def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None):
+    thermal = fit_thermal_output_error(list(trials), initial=initial)
+    return thermal, fit_angle(list(trials), k_s=k_s)
+
+
+def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
+                          n_resamples: int = 50, seed: int = 0) -> dict[str, np.ndarray]:
+    """Refit on resamples of whole trials (drawn with replacement, same size).
+
+    Resampling is stratified by voltage (each voltage keeps its number of
+    trials), so every resample still spans Table I. Returns arrays of shape
+    ``(n_resamples, 5)`` under ``"thermal"`` (``b1..b5``) and
+    ``(n_resamples, 2)`` under ``"angle"`` (``c/k_s``, ``b/k_s``).
+    """
+    trials = list(trials)
+    rng = np.random.default_rng(seed)
+    by_v: dict[float, list[PreparedTrial]] = {}
+    for p in trials:
+        by_v.setdefault(p.v_ref, []).append(p)
+    th_rows, an_rows = [], []
+    for _ in range(int(n_resamples)):
+        sample = []
+        for group in by_v.values():
+            sample.extend(group[i] for i in rng.integers(0, len(group), len(group)))
+        th, an = _fit(sample, angle.k_s, initial=thermal)
+        th_rows.append([th.b1, th.b2, th.b3, th.b4, th.b5])
+        an_rows.append([an.gain_rad_per_K, an.time_constant_s])
+    return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
+
+
+def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float,
+                          initial: ThermalModel | None = None) -> dict[str, dict[str, float]]:
+    """Fit on all voltages but one, evaluate on that one, for each voltage.
+
+    Returns ``{"4.0": {"temperature_rmse_K": ..., "angle_rmse_deg": ...,
+    "angle_from_camera_rmse_deg": ...}, ...}``, keyed by the held-out voltage
+    formatted with one decimal (the ``identify --json`` contract).
+    """
+    trials = list(trials)
+    voltages = sorted({p.v_ref for p in trials}, reverse=True)
+    if len(voltages) < 2:
+        raise DataError("leave-one-voltage-out needs records at two or more voltages")
+    out: dict[str, dict[str, float]] = {}
+    for v in voltages:
+        train = [p for p in trials if p.v_ref != v]
+        test = [p for p in trials if p.v_ref == v]
+        th, an = _fit(train, k_s, initial=initial)
+        q = evaluate(th, an, test)
+        out[f"{v:.1f}"] = {"temperature_rmse_K": q.temperature_rmse_K, "angle_rmse_deg": q.angle_rmse_deg,
+                           "angle_from_camera_rmse_deg": q.angle_from_camera_rmse_deg}
+    return out
+
+
+def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
+                     camera_noise_K: float, encoder_noise_deg: float, seed: int) -> list[PreparedTrial]:
+    """Records made from eq. (7) and eq. (1) with known coefficients, plus white noise.
+
+    The drive signals ``dR``, ``dV2`` are those of ``template`` (so the
+    excitation is the paper's protocol); the temperature rise is eq. (7)
+    simulated with ``thermal`` plus white noise of ``camera_noise_K``, and the
+    angle is eq. (1) of the noise-free rise plus white noise of
+    ``encoder_noise_deg``. Used to test that the reported standard errors cover
+    the truth.
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for p in template:
+        dT = simulate_thermal(thermal, p.dR, p.dV2)
+        theta = simulate_angle(angle, dT, p.dt)
+        out.append(replace(p, dT=dT + camera_noise_K * rng.standard_normal(dT.size),
+                           theta=theta + np.radians(encoder_noise_deg) * rng.standard_normal(dT.size)))
+    return out
+
+
+def identify_report(result) -> dict[str, Any]:
+    """The ``identify --json`` object: :meth:`IdentificationResult.to_json` plus uncertainty.
+
+    Adds ``"std_error"`` (trial-robust standard errors of ``b1..b5``,
+    ``c_over_k_s`` [rad/K] and ``b_over_k_s`` [s]), ``"std_error_white"``
+    (the same assuming white residuals), ``"correlation"`` (of ``b1..b5``)
+    and ``"leave_one_voltage_out"`` (see :func:`leave_one_voltage_out`).
+    """
+    out = result.to_json()
+    unc = identification_uncertainty(result.thermal, result.angle, result.trials)
+    out["c_over_k_s"] = result.angle.gain_rad_per_K
+    out["b_over_k_s"] = result.angle.time_constant_s
+    out["std_error"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
+    out["std_error_white"] = {**unc["thermal"].as_dict(robust=False), **unc["angle"].as_dict(robust=False)}
+    out["correlation"] = {"names": list(THERMAL_NAMES), "matrix": unc["thermal"].correlation().tolist()}
+    out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, initial=result.thermal)
+    out["units"] = {**out.get("units", {}), "c_over_k_s": "rad/K", "b_over_k_s": "s"}
+    return out
