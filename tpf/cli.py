@@ -144,7 +144,8 @@ class _Runner:
 
 
 def cmd_reproduce(args) -> int:
-    from .kalman import estimation_rms_K
+    from .data import read_directory
+    from .kalman import estimation_rms_K, two_sigma_coverage
 
     runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
@@ -160,6 +161,9 @@ def cmd_reproduce(args) -> int:
     ident = runner.ident
     out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
            "estimation_rms_K": estimation_rms_K(ident.thermal, ident.angle, runs=runs)}
+    rig_info = read_directory(Path(args.data)).rig
+    out["kalman_2sigma_coverage"] = two_sigma_coverage(runner.design(), runs["kalman"], rig_info.bridge,
+                                                       rig_info.v_min_V)["coverage"]
     if args.json:
         print(_dump(out))
         return 0
@@ -171,6 +175,7 @@ def cmd_reproduce(args) -> int:
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
     print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.3f} K, Kalman filter {e['kalman']:.3f} K")
+    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.1f} % of scored samples inside its +/- 2 sigma band")
     return 0
 
 

@@ -72,7 +72,7 @@ from .errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from .identify import PreparedTrial, fit_angle, prepare_trial
 from .loop import RunResult, tracking_run
-from .models import bridge_resistance, simulate_thermal
+from .models import bridge_resistance, simulate_angle, simulate_thermal
 from .params import AngleModel, Bridge, ControllerConfig, Instruments, RigParams, ThermalModel
 from .rig import VirtualRig
 
@@ -83,6 +83,8 @@ __all__ = [
     "TwoNodeModel",
     "TwoNodeFit",
     "KalmanDesign",
+    "fibre_process_noise",
+    "two_sigma_coverage",
     "OneNodeKalmanEstimator",
     "TwoNodeEKF",
     "EstimatorTrace",
@@ -504,6 +506,66 @@ def one_node_process_noise(thermal: ThermalModel, trials: Sequence[PreparedTrial
     return g1 * (1.0 - b1 * b1) / b1
 
 
+#: Median of |N(0, 1)|: the median normalised error of a consistent estimate.
+_MEDIAN_ABS_NORMAL = 0.6744897501960817
+
+
+def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str | Path,
+                        trials: Sequence[PreparedTrial], voltages: Sequence[float] = (4.0, 3.6, 3.0, 2.4, 1.8),
+                        trial_number: int = 1, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
+    """Process noise ``q_f`` [K^2 per step] on the fibre node, from the identification records' encoder.
+
+    The bridge sees only the winding, so the innovations cannot size the
+    winding-fibre model's error. The identification records can: their
+    encoder angle, through eq. (1) refitted on the fibre
+    (``design.angle_fibre``), is a reading of the fibre's temperature,
+    ``e_k = (theta_k - theta_hat_k(fibre estimate)) / (c/k_s)`` [K]. The
+    filter is replayed on those records (the encoder is used here only, never
+    by a controller) and ``q_f`` is chosen, by bisection in ``log q_f``,
+    so that the median of ``|e_k| / sigma_k`` is that of a standard normal
+    variable (0.674). The median, not the mean square, because ``e_k`` also
+    holds eq. (1)'s own error, which is large only at the steps' edges
+    (heavy tails); the mean-square rule sized on it gives a band about twice
+    too wide.
+
+    Parameters
+    ----------
+    design
+        The design without fibre noise.
+    source
+        The identification data (for the readings and the encoder).
+    trials
+        The prepared trials (for the encoder angle, zeroed at rest).
+    voltages, trial_number
+        The records used (default one trial at each Table I voltage).
+    """
+    data = _as_data(source)
+    by_name = {p.name: p for p in trials}
+    records = [t for t in data.trials if t.trial == trial_number and t.v_ref in voltages and t.name in by_name]
+    if not records:
+        raise DataError(f"no trial {trial_number} at {list(voltages)} V to size the fibre's process noise")
+    gain = design.angle_fibre.gain_rad_per_K
+    dt = design.thermal.dt_s
+
+    def median_z(log_q: float) -> float:
+        d = replace(design, q_fibre_K2=float(np.exp(log_q)))
+        z = []
+        for t in records:
+            tr = replay(make_estimator(d, "ekf", dt, record=False), t.v_out_V, t.excitation(data.rig.v_min_V))
+            p = by_name[t.name]
+            e = (p.theta - simulate_angle(d.angle_fibre, tr.estimate_K, dt)) / gain
+            ok = tr.ready & (tr.sigma_K > 0)
+            z.append(np.abs(e[ok]) / tr.sigma_K[ok])
+        return float(np.median(np.concatenate(z))) - _MEDIAN_ABS_NORMAL
+
+    lo, hi = np.log(bounds_K2[0]), np.log(bounds_K2[1])
+    if median_z(hi) > 0:
+        return float(bounds_K2[1])
+    if median_z(lo) < 0:
+        return float(bounds_K2[0])
+    return float(np.exp(optimize.brentq(median_z, lo, hi, xtol=0.02)))
+
+
 # --------------------------------------------------------------------------- design
 @dataclass(frozen=True)
 class KalmanDesign:
@@ -532,6 +594,11 @@ class KalmanDesign:
         The two-node fit's residual RMS (all samples; drive >= 1 V).
     chi2_per_sample
         The two-node fit's mean squared normalised residual.
+    q_fibre_K2
+        White process noise on the fibre's rise [K^2 per step]: the error of
+        the winding-fibre model itself, which the bridge cannot see
+        (:func:`fibre_process_noise`; 0 leaves the fibre's band as narrow
+        as the winding's noise alone makes it).
     """
 
     thermal: ThermalModel
@@ -544,6 +611,7 @@ class KalmanDesign:
     two_node_rms_K: float = float("nan")
     two_node_rms_high_K: float = float("nan")
     chi2_per_sample: float = float("nan")
+    q_fibre_K2: float = 0.0  # white noise on the fibre node [K^2 per step] (fibre_process_noise)
 
     def with_instruments(self, instruments: Instruments) -> "KalmanDesign":
         """The same design told a different specification (e.g. three times the bridge noise)."""
@@ -558,7 +626,7 @@ class KalmanDesign:
         return {"C_w_J_per_K": m.C_w_J_per_K, "G_w_W_per_K": m.G_w_W_per_K, "G_wf_W_per_K": m.G_wf_W_per_K,
                 "C_f_J_per_K": m.C_f_J_per_K, "tau_slow_s": slow, "tau_fast_s": fast,
                 "offset_mV": 1e3 * self.sensor.offset_V, "q_power_W2": self.q_power_W2,
-                "q_one_node_K2": self.q_one_node_K2, "two_node_rms_K": self.two_node_rms_K,
+                "q_one_node_K2": self.q_one_node_K2, "q_fibre_K2": self.q_fibre_K2, "two_node_rms_K": self.two_node_rms_K,
                 "two_node_rms_high_K": self.two_node_rms_high_K, "chi2_per_sample": self.chi2_per_sample,
                 "angle_fibre_tau_s": self.angle_fibre.time_constant_s,
                 "angle_fibre_gain_deg_per_K": math.degrees(self.angle_fibre.gain_rad_per_K)}
@@ -566,7 +634,7 @@ class KalmanDesign:
 
 def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path | None = None,
                   instruments: Instruments | None = None, trials: Sequence[PreparedTrial] | None = None,
-                  fit: TwoNodeFit | None = None) -> KalmanDesign:
+                  fit: TwoNodeFit | None = None, fibre_noise: bool = True) -> KalmanDesign:
     """Identify everything the filters need from the identification trials.
 
     Parameters
@@ -582,6 +650,10 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
         for the one-node filter's process noise; prepared from ``source`` if omitted.
     fit
         A two-node fit already made (:func:`identify_two_node`).
+    fibre_noise
+        Size the fibre's own process noise (:func:`fibre_process_noise`);
+        ``False`` gives the earlier design, whose fibre band was far too
+        narrow (12 % of samples inside +/- 2 sigma on the tracking runs).
     """
     data = _as_data(source if source is not None else _default_data_dir())
     info = data.rig
@@ -593,11 +665,14 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
     refit = [replace(by_name[name], dT=fibre) for name, fibre in zip(fit.names, fit.fibre_K) if name in by_name]
     angle_fibre = fit_angle(refit)
     sensor = SensorModel.from_instruments(info.bridge, instruments, offset_V=fit.offset_V, ambient_C=info.ambient_C)
-    return KalmanDesign(thermal=thermal, two_node=fit.model, sensor=sensor,
-                        q_power_W2=process_noise_from_residuals(fit),
-                        q_one_node_K2=one_node_process_noise(thermal, prepared), angle_fibre=angle_fibre,
-                        v_rest_V=info.v_min_V, two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
-                        chi2_per_sample=fit.chi2_per_sample)
+    design = KalmanDesign(thermal=thermal, two_node=fit.model, sensor=sensor,
+                          q_power_W2=process_noise_from_residuals(fit),
+                          q_one_node_K2=one_node_process_noise(thermal, prepared), angle_fibre=angle_fibre,
+                          v_rest_V=info.v_min_V, two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
+                          chi2_per_sample=fit.chi2_per_sample)
+    if not fibre_noise:
+        return design
+    return replace(design, q_fibre_K2=fibre_process_noise(design, data, prepared))
 
 
 # --------------------------------------------------------------------------- estimators
@@ -893,6 +968,7 @@ class TwoNodeEKF(_KalmanEstimatorBase):
         ekf.P = np.diag([1e-8, 1e-8, self._reference_variance_K2(k) if self.reference_state else 0.0])
         q = np.zeros((3, 3))
         q[:2, :2] = np.outer(b, b) * d.q_power_W2
+        q[1, 1] += d.q_fibre_K2  # the winding-fibre model's own error (fibre_process_noise)
         ekf.Q = q
         F = np.eye(3)
         F[:2, :2] = a
@@ -1158,6 +1234,33 @@ def pooled_rms(results: Sequence[RunResult], mask_fn=None) -> float:
         errs.append(r.dT_est_K[m] - r.dT_true_K[m])
     e = np.concatenate(errs)
     return float(np.sqrt(np.mean(e * e)))
+
+
+def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridge: Bridge,
+                       v_rest: float) -> dict[str, float]:
+    """How honest the two-node filter's band is over closed-loop runs.
+
+    Replays each run's readings through a fresh :class:`TwoNodeEKF` (the
+    same filter, fed the same readings, gives the run's own estimate) and
+    pools the scoring windows. Returns ``"coverage"``, the share of samples
+    whose true fibre rise lies within ``estimate +/- 2 sigma`` (0.95 for a
+    consistent Gaussian filter); ``"nees"``, the mean normalised estimation
+    error squared ``(e/sigma)^2`` (1 when consistent, only a simulation can
+    compute it); ``"nis"``, the mean normalised innovation squared (1 when
+    consistent, computable on a real rig); ``"median_sigma_K"`` and
+    ``"rms_K"``.
+    """
+    err, sig, nis = [], [], []
+    for r in results:
+        v_out, v_e = readings_of_run(r, bridge, v_rest)
+        tr = replay(make_estimator(design, "ekf", r.time_s[1] - r.time_s[0], record=False), v_out, v_e)
+        w = r.scored_mask()
+        err.append(tr.estimate_K[w] - r.dT_true_K[w])
+        sig.append(tr.sigma_K[w])
+        nis.append(tr.nis[w])
+    e, s, n = np.concatenate(err), np.concatenate(sig), np.concatenate(nis)
+    return {"coverage": float(np.mean(np.abs(e) <= 2.0 * s)), "nees": float(np.mean((e / s) ** 2)),
+            "nis": float(np.nanmean(n)), "median_sigma_K": float(np.median(s)), "rms_K": float(np.sqrt(np.mean(e * e)))}
 
 
 def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDesign | None = None,
