@@ -8,6 +8,7 @@ chapters:
   - file: 04_virtual_rig
   - file: 05_identification
   - file: 06_tracking
+  - file: 06b_paper_difference
   - file: 07_kalman
   - file: 08_beyond
   - file: 09_limits_antagonistic
