@@ -96,9 +96,10 @@ def test_only_ratios_are_identifiable(synthetic):
 def test_identify_on_the_committed_data(identified):
     r = identified
     assert r.angle.k_s == pytest.approx(nominal_pair_stiffness())
-    assert 0.99 < r.thermal.b1 < 1.0
-    assert r.fit.temperature_rmse_K < 0.5
-    assert r.fit.angle_rmse_deg < 1.0
+    # measured: b1 = 0.99551 (a 2.2 s time constant), 0.121 K and 0.142 deg
+    assert 0.9950 < r.thermal.b1 < 0.9960
+    assert 0.08 < r.fit.temperature_rmse_K < 0.16
+    assert 0.10 < r.fit.angle_rmse_deg < 0.19
     assert len(r.trials) == 15
     js = r.to_json()
     for key in ("b1", "b2", "b3", "b4", "b5", "c", "b", "k_s"):
@@ -108,7 +109,8 @@ def test_identify_on_the_committed_data(identified):
 
 def test_holdout_validation_generalises(data_dir):
     out = holdout_validation(data_dir, held_out=3)
-    assert out["test"].temperature_rmse_K < 2.0 * out["train"].temperature_rmse_K + 0.05
+    # measured: train 0.1206 K, test 0.1210 K (the held-out trials differ only in their noise)
+    assert out["test"].temperature_rmse_K < 1.1 * out["train"].temperature_rmse_K
     assert set(out["test"].per_trial) == {f"step_{v:.1f}V_trial3.csv" for v in (4.0, 3.6, 3.0, 2.4, 1.8)}
 
 

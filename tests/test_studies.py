@@ -371,7 +371,12 @@ def test_error_budget_first_row_is_the_plain_run(physics_models):
     rows = S.error_budget(thermal, angle, 0.06, seed=2)
     assert len(rows) == 4
     assert rows[0].rms_deg == tracking_run("proposed", 0.06, thermal, angle, seed=2).rms()
-    assert rows[1].saturated_fraction == 0.0 or rows[1].rms_deg > 0
+    # measured (physics models, seed 2): 25.7 % of the run at V_max; none with V_max = 8 V, and the
+    # error falls from 2.05 to 1.93 deg
+    assert rows[0].saturated_fraction > 0.1
+    assert rows[1].saturated_fraction == 0.0
+    assert rows[1].rms_deg < rows[0].rms_deg - 0.05
+    assert rows[3].rms_deg < rows[2].rms_deg - 0.05
 
 
 def test_html_table_escapes_and_formats():

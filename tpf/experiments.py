@@ -36,7 +36,8 @@ TABLE_I_VOLTAGES = (4.0, 3.6, 3.0, 2.4, 1.8)
 TRIALS_PER_VOLTAGE = 3
 STEP_ON_S = 5.0
 STEP_OFF_S = 40.0
-#: Record length: 35 s of heating, then 30 s (six cooling time constants) of cooling.
+#: Record length: 5 s of rest, 35 s of heating, then 30 s of cooling (about twelve of the virtual
+#: rig's 2.4 s cooling time constants).
 STEP_RECORD_S = 70.0
 
 

@@ -2,11 +2,12 @@
 
 Two fits of the thermal model are offered:
 
-* **output error** (:func:`fit_thermal_output_error`), what the paper did with
-  its GRG solver: run eq. (7) recursively from the measured resistance and
-  input, and minimise the squared difference between its output and the
-  camera's temperature rise. This is the fit the controller needs, because the
-  controller also runs eq. (7) recursively on its own output;
+* **output error** (:func:`fit_thermal_output_error`): run eq. (7)
+  recursively from the measured resistance and input, and minimise the
+  squared difference between its output and the camera's temperature rise.
+  The paper names only its solver (the generalised reduced gradient method),
+  not its objective; output error is our choice, the fit the controller needs,
+  because the controller also runs eq. (7) recursively on its own output;
 * **equation error** (:func:`fit_thermal_equation_error`): ordinary least
   squares of ``dT_k`` on ``dT_{k-1}`` (the *measured* previous value) and the
   other regressors. It is linear and instant, but biased by the camera's noise
@@ -333,7 +334,7 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
     source
         A directory (see :mod:`tpf.data`) or data already read.
     method
-        ``"output_error"`` (the paper's) or ``"equation_error"``.
+        ``"output_error"`` (default, see the module docstring) or ``"equation_error"``.
     """
     data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
     trials = _prepare_all(data)
