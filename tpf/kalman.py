@@ -928,12 +928,11 @@ class TwoNodeEKF(_KalmanEstimatorBase):
     4 V a reading is 40 times more precise than at V_min, while the model
     still knows where the winding is.
 
-    Limitations (measured in the book's chapter): the process noise enters
-    at the winding, the only node the identification data can size it for,
-    so :attr:`sigma` of the fibre is too small (the winding-fibre model
-    error is in no covariance, and the innovations cannot reveal it); and a
-    change of the chamber's temperature is partly mistaken for a reference
-    error ``beta``.
+    The winding-fibre model's own error enters as white noise
+    ``q_fibre_K2`` on the fibre node (:func:`fibre_process_noise`, sized from
+    the identification records' encoder: the innovations cannot reveal it).
+    Limitation (measured in the book's chapter): a change of the chamber's
+    temperature is partly mistaken for a reference error ``beta``.
 
     Built on :class:`filterpy.kalman.ExtendedKalmanFilter`.
 

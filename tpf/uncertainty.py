@@ -166,18 +166,19 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial]) ->
 
 
 def combination_errors(unc: Uncertainty, robust: bool = True) -> list[tuple[np.ndarray, float]]:
-    """The independent combinations of relative changes, best identified first.
+    """The independent combinations of the standardised coefficients, best determined first.
 
-    With ``u_i = (x_i - x_i^hat) / |x_i^hat|`` the relative change of each
-    coefficient, the eigenvectors ``d`` of the covariance of ``u`` are the
-    combinations ``sum_i d_i u_i`` that the data determine independently, and
-    the square root of each eigenvalue is the relative standard error of that
-    combination. Returns ``(d, relative standard error)`` pairs.
+    With ``z_i = (x_i - x_i^hat) / se_i`` each coefficient's error in units
+    of its own standard error, the eigenvectors ``d`` of the correlation
+    matrix are the combinations ``sum_i d_i z_i`` that the data determine
+    independently, and the square root of each eigenvalue is the standard
+    error of that combination in the same units: 1 for a combination known
+    as well as a single coefficient, much less than 1 for one that the data
+    fix far better than any of its members (the members then trade off along
+    the other directions). Returns ``(d, standard error)`` pairs; ``d`` has
+    unit norm, its largest entry positive.
     """
-    cov = unc.robust_covariance if robust else unc.covariance
-    scale = np.abs(unc.values)
-    rel = cov / np.outer(scale, scale)
-    w, v = np.linalg.eigh(rel)
+    w, v = np.linalg.eigh(unc.correlation(robust))
     out = []
     for k in np.argsort(w):
         d = v[:, k] * np.sign(v[np.argmax(np.abs(v[:, k])), k])
