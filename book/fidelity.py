@@ -148,3 +148,12 @@ def angle_grid(thermal: ThermalModel, angle: AngleModel, gains: Sequence[float],
             for f in FREQS:
                 out[f][i, j] = tracking_run("proposed", f, thermal, model, seed=seed).rms()
     return out
+
+
+def fold(result: RunResult, values: np.ndarray, bins: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of ``values`` over the scored periods of ``result``, by phase (0.5: the peak, the flexion point)."""
+    m = result.scored_mask()
+    phase = ((result.time_s[m] - TRAJECTORY_START_S) * result.frequency_Hz) % 1.0
+    idx = np.minimum((phase * bins).astype(int), bins - 1)
+    count = np.bincount(idx, minlength=bins).astype(float)
+    return (np.arange(bins) + 0.5) / bins, np.bincount(idx, weights=np.asarray(values)[m], minlength=bins) / count
