@@ -23,21 +23,22 @@ The angle model is identified only up to a common scale of ``c, b, k_s``
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
 from scipy import signal
 
 from .errors import DataError
-from .identify import (PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate, fit_angle,
-                       fit_thermal_output_error)
+from .identify import (IdentificationResult, PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate,
+                       fit_angle, fit_thermal_equation_error, fit_thermal_output_error)
 from .models import simulate_angle, simulate_thermal
 from .params import AngleModel, ThermalModel
 
-__all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors", "angle_standard_errors",
-           "identification_uncertainty", "bootstrap_over_trials", "leave_one_voltage_out",
-           "synthetic_trials", "combination_errors", "profile_b1", "identify_report"]
+__all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors",
+           "thermal_standard_errors_equation_error", "angle_standard_errors", "identification_uncertainty",
+           "bootstrap_over_trials", "leave_one_voltage_out", "synthetic_trials", "combination_errors", "profile_b1",
+           "identify_report"]
 
 THERMAL_NAMES = ("b1", "b2", "b3", "b4", "b5")
 ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
@@ -133,6 +134,26 @@ def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTria
     return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
 
 
+def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+    """Uncertainty of ``b1..b5`` of an equation-error fit of eq. (7) (linear least squares).
+
+    The Jacobian is the regressor matrix ``[dT_{k-1}, dR_k, dV2_k, dR_k^2,
+    dR_k dV2_k]`` itself. (Both covariances describe the scatter of that
+    estimate, not its bias from the camera's noise in ``dT_{k-1}``.)
+    """
+    trials = list(trials)
+    if not trials:
+        raise DataError("no trials")
+    x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
+    res, jac = [], []
+    for p in trials:
+        A = np.column_stack([p.dT[:-1], _regressors(p)[1:]])
+        res.append(A @ x - p.dT[1:])
+        jac.append(A)
+    cov, rob, s, n = _covariances(res, jac, 5)
+    return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
+
+
 def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
     return simulate_angle(AngleModel(c=gain, b=tau, k_s=1.0), p.dT, p.dt)
 
@@ -207,14 +228,19 @@ def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> d
     return {"b1": np.asarray(b1_values, float), "coefficients": np.array(coefs), "rmse_K": np.array(rmse)}
 
 
-def identification_uncertainty(thermal: ThermalModel, angle: AngleModel,
-                               trials: Sequence[PreparedTrial]) -> dict[str, Uncertainty]:
-    """Both uncertainties: ``{"thermal": ..., "angle": ...}``."""
-    return {"thermal": thermal_standard_errors(thermal, trials), "angle": angle_standard_errors(angle, trials)}
+def identification_uncertainty(thermal: ThermalModel, angle: AngleModel, trials: Sequence[PreparedTrial],
+                               method: str = "output_error") -> dict[str, Uncertainty]:
+    """Both uncertainties: ``{"thermal": ..., "angle": ...}``, for the fit ``method`` made."""
+    th = (thermal_standard_errors_equation_error if method == "equation_error" else thermal_standard_errors)
+    return {"thermal": th(thermal, trials), "angle": angle_standard_errors(angle, trials)}
 
 
-def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None):
-    thermal = fit_thermal_output_error(list(trials), initial=initial)
+def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
+         method: str = "output_error"):
+    if method == "equation_error":
+        thermal = fit_thermal_equation_error(list(trials))
+    else:
+        thermal = fit_thermal_output_error(list(trials), initial=initial)
     return thermal, fit_angle(list(trials), k_s=k_s)
 
 
@@ -243,8 +269,8 @@ def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel
     return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
 
 
-def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float,
-                          initial: ThermalModel | None = None) -> dict[str, dict[str, float]]:
+def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
+                          method: str = "output_error") -> dict[str, dict[str, float]]:
     """Fit on all voltages but one, evaluate on that one, for each voltage.
 
     Returns ``{"4.0": {"temperature_rmse_K": ..., "angle_rmse_deg": ...,
@@ -259,7 +285,7 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float,
     for v in voltages:
         train = [p for p in trials if p.v_ref != v]
         test = [p for p in trials if p.v_ref == v]
-        th, an = _fit(train, k_s, initial=initial)
+        th, an = _fit(train, k_s, initial=initial, method=method)
         q = evaluate(th, an, test)
         out[f"{v:.1f}"] = {"temperature_rmse_K": q.temperature_rmse_K, "angle_rmse_deg": q.angle_rmse_deg,
                            "angle_from_camera_rmse_deg": q.angle_from_camera_rmse_deg}
@@ -287,7 +313,7 @@ def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, a
     return out
 
 
-def identify_report(result) -> dict[str, Any]:
+def identify_report(result: IdentificationResult) -> dict[str, Any]:
     """The ``identify --json`` object: :meth:`IdentificationResult.to_json` plus uncertainty.
 
     Adds ``"std_error"`` (trial-robust standard errors of ``b1..b5``,
@@ -296,12 +322,13 @@ def identify_report(result) -> dict[str, Any]:
     and ``"leave_one_voltage_out"`` (see :func:`leave_one_voltage_out`).
     """
     out = result.to_json()
-    unc = identification_uncertainty(result.thermal, result.angle, result.trials)
+    unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)
     out["c_over_k_s"] = result.angle.gain_rad_per_K
     out["b_over_k_s"] = result.angle.time_constant_s
     out["std_error"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
     out["std_error_white"] = {**unc["thermal"].as_dict(robust=False), **unc["angle"].as_dict(robust=False)}
     out["correlation"] = {"names": list(THERMAL_NAMES), "matrix": unc["thermal"].correlation().tolist()}
-    out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, initial=result.thermal)
+    out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, initial=result.thermal,
+                                                         method=result.method)
     out["units"] = {**out.get("units", {}), "c_over_k_s": "rad/K", "b_over_k_s": "s"}
     return out
