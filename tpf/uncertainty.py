@@ -115,23 +115,30 @@ def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_par
     return s2 * inv, small * (inv @ meat @ inv), float(np.sqrt(s2)), n
 
 
+def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial], residual_and_jacobian
+                         ) -> Uncertainty:
+    """Covariances of ``b1..b5`` from ``residual_and_jacobian(x, trial) -> (r, J)`` of each trial."""
+    trials = list(trials)
+    if not trials:
+        raise DataError("no trials")
+    x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
+    res, jac = zip(*(residual_and_jacobian(x, p) for p in trials))
+    cov, rob, s, n = _covariances(list(res), list(jac), 5)
+    return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
+
+
 def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
     """Uncertainty of ``b1..b5`` of an output-error fit of eq. (7) to ``trials``.
 
     Uses the exact Jacobian of the recursive simulation at ``thermal`` (the
     one :func:`tpf.identify.fit_thermal_output_error` iterates with).
     """
-    trials = list(trials)
-    if not trials:
-        raise DataError("no trials")
-    x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
-    res, jac = [], []
-    for p in trials:
-        r, J = _oe_residuals_and_jac(x, [p], [_regressors(p)])
-        res.append(r)
-        jac.append(J)
-    cov, rob, s, n = _covariances(res, jac, 5)
-    return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
+    return _thermal_uncertainty(thermal, trials, lambda x, p: _oe_residuals_and_jac(x, [p], [_regressors(p)]))
+
+
+def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarray, np.ndarray]:
+    A = np.column_stack([p.dT[:-1], _regressors(p)[1:]])
+    return A @ x - p.dT[1:], A
 
 
 def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
@@ -141,17 +148,7 @@ def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequen
     dR_k dV2_k]`` itself. (Both covariances describe the scatter of that
     estimate, not its bias from the camera's noise in ``dT_{k-1}``.)
     """
-    trials = list(trials)
-    if not trials:
-        raise DataError("no trials")
-    x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
-    res, jac = [], []
-    for p in trials:
-        A = np.column_stack([p.dT[:-1], _regressors(p)[1:]])
-        res.append(A @ x - p.dT[1:])
-        jac.append(A)
-    cov, rob, s, n = _covariances(res, jac, 5)
-    return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
+    return _thermal_uncertainty(thermal, trials, _equation_error_residual)
 
 
 def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
