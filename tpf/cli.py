@@ -85,8 +85,10 @@ def _identify(directory: Path, method: str = "output_error"):
 
 
 def cmd_identify(args) -> int:
+    from .uncertainty import identify_report
+
     result = _identify(Path(args.directory), args.method)
-    out = result.to_json()
+    out = identify_report(result)
     if args.json:
         print(_dump(out))
         return 0
@@ -96,6 +98,12 @@ def cmd_identify(args) -> int:
     print(f"eq. (1):  c={an.c:.4g} N m/K  b={an.b:.4g} N m s/rad  k_s={an.k_s:.4g} N m/rad (scale fixed by k_s)")
     print(f"          c/k_s = {math.degrees(an.gain_rad_per_K):.4f} deg/K, b/k_s = {an.time_constant_s:.3f} s")
     print(f"fit:      temperature RMSE {fit.temperature_rmse_K:.3f} K, angle RMSE {fit.angle_rmse_deg:.3f} deg")
+    se = out["std_error"]
+    print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
+          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
+    print("leave one voltage out (fit on the others):  "
+          + "  ".join(f"{v} V: {q['temperature_rmse_K']:.3f} K / {q['angle_rmse_deg']:.3f} deg"
+                      for v, q in out["leave_one_voltage_out"].items()))
     return 0
 
 
@@ -142,7 +150,8 @@ class _Runner:
 
 
 def cmd_reproduce(args) -> int:
-    from .kalman import estimation_rms_K
+    from .data import read_directory
+    from .kalman import estimation_rms_K, two_sigma_coverage
 
     runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
@@ -158,6 +167,9 @@ def cmd_reproduce(args) -> int:
     ident = runner.ident
     out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
            "estimation_rms_K": estimation_rms_K(ident.thermal, ident.angle, runs=runs)}
+    rig_info = read_directory(Path(args.data)).rig
+    out["kalman_2sigma_coverage"] = two_sigma_coverage(runner.design(), runs["kalman"], rig_info.bridge,
+                                                       rig_info.v_min_V)["coverage"]
     if args.json:
         print(_dump(out))
         return 0
@@ -170,6 +182,7 @@ def cmd_reproduce(args) -> int:
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
     print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
+    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band")
     return 0
 
 
