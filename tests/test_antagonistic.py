@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from tpf.antagonistic import (AntagonisticConfig, AntagonisticController, crossing_frequency,
+from tpf.control.antagonistic import (AntagonisticConfig, AntagonisticController, crossing_frequency,
                               make_antagonistic_controller, master_rise)
-from tpf.control import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller
+from tpf.control.pi import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run
 from tpf.params import ControllerConfig, RigParams
-from tpf.rig import VirtualRig
+from tpf.rig.virtual import VirtualRig
 
 
 def _run(identified, f, params=None, seed=1, **kw):

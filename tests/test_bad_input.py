@@ -24,12 +24,12 @@ import tpf.data as tdata
 import tpf.experiments as texp
 from tpf import faults
 from tpf.cli import main
-from tpf.control import EstimatedTemperatureController
-from tpf.data import atomic_write_text, read_directory, read_trial, write_trial
+from tpf.control.pi import EstimatedTemperatureController
+from tpf.data.schema import atomic_write_text, read_directory, read_trial, write_trial
 from tpf.errors import OverwriteError, ParameterError, TPFError
 from tpf.models import thermal_inverse
 from tpf.params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from tpf.rig import Reading
+from tpf.rig.virtual import Reading
 
 FILE_CASES = faults.file_cases()
 PARAMETER_CASES = faults.parameter_cases()
@@ -325,7 +325,7 @@ def test_interrupted_recording_leaves_nothing(tmp_path, monkeypatch):
 
     from tpf.loop import make_controller, run
     from tpf.record import save_rrd
-    from tpf.rig import VirtualRig
+    from tpf.rig.virtual import VirtualRig
 
     th = ThermalModel(b1=0.9955, b2=0.0022, b3=0.013, b4=-0.19, b5=0.016)
     rig = VirtualRig(seed=0, camera=False)

@@ -8,11 +8,11 @@ import pytest
 from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, bench_batched, run_open_loop,
                        tracking_batch)
 from tpf.errors import ParameterError
-from tpf.estimate import EstimatorOptions
+from tpf.control.estimate import EstimatorOptions
 from tpf.experiments import step_voltage
 from tpf.loop import run, tracking_run
 from tpf.params import ControllerConfig, RigParams
-from tpf.rig import VirtualRig
+from tpf.rig.virtual import VirtualRig
 
 # signals compared between the two paths (RunResult attribute names)
 SIGNALS = ("theta_d_deg", "angle_deg", "angle_true_deg", "dT_d_K", "dT_est_K", "dT_true_K", "fibre_true_C",

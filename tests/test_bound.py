@@ -15,14 +15,14 @@ except ImportError:  # pragma: no cover - only where casadi is missing
         raise
     pytest.skip("casadi is not installed (pip install casadi==3.8.2)", allow_module_level=True)
 
-from tpf.antagonistic import make_antagonistic_controller
-from tpf.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params,
+from tpf.control.antagonistic import make_antagonistic_controller
+from tpf.analysis.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params,
                        params_digest, rig_rates_function, solve_bound, validate_on_rig)
-from tpf.control import Controller
+from tpf.control.pi import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
 from tpf import rigcore
-from tpf.rig import VirtualRig
+from tpf.rig.virtual import VirtualRig
 
 
 @pytest.fixture(scope="module")

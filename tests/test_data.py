@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from tpf.data import COLUMNS, RIG_KEYS, read_directory, read_rig_json, trial_filename
+from tpf.data.schema import COLUMNS, RIG_KEYS, read_directory, read_rig_json, trial_filename
 from tpf.errors import OverwriteError
 from tpf.experiments import TABLE_I_VOLTAGES, generate_identification_data, trial_seed
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpf.control import EstimatedTemperatureController, proposed_controller
-from tpf.data import IdentificationData, RigInfo, Trial
+from tpf.control.pi import EstimatedTemperatureController, proposed_controller
+from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
-from tpf.estimate import ModelEstimator, TemperatureEstimator
-from tpf.kalman import (
+from tpf.control.estimate import ModelEstimator, TemperatureEstimator
+from tpf.control.kalman import (
     KalmanDesign,
     OneNodeKalmanEstimator,
     SensorModel,
@@ -35,7 +35,7 @@ from tpf.kalman import (
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments
-from tpf.rig import VirtualRig
+from tpf.rig.virtual import VirtualRig
 
 DT = 0.01
 BRIDGE = Bridge()

@@ -21,12 +21,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from tpf.control import EstimatedTemperatureController
+from tpf.control.pi import EstimatedTemperatureController
 from tpf.errors import ParameterError
 from tpf.models import (bridge_output, bridge_resistance, power_partials, saturate, thermal_inverse,
                         thermal_model_from_physics, thermal_step)
 from tpf.params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from tpf.rig import Reading
+from tpf.rig.virtual import Reading
 
 SETTINGS = settings(derandomize=True, deadline=None, max_examples=200, database=None)
 

@@ -11,9 +11,9 @@ from tpf.experiments import desired_angle_deg, run_step_experiment
 from tpf.loop import make_controller, run
 from tpf.models import bridge_resistance
 from tpf.params import RigParams
-from tpf.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
+from tpf.rig.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
                          AIR_PRANDTL, GRAVITY)
-from tpf.rig import Rig, VirtualRig
+from tpf.rig.virtual import Rig, VirtualRig
 
 
 def _drive_profile(n):

@@ -10,7 +10,7 @@ import pytest
 from tpf.batch import ControllerSpec, RunSpec, tracking_batch
 from tpf.errors import ParameterError
 from tpf.params import RigParams
-from tpf.robustness import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
+from tpf.analysis.robustness import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
                             drifted_rigs, monte_carlo, robustness_controllers)
 
 
@@ -126,7 +126,7 @@ def test_studies_merge_over_the_same_rigs(identified):
 
 def test_stored_monte_carlo_of_the_single_run_controllers_recomputes(identified, data_dir):
     """data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs."""
-    from tpf.robustness import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
+    from tpf.analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
 
     stored = load_monte_carlo(MC_EXTRAS_PATH)
     assert stored.n_rigs == 200 and stored.frequencies == (0.06,)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tpf import studies as S
-from tpf.calibrate import DEFAULT_GRID, PAPER_FEEDBACK_RMS, CalibrationPoint
+from tpfbook.calibrate import DEFAULT_GRID, PAPER_FEEDBACK_RMS, CalibrationPoint
 from tpf.errors import ParameterError
 from tpf.experiments import desired_angle_deg
 from tpf.identify import FitQuality, IdentificationResult, PreparedTrial
@@ -352,9 +352,9 @@ def test_seed_spread_and_tau_study_shapes(physics_models):
 
 
 def test_true_temperature_estimator_reports_the_truth(physics_models):
-    from tpf.control import EstimatedTemperatureController
-    from tpf.estimate import ModelEstimator
-    from tpf.rig import VirtualRig
+    from tpf.control.pi import EstimatedTemperatureController
+    from tpf.control.estimate import ModelEstimator
+    from tpf.rig.virtual import VirtualRig
 
     thermal, angle = physics_models
     rig = VirtualRig(seed=1, camera=False)

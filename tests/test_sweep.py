@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from tpf.batch import ControllerSpec
-from tpf.discussion import fit_line, fit_power_law, rise_time_s, vmax_study, windup_study
+from tpfbook.discussion import fit_line, fit_power_law, rise_time_s, vmax_study, windup_study
 from tpf.errors import ParameterError
 from tpf.loop import make_controller, tracking_run
 from tpf.params import ControllerConfig
-from tpf.rig import VirtualRig
-from tpf.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
-from tpf.variants import VariantController
+from tpf.rig.virtual import VirtualRig
+from tpf.analysis.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
+from tpf.control.variants import VariantController
 
 FREQS = (0.08, 0.11, 0.14)
 

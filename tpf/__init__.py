@@ -1,1 +1,5 @@
 """tpf: models, controllers and a virtual rig for a twisted polymeric fibre actuator."""
+
+from . import _compat
+
+_compat.install()

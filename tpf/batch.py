@@ -67,16 +67,16 @@ from typing import Any
 
 import numpy as np
 
-from .control import EstimatedTemperatureController
+from .control.pi import EstimatedTemperatureController
 from .errors import ParameterError
-from .estimate import EstimatorOptions, ModelEstimator
+from .control.estimate import EstimatorOptions, ModelEstimator
 from .experiments import desired_angle_deg
 from .loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult
 from .models import angle_inverse_coefficients
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from .rig import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
-from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController, predicted_dR_per_K
+from .rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from .rig.virtual import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
+from .control.variants import ANTI_WINDUP, FF_RESISTANCE, VariantController, predicted_dR_per_K
 
 __all__ = [
     "ControllerSpec",

@@ -70,7 +70,7 @@ def cmd_generate_data(args) -> int:
 
 
 def _identify(directory: Path, method: str = "output_error"):
-    from .data import read_directory
+    from .data.schema import read_directory
 
     data = read_directory(directory)  # validate first: bad input fails fast, before SciPy is even imported
     from .identify import identify
@@ -108,14 +108,14 @@ class _Runner:
 
     def design(self):
         if self._design is None:
-            from .kalman import design_kalman
+            from .control.kalman import design_kalman
 
             self._design = design_kalman(self.ident.thermal, self.data, trials=self.ident.trials)
         return self._design
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
         from .loop import SCORED_PERIODS, tracking_run
-        from .rig import VirtualRig
+        from .rig.virtual import VirtualRig
 
         th, an = self.ident.thermal, self.ident.angle
         scored = min(SCORED_PERIODS, periods)  # a short run is scored over all of its periods
@@ -123,11 +123,11 @@ class _Runner:
             return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
         rig = VirtualRig(seed=seed, camera=False)
         if kind == "kalman":
-            from .kalman import make_kalman_controller
+            from .control.kalman import make_kalman_controller
 
             ctrl = make_kalman_controller(th, an, rig, design=self.design())
         elif kind == "antagonistic":
-            from .antagonistic import make_antagonistic_controller
+            from .control.antagonistic import make_antagonistic_controller
 
             ctrl = make_antagonistic_controller(th, an, rig)
         else:
@@ -136,7 +136,7 @@ class _Runner:
 
 
 def cmd_reproduce(args) -> int:
-    from .kalman import estimation_rms_K
+    from .control.kalman import estimation_rms_K
 
     runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
@@ -189,7 +189,7 @@ def cmd_track(args) -> int:
 
 
 def cmd_faults(args) -> int:
-    from .faults import run_suite
+    from .analysis.faults import run_suite
 
     ident = _identify(Path(args.data))
     report = run_suite(ident.thermal, ident.angle)
@@ -203,7 +203,7 @@ def cmd_faults(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench
+    from .analysis.bench import bench
 
     out = bench(repeats=args.repeats, batched=not args.no_batched, batched_repeats=args.batched_repeats)
     if args.json:
@@ -215,7 +215,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import sweep_report
+    from .analysis.sweep import sweep_report
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError("tpf sweep: --frequencies must all be > 0 Hz")

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import RigInfo, trial_filename, write_rig_json, write_trial
+from .data.schema import RigInfo, trial_filename, write_rig_json, write_trial
 from .errors import OverwriteError, ParameterError
 from .params import RigParams
-from .rig import Rig, VirtualRig
+from .rig.virtual import Rig, VirtualRig
 
 __all__ = [
     "TABLE_I_VOLTAGES",

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, signal
 
-from .data import IdentificationData, Trial, read_directory
+from .data.schema import IdentificationData, Trial, read_directory
 from .errors import DataError, ParameterError
 from .models import bridge_resistance, r2_voltage, simulate_angle, simulate_thermal
 from .params import AngleModel, Bridge, FibreParams, ThermalModel

@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 
 from .arrays import rows_array
-from .control import Controller, EstimatedTemperatureController
+from .control.pi import Controller, EstimatedTemperatureController
 from .errors import ParameterError
-from .estimate import EstimatorOptions, ModelEstimator
+from .control.estimate import EstimatorOptions, ModelEstimator
 from .experiments import desired_angle_deg
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .rig import Rig, VirtualRig
+from .rig.virtual import Rig, VirtualRig
 
 __all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]

@@ -24,12 +24,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .arrays import rows_array
-from .errors import ParameterError
+from ..arrays import rows_array
+from ..errors import ParameterError
 from .estimate import ModelEstimator, TemperatureEstimator
-from .models import AngleInverse
-from .params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from .rig import Reading
+from ..models import AngleInverse
+from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
+from ..rig.virtual import Reading
 
 __all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "FAULT_NONE", "FAULT_CALIBRATING",
            "FAULT_READING", "FAULT_OVERTEMPERATURE", "feedback_controller", "proposed_controller"]

@@ -62,13 +62,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .control import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
-from .errors import ParameterError
-from .sweep import crossing_frequency  # noqa: F401  one rule for every controller (re-exported)
+from .pi import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
+from ..errors import ParameterError
+from ..analysis.sweep import crossing_frequency  # noqa: F401  one rule for every controller (re-exported)
 from .estimate import EstimatorOptions, ModelEstimator
-from .models import AngleInverse
-from .params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from .rig import Reading, Rig
+from ..models import AngleInverse
+from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
+from ..rig.virtual import Reading, Rig
 
 __all__ = [
     "AntagonisticConfig",

@@ -10,10 +10,10 @@ from __future__ import annotations
 import statistics
 import time
 
-from .experiments import desired_angle_deg
-from .identify import identify
-from .loop import make_controller, run
-from .rig import VirtualRig
+from ..experiments import desired_angle_deg
+from ..identify import identify
+from ..loop import make_controller, run
+from ..rig.virtual import VirtualRig
 
 __all__ = ["bench", "closed_loop_times", "rig_only_times"]
 
@@ -31,7 +31,7 @@ def _identified(data_dir=None):
     The untimed run loads (or, in a fresh checkout, compiles) the rig's
     compiled core, so that no timed run pays for it.
     """
-    from .cli import default_data_dir
+    from ..cli import default_data_dir
 
     ident = identify(data_dir if data_dir is not None else default_data_dir())
     _proposed_run(ident, 0, 1.0)
@@ -88,7 +88,7 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "repeats": repeats,
     }
     if batched:
-        from .batch import bench_batched
+        from ..batch import bench_batched
 
         b = bench_batched(n_runs=1000, duration_s=100.0, repeats=batched_repeats)
         out.update({k: v for k, v in b.items() if k.startswith("batched")})

@@ -61,16 +61,16 @@ from typing import Any
 
 import numpy as np
 
-from . import models
-from .control import FAULT_CALIBRATING, FAULT_NONE, EstimatedTemperatureController
-from .data import RigInfo, read_directory, trial_filename, write_rig_json, write_trial
-from .errors import DataError, MissingFileError, ParameterError, SchemaError
-from .estimate import EstimatorOptions
-from .experiments import desired_angle_deg, run_step_experiment, trial_seed
-from .identify import identify
-from .loop import TRAJECTORY_START_S, make_controller, run, tracking_run
-from .params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
-from .rig import Reading, Rig, VirtualRig
+from .. import models
+from ..control.pi import FAULT_CALIBRATING, FAULT_NONE, EstimatedTemperatureController
+from ..data.schema import RigInfo, read_directory, trial_filename, write_rig_json, write_trial
+from ..errors import DataError, MissingFileError, ParameterError, SchemaError
+from ..control.estimate import EstimatorOptions
+from ..experiments import desired_angle_deg, run_step_experiment, trial_seed
+from ..identify import identify
+from ..loop import TRAJECTORY_START_S, make_controller, run, tracking_run
+from ..params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
+from ..rig.virtual import Reading, Rig, VirtualRig
 
 __all__ = [
     "ABSURD_BAND",

@@ -30,11 +30,11 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from .errors import ParameterError
-from .experiments import generate_identification_data
-from .identify import identify
-from .loop import tracking_run
-from .params import RigParams
+from tpf.errors import ParameterError
+from tpf.experiments import generate_identification_data
+from tpf.identify import identify
+from tpf.loop import tracking_run
+from tpf.params import RigParams
 
 __all__ = ["PAPER_FEEDBACK_RMS", "PAPER_PROPOSED_RMS", "DEFAULT_GRID", "CalibrationPoint", "evaluate_rig",
            "calibrate_rig", "with_fibre", "apply", "steady_angle_at", "cooling_time_constant"]
@@ -93,7 +93,7 @@ def apply(params: RigParams, name: str, value: float) -> RigParams:
 
 def steady_angle_at(params: RigParams, v_in: float) -> tuple[float, float]:
     """Steady true angle [deg] and fibre temperature [degC] under a constant drive (noise-free)."""
-    from .rig import VirtualRig
+    from tpf.rig.virtual import VirtualRig
 
     rig = VirtualRig(params, seed=0, camera=False)
     rig.reset()
@@ -105,7 +105,7 @@ def steady_angle_at(params: RigParams, v_in: float) -> tuple[float, float]:
 
 def cooling_time_constant(params: RigParams) -> float:
     """Time for the true fibre rise to fall to 1/e after a 3.0 V step (free cooling at V_min)."""
-    from .rig import VirtualRig
+    from tpf.rig.virtual import VirtualRig
 
     rig = VirtualRig(params, seed=0, camera=False)
     rig.reset()

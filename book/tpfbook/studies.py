@@ -47,20 +47,20 @@ from typing import Any
 
 import numpy as np
 
-from .calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, apply, evaluate_rig
-from .control import EstimatedTemperatureController
-from .data import IdentificationData, Trial
-from .errors import ParameterError
-from .estimate import EstimatorOptions, ModelEstimator
-from .experiments import desired_angle_deg, run_step_experiment
-from .identify import (IdentificationResult, PreparedTrial, fit_thermal_equation_error,
+from tpfbook.calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, apply, evaluate_rig
+from tpf.control.pi import EstimatedTemperatureController
+from tpf.data.schema import IdentificationData, Trial
+from tpf.errors import ParameterError
+from tpf.control.estimate import EstimatorOptions, ModelEstimator
+from tpf.experiments import desired_angle_deg, run_step_experiment
+from tpf.identify import (IdentificationResult, PreparedTrial, fit_thermal_equation_error,
                        fit_thermal_output_error, prepare_trial)
-from .loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
-from .models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
+from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
+from tpf.models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
                      power_partials, simulate_angle, simulate_thermal, thermal_model_from_physics)
-from .physics import mixed_convection_h, radiative_flux
-from .params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
-from .rig import VirtualRig
+from tpf.rig.physics import mixed_convection_h, radiative_flux
+from tpf.params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
+from tpf.rig.virtual import VirtualRig
 
 __all__ = [
     # chapter 4

@@ -39,11 +39,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .batch import BatchedRig, BatchResult, ControllerSpec, RunSpec, run_open_loop, tracking_batch
-from .errors import ParameterError
-from .loop import TRAJECTORY_START_S, RunResult
-from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .variants import ANTI_WINDUP
+from tpf.batch import BatchedRig, BatchResult, ControllerSpec, RunSpec, run_open_loop, tracking_batch
+from tpf.errors import ParameterError
+from tpf.loop import TRAJECTORY_START_S, RunResult
+from tpf.params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from tpf.control.variants import ANTI_WINDUP
 
 __all__ = [
     "PowerFit",

@@ -39,10 +39,10 @@ from typing import Any
 
 import numpy as np
 
-from .batch import ControllerSpec, RunSpec, tracking_batch
-from .errors import ParameterError
-from .estimate import EstimatorOptions
-from .params import AngleModel, RigParams, ThermalModel
+from ..batch import ControllerSpec, RunSpec, tracking_batch
+from ..errors import ParameterError
+from ..control.estimate import EstimatorOptions
+from ..params import AngleModel, RigParams, ThermalModel
 from .sweep import resolve_controllers, run_single_jobs
 
 __all__ = [
@@ -647,7 +647,7 @@ MC_SEED = 2019
 def save_monte_carlo(study: MonteCarloStudy, path: str | Path, force: bool = False,
                      command: str = MC_EXTRAS_COMMAND) -> Path:
     """Write a :class:`MonteCarloStudy` as JSON (every array, so it loads back whole; atomic, no overwrite)."""
-    from .data import atomic_write_text
+    from ..data.schema import atomic_write_text
 
     payload = {
         "simulated": True, "command": command, "max_rel": study.max_rel, "frequency_Hz": list(study.frequencies),
@@ -663,7 +663,7 @@ def save_monte_carlo(study: MonteCarloStudy, path: str | Path, force: bool = Fal
 
 def load_monte_carlo(path: str | Path = MC_EXTRAS_PATH) -> MonteCarloStudy:
     """Read a study written by :func:`save_monte_carlo` (its drifts must be among :data:`DRIFTABLE`)."""
-    from .errors import DataError, MissingFileError
+    from ..errors import DataError, MissingFileError
 
     path = Path(path)
     if not path.is_file():
@@ -697,9 +697,9 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
     """
     import functools
 
-    from .antagonistic import make_antagonistic_controller
-    from .cli import default_data_dir
-    from .kalman import design_kalman, make_kalman_controller
+    from ..control.antagonistic import make_antagonistic_controller
+    from ..cli import default_data_dir
+    from ..control.kalman import design_kalman, make_kalman_controller
 
     data_dir = data_dir if data_dir is not None else default_data_dir()
     kalman = functools.partial(make_kalman_controller, design=design_kalman(thermal, data_dir))
@@ -712,8 +712,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m tpf.robustness [--force]``: recompute and store :data:`MC_EXTRAS_PATH`."""
     import argparse
 
-    from .cli import default_data_dir
-    from .identify import identify
+    from ..cli import default_data_dir
+    from ..identify import identify
 
     p = argparse.ArgumentParser(prog="python -m tpf.robustness", description=main.__doc__)
     p.add_argument("--force", action="store_true", help="overwrite the stored file")

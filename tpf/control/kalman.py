@@ -66,15 +66,15 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from scipy import linalg, optimize, signal, stats
 
-from .control import EstimatedTemperatureController
-from .data import IdentificationData, read_directory
-from .errors import DataError, ParameterError
+from .pi import EstimatedTemperatureController
+from ..data.schema import IdentificationData, read_directory
+from ..errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
-from .identify import PreparedTrial, fit_angle, prepare_trial
-from .loop import RunResult, tracking_run
-from .models import bridge_resistance, simulate_thermal
-from .params import AngleModel, Bridge, ControllerConfig, Instruments, RigParams, ThermalModel
-from .rig import VirtualRig
+from ..identify import PreparedTrial, fit_angle, prepare_trial
+from ..loop import RunResult, tracking_run
+from ..models import bridge_resistance, simulate_thermal
+from ..params import AngleModel, Bridge, ControllerConfig, Instruments, RigParams, ThermalModel
+from ..rig.virtual import VirtualRig
 
 __all__ = [
     "COPPER_TCR_PER_K",

@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from .errors import ParameterError
-from .params import Bridge, ThermalModel
+from ..errors import ParameterError
+from ..params import Bridge, ThermalModel
 
 __all__ = ["EstimatorOptions", "TemperatureEstimator", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]
 

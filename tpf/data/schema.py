@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError, MissingFileError, OverwriteError, SchemaError
-from .params import Bridge
+from ..errors import DataError, MissingFileError, OverwriteError, SchemaError
+from ..params import Bridge
 
 __all__ = [
     "COLUMNS",

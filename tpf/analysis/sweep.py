@@ -37,11 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from .batch import ControllerSpec, RunSpec, tracking_batch
-from .errors import ParameterError
-from .loop import tracking_run
-from .params import AngleModel, RigParams, ThermalModel
-from .rig import VirtualRig
+from ..batch import ControllerSpec, RunSpec, tracking_batch
+from ..errors import ParameterError
+from ..loop import tracking_run
+from ..params import AngleModel, RigParams, ThermalModel
+from ..rig.virtual import VirtualRig
 
 __all__ = [
     "SWEEP_FREQUENCIES",
@@ -155,7 +155,7 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
         else:
             raise ParameterError(f"controller {name!r}: expected a name, a ControllerSpec or a factory")
     if "kalman" in factories and factories["kalman"] is available_extras(["kalman"]).get("kalman"):
-        from .kalman import design_kalman
+        from ..control.kalman import design_kalman
 
         # the design once for all runs; a partial, so that worker processes can receive it
         factories["kalman"] = functools.partial(factories["kalman"], design=design_kalman(thermal, data_dir))
@@ -462,8 +462,8 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
     only when stored for this rig). ``workers`` processes share the runs
     (the one-at-a-time controllers dominate the time and split evenly).
     """
-    from .cli import default_data_dir
-    from .identify import identify
+    from ..cli import default_data_dir
+    from ..identify import identify
 
     data_dir = data_dir if data_dir is not None else default_data_dir()
     ident = identify(data_dir)

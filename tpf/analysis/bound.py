@@ -82,10 +82,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
-from .params import RigParams
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from .rig import Reading, VirtualRig, _Fibre
+from ..errors import ParameterError
+from ..params import RigParams
+from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from ..rig.virtual import Reading, VirtualRig, _Fibre
 
 __all__ = [
     "BoundSettings",
@@ -906,7 +906,7 @@ def validate_on_rig(result: BoundResult, params: RigParams | None = None, settle
     for the rig to settle into its periodic response; the RMS is taken over
     the last period, on the true angle.
     """
-    from .loop import TRAJECTORY_START_S, run
+    from ..loop import TRAJECTORY_START_S, run
 
     params = noise_free_params(params)
     rig = VirtualRig(params, seed=0, camera=False)

@@ -39,9 +39,9 @@ from __future__ import annotations
 
 import math
 
-from .control import EstimatedTemperatureController
-from .errors import ParameterError
-from .params import AngleModel, Bridge, ThermalModel
+from .pi import EstimatedTemperatureController
+from ..errors import ParameterError
+from ..params import AngleModel, Bridge, ThermalModel
 
 __all__ = ["ANTI_WINDUP", "FF_RESISTANCE", "COPPER_TCR_PER_K", "VariantController", "predicted_dR_per_K"]
 

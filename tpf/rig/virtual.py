@@ -51,11 +51,11 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import ParameterError
-from .params import Bridge, FibreParams, RigParams
-from . import rigcore
+from ..errors import ParameterError
+from ..params import Bridge, FibreParams, RigParams
+from . import core as rigcore
 from .physics import KELVIN, STEFAN_BOLTZMANN, mixed_convection_h
-from .rigcore import node_rates
+from .core import node_rates
 
 __all__ = ["Reading", "TrueState", "Rig", "VirtualRig"]
 

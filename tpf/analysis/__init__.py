@@ -1,0 +1,1 @@
+"""Studies a user reruns: frequency sweep, achievable bound, robustness, fault scenarios."""

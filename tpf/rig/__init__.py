@@ -1,0 +1,10 @@
+"""The rig: its interface, the one definition of its physics, and every form of it.
+
+``tpf.rig.physics`` defines the rates and instruments once; ``tpf.rig.core``
+compiles them for the single-run rig (Numba), ``tpf.rig.virtual`` wraps that
+core behind the :class:`Rig` protocol.
+"""
+
+from .virtual import Reading, Rig, TrueState, VirtualRig
+
+__all__ = ["Reading", "Rig", "TrueState", "VirtualRig"]
