@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from tpf.control.antagonistic import (AntagonisticConfig, AntagonisticController, crossing_frequency,
-                              make_antagonistic_controller, master_rise)
+from tpf.analysis.sweep import crossing_frequency
+from tpf.control.antagonistic import (AntagonisticConfig, AntagonisticController, make_antagonistic_controller,
+                                      master_rise)
 from tpf.control.pi import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import tpf.data as tdata
+import tpf.data.schema as tdata
 import tpf.experiments as texp
-from tpf import faults
+from tpf.analysis import faults
 from tpf.cli import main
 from tpf.control.pi import EstimatedTemperatureController
 from tpf.data.schema import atomic_write_text, read_directory, read_trial, write_trial
@@ -323,13 +323,14 @@ def test_cli_track_refuses_to_overwrite_a_recording(tmp_path, capsys):
 def test_interrupted_recording_leaves_nothing(tmp_path, monkeypatch):
     import rerun as rr
 
-    from tpf.loop import make_controller, run
+    from tpf.control.factory import build_controller
+    from tpf.loop import run
     from tpf.record import save_rrd
     from tpf.rig.virtual import VirtualRig
 
     th = ThermalModel(b1=0.9955, b2=0.0022, b3=0.013, b4=-0.19, b5=0.016)
     rig = VirtualRig(seed=0, camera=False)
-    res = run(rig, make_controller("feedback", th, ANGLE, rig), lambda t: 0.0 * t, 0.5)
+    res = run(rig, build_controller("feedback", th, ANGLE, rig), lambda t: 0.0 * t, 0.5)
     path = tmp_path / "run.rrd"
 
     def boom(self, *args, **kwargs):

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, bench_batched, run_open_loop,
+from tpf.analysis.bench import bench_batched
+from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, run_open_loop,
                        tracking_batch)
 from tpf.errors import ParameterError
 from tpf.control.estimate import EstimatorOptions

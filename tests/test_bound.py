@@ -21,7 +21,7 @@ from tpf.analysis.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, l
 from tpf.control.pi import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
-from tpf import rigcore
+from tpf.rig import core as rigcore
 from tpf.rig.virtual import VirtualRig
 
 

@@ -16,10 +16,11 @@ import math
 import numpy as np
 import pytest
 
-from tpf import faults
+from tpf.analysis import faults
 from tpf.cli import main
 from tpf.control.pi import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
-from tpf.loop import make_controller, run
+from tpf.control.factory import build_controller
+from tpf.loop import run
 from tpf.models import bridge_resistance
 from tpf.params import ControllerConfig, RigParams
 from tpf.rig.virtual import Reading, Rig, VirtualRig
@@ -158,7 +159,7 @@ def test_without_the_interlock_a_railed_drive_melts_the_fibre(ident):
     """The counterfactual: no controller can stop a drive stage that ignores it."""
     def short_run(interlock):
         rig = faults.FaultyRig(VirtualRig(seed=1, camera=False), [faults.DASaturated(6.0, 8.0)], interlock)
-        ctrl = make_controller("proposed", ident.thermal, ident.angle, rig)
+        ctrl = build_controller("proposed", ident.thermal, ident.angle, rig)
         return run(rig, ctrl, lambda t: np.where(t < 5.0, 0.0, 8.0), 8.0), rig
 
     bare, _ = short_run(None)
@@ -315,7 +316,7 @@ def test_wrapper_works_around_a_rig_without_truth():
 def test_camera_loss_changes_no_command(ident, kind):
     def go(fs):
         rig = faults.FaultyRig(VirtualRig(seed=2, camera=True), fs)
-        ctrl = make_controller(kind, ident.thermal, ident.angle, rig)
+        ctrl = build_controller(kind, ident.thermal, ident.angle, rig)
         return run(rig, ctrl, lambda t: np.where(t < 5.0, 0.0, 6.0), 12.0)
 
     with_camera = go(())
@@ -323,7 +324,7 @@ def test_camera_loss_changes_no_command(ident, kind):
     np.testing.assert_array_equal(with_camera.v_in_V, without.v_in_V)
     rig = VirtualRig(seed=2, camera=False)
     assert math.isnan(rig.reset().camera_C)
-    res = run(rig, make_controller(kind, ident.thermal, ident.angle, rig), lambda t: 0.0 * t + 4.0, 8.0)
+    res = run(rig, build_controller(kind, ident.thermal, ident.angle, rig), lambda t: 0.0 * t + 4.0, 8.0)
     assert np.all(res.fault[res.time_s > 4.5] == FAULT_NONE)
 
 

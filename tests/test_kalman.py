@@ -27,11 +27,9 @@ from tpf.control.kalman import (
     identify_two_node,
     make_estimator,
     make_kalman_controller,
-    nis_bounds,
     process_noise_from_residuals,
-    readings_of_run,
-    replay,
 )
+from tpf.analysis.estimation import nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments

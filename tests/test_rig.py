@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from tpf.experiments import desired_angle_deg, run_step_experiment
-from tpf.loop import make_controller, run
+from tpf.control.factory import build_controller
+from tpf.loop import run
 from tpf.models import bridge_resistance
 from tpf.params import RigParams
 from tpf.rig.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
@@ -46,7 +47,7 @@ def test_closed_loop_integration_agrees_with_the_finer_reference(identified):
     res = []
     for sub in (1, 10):
         rig = VirtualRig(seed=5, camera=False, substeps=sub)
-        ctrl = make_controller("proposed", identified.thermal, identified.angle, rig)
+        ctrl = build_controller("proposed", identified.thermal, identified.angle, rig)
         res.append(run(rig, ctrl, lambda t: desired_angle_deg(t, 0.06), 30.0))
     assert np.max(np.abs(res[0].angle_true_deg - res[1].angle_true_deg)) < 0.01
     assert np.max(np.abs(res[0].fibre_true_C - res[1].fibre_true_C)) < 0.01

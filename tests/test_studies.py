@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from tpf import studies as S
+from tpfbook import studies as S
 from tpfbook.calibrate import DEFAULT_GRID, PAPER_FEEDBACK_RMS, CalibrationPoint
 from tpf.errors import ParameterError
 from tpf.experiments import desired_angle_deg

@@ -12,7 +12,8 @@ import pytest
 from tpf.batch import ControllerSpec
 from tpfbook.discussion import fit_line, fit_power_law, rise_time_s, vmax_study, windup_study
 from tpf.errors import ParameterError
-from tpf.loop import make_controller, tracking_run
+from tpf.control.factory import build_controller
+from tpf.loop import tracking_run
 from tpf.params import ControllerConfig
 from tpf.rig.virtual import VirtualRig
 from tpf.analysis.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
@@ -23,7 +24,7 @@ FREQS = (0.08, 0.11, 0.14)
 
 def _proposed_factory(thermal, angle, rig):
     """A single-run controller given as a factory (as the Kalman and antagonistic ones are)."""
-    return make_controller("proposed", thermal, angle, rig)
+    return build_controller("proposed", thermal, angle, rig)
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +144,7 @@ def test_sweep_rejects_bad_input(identified):
 
 
 def test_partial_factories_work_in_worker_processes(identified):
-    fac = functools.partial(make_controller, "feedback")
+    fac = functools.partial(build_controller, "feedback")
     res = sweep(identified.thermal, identified.angle, frequencies=(0.14, 0.15), controllers={"fb": fac},
                 progress=False, workers=2, bounds=False)
     r = tracking_run("feedback", 0.15, identified.thermal, identified.angle, seed=1)

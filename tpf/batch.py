@@ -59,24 +59,21 @@ Examples
 from __future__ import annotations
 
 import math
-import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from .control.pi import EstimatedTemperatureController
+from .control.factory import ControllerSpec
+from .control.variants import predicted_dR_per_K
 from .errors import ParameterError
-from .control.estimate import EstimatorOptions, ModelEstimator
 from .experiments import desired_angle_deg
 from .loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult
 from .models import angle_inverse_coefficients
-from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from .params import RigParams
 from .rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
 from .rig.virtual import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
-from .control.variants import ANTI_WINDUP, FF_RESISTANCE, VariantController, predicted_dR_per_K
 
 __all__ = [
     "ControllerSpec",
@@ -89,7 +86,6 @@ __all__ = [
     "run_open_loop",
     "tracking_batch",
     "tracking_window",
-    "bench_batched",
 ]
 
 _DEG = 180.0 / math.pi
@@ -99,101 +95,6 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 
 
 # =========================================================================== specifications
-@dataclass(frozen=True)
-class ControllerSpec:
-    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController`.
-
-    The batched controller reads these per run; :meth:`build` makes the
-    single-run controller with the same behaviour (for checks, and for runs
-    outside a batch).
-
-    Attributes
-    ----------
-    thermal, angle
-        Identified models, eqs. (7) and (1).
-    config
-        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
-    feedforward
-        ``True``: the proposed controller (eqs. 8, 11 added); ``False``: feedback only.
-    ff_previous
-        Which ``dT_{k-1}`` eq. (8) uses (see the parent class).
-    max_rise_K, u_ff_limit
-        Interlock and feed-forward bound (see the parent class).
-    estimator_options, plausible_dR
-        Of the :class:`~tpf.estimate.ModelEstimator` (eqs. 14 and 7).
-    anti_windup, tracking_time_s, ff_resistance, ff_reference_C
-        The choices of :class:`~tpf.variants.VariantController`.
-    name
-        Label in results; default ``"feedback"``/``"proposed"`` plus the variant.
-    """
-
-    thermal: ThermalModel
-    angle: AngleModel
-    config: ControllerConfig = field(default_factory=ControllerConfig)
-    feedforward: bool = True
-    ff_previous: str = "desired"
-    max_rise_K: float = 115.0
-    u_ff_limit: float | None = None
-    estimator_options: EstimatorOptions = field(default_factory=EstimatorOptions)
-    plausible_dR: float = 0.6
-    anti_windup: str = "none"
-    tracking_time_s: float | None = None
-    ff_resistance: str = "measured"
-    ff_reference_C: float = 25.0
-    name: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.anti_windup not in ANTI_WINDUP:
-            raise ParameterError(f"anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
-        if self.ff_resistance not in FF_RESISTANCE:
-            raise ParameterError(f"ff_resistance must be one of {FF_RESISTANCE}, got {self.ff_resistance!r}")
-        if abs(self.thermal.dt_s - self.config.dt_s) > 1e-12:
-            raise ParameterError(f"thermal model is for dt = {self.thermal.dt_s} s, "
-                                 f"controller runs at {self.config.dt_s} s")
-
-    @classmethod
-    def of(cls, kind: str, thermal: ThermalModel, angle: AngleModel, **changes: Any) -> ControllerSpec:
-        """``"feedback"`` or ``"proposed"`` (the paper's two), with optional changes."""
-        if kind not in ("feedback", "proposed"):
-            raise ParameterError(f"unknown controller {kind!r}: choose feedback or proposed")
-        return cls(thermal, angle, feedforward=(kind == "proposed"), **changes)
-
-    def replace(self, **changes: Any) -> ControllerSpec:
-        """A copy with ``changes`` applied."""
-        return replace(self, **changes)
-
-    @property
-    def is_variant(self) -> bool:
-        return self.anti_windup != "none" or self.ff_resistance != "measured"
-
-    @property
-    def label(self) -> str:
-        if self.name is not None:
-            return self.name
-        name = "proposed" if self.feedforward else "feedback"
-        if self.anti_windup != "none":
-            name += f"+{self.anti_windup}"
-        if self.ff_resistance != "measured":
-            name += f"(dR {self.ff_resistance})"
-        return name
-
-    def build(self, bridge) -> EstimatedTemperatureController:
-        """The single-run controller with this behaviour, for a rig with ``bridge``."""
-        c = self.config
-        est = ModelEstimator(self.thermal, bridge, c.v_min_V, c.dt_s, options=self.estimator_options,
-                             plausible_dR=self.plausible_dR)
-        common = dict(config=c, feedforward=self.feedforward, estimator=est, ff_previous=self.ff_previous,
-                      max_rise_K=self.max_rise_K, u_ff_limit=self.u_ff_limit)
-        if not self.is_variant:
-            ctrl = EstimatedTemperatureController(self.thermal, self.angle, bridge, **common)
-            if self.name is not None:
-                ctrl.name = self.name
-            return ctrl
-        return VariantController(self.thermal, self.angle, bridge, anti_windup=self.anti_windup,
-                                 tracking_time_s=self.tracking_time_s, ff_resistance=self.ff_resistance,
-                                 ff_reference_C=self.ff_reference_C, name=self.label, **common)
-
-
 def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                     dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
     """Duration and scoring window of the paper's tracking run, as :func:`tpf.loop.tracking_run` sets them.
@@ -567,7 +468,7 @@ class BatchedController:
     """The paper's controllers (and the variants) for ``n_runs`` runs at once.
 
     One :class:`ControllerSpec` per run; the rig's bridge of each run (as
-    :func:`tpf.loop.make_controller` uses ``rig.bridge``). Each step mirrors
+    :class:`~tpf.control.factory.ControllerSpec` uses ``rig.bridge``). Each step mirrors
     :meth:`tpf.control.EstimatedTemperatureController.command` and
     :meth:`tpf.estimate.ModelEstimator.update` (and, for variants,
     :meth:`tpf.variants.VariantController.command`), with ``np.where`` for
@@ -1121,60 +1022,3 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                        n_samples=n_samples, windows=np.array([w for _, w in timing]), signals=signals,
                        v_max_V=np.array([r.controller.config.v_max_V for r in runs]),
                        wall_s=time.perf_counter() - t_start)
-
-
-# =========================================================================== benchmark
-def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 3, thermal: ThermalModel | None = None,
-                  angle: AngleModel | None = None, frequency_Hz: float = 0.03, workers: int = 1) -> dict[str, float]:
-    """Median wall time of ``n_runs`` closed-loop runs of ``duration_s`` each, batched.
-
-    The runs are those of :func:`tpf.bench.closed_loop_times` (the proposed
-    controller on the 0.03 Hz trajectory, one noise seed per run), with the
-    encoder angle recorded and every run's RMS computed. The models default to
-    those identified from the committed data (identification is not timed).
-    ``workers`` processes share the runs: on an idle two-core machine two
-    halve the time, but when other work holds the second core they are
-    slower than one, so one (the default) gives the steadier figure.
-
-    Returns
-    -------
-    dict
-        ``"batched_1000x100s_median_s"`` (wall time, named for the default
-        sizes; the actual ones are beside it), min, max, the median CPU time
-        of this process and its workers, runs, duration, workers and the
-        speed-up over real time.
-    """
-    if repeats < 1 or n_runs < 1:
-        raise ValueError("repeats and n_runs must be >= 1")
-    if thermal is None or angle is None:
-        from .cli import default_data_dir
-        from .identify import identify
-
-        ident = identify(default_data_dir())
-        thermal, angle = ident.thermal, ident.angle
-    spec = ControllerSpec.of("proposed", thermal, angle)
-    runs = [RunSpec(spec, frequency_Hz, seed=s, duration_s=duration_s) for s in range(n_runs)]
-    import os
-
-    times, cpu = [], []
-    for _ in range(repeats):
-        c0 = os.times()
-        t0 = time.perf_counter()
-        res = tracking_batch(runs, record="score", workers=workers)
-        res.rms()
-        times.append(time.perf_counter() - t0)
-        c1 = os.times()
-        cpu.append((c1.user - c0.user) + (c1.system - c0.system)
-                   + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
-    med = statistics.median(times)
-    return {
-        "batched_1000x100s_median_s": med,
-        "batched_min_s": min(times),
-        "batched_max_s": max(times),
-        "batched_cpu_median_s": statistics.median(cpu),
-        "batched_workers": workers,
-        "batched_runs": n_runs,
-        "batched_duration_s": duration_s,
-        "batched_repeats": repeats,
-        "batched_real_time_factor": n_runs * duration_s / med,
-    }

@@ -17,16 +17,19 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from . import paper
+from .data import data_dir
 from .errors import TPFError
 
 __all__ = ["main", "build_parser", "default_data_dir", "PAPER_TABLE_III"]
 
-PAPER_TABLE_III = {"0.03": {"feedback": 1.955, "proposed": 1.286}, "0.06": {"feedback": 2.787, "proposed": 1.262}}
-FREQUENCIES = ("0.03", "0.06")
+PAPER_TABLE_III = paper.TABLE_III_RMS_DEG
+FREQUENCIES = paper.TABLE_III_FREQUENCIES_HZ
 
 
 class UsageError(Exception):
@@ -39,9 +42,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def default_data_dir() -> Path:
-    """``data/identification`` of the source tree if tpf runs from one, else of the working directory."""
-    here = Path(__file__).resolve().parent.parent / "data" / "identification"
-    return here if here.is_dir() else Path("data") / "identification"
+    """Deprecated: use :func:`tpf.data_dir` (the shipped data, or ``$TPF_DATA_DIR``)."""
+    warnings.warn("tpf.cli.default_data_dir is deprecated; use tpf.data_dir()", DeprecationWarning, stacklevel=2)
+    return data_dir()
 
 
 def _dump(obj: Any) -> str:
@@ -136,7 +139,7 @@ class _Runner:
 
 
 def cmd_reproduce(args) -> int:
-    from .control.kalman import estimation_rms_K
+    from .analysis.estimation import estimation_rms_K
 
     runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
@@ -236,6 +239,33 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_bounds(args) -> int:
+    from .analysis.bound import EXTRA_FREQUENCIES, SWEEP_FREQUENCIES, BoundSettings, compute_bounds, default_bounds_path
+
+    output = Path(args.output) if args.output is not None else default_bounds_path()
+    if output.exists() and not args.force:
+        raise UsageError(f"tpf bounds: {output} already exists (use --force to overwrite)")
+    freqs = args.frequencies if args.frequencies is not None else list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES)
+    if not all(f > 0 for f in freqs):
+        raise UsageError("tpf bounds: --frequencies must all be > 0 Hz")
+    settings = BoundSettings() if args.control_interval is None else BoundSettings(control_interval_s=args.control_interval)
+    table = compute_bounds(freqs, settings=settings, antagonistic=not args.no_antagonistic,
+                           progress=None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True)))
+    path = table.save(output)
+    print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
+    return 0
+
+
+def cmd_monte_carlo(args) -> int:
+    from .analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, save_monte_carlo
+
+    ident = _identify(Path(args.data))
+    study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers)
+    path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
+    print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="tpf", description="Twisted polymeric fibre actuator: models, virtual rig, controllers "
@@ -257,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=cmd_identify)
 
     r = sub.add_parser("reproduce", help="identify, then run both controllers at 0.03 and 0.06 Hz (Table III)")
-    r.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    r.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     r.add_argument("--seed", type=_seed, default=1, help="noise seed of the tracking runs")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_reproduce)
@@ -282,16 +312,32 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="frequency sweep: RMS, phase lag and bound for every controller")
-    w.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    w.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     w.add_argument("--frequencies", type=float, nargs="+", default=None, help="frequencies [Hz] (default 15, 0.01..0.15)")
     w.add_argument("--workers", type=_positive_int, default=2)
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_sweep)
 
     f = sub.add_parser("faults", help="run both controllers through the fault-injection scenarios")
-    f.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    f.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=cmd_faults)
+
+    o = sub.add_parser("bounds", help="recompute the achievable limit of the sweep (CasADi + IPOPT, minutes)")
+    o.add_argument("--output", type=Path, default=None, help="where to write the table (default: the shipped one)")
+    o.add_argument("--frequencies", type=float, nargs="+", default=None)
+    o.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
+    o.add_argument("--control-interval", type=float, default=None, help="seconds between input changes")
+    o.add_argument("--force", action="store_true", help="overwrite an existing table")
+    o.add_argument("--quiet", action="store_true")
+    o.set_defaults(func=cmd_bounds)
+
+    m = sub.add_parser("monte-carlo", help="recompute the stored Monte Carlo of the single-run controllers (minutes)")
+    m.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
+    m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
+    m.add_argument("--workers", type=_positive_int, default=2)
+    m.add_argument("--force", action="store_true", help="overwrite the stored file")
+    m.set_defaults(func=cmd_monte_carlo)
     return p
 
 
@@ -318,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         if getattr(args, "data", "unset") is None:
-            args.data = default_data_dir()
+            args.data = data_dir()
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(str(exc), file=sys.stderr)

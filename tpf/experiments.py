@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import paper
 from .data.schema import RigInfo, trial_filename, write_rig_json, write_trial
 from .errors import OverwriteError, ParameterError
 from .params import RigParams
@@ -32,8 +33,8 @@ __all__ = [
     "generate_identification_data",
 ]
 
-TABLE_I_VOLTAGES = (4.0, 3.6, 3.0, 2.4, 1.8)
-TRIALS_PER_VOLTAGE = 3
+TABLE_I_VOLTAGES = paper.TABLE_I_VOLTAGES_V
+TRIALS_PER_VOLTAGE = paper.TRIALS_PER_VOLTAGE
 STEP_ON_S = 5.0
 STEP_OFF_S = 40.0
 #: Record length: 35 s of heating, then 30 s (six cooling time constants) of cooling.
@@ -47,7 +48,8 @@ def step_voltage(t_s, v_ref: float, v_min: float = 0.1, t_on: float = STEP_ON_S,
     return float(out) if out.ndim == 0 else out
 
 
-def desired_angle_deg(t_s, frequency_Hz: float, amplitude_deg: float = 8.0, t_start: float = 5.0):
+def desired_angle_deg(t_s, frequency_Hz: float, amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG,
+                      t_start: float = paper.TRAJECTORY_START_S):
     """Section IV's trajectory: 0 until ``t_start``, then ``-A cos(2 pi f (t - t_start)) + A``."""
     if not frequency_Hz > 0:
         raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")

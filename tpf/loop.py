@@ -13,24 +13,28 @@ periods, and :meth:`RunResult.rms` scores it over the periodic response.
 from __future__ import annotations
 
 from collections.abc import Callable
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import paper
 from .arrays import rows_array
+from .control.factory import PAPER_CONTROLLERS, build_controller
 from .control.pi import Controller, EstimatedTemperatureController
 from .errors import ParameterError
-from .control.estimate import EstimatorOptions, ModelEstimator
+from .control.estimate import EstimatorOptions
 from .experiments import desired_angle_deg
+from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
 from .rig.virtual import Rig, VirtualRig
 
 __all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]
 
-CONTROLLERS = ("feedback", "proposed")
-TRAJECTORY_START_S = 5.0
+CONTROLLERS = PAPER_CONTROLLERS
+TRAJECTORY_START_S = paper.TRAJECTORY_START_S
 #: A tracking run lasts the 5 s rest plus this many periods ...
 DEFAULT_PERIODS = 3
 #: ... and is scored over its last this-many periods: the periodic response.
@@ -187,8 +191,6 @@ class RunResult:
 
     def to_rerun(self, path, recording_id: str | None = None) -> None:
         """Write this run as a rerun recording (see :func:`tpf.record.save_rrd`)."""
-        from .record import save_rrd
-
         save_rrd(self, path, recording_id=recording_id)
 
 
@@ -275,13 +277,12 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
 def make_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig: Rig,
                     config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                     **kwargs) -> EstimatedTemperatureController:
-    """Build one of :data:`CONTROLLERS` for ``rig`` (its bridge and sampling period)."""
+    """Deprecated: use :class:`tpf.ControllerSpec` (or :func:`tpf.control.factory.build_controller`)."""
+    warnings.warn("tpf.loop.make_controller is deprecated; use tpf.ControllerSpec.of(kind, ...).build(rig.bridge)",
+                  DeprecationWarning, stacklevel=2)
     if kind not in CONTROLLERS:
         raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
-    config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
-    estimator = ModelEstimator(thermal, rig.bridge, config.v_min_V, config.dt_s, options=estimator_options)
-    return EstimatedTemperatureController(thermal, angle, rig.bridge, config=config,
-                                          feedforward=(kind == "proposed"), estimator=estimator, **kwargs)
+    return build_controller(kind, thermal, angle, rig, config=config, estimator_options=estimator_options, **kwargs)
 
 
 def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalModel | None = None,
@@ -315,8 +316,10 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     if isinstance(kind, str):
         if thermal is None or angle is None:
             raise ParameterError("tracking_run needs the identified thermal and angle models")
-        controller = make_controller(kind, thermal, angle, rig, config=config,
-                                     estimator_options=estimator_options, **controller_kwargs)
+        if kind not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        controller = build_controller(kind, thermal, angle, rig, config=config,
+                                      estimator_options=estimator_options, **controller_kwargs)
     else:
         controller = kind
     period = 1.0 / frequency_Hz

@@ -23,6 +23,7 @@ import numbers
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+from . import paper
 from .errors import ParameterError
 
 __all__ = [
@@ -399,12 +400,12 @@ class ControllerConfig(_Validated):
         Saturation limits of eq. (13): 0.1 V and 4.0 V.
     """
 
-    kp: float = 1.4
-    ki: float = 0.14
-    tau_s: float = 0.7
-    dt_s: float = 0.01
-    v_min_V: float = 0.1
-    v_max_V: float = 4.0
+    kp: float = paper.KP
+    ki: float = paper.KI
+    tau_s: float = paper.TAU_S
+    dt_s: float = paper.DT_S
+    v_min_V: float = paper.V_MIN_V
+    v_max_V: float = paper.V_MAX_V
 
     def _validate(self) -> None:
         _check_positive(self, "tau_s", "dt_s", "v_max_V")

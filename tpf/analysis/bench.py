@@ -7,12 +7,17 @@ test. ``python -m tpf bench`` (``make bench``) prints them.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 
+from ..batch import ControllerSpec, RunSpec, tracking_batch
+from ..data.shipped import data_dir as shipped_data_dir
 from ..experiments import desired_angle_deg
 from ..identify import identify
-from ..loop import make_controller, run
+from ..control.factory import build_controller
+from ..loop import run
+from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
 
 __all__ = ["bench", "closed_loop_times", "rig_only_times"]
@@ -21,7 +26,7 @@ __all__ = ["bench", "closed_loop_times", "rig_only_times"]
 def _proposed_run(ident, seed: int, duration_s: float):
     """The benchmark's run: the proposed controller tracking 0.03 Hz on a virtual rig (camera off)."""
     rig = VirtualRig(seed=seed, camera=False)
-    return run(rig, make_controller("proposed", ident.thermal, ident.angle, rig),
+    return run(rig, build_controller("proposed", ident.thermal, ident.angle, rig),
                lambda t: desired_angle_deg(t, 0.03), duration_s)
 
 
@@ -31,9 +36,7 @@ def _identified(data_dir=None):
     The untimed run loads (or, in a fresh checkout, compiles) the rig's
     compiled core, so that no timed run pays for it.
     """
-    from ..cli import default_data_dir
-
-    ident = identify(data_dir if data_dir is not None else default_data_dir())
+    ident = identify(data_dir if data_dir is not None else shipped_data_dir())
     _proposed_run(ident, 0, 1.0)
     return ident
 
@@ -73,7 +76,7 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
     ``closed_loop_100s_median_s``: median wall time of one 100 s closed loop
     (10,000 steps, rig included). ``rig_only_100s_median_s``: the rig's share
     (:func:`rig_only_times`). ``batched_1000x100s_median_s``: median wall
-    time of 1,000 such runs advanced together (:func:`tpf.batch.bench_batched`).
+    time of 1,000 such runs advanced together (:func:`bench_batched`).
     """
     if repeats < 1 or batched_repeats < 1:
         raise ValueError("repeats must be >= 1")
@@ -88,8 +91,57 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "repeats": repeats,
     }
     if batched:
-        from ..batch import bench_batched
-
         b = bench_batched(n_runs=1000, duration_s=100.0, repeats=batched_repeats)
         out.update({k: v for k, v in b.items() if k.startswith("batched")})
     return out
+
+
+def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 3, thermal: ThermalModel | None = None,
+                  angle: AngleModel | None = None, frequency_Hz: float = 0.03, workers: int = 1) -> dict[str, float]:
+    """Median wall time of ``n_runs`` closed-loop runs of ``duration_s`` each, batched.
+
+    The runs are those of :func:`tpf.bench.closed_loop_times` (the proposed
+    controller on the 0.03 Hz trajectory, one noise seed per run), with the
+    encoder angle recorded and every run's RMS computed. The models default to
+    those identified from the committed data (identification is not timed).
+    ``workers`` processes share the runs: on an idle two-core machine two
+    halve the time, but when other work holds the second core they are
+    slower than one, so one (the default) gives the steadier figure.
+
+    Returns
+    -------
+    dict
+        ``"batched_1000x100s_median_s"`` (wall time, named for the default
+        sizes; the actual ones are beside it), min, max, the median CPU time
+        of this process and its workers, runs, duration, workers and the
+        speed-up over real time.
+    """
+    if repeats < 1 or n_runs < 1:
+        raise ValueError("repeats and n_runs must be >= 1")
+    if thermal is None or angle is None:
+        ident = identify(shipped_data_dir())
+        thermal, angle = ident.thermal, ident.angle
+    spec = ControllerSpec.of("proposed", thermal, angle)
+    runs = [RunSpec(spec, frequency_Hz, seed=s, duration_s=duration_s) for s in range(n_runs)]
+    times, cpu = [], []
+    for _ in range(repeats):
+        c0 = os.times()
+        t0 = time.perf_counter()
+        res = tracking_batch(runs, record="score", workers=workers)
+        res.rms()
+        times.append(time.perf_counter() - t0)
+        c1 = os.times()
+        cpu.append((c1.user - c0.user) + (c1.system - c0.system)
+                   + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
+    med = statistics.median(times)
+    return {
+        "batched_1000x100s_median_s": med,
+        "batched_min_s": min(times),
+        "batched_max_s": max(times),
+        "batched_cpu_median_s": statistics.median(cpu),
+        "batched_workers": workers,
+        "batched_runs": n_runs,
+        "batched_duration_s": duration_s,
+        "batched_repeats": repeats,
+        "batched_real_time_factor": n_runs * duration_s / med,
+    }

@@ -69,11 +69,9 @@ made by ``python -m tpf.bound`` (:func:`main`, which calls
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -82,7 +80,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import DataError, MissingFileError, ParameterError
+from ..data.shipped import shipped_path
+from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
 from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
 from ..rig.virtual import Reading, VirtualRig, _Fibre
@@ -105,7 +105,6 @@ __all__ = [
     "bound_rms",
     "SWEEP_FREQUENCIES",
     "EXTRA_FREQUENCIES",
-    "main",
 ]
 
 _DEG = 180.0 / math.pi
@@ -114,7 +113,7 @@ SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1
 #: Beyond the sweep, where the antagonistic bound passes 2 deg.
 EXTRA_FREQUENCIES: tuple[float, ...] = (0.175, 0.2, 0.25)
 #: The command that made ``data/bounds/bounds.json``.
-RECOMPUTE_COMMAND = "python -m tpf.bound --output data/bounds/bounds.json"
+RECOMPUTE_COMMAND = "python -m tpf bounds --force"
 _SCHEMA = "tpf.bound/1"
 
 
@@ -127,9 +126,8 @@ def _casadi():
 
 
 def default_bounds_path() -> Path:
-    """``data/bounds/bounds.json`` of the source tree if tpf runs from one, else of the working directory."""
-    here = Path(__file__).resolve().parent.parent / "data" / "bounds" / "bounds.json"
-    return here if here.parent.is_dir() else Path("data") / "bounds" / "bounds.json"
+    """The stored bounds shipped with tpf (``tpf/data/bounds/bounds.json``)."""
+    return shipped_path("bounds", "bounds.json")
 
 
 # --------------------------------------------------------------------------- settings
@@ -776,13 +774,20 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
 
 
 def load_bounds(path: str | Path | None = None, params: RigParams | None = None, check: bool = True) -> BoundTable:
-    """Read a stored :class:`BoundTable` (default ``data/bounds/bounds.json``).
+    """Read a stored :class:`BoundTable` (default: the shipped ``tpf/data/bounds/bounds.json``).
 
     With ``check`` (default), refuse a table made for a different rig
     (its parameter digest differs from ``params``'s).
     """
     path = Path(path) if path is not None else default_bounds_path()
-    table = BoundTable.from_json(json.loads(Path(path).read_text()))
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise MissingFileError(f"{path}: no stored bounds; compute them with `{RECOMPUTE_COMMAND}`") from None
+    try:
+        table = BoundTable.from_json(json.loads(text))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{path}: not a table of bounds ({exc})") from None
     if check:
         want = params_digest(params)
         if table.meta.get("rig_params_sha256_16") != want:
@@ -906,8 +911,6 @@ def validate_on_rig(result: BoundResult, params: RigParams | None = None, settle
     for the rig to settle into its periodic response; the RMS is taken over
     the last period, on the true angle.
     """
-    from ..loop import TRAJECTORY_START_S, run
-
     params = noise_free_params(params)
     rig = VirtualRig(params, seed=0, camera=False)
     dt = rig.sample_period_s
@@ -928,25 +931,3 @@ def validate_on_rig(result: BoundResult, params: RigParams | None = None, settle
     res = run(rig, ctrl, trajectory, duration, rms_window_s=window, frequency_Hz=result.frequency_Hz,
               v_max_V=result.settings.v_max_V, meta={"bound": result.rms_deg})
     return RigValidation(bound_rms_deg=result.rms_deg, rig_rms_deg=res.rms(true_angle=True), run=res)
-
-
-# --------------------------------------------------------------------------- command line
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tpf.bound [--output PATH] [--frequencies F ...] [--no-antagonistic]``: recompute the stored bounds."""
-    p = argparse.ArgumentParser(prog="python -m tpf.bound", description=__doc__.splitlines()[0])
-    p.add_argument("--output", default=str(default_bounds_path()), help="where to write the JSON table")
-    p.add_argument("--frequencies", type=float, nargs="+", default=list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES))
-    p.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
-    p.add_argument("--control-interval", type=float, default=BoundSettings.control_interval_s)
-    p.add_argument("--quiet", action="store_true")
-    args = p.parse_args(argv)
-    settings = BoundSettings(control_interval_s=args.control_interval)
-    table = compute_bounds(args.frequencies, settings=settings, antagonistic=not args.no_antagonistic,
-                           progress=None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True)))
-    path = table.save(args.output)
-    print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -68,7 +68,8 @@ from ..errors import DataError, MissingFileError, ParameterError, SchemaError
 from ..control.estimate import EstimatorOptions
 from ..experiments import desired_angle_deg, run_step_experiment, trial_seed
 from ..identify import identify
-from ..loop import TRAJECTORY_START_S, make_controller, run, tracking_run
+from ..control.factory import build_controller
+from ..loop import TRAJECTORY_START_S, run, tracking_run
 from ..params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
 from ..rig.virtual import Reading, Rig, VirtualRig
 
@@ -915,7 +916,7 @@ def run_scenario(scenario: Scenario, kind: str, thermal: ThermalModel, angle: An
     scenario
         What to inject.
     kind
-        ``"feedback"`` or ``"proposed"`` (built by :func:`tpf.loop.make_controller`,
+        ``"feedback"`` or ``"proposed"`` (built by :func:`tpf.control.factory.build_controller`,
         exactly as :func:`tpf.loop.tracking_run` builds them).
     thermal, angle
         Identified models.
@@ -1299,7 +1300,7 @@ def parameter_cases() -> tuple[BadParameterCase, ...]:
 
     def short_run():
         rig = VirtualRig(seed=0, camera=False)
-        return run(rig, make_controller("feedback", th, an, rig), lambda t: 0.0 * t, 0.01)
+        return run(rig, build_controller("feedback", th, an, rig), lambda t: 0.0 * t, 0.01)
 
     return (
         # the controller's parameters (section IV)
@@ -1378,7 +1379,7 @@ def parameter_cases() -> tuple[BadParameterCase, ...]:
         P("controller_dt_mismatch", "model for 10 ms, controller at 20 ms",
           lambda: EstimatedTemperatureController(th, an, br, config=C(dt_s=0.02))),
         P("controller_unknown", "unknown controller name",
-          lambda: make_controller("bang-bang", th, an, VirtualRig(camera=False))),
+          lambda: build_controller("bang-bang", th, an, VirtualRig(camera=False))),
         P("tracking_frequency_zero", "trajectory at 0 Hz", lambda: tracking_run("feedback", 0.0, th, an)),
         P("tracking_scored_periods", "more scored periods than run",
           lambda: tracking_run("feedback", 0.06, th, an, periods=1, scored_periods=2)),

@@ -29,6 +29,7 @@ The rig is simulated.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -40,7 +41,11 @@ from typing import Any
 import numpy as np
 
 from ..batch import ControllerSpec, RunSpec, tracking_batch
-from ..errors import ParameterError
+from ..control.antagonistic import make_antagonistic_controller
+from ..control.kalman import design_kalman, make_kalman_controller
+from ..data.schema import atomic_write_text
+from ..data.shipped import data_dir as shipped_data_dir, shipped_path
+from ..errors import DataError, MissingFileError, ParameterError
 from ..control.estimate import EstimatorOptions
 from ..params import AngleModel, RigParams, ThermalModel
 from .sweep import resolve_controllers, run_single_jobs
@@ -639,16 +644,14 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
 #: The Monte Carlo of the two single-run controllers (Kalman, antagonistic) on all
 #: 200 rigs takes several minutes, longer than a chapter may: it is stored here,
 #: made by :data:`MC_EXTRAS_COMMAND`, and a test recomputes some rigs and matches.
-MC_EXTRAS_PATH = Path(__file__).resolve().parent.parent / "data" / "robustness" / "monte_carlo_extras.json"
-MC_EXTRAS_COMMAND = "python -m tpf.robustness"
+MC_EXTRAS_PATH = shipped_path("robustness", "monte_carlo_extras.json")
+MC_EXTRAS_COMMAND = "python -m tpf monte-carlo --force"
 MC_SEED = 2019
 
 
 def save_monte_carlo(study: MonteCarloStudy, path: str | Path, force: bool = False,
                      command: str = MC_EXTRAS_COMMAND) -> Path:
     """Write a :class:`MonteCarloStudy` as JSON (every array, so it loads back whole; atomic, no overwrite)."""
-    from ..data.schema import atomic_write_text
-
     payload = {
         "simulated": True, "command": command, "max_rel": study.max_rel, "frequency_Hz": list(study.frequencies),
         "drifts": [d.label for d in study.drifts], "factors": study.factors.tolist(),
@@ -663,8 +666,6 @@ def save_monte_carlo(study: MonteCarloStudy, path: str | Path, force: bool = Fal
 
 def load_monte_carlo(path: str | Path = MC_EXTRAS_PATH) -> MonteCarloStudy:
     """Read a study written by :func:`save_monte_carlo` (its drifts must be among :data:`DRIFTABLE`)."""
-    from ..errors import DataError, MissingFileError
-
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(f"{path}: no stored Monte Carlo (make it with {MC_EXTRAS_COMMAND})")
@@ -695,36 +696,8 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
     ``extras_n_rigs`` runs only the first rigs (for the test that recomputes
     stored values).
     """
-    import functools
-
-    from ..control.antagonistic import make_antagonistic_controller
-    from ..cli import default_data_dir
-    from ..control.kalman import design_kalman, make_kalman_controller
-
-    data_dir = data_dir if data_dir is not None else default_data_dir()
+    data_dir = data_dir if data_dir is not None else shipped_data_dir()
     kalman = functools.partial(make_kalman_controller, design=design_kalman(thermal, data_dir))
     return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed),
                        controllers={"kalman": kalman, "antagonistic": make_antagonistic_controller},
                        frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m tpf.robustness [--force]``: recompute and store :data:`MC_EXTRAS_PATH`."""
-    import argparse
-
-    from ..cli import default_data_dir
-    from ..identify import identify
-
-    p = argparse.ArgumentParser(prog="python -m tpf.robustness", description=main.__doc__)
-    p.add_argument("--force", action="store_true", help="overwrite the stored file")
-    p.add_argument("--workers", type=int, default=2)
-    args = p.parse_args(argv)
-    ident = identify(default_data_dir())
-    study = extras_monte_carlo(ident.thermal, ident.angle, workers=args.workers)
-    path = save_monte_carlo(study, MC_EXTRAS_PATH, force=args.force)
-    print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -27,7 +27,6 @@ to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 import sys
 import time
@@ -37,8 +36,13 @@ from typing import Any
 
 import numpy as np
 
+from .bound import SWEEP_FREQUENCIES, load_bounds
 from ..batch import ControllerSpec, RunSpec, tracking_batch
-from ..errors import ParameterError
+from ..control.antagonistic import make_antagonistic_controller
+from ..control.kalman import design_kalman, make_kalman_controller
+from ..data.shipped import data_dir as shipped_data_dir
+from ..errors import ParameterError, TPFError
+from ..identify import identify
 from ..loop import tracking_run
 from ..params import AngleModel, RigParams, ThermalModel
 from ..rig.virtual import VirtualRig
@@ -59,14 +63,12 @@ __all__ = [
     "sweep_report",
 ]
 
-#: The default sweep: 15 frequencies, 0.01 to 0.15 Hz in steps of 0.01 Hz (the grid of :mod:`tpf.bound`).
-SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Controllers simulated by the batch.
 BATCHED = ("feedback", "proposed")
-#: Controllers found by name: ``name -> (module, factory function)``, used only if importable.
-EXTRA_FACTORIES: dict[str, tuple[str, str]] = {
-    "kalman": ("tpf.kalman", "make_kalman_controller"),
-    "antagonistic": ("tpf.antagonistic", "make_antagonistic_controller"),
+#: Controllers that run one rig at a time, by name: ``name -> factory``.
+EXTRA_FACTORIES: dict[str, Callable[..., Any]] = {
+    "kalman": make_kalman_controller,
+    "antagonistic": make_antagonistic_controller,
 }
 #: The tracking-error threshold whose crossing frequency is reported [deg].
 THRESHOLD_DEG = 2.0
@@ -104,15 +106,8 @@ def crossing_frequency(frequencies: Sequence[float], rms_deg: Sequence[float],
 
 
 def available_extras(names: Sequence[str] = tuple(EXTRA_FACTORIES)) -> dict[str, Factory]:
-    """The named extra controllers whose modules import, as ``{name: factory}``."""
-    out = {}
-    for name in names:
-        module, attr = EXTRA_FACTORIES[name]
-        try:
-            out[name] = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError):
-            continue
-    return out
+    """The named extra controllers, as ``{name: factory}``."""
+    return {name: EXTRA_FACTORIES[name] for name in names}
 
 
 def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, thermal: ThermalModel,
@@ -155,8 +150,6 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
         else:
             raise ParameterError(f"controller {name!r}: expected a name, a ControllerSpec or a factory")
     if "kalman" in factories and factories["kalman"] is available_extras(["kalman"]).get("kalman"):
-        from ..control.kalman import design_kalman
-
         # the design once for all runs; a partial, so that worker processes can receive it
         factories["kalman"] = functools.partial(factories["kalman"], design=design_kalman(thermal, data_dir))
     return specs, factories
@@ -170,10 +163,8 @@ def stored_bounds(frequencies: Sequence[float], params: RigParams | None = None)
     or has no stored table for this rig.
     """
     try:
-        from .bound import load_bounds
-
         table = load_bounds(params=params)
-    except Exception:  # no module, no file, or a table for another rig: no bound
+    except TPFError:  # no file, or a table for another rig: no bound
         return {}
     out = {}
     for key, seq in (("bound", table.single), ("antagonistic_bound", table.antagonistic)):
@@ -462,10 +453,7 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
     only when stored for this rig). ``workers`` processes share the runs
     (the one-at-a-time controllers dominate the time and split evenly).
     """
-    from ..cli import default_data_dir
-    from ..identify import identify
-
-    data_dir = data_dir if data_dir is not None else default_data_dir()
+    data_dir = data_dir if data_dir is not None else shipped_data_dir()
     ident = identify(data_dir)
     res = sweep(ident.thermal, ident.angle, frequencies=frequencies, controllers=controllers, seeds=seeds,
                 progress=progress, workers=workers, data_dir=data_dir)

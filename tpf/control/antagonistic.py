@@ -64,7 +64,6 @@ import numpy as np
 
 from .pi import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
 from ..errors import ParameterError
-from ..analysis.sweep import crossing_frequency  # noqa: F401  one rule for every controller (re-exported)
 from .estimate import EstimatorOptions, ModelEstimator
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
@@ -75,7 +74,6 @@ __all__ = [
     "AntagonisticController",
     "make_antagonistic_controller",
     "master_rise",
-    "crossing_frequency",
     "DEFAULT_TAU_S",
 ]
 

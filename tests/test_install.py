@@ -1,0 +1,87 @@
+"""The coursework example of the README runs verbatim after a non-editable install, outside the source tree.
+
+The test builds tpf's wheel, installs it (without dependencies) into a fresh
+virtual environment whose only other packages are those of the environment
+running the tests, and runs the example from a temporary directory. So it
+checks what a student gets from ``pip install .``: the public API, and the
+shipped data found as package data, not through the source tree.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import site
+import subprocess
+import sys
+import sysconfig
+import venv
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def readme_example() -> str:
+    """The README's coursework example (the python block after its 'Coursework example' heading)."""
+    text = (REPO / "README.md").read_text()
+    m = re.search(r"## Coursework example.*?```python\n(.*?)```", text, flags=re.S)
+    assert m, "README.md has no '## Coursework example' section with a python block"
+    return m.group(1)
+
+
+def _run(args, **kw):
+    return subprocess.run(args, capture_output=True, text=True, timeout=600, **kw)
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """A virtual environment with tpf installed from its wheel; returns its python."""
+    tmp = tmp_path_factory.mktemp("install")
+    build = _run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
+                  "-q", "-w", str(tmp / "wheel")])
+    if build.returncode != 0 and "No module named pip" in build.stderr:
+        pytest.skip("pip is not available in the test environment, so no wheel can be built")
+    assert build.returncode == 0, build.stderr
+    wheel = next((tmp / "wheel").glob("tpf-*.whl"))
+    env_dir = tmp / "venv"
+    venv.EnvBuilder(with_pip=False).create(env_dir)
+    py = env_dir / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+    inst = _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index", "-q",
+                 str(wheel)])
+    assert inst.returncode == 0, inst.stderr
+    # the dependencies: those of the running environment, by path (its .pth files, the editable
+    # install of the source tree among them, are not processed from there)
+    target_site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"])
+                       .stdout.strip())
+    deps = [p for p in site.getsitepackages() + [sysconfig.get_paths()["purelib"]] if Path(p).is_dir()]
+    (target_site / "_tpf_test_deps.pth").write_text("\n".join(dict.fromkeys(deps)) + "\n")
+    return py
+
+
+def test_the_coursework_example_runs_from_outside_the_repository(installed, tmp_path):
+    work = tmp_path / "student"
+    work.mkdir()
+    (work / "example.py").write_text(readme_example())
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "TPF_DATA_DIR")}
+    env["MPLBACKEND"] = "Agg"
+    where = _run([str(installed), "-c", "import tpf; print(tpf.__file__); print(tpf.data_dir())"], cwd=work, env=env)
+    assert where.returncode == 0, where.stderr
+    tpf_file, data = where.stdout.split()
+    assert not Path(tpf_file).is_relative_to(REPO), f"imported the source tree ({tpf_file}), not the installed wheel"
+    assert not Path(data).is_relative_to(REPO) and (Path(data) / "rig.json").is_file(), data
+    res = _run([str(installed), "example.py"], cwd=work, env=env)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.split()
+    rms, t_max, mine = float(lines[0]), float(lines[1]), float(lines[2])
+    assert 0.5 < rms < 3.0 and 30.0 < t_max < 150.0 and mine > 0.0, res.stdout
+    assert (work / "proposed.rrd").stat().st_size > 0
+
+
+def test_data_dir_follows_the_environment_variable(installed, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["TPF_DATA_DIR"] = str(tmp_path)
+    res = _run([str(installed), "-c", "import tpf; print(tpf.data_dir())"], cwd=tmp_path, env=env)
+    assert res.returncode == 0, res.stderr
+    assert Path(res.stdout.strip()) == tmp_path

@@ -1,0 +1,149 @@
+"""The one controller factory: :class:`ControllerSpec`, and :func:`build_controller` by name.
+
+A :class:`ControllerSpec` is everything that defines one of the paper's
+controllers (feedback only, or proposed: eqs. 8-13) and its variants
+(:mod:`tpf.control.variants`). The single-run loop builds the controller
+from it (:meth:`ControllerSpec.build`), the batch (:mod:`tpf.batch`) reads
+the same spec for every run, so the two cannot drift apart.
+:func:`build_controller` adds the two controllers that run one rig at a
+time, the Kalman-filter controller and the antagonistic drive, by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from ..errors import ParameterError
+from ..params import AngleModel, ControllerConfig, ThermalModel
+from .antagonistic import make_antagonistic_controller
+from .estimate import EstimatorOptions, ModelEstimator
+from .kalman import make_kalman_controller
+from .pi import EstimatedTemperatureController
+from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController
+
+__all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "CONTROLLERS", "build_controller"]
+
+#: The paper's two controllers (Table III).
+PAPER_CONTROLLERS = ("feedback", "proposed")
+#: Every controller :func:`build_controller` makes by name.
+CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController`.
+
+    The batched controller reads these per run; :meth:`build` makes the
+    single-run controller with the same behaviour (for checks, and for runs
+    outside a batch).
+
+    Attributes
+    ----------
+    thermal, angle
+        Identified models, eqs. (7) and (1).
+    config
+        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
+    feedforward
+        ``True``: the proposed controller (eqs. 8, 11 added); ``False``: feedback only.
+    ff_previous
+        Which ``dT_{k-1}`` eq. (8) uses (see the parent class).
+    max_rise_K, u_ff_limit
+        Interlock and feed-forward bound (see the parent class).
+    estimator_options, plausible_dR
+        Of the :class:`~tpf.estimate.ModelEstimator` (eqs. 14 and 7).
+    anti_windup, tracking_time_s, ff_resistance, ff_reference_C
+        The choices of :class:`~tpf.variants.VariantController`.
+    name
+        Label in results; default ``"feedback"``/``"proposed"`` plus the variant.
+    """
+
+    thermal: ThermalModel
+    angle: AngleModel
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    feedforward: bool = True
+    ff_previous: str = "desired"
+    max_rise_K: float = 115.0
+    u_ff_limit: float | None = None
+    estimator_options: EstimatorOptions = field(default_factory=EstimatorOptions)
+    plausible_dR: float = 0.6
+    anti_windup: str = "none"
+    tracking_time_s: float | None = None
+    ff_resistance: str = "measured"
+    ff_reference_C: float = 25.0
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.anti_windup not in ANTI_WINDUP:
+            raise ParameterError(f"anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
+        if self.ff_resistance not in FF_RESISTANCE:
+            raise ParameterError(f"ff_resistance must be one of {FF_RESISTANCE}, got {self.ff_resistance!r}")
+        if abs(self.thermal.dt_s - self.config.dt_s) > 1e-12:
+            raise ParameterError(f"thermal model is for dt = {self.thermal.dt_s} s, "
+                                 f"controller runs at {self.config.dt_s} s")
+
+    @classmethod
+    def of(cls, kind: str, thermal: ThermalModel, angle: AngleModel, **changes: Any) -> ControllerSpec:
+        """``"feedback"`` or ``"proposed"`` (the paper's two), with optional changes."""
+        if kind not in PAPER_CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(PAPER_CONTROLLERS)}")
+        return cls(thermal, angle, feedforward=(kind == "proposed"), **changes)
+
+    def replace(self, **changes: Any) -> ControllerSpec:
+        """A copy with ``changes`` applied."""
+        return replace(self, **changes)
+
+    @property
+    def is_variant(self) -> bool:
+        return self.anti_windup != "none" or self.ff_resistance != "measured"
+
+    @property
+    def label(self) -> str:
+        if self.name is not None:
+            return self.name
+        name = "proposed" if self.feedforward else "feedback"
+        if self.anti_windup != "none":
+            name += f"+{self.anti_windup}"
+        if self.ff_resistance != "measured":
+            name += f"(dR {self.ff_resistance})"
+        return name
+
+    def build(self, bridge) -> EstimatedTemperatureController:
+        """The single-run controller with this behaviour, for a rig with ``bridge``."""
+        c = self.config
+        est = ModelEstimator(self.thermal, bridge, c.v_min_V, c.dt_s, options=self.estimator_options,
+                             plausible_dR=self.plausible_dR)
+        common = dict(config=c, feedforward=self.feedforward, estimator=est, ff_previous=self.ff_previous,
+                      max_rise_K=self.max_rise_K, u_ff_limit=self.u_ff_limit)
+        if not self.is_variant:
+            ctrl = EstimatedTemperatureController(self.thermal, self.angle, bridge, **common)
+            if self.name is not None:
+                ctrl.name = self.name
+            return ctrl
+        return VariantController(self.thermal, self.angle, bridge, anti_windup=self.anti_windup,
+                                 tracking_time_s=self.tracking_time_s, ff_resistance=self.ff_resistance,
+                                 ff_reference_C=self.ff_reference_C, name=self.label, **common)
+
+
+def build_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,
+                     estimator_options: EstimatorOptions | None = None, **kwargs: Any):
+    """One of :data:`CONTROLLERS` for ``rig`` (its bridge and sampling period).
+
+    ``"feedback"`` and ``"proposed"`` go through :class:`ControllerSpec`
+    (``kwargs`` are its fields); ``"kalman"`` and ``"antagonistic"`` through
+    :func:`~tpf.control.kalman.make_kalman_controller` and
+    :func:`~tpf.control.antagonistic.make_antagonistic_controller` (``kwargs``
+    are theirs).
+    """
+    config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
+    if kind in PAPER_CONTROLLERS:
+        options = estimator_options if estimator_options is not None else EstimatorOptions()
+        return ControllerSpec.of(kind, thermal, angle, config=config, estimator_options=options,
+                                 **kwargs).build(rig.bridge)
+    if estimator_options is not None:
+        kwargs["estimator_options"] = estimator_options
+    if kind == "kalman":
+        return make_kalman_controller(thermal, angle, rig, config=config, **kwargs)
+    if kind == "antagonistic":
+        return make_antagonistic_controller(thermal, angle, rig, config=config, **kwargs)
+    raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
