@@ -14,7 +14,7 @@ evaluated in the same order, on the same floating-point values.
 * **Physics**: the rate equations of the two thermal nodes are not written
   again: :func:`tpf.rigcore.node_rates` is pure arithmetic (the rig runs it
   compiled), so it is called here (through :func:`tpf.rig._make_rates`) with
-  a :class:`~tpf.rig._Fibre` whose attributes are arrays, one value per run.
+  a :class:`~tpf.rig.FibreConstants` whose attributes are arrays, one value per run.
   What the rig's compiled core (:mod:`tpf.rigcore`) writes with branches
   (the convection coefficient, the Heun step with its shortcut for an
   undriven fibre, the stiffness floor, the DA board and amplifier, the
@@ -73,7 +73,8 @@ from .loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult
 from .models import angle_inverse_coefficients
 from .params import RigParams
 from .rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from .rig.virtual import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
+from .rig.physics import FibreConstants
+from .rig.virtual import _NOISE_CHUNK, VirtualRig, _make_rates
 
 __all__ = [
     "ControllerSpec",
@@ -187,10 +188,10 @@ class RunSpec:
 
 
 # =========================================================================== the batched rig
-def _fibre_arrays(fibres: Sequence[_Fibre]) -> _Fibre:
-    """One :class:`~tpf.rig._Fibre` whose every attribute is an array over the runs."""
-    out = _Fibre.__new__(_Fibre)
-    for name in _Fibre.__slots__:
+def _fibre_arrays(fibres: Sequence[FibreConstants]) -> FibreConstants:
+    """One :class:`~tpf.rig.FibreConstants` whose every attribute is an array over the runs."""
+    out = FibreConstants.__new__(FibreConstants)
+    for name in FibreConstants.__slots__:
         setattr(out, name, np.array([getattr(f, name) for f in fibres], dtype=float))
     return out
 
@@ -325,7 +326,7 @@ class BatchedRig:
         return self._noise[i], self._noise[i + 1]
 
     # ------------------------------------------------------------------ instruments
-    def _drive(self, f: _Fibre, v_cmd: np.ndarray, tw: np.ndarray) -> np.ndarray:
+    def _drive(self, f: FibreConstants, v_cmd: np.ndarray, tw: np.ndarray) -> np.ndarray:
         """rigcore.drive: DA quantisation and amplifier limits, ``v_cmd -> v_applied``."""
         lsb = self._dac_lsb
         v = np.floor(v_cmd / lsb + 0.5) * lsb                      # v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
@@ -334,7 +335,7 @@ class BatchedRig:
         v = np.where(v * g > self._amp_max_A, self._amp_max_A / g, v)  # if v * g > i_max: v = i_max / g
         return np.where(v_cmd > 0.0, v, 0.0)                       # if not v_cmd > 0.0: return 0.0
 
-    def _bridge(self, f: _Fibre, v_e: np.ndarray, tw: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    def _bridge(self, f: FibreConstants, v_e: np.ndarray, tw: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """rigcore._bridge, one bridge: amplifier output with noise, offset, AD clipping and quantisation."""
         v = self._sigma * noise                                                        # v = sigma * nbuf[i]
         r2 = self._r2

@@ -84,8 +84,8 @@ from ..errors import DataError, MissingFileError, ParameterError
 from ..data.shipped import shipped_path
 from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
-from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from ..rig.virtual import Reading, VirtualRig, _Fibre
+from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, node_rates
+from ..rig.virtual import Reading, VirtualRig
 
 __all__ = [
     "BoundSettings",
@@ -195,8 +195,8 @@ def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
     return nu * kd * x**0.81
 
 
-def _fibre_rates(ca, f: _Fibre, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float):
-    """Rates [K/s] of one fibre's two nodes, mirroring :func:`tpf.rig._make_rates` (``v2 = V_in^2``)."""
+def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float):
+    """Rates [K/s] of one fibre's two nodes: the definition's :func:`~tpf.rig.physics.node_rates` on CasADi symbols (``v2 = V_in^2``)."""
     r20a = f.r20 * f.alpha
     r0 = f.r20 - 20.0 * r20a
     hc = _h_conv(ca, tw, ta, _RA_CONST * f.d_out**3, 0.0241 / f.d_out, air_speed * f.d_out / _NU0, smooth)
@@ -205,19 +205,11 @@ def _fibre_rates(ca, f: _Fibre, r2: float, air_speed: float, tw, tf, v2, ta, smo
     tak = ta + KELVIN
     tak *= tak
     tak4 = tak * tak
-    R = r0 + r20a * tw
-    s = R + r2
-    twk = tw + KELVIN
-    tfk = tf + KELVIN
-    twk *= twk
-    tfk *= tfk
-    q_wf = f.gwf * (tw - tf)
-    dw = (v2 * R / (s * s) - q_wf - gw * (tw - ta) - f.eps_sigma_w * (twk * twk - tak4)) * (1.0 / f.cw)
-    df = (q_wf - gf * (tf - ta) - f.eps_sigma_f * (tfk * tfk - tak4)) * (1.0 / f.cf)
-    return dw, df
+    return node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, f.gwf, f.eps_sigma_w, f.eps_sigma_f,
+                      1.0 / f.cw, 1.0 / f.cf)
 
 
-def _joint_rate(ca, a: _Fibre, b: _Fibre, t0: float, tf_a, tf_b, th):
+def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th):
     """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rigcore.advance`."""
     sa = 1.0 - a.beta_k * (tf_a - t0)
     sb = 1.0 - b.beta_k * (tf_b - t0)
@@ -247,7 +239,7 @@ def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
     """
     ca = _casadi()
     params = params if params is not None else RigParams()
-    a, b = _Fibre(params.active), _Fibre(params.opposing)
+    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
     r2, air, t0 = params.bridge.R2_ohm, params.chamber_air_speed_m_per_s, params.ambient_C
     x = ca.SX.sym("x", 5)
     u = ca.SX.sym("u", 2)

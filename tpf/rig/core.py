@@ -15,9 +15,12 @@ the last bit), and the constants arrive in one float array laid out by
 a literal ``** 0.5`` would let the compiler substitute ``sqrt``, which can
 differ from ``pow`` in the last bit.
 
-The rate equations of one fibre's two thermal nodes, :func:`node_rates`, are
-plain Python arithmetic compiled unchanged: :mod:`tpf.batch` calls the same
-source on NumPy arrays.
+The rate equations of one fibre's two thermal nodes,
+:func:`tpf.rig.physics.node_rates`, are the definition's plain arithmetic
+compiled unchanged (:mod:`tpf.batch` calls the same source on NumPy arrays,
+:mod:`tpf.analysis.bound` on CasADi symbols). The convection law, the joint
+and the instruments are written here for Numba and held to the definitions of
+:mod:`tpf.rig.physics` by ``tests/test_physics_conformance.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
 
 __all__ = ["node_rates", "pack", "h_conv", "conductances", "drive", "advance", "read", "step",
            "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
@@ -55,27 +58,6 @@ CB_FACTOR = _CB_FACTOR
 _DEG = 180.0 / math.pi
 
 
-def node_rates(tw, tf, v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
-    """Rates of change [K/s] of one fibre's winding and fibre nodes (see :mod:`tpf.rig`).
-
-    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w`` and
-    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with the
-    Joule power ``P = v^2 R / (R + R2)^2`` and ``R = r0 + r20a T_w`` (the
-    copper law); ``tak4`` is ``(T_a + 273.15)^4``. Pure arithmetic: works on
-    floats and on NumPy arrays alike.
-    """
-    R = r0 + r20a * tw
-    s = R + r2
-    twk = tw + K_C
-    tfk = tf + K_C
-    twk *= twk
-    tfk *= tfk
-    q_wf = gwf * (tw - tf)
-    dw = (v * v * R / (s * s) - q_wf - gw * (tw - ta) - esw * (twk * twk - tak4)) * inv_cw
-    df = (q_wf - gf * (tf - ta) - esf * (tfk * tfk - tak4)) * inv_cf
-    return dw, df
-
-
 _node_rates = njit(cache=True)(node_rates)
 
 
@@ -83,7 +65,7 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
          dt_s: float) -> np.ndarray:
     """A rig's array, its constants filled in: fibres ``a`` (active) and ``b`` (opposing), bridge, instruments.
 
-    ``a`` and ``b`` are :class:`tpf.rig._Fibre`; every value is computed by
+    ``a`` and ``b`` are :class:`tpf.rig.physics.FibreConstants`; every value is computed by
     the same expression as the plain-Python rig used, so the floats are equal.
     ``ambient_C`` and ``dt_s`` are those of :func:`step` (constant ambient).
     The state and the noise are set by the rig's ``reset``.
@@ -158,7 +140,7 @@ def conductances(c, f, hc):
 
 @njit(cache=True)
 def _rates(c, f, tw, tf, v, gw, gf, ta, tak4):
-    return _node_rates(tw, tf, v, gw, gf, ta, tak4, c[f + R0], c[f + R20A], c[R2], c[f + GWF],
+    return _node_rates(tw, tf, v * v, gw, gf, ta, tak4, c[f + R0], c[f + R20A], c[R2], c[f + GWF],
                        c[f + ESW], c[f + ESF], c[f + ICW], c[f + ICF])
 
 

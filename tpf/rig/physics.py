@@ -1,8 +1,20 @@
-"""Heat-transfer correlations and material laws used by the virtual rig.
+"""The definition of the virtual rig's physics: heat-transfer laws, node rates, joint, instruments.
 
 These are textbook relations, not the paper's model: the rig is built from them
 so that the paper's one-node linearised model (eqs. 5-7) is a genuine
 approximation of it, with a genuine mismatch.
+
+This module is the one definition. Its forms elsewhere:
+
+* :func:`node_rates` is plain arithmetic and is used as it stands: compiled by
+  Numba in :mod:`tpf.rig.core` (the single-run rig), called on NumPy arrays in
+  :mod:`tpf.batch`, and on CasADi symbols in :mod:`tpf.analysis.bound`.
+* The convection law, the joint and the instruments need branches (``abs``,
+  a floor, quantisation) that each backend writes its own way (Numba scalars,
+  ``np.where``, smooth CasADi expressions). Those kernels are held to the
+  readable definitions here, :func:`mixed_convection_h`, :func:`fibre_rates`,
+  :func:`joint_rate`, :func:`applied_voltage` and :func:`bridge_reading`, by one
+  conformance test (``tests/test_physics_conformance.py``) over random states.
 
 All temperatures are in degrees Celsius unless the name says kelvin.
 """
@@ -10,6 +22,8 @@ All temperatures are in degrees Celsius unless the name says kelvin.
 from __future__ import annotations
 
 import math
+
+from ..params import FibreParams
 
 __all__ = [
     "STEFAN_BOLTZMANN",
@@ -23,6 +37,13 @@ __all__ = [
     "mixed_convection_h",
     "radiative_flux",
     "copper_resistance",
+    "FibreConstants",
+    "node_rates",
+    "fibre_rates",
+    "joint_rate",
+    "heun_step",
+    "applied_voltage",
+    "bridge_reading",
 ]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W / (m^2 K^4)
@@ -136,3 +157,156 @@ def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_
     """
     r20 = r_ref_ohm / (1.0 + tcr_per_K * (ref_C - tcr_ref_C))
     return r20 * (1.0 + tcr_per_K * (temperature_C - tcr_ref_C))
+
+
+# --------------------------------------------------------------------------- the rig, defined
+class FibreConstants:
+    """One fibre's constants as the rig's equations use them, from its :class:`~tpf.params.FibreParams`.
+
+    Heat capacities ``cw``, ``cf`` [J/K]; winding-fibre conductance ``gwf``
+    [W/K]; convecting areas ``aw``, ``af`` of winding and fibre [m^2]; lead and
+    end conductances [W/K]; ``eps_sigma_*`` = emissivity x Stefan-Boltzmann x
+    area [W/K^4]; outer diameter ``d_out`` [m]; copper's ``r20`` [ohm] and
+    ``alpha`` [1/K] (:func:`copper_resistance` with the reference at 20 degC);
+    torsion stiffness ``k0`` [N m/rad] and its temperature coefficient
+    ``beta_k`` [1/K]; torque coefficient ``c`` [N m/K] and damping ``b``
+    [N m s/rad].
+    """
+
+    __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
+                 "d_out", "r20", "alpha", "k0", "beta_k", "c", "b")
+
+    def __init__(self, p: FibreParams) -> None:
+        self.cw = p.wire_heat_capacity_J_per_K
+        self.cf = p.fibre_heat_capacity_J_per_K
+        self.gwf = p.wire_fibre_conductance_W_per_K
+        area = p.envelope_area_m2 * p.surface_factor
+        self.aw = area * p.wire_coverage
+        self.af = area * (1.0 - p.wire_coverage)
+        self.g_lead = p.lead_conductance_W_per_K
+        self.g_end = p.end_conductance_W_per_K
+        self.eps_sigma_w = p.emissivity * STEFAN_BOLTZMANN * self.aw
+        self.eps_sigma_f = p.emissivity * STEFAN_BOLTZMANN * self.af
+        self.d_out = p.outer_diameter_m
+        self.r20 = p.heater_resistance_ohm / (1.0 + p.copper_tcr_per_K * (p.heater_reference_C - 20.0))
+        self.alpha = p.copper_tcr_per_K
+        self.k0 = p.torsion_stiffness_Nm_per_rad
+        self.beta_k = p.shear_modulus_tc_per_K
+        self.c = p.torque_coefficient_Nm_per_K
+        self.b = p.viscosity_Nms_per_rad
+
+    def resistance(self, tw: float) -> float:
+        """Winding resistance [ohm] at ``tw`` [degC] (copper, linear about 20 degC)."""
+        return self.r20 * (1.0 + self.alpha * (tw - 20.0))
+
+    def stiffness(self, tf: float, t0: float) -> float:
+        """Torsional stiffness [N m/rad]: ``k0 (1 - beta_k (T_f - T_0))``, floored at ``0.2 k0``."""
+        return self.k0 * max(0.2, 1.0 - self.beta_k * (tf - t0))
+
+
+def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
+    """Rates of change [K/s] of one fibre's winding and fibre nodes.
+
+    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w`` and
+    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with the
+    Joule power ``P = V^2 R / (R + R2)^2`` of the squared drive ``v2`` and
+    ``R = r0 + r20a T_w`` (the copper law); ``gw``, ``gf`` are the loss
+    conductances (convection and conduction), ``tak4`` is
+    ``(T_a + 273.15)^4``. Plain arithmetic, the same source for floats
+    (compiled by Numba), NumPy arrays and CasADi symbols.
+    """
+    R = r0 + r20a * tw
+    s = R + r2
+    twk = tw + KELVIN
+    tfk = tf + KELVIN
+    twk *= twk
+    tfk *= tfk
+    q_wf = gwf * (tw - tf)
+    dw = (v2 * R / (s * s) - q_wf - gw * (tw - ta) - esw * (twk * twk - tak4)) * inv_cw
+    df = (q_wf - gf * (tf - ta) - esf * (tfk * tfk - tak4)) * inv_cf
+    return dw, df
+
+
+def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: float, tf: float, v: float,
+                ta: float, h: float | None = None) -> tuple[float, float]:
+    """The readable definition of one fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``.
+
+    Joule heating through the bridge arm ``R2``, the copper law, mixed
+    convection (:func:`mixed_convection_h`, at the winding's temperature, for
+    both nodes, unless the coefficient ``h`` [W/(m^2 K)] is given),
+    conduction to the leads and ends, grey-body radiation
+    (:func:`radiative_flux`).
+    """
+    R = f.resistance(tw)
+    power = v * v * R / (R + r2_ohm) ** 2
+    if h is None:
+        h = mixed_convection_h(tw, ta, f.d_out, air_speed_m_per_s)
+    q_wf = f.gwf * (tw - tf)
+    rad_w = radiative_flux(tw, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_w
+    rad_f = radiative_flux(tf, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_f
+    dw = (power - q_wf - (h * f.aw + f.g_lead) * (tw - ta) - rad_w) / f.cw
+    df = (q_wf - (h * f.af + f.g_end) * (tf - ta) - rad_f) / f.cf
+    return dw, df
+
+
+def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float) -> float:
+    """Angle rate [rad/s] of the light, overdamped centre joint both fibres act on.
+
+    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``.
+    """
+    torque = a.c * (tf_a - t0) - b.c * (tf_b - t0) - (a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0)) * theta
+    return torque / (a.b + b.b)
+
+
+def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, t0: float,
+              x: tuple[float, float, float, float, float], va: float, vb: float, ta: float,
+              dt: float) -> tuple[float, float, float, float, float]:
+    """One step of the rig's integrator: Heun's method over ``dt`` with the drives held (zero-order hold).
+
+    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta)``. Each fibre's convection
+    coefficient is taken at the start of the step (it varies weakly with
+    temperature and barely changes in 10 ms); everything else is evaluated at
+    both stages. ``t0`` is the torque-free temperature.
+    """
+    ha = mixed_convection_h(x[0], ta, a.d_out, air_speed_m_per_s)
+    hb = mixed_convection_h(x[2], ta, b.d_out, air_speed_m_per_s)
+
+    def rates(s):
+        dwa, dfa = fibre_rates(a, r2_ohm, air_speed_m_per_s, s[0], s[1], va, ta, ha)
+        dwb, dfb = fibre_rates(b, r2_ohm, air_speed_m_per_s, s[2], s[3], vb, ta, hb)
+        return (dwa, dfa, dwb, dfb, joint_rate(a, b, t0, s[1], s[3], s[4]))
+
+    k1 = rates(x)
+    k2 = rates(tuple(xi + dt * ki for xi, ki in zip(x, k1)))
+    return tuple(xi + 0.5 * dt * (p + q) for xi, p, q in zip(x, k1, k2))
+
+
+def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r1_ohm: float, dac_lsb_V: float,
+                    amplifier_max_V: float, amplifier_max_A: float) -> float:
+    """The voltage the DA board and power amplifier apply for a command ``v_cmd`` [V].
+
+    Unipolar (a command that is not positive, or not a number, gives 0 V);
+    rounded to the DA board's step; limited to the amplifier's voltage, and to
+    its current into the bridge (heater arm ``R(T_w) + R2`` in parallel with
+    the reference arm ``2 R1``).
+    """
+    if not v_cmd > 0.0:
+        return 0.0
+    v = math.floor(v_cmd / dac_lsb_V + 0.5) * dac_lsb_V
+    v = min(v, amplifier_max_V)
+    conductance = 1.0 / (f.resistance(tw) + r2_ohm) + 1.0 / (2.0 * r1_ohm)
+    return min(v, amplifier_max_A / conductance)
+
+
+def bridge_reading(v_e: float, f: FibreConstants, tw: float, r2_ohm: float, gain: float, offset_V: float,
+                   noise_V: float, adc_range_V: float, adc_lsb_V: float) -> float:
+    """What the AD board reads from the bridge amplifier [V] (eq. 14's forward model with the instruments).
+
+    ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2) + offset + noise`` (no signal
+    while the drive is off), clipped to the AD range and rounded to its step.
+    """
+    v = noise_V
+    if v_e > 0.0:
+        v += gain * v_e * (r2_ohm / (f.resistance(tw) + r2_ohm) - 0.5) + offset_V
+    v = min(max(v, -adc_range_V), adc_range_V - adc_lsb_V)
+    return math.floor(v / adc_lsb_V + 0.5) * adc_lsb_V

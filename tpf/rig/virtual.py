@@ -52,10 +52,9 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ParameterError
-from ..params import Bridge, FibreParams, RigParams
+from ..params import Bridge, RigParams
 from . import core as rigcore
-from .physics import KELVIN, STEFAN_BOLTZMANN, mixed_convection_h
-from .core import node_rates
+from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
 
 __all__ = ["Reading", "TrueState", "Rig", "VirtualRig"]
 
@@ -122,40 +121,12 @@ class Rig(Protocol):
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading: ...
 
 
-class _Fibre:
-    """Precomputed constants of one fibre for the integrator (plain floats)."""
-
-    __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
-                 "d_out", "r20", "alpha", "k0", "beta_k", "c", "b")
-
-    def __init__(self, p: FibreParams) -> None:
-        self.cw = p.wire_heat_capacity_J_per_K
-        self.cf = p.fibre_heat_capacity_J_per_K
-        self.gwf = p.wire_fibre_conductance_W_per_K
-        area = p.envelope_area_m2 * p.surface_factor
-        self.aw = area * p.wire_coverage
-        self.af = area * (1.0 - p.wire_coverage)
-        self.g_lead = p.lead_conductance_W_per_K
-        self.g_end = p.end_conductance_W_per_K
-        self.eps_sigma_w = p.emissivity * STEFAN_BOLTZMANN * self.aw
-        self.eps_sigma_f = p.emissivity * STEFAN_BOLTZMANN * self.af
-        self.d_out = p.outer_diameter_m
-        self.r20 = p.heater_resistance_ohm / (1.0 + p.copper_tcr_per_K * (p.heater_reference_C - 20.0))
-        self.alpha = p.copper_tcr_per_K
-        self.k0 = p.torsion_stiffness_Nm_per_rad
-        self.beta_k = p.shear_modulus_tc_per_K
-        self.c = p.torque_coefficient_Nm_per_K
-        self.b = p.viscosity_Nms_per_rad
-
-    def resistance(self, tw: float) -> float:
-        return self.r20 * (1.0 + self.alpha * (tw - 20.0))
-
-    def stiffness(self, tf: float, t0: float) -> float:
-        return self.k0 * max(0.2, 1.0 - self.beta_k * (tf - t0))
+#: One fibre's constants (the definition's :class:`~tpf.rig.physics.FibreConstants`).
+_Fibre = FibreConstants
 
 
 def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]], Callable[[float], tuple[float, float]]]:
-    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rigcore.node_rates`), and its loss conductances.
+    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rig.physics.node_rates`), and its loss conductances.
 
     The constants are bound; they may be arrays (one value per run), as in
     :mod:`tpf.batch`.
@@ -171,7 +142,7 @@ def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]
         return hc * aw + g_lead, hc * af + g_end
 
     def rates(tw: float, tf: float, v: float, gw: float, gf: float, ta: float, tak4: float) -> tuple[float, float]:
-        return node_rates(tw, tf, v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
+        return node_rates(tw, tf, v * v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
 
     return rates, conductances
 
