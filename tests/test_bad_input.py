@@ -1,9 +1,9 @@
 """Bad input (issue 6): malformed files, non-physical parameters, unbounded commands, unsafe writes.
 
-Every case of :func:`tpf.faults.file_cases` must give its specific
+Every case of :func:`bad_input_catalogue.file_cases` (tests/bad_input_catalogue.py) must give its specific
 :mod:`tpf.errors` exception in the library and, on the command line
 (``python -m tpf identify DIR``), exit status 2 with one line naming the file
-and no traceback. Every case of :func:`tpf.faults.parameter_cases` must be
+and no traceback. Every case of :func:`bad_input_catalogue.parameter_cases` must be
 refused when the object is made. Outputs must be written atomically and never
 replace a file without ``--force``.
 """
@@ -22,7 +22,7 @@ import pytest
 
 import tpf.data.schema as tdata
 import tpf.experiments as texp
-from tpf.analysis import faults
+import bad_input_catalogue as catalogue
 from tpf.cli import main
 from tpf.control.pi import EstimatedTemperatureController
 from tpf.data.schema import atomic_write_text, read_directory, read_trial, write_trial
@@ -31,12 +31,12 @@ from tpf.models import thermal_inverse
 from tpf.params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from tpf.rig.virtual import Reading
 
-FILE_CASES = faults.file_cases()
-PARAMETER_CASES = faults.parameter_cases()
+FILE_CASES = catalogue.file_cases()
+PARAMETER_CASES = catalogue.parameter_cases()
 REPO = Path(__file__).absolute().parent.parent
 
 
-def _target(case: faults.BadFileCase, directory: Path, given: Path) -> Path:
+def _target(case: catalogue.BadFileCase, directory: Path, given: Path) -> Path:
     return directory / case.target if case.target else given
 
 
@@ -49,7 +49,7 @@ def test_the_valid_directory_is_valid(tmp_path):
     """The base every file case spoils must itself pass, or the cases would prove nothing."""
     from tpf.identify import identify
 
-    faults.make_valid_directory(tmp_path)
+    catalogue.make_valid_directory(tmp_path)
     data = read_directory(tmp_path)
     assert len(data.trials) == 2
     result = identify(tmp_path)
@@ -58,7 +58,7 @@ def test_the_valid_directory_is_valid(tmp_path):
 
 @pytest.mark.parametrize("case", FILE_CASES, ids=[c.name for c in FILE_CASES])
 def test_file_case_raises_its_error(case, tmp_path):
-    exc = faults.check_file_case(case, tmp_path)
+    exc = catalogue.check_file_case(case, tmp_path)
     assert exc is not None, f"{case.name}: accepted"
     assert isinstance(exc, case.error), f"{case.name}: {type(exc).__name__}: {exc}"
     assert isinstance(exc, TPFError)
@@ -69,7 +69,7 @@ def test_file_case_raises_its_error(case, tmp_path):
 
 @pytest.mark.parametrize("case", FILE_CASES, ids=[c.name for c in FILE_CASES])
 def test_file_case_on_the_command_line(case, tmp_path, capsys):
-    given = case.apply(faults.make_valid_directory(tmp_path))
+    given = case.apply(catalogue.make_valid_directory(tmp_path))
     status = main(["identify", str(given)])
     out, err = capsys.readouterr()
     assert status == 2
@@ -94,7 +94,7 @@ def test_file_cases_in_a_real_process(tmp_path):
     def one(case):
         d = tmp_path / case.name
         d.mkdir()
-        given = case.apply(faults.make_valid_directory(d))
+        given = case.apply(catalogue.make_valid_directory(d))
         proc = subprocess.run([sys.executable, "-m", "tpf", "identify", str(given)], capture_output=True,
                               text=True, env=env, cwd=tmp_path, timeout=120)
         return case, d, given, proc
@@ -112,7 +112,7 @@ def test_file_cases_in_a_real_process(tmp_path):
 
 def test_byte_order_mark_and_extra_columns_are_accepted(tmp_path):
     """Not over-strict: a spreadsheet's BOM, reordered and extra columns are fine."""
-    faults.make_valid_directory(tmp_path)
+    catalogue.make_valid_directory(tmp_path)
     path = tmp_path / "step_4.0V_trial1.csv"
     reference = read_trial(path, 0.01)
     lines = path.read_text().splitlines()
@@ -131,7 +131,7 @@ def test_byte_order_mark_and_extra_columns_are_accepted(tmp_path):
 # --------------------------------------------------------------------------- parameters
 @pytest.mark.parametrize("case", PARAMETER_CASES, ids=[c.name for c in PARAMETER_CASES])
 def test_parameter_case_is_refused_when_made(case):
-    exc = faults.check_parameter_case(case)
+    exc = catalogue.check_parameter_case(case)
     assert exc is not None, f"{case.name}: accepted"
     assert isinstance(exc, case.error), f"{case.name}: {type(exc).__name__}: {exc}"
     if case.error is ParameterError:
@@ -142,7 +142,7 @@ def test_parameter_case_is_refused_when_made(case):
 def test_parameter_cases_are_really_refused_not_crashing():
     """Each refusal is a deliberate check, not an accident (a TypeError or ZeroDivisionError)."""
     for case in PARAMETER_CASES:
-        exc = faults.check_parameter_case(case)
+        exc = catalogue.check_parameter_case(case)
         assert not isinstance(exc, (TypeError, ZeroDivisionError, AttributeError)), case.name
 
 

@@ -17,7 +17,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from tpf import ControllerSpec, desired_angle_deg, run
 from tpf.analysis import bound
+from tpf.batch import BatchedController
 from tpf.batch import BatchedRig
 from tpf.params import RigParams
 from tpf.rig import core, physics
@@ -143,3 +145,48 @@ def test_instruments_every_backend_equals_the_definition(setup):
     numpy = batch._bridge(batch._fa, va, tw, normal)
     for name, got in (("numba", numba), ("numpy", numpy)):
         _close(got, ref, rtol=0.0, atol=1.0001 * ins.adc_lsb_V, what=f"bridge, {name}")
+
+
+# --------------------------------------------------------------------------- the batched controller
+class _Recorder:
+    """A rig that passes readings through and keeps them (for replaying them to other controllers)."""
+
+    def __init__(self, rig):
+        self.rig, self.readings = rig, []
+        self.bridge, self.sample_period_s = rig.bridge, rig.sample_period_s
+
+    def reset(self):
+        r = self.rig.reset()
+        self.readings = [r]
+        return r
+
+    def step(self, v, v2=0.0):
+        r = self.rig.step(v, v2)
+        self.readings.append(r)
+        return r
+
+
+@pytest.mark.parametrize("changes", [
+    {"kind": "feedback"}, {"kind": "proposed"}, {"kind": "proposed", "anti_windup": "conditional"},
+    {"kind": "proposed", "anti_windup": "back_calculation"}, {"kind": "proposed", "ff_resistance": "predicted"},
+    {"kind": "feedback", "ff_previous": "estimated"},
+], ids=lambda c: "-".join(str(v) for v in c.values()))
+def test_batched_controller_follows_the_single_one(identified, changes):
+    """:class:`tpf.batch.BatchedController` fed the readings a single-run controller saw gives its commands.
+
+    Tolerance, not bit equality: NumPy's vectorised kernels may round the last
+    bit differently from scalar arithmetic.
+    """
+
+    changes = dict(changes)
+    spec = ControllerSpec.of(changes.pop("kind"), identified.thermal, identified.angle, **changes)
+    rig = _Recorder(VirtualRig(seed=3, camera=False))
+    single = spec.build(rig.bridge)
+    res = run(rig, single, lambda t: desired_angle_deg(t, 0.06), 40.0)
+    v_out = np.array([r.v_out for r in rig.readings])
+    batched = BatchedController([spec] * 2, [rig.bridge] * 2)
+    batched.reset(np.full(2, v_out[0]))
+    cmds = np.array([batched.command(np.full(2, v), np.full(2, th)) for v, th in zip(v_out, res.theta_d_deg)])
+    assert res.v_in_V.max() > 3.0  # the run saturates somewhere, so the branches are exercised
+    np.testing.assert_allclose(cmds[:, 0], res.v_in_V, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(cmds[:, 0], cmds[:, 1])

@@ -146,7 +146,7 @@ def test_churchill_chu_matches_the_textbook_form():
         denom = (1 + (0.559 / AIR_PRANDTL) ** (9 / 16)) ** (8 / 27)
         nusselt = (0.60 + 0.387 * ra ** (1 / 6) / denom) ** 2
         assert churchill_chu_h(ts, 25.0, 0.6e-3) == pytest.approx(nusselt * k / 0.6e-3, rel=1e-12)
-        assert 20 < churchill_chu_h(ts, 25.0, 0.6e-3) < 50        # RIG.md: 30-40 W/(m^2 K) order
+        assert 20 < churchill_chu_h(ts, 25.0, 0.6e-3) < 50        # the order of 30-40 W/(m^2 K) for a thin wire in still air
     assert mixed_convection_h(60, 25, 0.6e-3, 0.0) == churchill_chu_h(60, 25, 0.6e-3)
     assert mixed_convection_h(60, 25, 0.6e-3, 0.5) > mixed_convection_h(60, 25, 0.6e-3, 0.1)
 

@@ -67,7 +67,7 @@ def test_datasheet_lists_every_numeric_field_with_units_and_sources():
     n_numeric = sum(1 for obj in (params.active, params.bridge, params.instruments, params)
                     for name, v in vars(obj).items() if isinstance(v, (int, float)) and not isinstance(v, bool))
     assert len(rows) == n_numeric
-    assert all(r.source in {"paper", "RIG.md", "calibrated", "chosen", "handbook"} for r in rows)
+    assert all(r.source in {"paper", "calibrated", "chosen", "handbook"} for r in rows)
 
 
 def test_datasheet_derived_rows_match_the_properties():
@@ -75,7 +75,7 @@ def test_datasheet_derived_rows_match_the_properties():
     fib = FibreParams()
     assert rows["torsion_stiffness_Nm_per_rad"].value == pytest.approx(
         fib.shear_modulus_Pa * math.pi * fib.fibre_diameter_m**4 / 32 / fib.fibre_length_m)
-    # the whole property docstring is carried along (it records the RIG.md discrepancy)
+    # the whole property docstring is carried along
     doc = " ".join(FibreParams.torsion_stiffness_Nm_per_rad.__doc__.replace("``", "").split())
     assert rows["torsion_stiffness_Nm_per_rad"].note == doc
     assert rows["gain"].value == pytest.approx(5.0)

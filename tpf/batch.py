@@ -66,6 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .control.factory import ControllerSpec
+from .control.pi import TRACE_FIELDS
 from .control.variants import predicted_dR_per_K
 from .errors import ParameterError
 from .experiments import desired_angle_deg
@@ -841,9 +842,8 @@ def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.n
                    if k in rec]
     snap_index = {"wire_C": 0, "fibre_C": 1, "wire_opposing_C": 2, "fibre_opposing_C": 3, "angle_true_deg": 4}
     want_applied = "v_applied_V" in rec
-    ctrl_names = [k for k in ("dT_d_K", "dT_est_K", "u_ff", "u_fb", "R_ohm", "fault") if k in rec]
-    ctrl_attr = {"dT_d_K": "dT_d", "dT_est_K": "dT_est", "u_ff": "u_ff", "u_fb": "u_fb", "R_ohm": "R",
-                 "fault": "fault"}
+    ctrl_attr = {field: key for key, field in TRACE_FIELDS.items()}
+    ctrl_names = [k for k in ctrl_attr if k in rec]
     rec_angle = rec.get("angle_deg")
     rec_vin = rec.get("v_in_V")
     rec_vout = rec.get("v_out_V")

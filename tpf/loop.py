@@ -22,7 +22,7 @@ import numpy as np
 from . import paper
 from .arrays import rows_array
 from .control.factory import PAPER_CONTROLLERS, build_controller
-from .control.pi import Controller, EstimatedTemperatureController
+from .control.pi import TRACE_FIELDS, Controller, EstimatedTemperatureController
 from .errors import ParameterError
 from .control.estimate import EstimatorOptions
 from .experiments import desired_angle_deg
@@ -262,14 +262,14 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     cfg = getattr(controller, "config", None)
     vmax = v_max_V if v_max_V is not None else (cfg.v_max_V if cfg is not None else float(np.max(cmd_a)))
     for key, val in tr_c.items():
-        if key not in ("dT_d", "dT_est", "u_ff", "u_fb", "R", "fault") and len(val) == n:
+        if key not in TRACE_FIELDS and len(val) == n:
             extra[key] = val
     return RunResult(
         controller=getattr(controller, "name", type(controller).__name__), frequency_Hz=frequency_Hz,
         time_s=t, theta_d_deg=thd, angle_deg=np.asarray(angle), angle_true_deg=ang_true,
-        dT_d_K=col("dT_d"), dT_est_K=col("dT_est"), dT_true_K=fibre - fibre[0],
+        dT_true_K=fibre - fibre[0],
         fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a), v_in_opposing_V=np.asarray(cmd_b),
-        v_applied_V=v_applied, u_ff=col("u_ff"), u_fb=col("u_fb"), R_ohm=col("R"), fault=col("fault"),
+        v_applied_V=v_applied, **{field: col(key) for key, field in TRACE_FIELDS.items()},
         v_max_V=float(vmax), rms_window_s=rms_window_s or (0.0, float(t[-1])), extra=extra, meta=dict(meta or {}),
     )
 

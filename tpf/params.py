@@ -34,7 +34,13 @@ __all__ = [
     "ControllerConfig",
     "AngleModel",
     "ThermalModel",
+    "COPPER_TCR_PER_K",
 ]
+
+#: Temperature coefficient of resistance of annealed copper at 20 degC [1/K] (handbook value; the
+#: paper's heater is enamelled copper wire). The rig's fibres default to it, and it is what a
+#: controller designer would assume (Kalman sensor model, predicted feed-forward resistance, interlock).
+COPPER_TCR_PER_K = 0.00393
 
 
 def _check_finite(obj: Any) -> None:
@@ -101,7 +107,8 @@ class Bridge(_Validated):
         Series resistor of the heater arm, *calibrated* among E24 values
         from 5.6 to 6.8 ohm: 6.2 ohm limits the heating power at 4 V to
         0.26 W with the heater at 25 degC, 0.29 W once it has settled at
-        66 degC (RIG.md: a few to ten ohms for 0.1 to 0.5 W); it dissipates
+        66 degC (a series resistor of a few to ten ohms against the 0.8 ohm heater
+        keeps the drive near 0.1 to 0.5 W over the 0.1-4 V range); it dissipates
         2 W itself, a 5 W wire-wound part.
     R3_ohm, R4_ohm
         Amplifier input and feedback resistors, gain ``R4/R3 = 5``: at
@@ -143,12 +150,13 @@ class FibreParams(_Validated):
     heater_resistance_ohm, heater_reference_C
         From the paper: 0.8 ohm in all, taken at the chamber's 25 degC.
     copper_tcr_per_K
-        Temperature coefficient of copper at 20 degC (RIG.md).
+        Temperature coefficient of annealed copper at 20 degC, the handbook
+        value :data:`COPPER_TCR_PER_K` (the paper's heater is copper wire).
     copper_resistivity_ohm_m
         Annealed copper at 20 degC, 1.68e-8 ohm m: with the wire's diameter
         and resistance it fixes the wire's length (about 0.37 m).
     copper_heat_capacity_J_per_m3K, nylon_density_kg_per_m3, nylon_specific_heat_J_per_kgK
-        Material data (RIG.md); nylon's specific heat is the middle of
+        Handbook material data of copper and nylon 6,6; nylon's specific heat is the middle of
         1300 to 1700 J/(kg K). The wire length follows from its resistance.
     wire_fibre_conductance_W_per_K
         Contact conductance between winding and fibre. Chosen: the enamel
@@ -164,7 +172,8 @@ class FibreParams(_Validated):
         surface of half-cylinders, less since the grooves see little air
         flow): 1.2.
     emissivity
-        Enamel, about 0.9 (RIG.md).
+        Enamel (an organic coating), about 0.9, the handbook emissivity of
+        varnishes and polymers in the infrared.
     lead_conductance_W_per_K
         Conduction from the heater into its copper leads and terminals:
         two 0.1 mm copper leads of 10 mm give 6e-4 W/K.
@@ -180,8 +189,9 @@ class FibreParams(_Validated):
     torque_coefficient_Nm_per_K
         Chosen: Yip's temperature coefficient c, the untwisting torque per
         kelvin of the fibre. With the pair's stiffness it sets the stroke,
-        about 0.4 deg/K at the joint: 16 deg needs a rise of about 38 K
-        ("a few tens of kelvin", RIG.md).
+        about 0.4 deg/K at the joint: 16 deg needs a rise of about 38 K, a few
+        tens of kelvin as for the nylon actuators of Haines et al. (2014) and
+        Yip and Niemeyer (2015).
     viscosity_Nms_per_rad
         Chosen: internal damping b of the twisted fibre, giving a
         mechanical time constant ``b_total / k_total`` of about 0.3 s.
@@ -192,7 +202,7 @@ class FibreParams(_Validated):
     wire_diameter_m: float = 0.1e-3
     heater_resistance_ohm: float = 0.8
     heater_reference_C: float = 25.0
-    copper_tcr_per_K: float = 0.00393
+    copper_tcr_per_K: float = COPPER_TCR_PER_K
     copper_resistivity_ohm_m: float = 1.68e-8
     copper_heat_capacity_J_per_m3K: float = 3.45e6
     nylon_density_kg_per_m3: float = 1140.0
@@ -258,8 +268,8 @@ class FibreParams(_Validated):
     def torsion_stiffness_Nm_per_rad(self) -> float:
         """Passive torsional stiffness ``G J / L`` with ``J = pi d^4 / 32``.
 
-        About 5.2e-5 N m/rad for 0.5 GPa. (RIG.md quotes 2e-4 to 8e-4 for
-        0.2 to 0.8 GPa; the formula gives ten times less, 2.1e-5 to 8.3e-5.)
+        About 5.2e-5 N m/rad for 0.5 GPa; shear moduli of 0.2 to 0.8 GPa, the
+        range of drawn nylon, give 2.1e-5 to 8.3e-5 N m/rad.
         """
         polar = math.pi * self.fibre_diameter_m**4 / 32.0
         return self.shear_modulus_Pa * polar / self.fibre_length_m
@@ -361,7 +371,8 @@ class RigParams(_Validated):
         Drive applied before a run starts (the rig settles at it): V_min.
     safe_ceiling_C
         Fibre temperature that must never be exceeded: well below the 180 degC
-        heat-set temperature (RIG.md).
+        at which twisted nylon actuators are heat-set (annealed into their
+        coiled shape; Haines et al. 2014), so that the fibre never relaxes.
     """
 
     active: FibreParams = field(default_factory=FibreParams)

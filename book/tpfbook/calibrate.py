@@ -30,6 +30,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from tpf import paper
 from tpf.errors import ParameterError
 from tpf.experiments import generate_identification_data
 from tpf.identify import identify
@@ -39,8 +40,9 @@ from tpf.params import RigParams
 __all__ = ["PAPER_FEEDBACK_RMS", "PAPER_PROPOSED_RMS", "DEFAULT_GRID", "CalibrationPoint", "evaluate_rig",
            "calibrate_rig", "with_fibre", "apply", "steady_angle_at", "cooling_time_constant"]
 
-PAPER_FEEDBACK_RMS = {0.03: 1.955, 0.06: 2.787}
-PAPER_PROPOSED_RMS = {0.03: 1.286, 0.06: 1.262}
+#: Table III's rows by frequency [Hz] -> RMS error [deg] (from :data:`tpf.paper.TABLE_III_RMS_DEG`).
+PAPER_FEEDBACK_RMS = {float(f): row["feedback"] for f, row in paper.TABLE_III_RMS_DEG.items()}
+PAPER_PROPOSED_RMS = {float(f): row["proposed"] for f, row in paper.TABLE_III_RMS_DEG.items()}
 
 
 #: The calibrated parameters and the grid :func:`calibrate_rig` searches by default.

@@ -136,8 +136,7 @@ class DatasheetRow:
     unit
         Unit, read from the name's suffix (``_ohm``, ``_W_per_K``, ...).
     source
-        Where the value comes from: ``"paper"``, ``"RIG.md"`` (the project's
-        physics notes), ``"calibrated"`` (:mod:`tpf.calibrate`), ``"chosen"``
+        Where the value comes from: ``"paper"``, ``"calibrated"`` (:mod:`tpf.calibrate`), ``"chosen"``
         (a modelling choice with its reason), ``"handbook"`` (a textbook,
         datasheet-class or design value) or ``"derived"`` (a property computed from the others).
     note
@@ -234,8 +233,6 @@ def _source_of(note: str) -> str:
         return "paper"
     if "chosen" in low:
         return "chosen"
-    if "rig.md" in low:
-        return "RIG.md"
     return "handbook"
 
 

@@ -71,9 +71,9 @@ from ..data.schema import IdentificationData, read_directory
 from ..data.shipped import data_dir
 from ..errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
-from ..identify import PreparedTrial, fit_angle, prepare_trial
+from ..identify import PreparedTrial, _rest_rows, fit_angle, prepare_trial
 from ..models import bridge_resistance, simulate_thermal
-from ..params import AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
+from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
 
 __all__ = [
     "COPPER_TCR_PER_K",
@@ -91,10 +91,6 @@ __all__ = [
     "make_estimator",
     "make_kalman_controller",
 ]
-
-#: Temperature coefficient of annealed copper at 20 degC [1/K] (handbook value;
-#: the paper's heater is enamelled copper wire).
-COPPER_TCR_PER_K = 0.00393
 
 #: The filters :func:`make_estimator` builds.
 FILTERS = ("ekf", "kf")
@@ -314,11 +310,6 @@ class TwoNodeFit:
         """RMS residual over samples whose excitation is at least ``min_drive_V``."""
         e = np.concatenate([r[v >= min_drive_V] for r, v in zip(self.residual_K, self.excitation_V)])
         return float(np.sqrt(np.mean(e * e)))
-
-
-def _rest_rows(v_in: np.ndarray) -> int:
-    changed = np.nonzero(v_in != v_in[0])[0]
-    return int(changed[0]) if changed.size else len(v_in)
 
 
 def _trial_signals(trial, sensor: SensorModel, v_rest: float):

@@ -31,11 +31,16 @@ from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.virtual import Reading
 
-__all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "FAULT_NONE", "FAULT_CALIBRATING",
+__all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "TRACE_KEYS", "TRACE_FIELDS", "FAULT_NONE", "FAULT_CALIBRATING",
            "FAULT_READING", "FAULT_OVERTEMPERATURE", "feedback_controller", "proposed_controller"]
 
 FF_PREVIOUS = ("desired", "estimated")
-_TRACE_KEYS = ("dT_d", "dT_est", "u_ff", "u_fb", "R", "fault")
+#: The trace every estimated-temperature controller keeps, one value per command, and the
+#: :class:`~tpf.loop.RunResult` field each becomes: desired and estimated rise [K] (eqs. 3, 7),
+#: feed-forward and feedback terms [V^2] (eqs. 8-11), resistance by eq. (14) [ohm], fault code.
+TRACE_FIELDS = {"dT_d": "dT_d_K", "dT_est": "dT_est_K", "u_ff": "u_ff", "u_fb": "u_fb", "R": "R_ohm", "fault": "fault"}
+TRACE_KEYS = tuple(TRACE_FIELDS)
+_TRACE_KEYS = TRACE_KEYS
 FAULT_NONE = 0
 FAULT_CALIBRATING = 1
 FAULT_READING = 2

@@ -41,15 +41,12 @@ import math
 
 from .pi import EstimatedTemperatureController
 from ..errors import ParameterError
-from ..params import AngleModel, Bridge, ThermalModel
+from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ThermalModel
 
 __all__ = ["ANTI_WINDUP", "FF_RESISTANCE", "COPPER_TCR_PER_K", "VariantController", "predicted_dR_per_K"]
 
 ANTI_WINDUP = ("none", "conditional", "back_calculation")
 FF_RESISTANCE = ("measured", "zero", "predicted")
-#: Handbook temperature coefficient of annealed copper at 20 degC [1/K], what a
-#: controller designer would assume (the rig's own value is a rig parameter).
-COPPER_TCR_PER_K = 0.00393
 
 
 def predicted_dR_per_K(R_o: float, reference_C: float = 25.0, tcr_per_K: float = COPPER_TCR_PER_K) -> float:
