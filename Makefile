@@ -42,7 +42,7 @@ bench: install
 	$(PY) -m tpf bench
 
 data: install
-	$(PY) -m tpf generate-data data/identification --seed 0 --force
+	$(PY) -m tpf generate-data tpf/data/identification --seed 0 --force
 
 clean:
 	rm -rf book/_build .pytest_cache

@@ -157,7 +157,7 @@ ANGLE = AngleModel(c=7.6e-7, b=4.8e-5, k_s=1.04e-4)
 
 
 class _SetEstimator:
-    """A :class:`~tpf.estimate.TemperatureEstimator` whose ``dR`` the test sets."""
+    """A :class:`~tpf.control.estimate.TemperatureEstimator` whose ``dR`` the test sets."""
 
     def __init__(self, dR: float) -> None:
         self.R_o = 0.8

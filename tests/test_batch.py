@@ -42,7 +42,7 @@ def specs(identified):
         # another rig, another ambient, a larger V_max
         RunSpec(ControllerSpec.of("proposed", th, an, config=cfg.replace(v_max_V=4.6)), 0.09, seed=3,
                 rig_params=RigParams(chamber_air_speed_m_per_s=0.3), ambient_C=31.0, duration_s=22.0),
-        # the variants of tpf.variants
+        # the variants of tpf.control.variants
         RunSpec(ControllerSpec.of("feedback", th, an, config=cfg.replace(ki=1.4), anti_windup="conditional"),
                 0.07, seed=4, duration_s=20.0),
         RunSpec(ControllerSpec.of("proposed", th, an, config=cfg.replace(ki=1.4), anti_windup="back_calculation"),

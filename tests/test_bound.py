@@ -1,4 +1,4 @@
-"""The achievable limit (tpf.bound): its physics is the rig's, its stored values recompute, no controller beats it."""
+"""The achievable limit (tpf.analysis.bound): its physics is the rig's, its stored values recompute, no controller beats it."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The suite runs both of the paper's controllers, with the models identified
 from ``data/identification``, through every scenario of
-:func:`tpf.faults.default_scenarios`, and checks the issue's requirements in
+:func:`tpf.analysis.faults.default_scenarios`, and checks the issue's requirements in
 each: no command above V_max, a fault code and V_min for every lost or absurd
 reading, the true fibre temperature under the safe ceiling, and recovery.
 Other tests check the fault models one by one, and that the checks can fail.
@@ -90,7 +90,7 @@ def test_feedback_controller_settles_onto_the_fault_free_run(report):
 @pytest.mark.xfail(strict=True, reason=(
     "a property of the paper's controller, kept as it is: its PI has no anti-windup, so after a fault it "
     "integrates while the drive sits at V_max catching up, overshoots by ~1 deg and takes ~20 s (2 Kp/Ki) "
-    "to unwind. tpf.variants.VariantController(anti_windup='conditional') settles (chapter 8). If this "
+    "to unwind. tpf.control.variants.VariantController(anti_windup='conditional') settles (chapter 8). If this "
     "starts passing, the controller changed: find out why."))
 def test_proposed_controller_settles_onto_the_fault_free_run(report):
     late = {o.name: o.recovery_time_s for o in report.outcomes if o.controller == "proposed" and not o.settled}

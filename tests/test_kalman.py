@@ -1,4 +1,4 @@
-"""Tests of tpf.kalman: the Kalman-filter estimators (issue 4).
+"""Tests of tpf.control.kalman: the Kalman-filter estimators (issue 4).
 
 Fast: every test builds its models from physics or synthetic data; none needs
 the identification of data/identification.

@@ -1,8 +1,8 @@
-"""Tests of tpf.studies: the computations behind the book's chapters 4 to 6.
+"""Tests of tpfbook.studies: the computations behind the book's chapters 4 to 6.
 
 Expected values are derived by hand or by an independent route (an analytic
 formula, another library function), never copied from a run. Models come from
-the rig's physics (:func:`tpf.studies.physical_thermal_model`), not from the
+the rig's physics (:func:`tpfbook.studies.physical_thermal_model`), not from the
 data directory, so these tests stay fast and independent of the data.
 """
 

@@ -2,7 +2,7 @@
 
 A sweep over frequencies, a Monte Carlo over rigs or a benchmark of many seeds
 needs hundreds of closed-loop runs. Run one at a time, each costs about 0.1 s
-per 100 s of simulated time (:mod:`tpf.bench`); here the runs are the
+per 100 s of simulated time (:mod:`tpf.analysis.bench`); here the runs are the
 elements of NumPy arrays of shape ``(n_runs,)`` and one Python loop over the
 samples advances all of them, so a thousand runs cost little more than a few.
 
@@ -12,10 +12,10 @@ The batch gives the **same numbers** as the single-run path
 evaluated in the same order, on the same floating-point values.
 
 * **Physics**: the rate equations of the two thermal nodes are not written
-  again: :func:`tpf.rigcore.node_rates` is pure arithmetic (the rig runs it
+  again: :func:`tpf.rig.core.node_rates` is pure arithmetic (the rig runs it
   compiled), so it is called here (through :func:`tpf.rig._make_rates`) with
   a :class:`~tpf.rig.FibreConstants` whose attributes are arrays, one value per run.
-  What the rig's compiled core (:mod:`tpf.rigcore`) writes with branches
+  What the rig's compiled core (:mod:`tpf.rig.core`) writes with branches
   (the convection coefficient, the Heun step with its shortcut for an
   undriven fibre, the stiffness floor, the DA board and amplifier, the
   bridges, AD board and encoder) is written here with :func:`numpy.where`,
@@ -36,13 +36,13 @@ evaluated in the same order, on the same floating-point values.
   estimator (eqs. 4, 7-14, the rest-mean ``R_o``, the plausibility check and
   the fault fallbacks to ``V_min``) with per-run parameters, plus the
   anti-windup and feed-forward-resistance choices of
-  :class:`tpf.variants.VariantController`.
+  :class:`tpf.control.variants.VariantController`.
 
 The opposing fibre is simulated too, but the batched controller never drives
 it (the paper's controllers are one-sided). Controllers that are not
 :class:`~tpf.control.EstimatedTemperatureController` (a Kalman filter, an
 antagonistic drive) run through :func:`tpf.loop.run` instead (see
-:mod:`tpf.sweep`).
+:mod:`tpf.analysis.sweep`).
 
 Examples
 --------
@@ -472,8 +472,8 @@ class BatchedController:
     One :class:`ControllerSpec` per run; the rig's bridge of each run (as
     :class:`~tpf.control.factory.ControllerSpec` uses ``rig.bridge``). Each step mirrors
     :meth:`tpf.control.EstimatedTemperatureController.command` and
-    :meth:`tpf.estimate.ModelEstimator.update` (and, for variants,
-    :meth:`tpf.variants.VariantController.command`), with ``np.where`` for
+    :meth:`tpf.control.estimate.ModelEstimator.update` (and, for variants,
+    :meth:`tpf.control.variants.VariantController.command`), with ``np.where`` for
     their branches.
     """
 
@@ -537,7 +537,7 @@ class BatchedController:
         self._zeros = np.zeros(n)
         self._no_fault = np.zeros(n, dtype=np.int64)
 
-    # ------------------------------------------------------------------ estimator (tpf.estimate.ModelEstimator)
+    # ------------------------------------------------------------------ estimator (tpf.control.estimate.ModelEstimator)
     def _resistance(self, v_out: np.ndarray, v_e: np.ndarray) -> np.ndarray:
         """Eq. (14), as ``ModelEstimator._resistance``; ``nan`` where the bridge is not driven."""
         den = self._r3x2 * v_out + self._r4 * v_e

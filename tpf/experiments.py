@@ -2,7 +2,7 @@
 
 :func:`generate_identification_data` records the fifteen step trials on the
 virtual rig and writes them in the schema of :mod:`tpf.data`; it is what
-``python -m tpf generate-data`` runs, and what made ``data/identification``.
+``python -m tpf generate-data`` runs, and what made the shipped ``tpf/data/identification``.
 """
 
 from __future__ import annotations

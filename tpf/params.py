@@ -12,7 +12,7 @@ Three kinds of parameters live here:
   bridge resistors, which a real experimenter also knows.
 
 Every value that is not from the paper carries its reason in a comment. Values
-marked *calibrated* were chosen by :func:`tpf.calibrate.calibrate_rig` within
+marked *calibrated* were chosen by :func:`tpfbook.calibrate.calibrate_rig` within
 the plausible range given beside them.
 """
 

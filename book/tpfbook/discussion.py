@@ -24,7 +24,7 @@ Section V.B, *windup*: "the integral gain is set to be small enough not to
 induce such a windup phenomenon ... the response performance is not
 improved enough even if the integral gain is set to be high".
 :func:`windup_study` runs both controllers with larger ``K_i`` (up to 10x),
-with and without anti-windup (:class:`tpf.variants.VariantController`:
+with and without anti-windup (:class:`tpf.control.variants.VariantController`:
 conditional integration and back-calculation), and measures the RMS, the
 phase lag and how far the integral runs away.
 
@@ -398,7 +398,7 @@ class WindupStudy:
     ki
         The integral gains ``K_i`` [V^2/(K s)].
     anti_windup
-        The anti-windup choices (:data:`tpf.variants.ANTI_WINDUP`).
+        The anti-windup choices (:data:`tpf.control.variants.ANTI_WINDUP`).
     controllers, frequencies
         Base controllers and trajectory frequencies.
     rms_deg, phase_lag_s, integral_min_V2, integral_max_V2, at_v_min

@@ -136,7 +136,7 @@ class DatasheetRow:
     unit
         Unit, read from the name's suffix (``_ohm``, ``_W_per_K``, ...).
     source
-        Where the value comes from: ``"paper"``, ``"calibrated"`` (:mod:`tpf.calibrate`), ``"chosen"``
+        Where the value comes from: ``"paper"``, ``"calibrated"`` (:mod:`tpfbook.calibrate`), ``"chosen"``
         (a modelling choice with its reason), ``"handbook"`` (a textbook,
         datasheet-class or design value) or ``"derived"`` (a property computed from the others).
     note
@@ -354,7 +354,7 @@ def loss_budget(drive_V: float, params: RigParams | None = None, settle_s: float
 
     The terms are those of the rig's two-node energy balance (see
     :mod:`tpf.rig`), evaluated with the same correlations
-    (:func:`tpf.physics.mixed_convection_h`, :func:`tpf.physics.radiative_flux`)
+    (:func:`tpf.rig.physics.mixed_convection_h`, :func:`tpf.rig.physics.radiative_flux`)
     at the settled temperatures.
     """
     params = params if params is not None else RigParams()
@@ -497,7 +497,7 @@ def holding_voltage(angle_deg: float, params: RigParams | None = None, v_max: fl
 
     The steady angle rises monotonically with the drive. Each trial holds the
     noise-free rig at the drive for ``settle_s`` (more than ten cooling time
-    constants) as :func:`tpf.calibrate.steady_angle_at` does.
+    constants) as :func:`tpfbook.calibrate.steady_angle_at` does.
 
     Raises
     ------
@@ -627,7 +627,7 @@ def cooling_shortfall(cooling: FreeCooling, frequency_Hz: float, amplitude_deg: 
 
 # --------------------------------------------------------------------------- calibration
 def _get(params: RigParams, name: str) -> float:
-    """Read one named parameter, the counterpart of :func:`tpf.calibrate.apply`."""
+    """Read one named parameter, the counterpart of :func:`tpfbook.calibrate.apply`."""
     if name in {f.name for f in fields(RigParams)}:
         return float(getattr(params, name))
     if name in {f.name for f in fields(params.bridge)}:
@@ -681,7 +681,7 @@ def _evaluate_point(job: tuple[RigParams, dict[str, float], int, int]) -> Calibr
 
 
 class BackgroundEvaluation:
-    """:func:`tpf.calibrate.evaluate_rig` on several candidate rigs, running while other work goes on.
+    """:func:`tpfbook.calibrate.evaluate_rig` on several candidate rigs, running while other work goes on.
 
     With ``processes > 1`` the points are submitted at once to a pool of
     worker processes (started with the ``"spawn"`` method, which is safe from
@@ -693,13 +693,13 @@ class BackgroundEvaluation:
     Parameters
     ----------
     points
-        Parameter values (names as in :data:`tpf.calibrate.DEFAULT_GRID`) to
+        Parameter values (names as in :data:`tpfbook.calibrate.DEFAULT_GRID`) to
         set on ``base``, e.g. from :func:`neighbourhood`.
     base
         The rig they modify (default: the calibrated one).
     seed, run_seed
         Seeds of the identification data and of the tracking runs, as in
-        :func:`tpf.calibrate.calibrate_rig`.
+        :func:`tpfbook.calibrate.calibrate_rig`.
     processes
         Worker processes (each point takes about five seconds of one core).
     """
@@ -732,7 +732,7 @@ class BackgroundEvaluation:
 
 def evaluate_points(points: Sequence[dict[str, float]], base: RigParams | None = None, seed: int = 0,
                     run_seed: int = 1, processes: int = 1) -> list[CalibrationPoint]:
-    """Run :func:`tpf.calibrate.evaluate_rig` on each point and wait for the results.
+    """Run :func:`tpfbook.calibrate.evaluate_rig` on each point and wait for the results.
 
     The blocking form of :class:`BackgroundEvaluation` (same parameters).
     """
@@ -767,7 +767,7 @@ class CalibrationTarget:
 def calibration_targets(point: CalibrationPoint, limit_frequency_Hz: float, tolerance: float = 0.15,
                         peak_deg: float = 16.0, safe_ceiling_C: float = 150.0,
                         near_factor: float = 1.5) -> list[CalibrationTarget]:
-    """The calibration's targets (see :mod:`tpf.calibrate`) checked on one evaluated rig.
+    """The calibration's targets (see :mod:`tpfbook.calibrate`) checked on one evaluated rig.
 
     * feedback-only RMS at 0.03 and 0.06 Hz within ``tolerance`` of the
       paper's Table III (1.955 and 2.787 deg);
@@ -780,7 +780,7 @@ def calibration_targets(point: CalibrationPoint, limit_frequency_Hz: float, tole
     Parameters
     ----------
     point
-        An evaluated rig (:func:`tpf.calibrate.evaluate_rig`).
+        An evaluated rig (:func:`tpfbook.calibrate.evaluate_rig`).
     limit_frequency_Hz
         Its cooling-limited frequency.
     """
@@ -1256,7 +1256,7 @@ def fold_period(result: RunResult, bins: int = 200) -> FoldedError:
                        mean(err), mean(result.v_in_V))
 
 
-#: The paper's ambiguous choices (see :mod:`tpf.estimate` and :mod:`tpf.control`):
+#: The paper's ambiguous choices (see :mod:`tpf.control.estimate` and :mod:`tpf.control`):
 #: ``(choice, option, controller keywords, estimator option keywords)``; the
 #: library's defaults come first. ``"given"`` is filled with ``R_o`` from the
 #: identification by :func:`ambiguity_study`.
@@ -1343,7 +1343,7 @@ class TrueTemperatureEstimator:
     temperature exists on the real rig): it answers "how much of the
     tracking error is the estimate's fault?". The resistance ``R``, ``dR``,
     ``ready`` and ``valid`` come from a wrapped
-    :class:`~tpf.estimate.ModelEstimator` fed the same readings, so the
+    :class:`~tpf.control.estimate.ModelEstimator` fed the same readings, so the
     feed-forward of eq. (8) and the rest period behave as usual.
 
     Parameters

@@ -100,7 +100,7 @@ def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 
                   angle: AngleModel | None = None, frequency_Hz: float = 0.03, workers: int = 1) -> dict[str, float]:
     """Median wall time of ``n_runs`` closed-loop runs of ``duration_s`` each, batched.
 
-    The runs are those of :func:`tpf.bench.closed_loop_times` (the proposed
+    The runs are those of :func:`tpf.analysis.bench.closed_loop_times` (the proposed
     controller on the 0.03 Hz trajectory, one noise seed per run), with the
     encoder angle recorded and every run's RMS computed. The models default to
     those identified from the committed data (identification is not timed).

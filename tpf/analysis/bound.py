@@ -56,15 +56,14 @@ the gaps to the controllers. The optimal inputs are validated on the
 open loop on a noise-free rig, they give the bound's RMS.
 
 The physics here is written a second time, in CasADi, mirroring
-:func:`tpf.rigcore.node_rates` and :func:`tpf.rigcore.advance` line by line
+:func:`tpf.rig.core.node_rates` and :func:`tpf.rig.core.advance` line by line
 (the rig's step freezes the convection coefficient over a 10 ms step; the
 continuous-time rates here evaluate it at the current winding temperature,
 which is what the rig's step converges to). ``tests/test_bound.py`` checks the
 two against each other to 1e-9 relative.
 
-The stored bounds of the book's sweep are in ``data/bounds/bounds.json``,
-made by ``python -m tpf.bound`` (:func:`main`, which calls
-:func:`compute_bounds`).
+The stored bounds of the book's sweep are shipped in ``tpf/data/bounds/bounds.json``,
+made by ``python -m tpf bounds --force`` (which calls :func:`compute_bounds`).
 """
 
 from __future__ import annotations
@@ -112,16 +111,16 @@ _DEG = 180.0 / math.pi
 SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Beyond the sweep, where the antagonistic bound passes 2 deg.
 EXTRA_FREQUENCIES: tuple[float, ...] = (0.175, 0.2, 0.25)
-#: The command that made ``data/bounds/bounds.json``.
+#: The command that recomputes the shipped ``tpf/data/bounds/bounds.json``.
 RECOMPUTE_COMMAND = "python -m tpf bounds --force"
-_SCHEMA = "tpf.bound/1"
+_SCHEMA = "tpf.bound/1"  # the stored format's name (kept when the module moved)
 
 
 def _casadi():
     try:
         import casadi
     except ImportError as exc:  # pragma: no cover - exercised only without casadi
-        raise ImportError("tpf.bound needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
+        raise ImportError("tpf.analysis.bound needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
     return casadi
 
 
@@ -183,7 +182,7 @@ class BoundSettings:
 
 # --------------------------------------------------------------------------- the physics, in CasADi
 def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
-    """Mixed convection coefficient, mirroring :func:`tpf.rigcore.h_conv`."""
+    """Mixed convection coefficient, mirroring :func:`tpf.rig.core.h_conv`."""
     film = 0.5 * (tw + ta) + KELVIN
     x = film / KELVIN
     d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
@@ -210,7 +209,7 @@ def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2,
 
 
 def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th):
-    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rigcore.advance`."""
+    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig.core.advance`."""
     sa = 1.0 - a.beta_k * (tf_a - t0)
     sb = 1.0 - b.beta_k * (tf_b - t0)
     kk = a.k0 * ca.fmax(sa, 0.2) + b.k0 * ca.fmax(sb, 0.2)
@@ -232,7 +231,7 @@ def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
     -------
     casadi.Function
         ``rates(x, u, ta) -> dx`` with ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``
-        (degC and rad, as :func:`tpf.rigcore.advance`), ``u = [V_A^2, V_B^2]``
+        (degC and rad, as :func:`tpf.rig.core.advance`), ``u = [V_A^2, V_B^2]``
         the squared drives [V^2] and ``ta`` the ambient temperature [degC];
         ``dx`` in K/s and rad/s. The torque-free temperature is
         ``params.ambient_C``, as on the rig.
@@ -707,9 +706,9 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
     return {
         "description": "Lowest RMS tracking error any input in [V_min, V_max] reaches on the virtual rig's "
-                       "noise-free physics, over the periodic response (tpf.bound). Simulated rig.",
+                       "noise-free physics, over the periodic response (tpf.analysis.bound). Simulated rig.",
         "command": RECOMPUTE_COMMAND,
-        "function": "tpf.bound.compute_bounds",
+        "function": "tpf.analysis.bound.compute_bounds",
         "rig_params_sha256_16": params_digest(params),
         "rig_summary": {"ambient_C": params.ambient_C, "chamber_air_speed_m_per_s": params.chamber_air_speed_m_per_s,
                         "R2_ohm": params.bridge.R2_ohm, "safe_ceiling_C": params.safe_ceiling_C,

@@ -108,7 +108,7 @@ def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
                       options: EstimatorOptions | None = None, record: bool = True) -> dict[str, EstimatorTrace]:
     """Replay the same readings through several estimators.
 
-    Kinds: ``"model"`` (eq. 7, :class:`~tpf.estimate.ModelEstimator`), ``"kf"``,
+    Kinds: ``"model"`` (eq. 7, :class:`~tpf.control.estimate.ModelEstimator`), ``"kf"``,
     ``"ekf"``, and ``"ekf-no-ref"`` (the EKF with ``reference_state=False``).
     ``record=False`` skips the filters' histories (a little faster).
     """

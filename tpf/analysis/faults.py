@@ -1004,7 +1004,7 @@ def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scen
     Examples
     --------
     >>> from tpf.identify import identify             # doctest: +SKIP
-    >>> ident = identify("data/identification")       # doctest: +SKIP
+    >>> ident = identify(tpf.data_dir())              # doctest: +SKIP
     >>> report = run_suite(ident.thermal, ident.angle)  # doctest: +SKIP
     >>> report.passed                                 # doctest: +SKIP
     True

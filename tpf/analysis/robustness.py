@@ -12,7 +12,7 @@ the models identified at 25 degC throughout:
   the air, the radiative surroundings and the rest temperature change; the
   fibres' torque-free temperature, a property of the heat-set twist, stays at
   25 degC). Beside the paper's controllers it runs the variants that isolate
-  the claim (:class:`tpf.variants.VariantController`): eq. (8) with ``dR = 0``
+  the claim (:class:`tpf.control.variants.VariantController`): eq. (8) with ``dR = 0``
   (the feed-forward blind to the heater), with the ``dR`` the copper law
   predicts on the desired trajectory, and the proposed controller with ``R_o``
   fixed at its identification value instead of re-measured at rest before
@@ -23,7 +23,7 @@ the models identified at 25 degC throughout:
   variation a controller identified on one fibre would meet on the next.
 
 Both are batched (:mod:`tpf.batch`); controllers that the batch cannot
-simulate (Kalman, antagonistic) run one at a time (:func:`tpf.sweep.run_single`).
+simulate (Kalman, antagonistic) run one at a time (:func:`tpf.analysis.sweep.run_single`).
 The rig is simulated.
 """
 
@@ -196,7 +196,7 @@ def robustness_controllers(thermal: ThermalModel, angle: AngleModel, r_o_ohm: fl
 
     ``feedback`` and ``proposed`` (the paper's), ``proposed (dR = 0)`` and
     ``proposed (dR predicted)`` (eq. 8 without the measured resistance, see
-    :mod:`tpf.variants`), and, with ``r_o_ohm``, ``proposed (R_o fixed)``: the
+    :mod:`tpf.control.variants`), and, with ``r_o_ohm``, ``proposed (R_o fixed)``: the
     estimator's ``R_o`` fixed at ``r_o_ohm`` (e.g. the identification's,
     ``IdentificationResult.R_o_ohm``) instead of the rest mean of every run.
     """
@@ -371,7 +371,7 @@ def ambient_study(thermal: ThermalModel, angle: AngleModel, ambients: Sequence[f
         Chamber temperatures [degC], as ``VirtualRig(ambient=...)``.
     controllers
         ``{name: ControllerSpec | factory | name}`` or names (see
-        :func:`tpf.sweep.resolve_controllers`); default
+        :func:`tpf.analysis.sweep.resolve_controllers`); default
         :func:`robustness_controllers` (with ``r_o_ohm``).
     frequencies, seeds
         Trajectory frequencies and noise seeds.

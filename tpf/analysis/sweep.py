@@ -13,13 +13,13 @@ tracking experiment (5 s rest, three periods of
   (:mod:`tpf.batch`);
 * any other controller given by a factory ``f(thermal, angle, rig) ->
   Controller``, run one at a time through :func:`tpf.loop.tracking_run`;
-  ``"kalman"`` (:func:`tpf.kalman.make_kalman_controller`) and
-  ``"antagonistic"`` (:func:`tpf.antagonistic.make_antagonistic_controller`)
+  ``"kalman"`` (:func:`tpf.control.kalman.make_kalman_controller`) and
+  ``"antagonistic"`` (:func:`tpf.control.antagonistic.make_antagonistic_controller`)
   are found by name when their modules can be imported.
 
 It reports each controller's RMS, its phase lag (:meth:`RunResult.phase_lag_s`),
 the frequency at which its RMS passes 2 deg (linear interpolation between
-sweep points, :func:`crossing_frequency`), and, when :mod:`tpf.bound` has
+sweep points, :func:`crossing_frequency`), and, when :mod:`tpf.analysis.bound` has
 stored bounds for this rig, the achievable limit and each controller's ratio
 to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 """
@@ -84,7 +84,7 @@ def crossing_frequency(frequencies: Sequence[float], rms_deg: Sequence[float],
     first upward crossing. Returns ``nan`` when the RMS stays below the
     threshold over the whole sweep, and the lowest frequency when it is
     already above there (the crossing lies at or below the sweep). The same
-    rule for every controller (:mod:`tpf.antagonistic` re-exports it).
+    rule for every controller (:mod:`tpf.control.antagonistic` re-exports it).
 
     Examples
     --------
@@ -119,7 +119,7 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
     ``{name: "feedback" | "proposed" | ControllerSpec | factory}``. Default:
     every batched controller and every importable extra.
 
-    The Kalman controller's design (:func:`tpf.kalman.design_kalman`, a few
+    The Kalman controller's design (:func:`tpf.control.kalman.design_kalman`, a few
     seconds) is made once here, from ``data_dir`` (default the committed
     identification data).
     """
@@ -156,10 +156,10 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
 
 
 def stored_bounds(frequencies: Sequence[float], params: RigParams | None = None) -> dict[str, np.ndarray]:
-    """The achievable limits stored by :mod:`tpf.bound` at ``frequencies`` (``nan`` where none).
+    """The achievable limits stored by :mod:`tpf.analysis.bound` at ``frequencies`` (``nan`` where none).
 
     Returns ``{"bound": ..., "antagonistic_bound": ...}`` with the keys that
-    have at least one stored value, or ``{}`` when :mod:`tpf.bound` is missing
+    have at least one stored value, or ``{}`` when :mod:`tpf.analysis.bound` is missing
     or has no stored table for this rig.
     """
     try:

@@ -16,7 +16,7 @@ Design, from the paper's structure
    desired differential rise ``D_d = dT_A,d - dT_B,d``.
 2. **Split: a hot master and a slave that moves the angle.** ``D_d`` fixes
    only the difference; the common part is free. The optimal-control
-   solution (:mod:`tpf.bound`, the antagonistic bound) shows what to do with
+   solution (:mod:`tpf.analysis.bound`, the antagonistic bound) shows what to do with
    it: keep the fibre that pulls towards the desired angle (the *master*, A
    while ``D_d >= 0``) hot, near what V_max can hold, and move the angle with
    the other (the *slave*). The angle then rises as the slave cools from a
@@ -37,7 +37,7 @@ Design, from the paper's structure
    master's estimate but the master never follows the slave's, so the common
    mode cannot run away.
 4. **Per fibre, the paper's controller.** Each fibre has its own
-   :class:`~tpf.estimate.ModelEstimator` (eq. 14, then eq. 7, with the
+   :class:`~tpf.control.estimate.ModelEstimator` (eq. 14, then eq. 7, with the
    identified thermal model: the fibres are nominally identical) on its own
    bridge, PI feedback on its estimated rise (eqs. 9-10), the model-inverse
    feed-forward (eqs. 8 and 11, with that fibre's measured ``R``; for the
@@ -171,7 +171,7 @@ class AntagonisticController:
     antagonistic
         The split and its options (:class:`AntagonisticConfig`).
     estimator_options
-        For both :class:`~tpf.estimate.ModelEstimator` s.
+        For both :class:`~tpf.control.estimate.ModelEstimator` s.
     u_ff_limit
         Bound on ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``).
 

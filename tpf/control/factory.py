@@ -51,9 +51,9 @@ class ControllerSpec:
     max_rise_K, u_ff_limit
         Interlock and feed-forward bound (see the parent class).
     estimator_options, plausible_dR
-        Of the :class:`~tpf.estimate.ModelEstimator` (eqs. 14 and 7).
+        Of the :class:`~tpf.control.estimate.ModelEstimator` (eqs. 14 and 7).
     anti_windup, tracking_time_s, ff_resistance, ff_reference_C
-        The choices of :class:`~tpf.variants.VariantController`.
+        The choices of :class:`~tpf.control.variants.VariantController`.
     name
         Label in results; default ``"feedback"``/``"proposed"`` plus the variant.
     """

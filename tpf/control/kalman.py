@@ -3,7 +3,7 @@
 The paper estimates the temperature with eq. (7) alone: the model is driven by
 the measured resistance and the input, and the measurement never corrects it.
 Suzuki et al. [13] and Schimmack et al. [15] used Kalman filters instead. This
-module adds two, both implementing :class:`tpf.estimate.TemperatureEstimator`,
+module adds two, both implementing :class:`tpf.control.estimate.TemperatureEstimator`,
 so either controller of :mod:`tpf.control` accepts them:
 
 * :class:`OneNodeKalmanEstimator` -- a linear :class:`filterpy.kalman.KalmanFilter`
@@ -549,7 +549,7 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
     thermal
         Eq. (7) as identified (:func:`tpf.identify.identify`).
     source
-        The identification directory (default ``data/identification``) or data read.
+        The identification directory (default :func:`tpf.data_dir`) or data read.
     instruments
         The specification the filters assume (default the nominal one).
     trials
@@ -577,7 +577,7 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
 
 # --------------------------------------------------------------------------- estimators
 class _KalmanEstimatorBase:
-    """Shared plumbing: two :class:`~tpf.estimate.ModelEstimator` s and the history.
+    """Shared plumbing: two :class:`~tpf.control.estimate.ModelEstimator` s and the history.
 
     ``_conv`` is the paper's estimator, fed exactly as in the proposed
     controller: its ``R``, ``dR``, ``ready`` and ``valid`` are what this
@@ -948,7 +948,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
         A :class:`KalmanDesign`; default: :func:`design_kalman` on ``data``
         (takes a few seconds: pass a design to build several controllers).
     data
-        The identification directory for the design (default ``data/identification``).
+        The identification directory for the design (default :func:`tpf.data_dir`).
     filter
         ``"ekf"`` (default, the two-node filter) or ``"kf"`` (one node).
     angle_model

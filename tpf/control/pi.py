@@ -81,8 +81,8 @@ class EstimatedTemperatureController:
     feedforward
         ``True`` for the proposed controller, ``False`` for feedback only.
     estimator
-        A :class:`~tpf.estimate.TemperatureEstimator`; default the paper's
-        :class:`~tpf.estimate.ModelEstimator`.
+        A :class:`~tpf.control.estimate.TemperatureEstimator`; default the paper's
+        :class:`~tpf.control.estimate.ModelEstimator`.
     ff_previous
         Which ``dT_{k-1}`` eq. (8) uses: ``"desired"`` (default) the previous
         desired rise ``dT_d,k-1``, so the feed-forward depends on the
@@ -179,7 +179,7 @@ class EstimatedTemperatureController:
 
         The paper's plain PI (rectangular integration). ``u_ff`` is the
         feed-forward of the same sample; subclasses use it for anti-windup
-        (:class:`tpf.variants.VariantController`).
+        (:class:`tpf.control.variants.VariantController`).
         """
         dt, kp, ki = self._pi_consts
         integral = self._integral = self._integral + e * dt

@@ -115,7 +115,7 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
 
 @njit(cache=True)
 def h_conv(c, f, tw, ta):
-    """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.physics.mixed_convection_h`).
+    """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.rig.physics.mixed_convection_h`).
 
     Churchill-Chu natural and Churchill-Bernstein forced convection, combined
     as ``Nu^3 = Nu_N^3 + Nu_F^3``, air properties at the film temperature.

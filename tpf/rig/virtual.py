@@ -20,7 +20,7 @@ nylon fibre (f), with temperatures in degC:
 
 with Joule power ``P = V_in^2 R(T_w) / (R(T_w) + R2)^2``, the copper law for
 ``R(T_w)``, convection ``h`` from the chamber's slowly moving air (natural and
-forced convection combined, :func:`tpf.physics.mixed_convection_h`) and
+forced convection combined, :func:`tpf.rig.physics.mixed_convection_h`) and
 grey-body radiation.
 The centre joint is light and overdamped; both fibres act on it:
 
@@ -37,7 +37,7 @@ quantised encoder zeroed at reset, and a thermographic camera with noise,
 gain and offset errors. All noise comes from one seeded generator.
 
 Speed: the integrator and the instruments, the hot path of every run, are
-compiled with Numba (:mod:`tpf.rigcore`); a sample costs about 2 us from
+compiled with Numba (:mod:`tpf.rig.core`); a sample costs about 2 us from
 Python, against about 10 us for the same arithmetic in plain Python. The
 first use in a fresh checkout compiles them (a few seconds, once: Numba
 caches the machine code beside the sources).
@@ -238,14 +238,14 @@ class VirtualRig:
         return round(cam / res) * res if res > 0 else cam
 
     def _read(self, v_a: float, v_b: float, ta: float) -> Reading:
-        """Every instrument sampled at the current state (:func:`tpf.rigcore.read`, then the camera)."""
+        """Every instrument sampled at the current state (:func:`tpf.rig.core.read`, then the camera)."""
         va, vb, angle = rigcore.read(self._c, self._normals(2), v_a, v_b)
         return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
     def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
         """One Heun step of ``h`` seconds of the state ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``, in place.
 
-        The rig's own integrator (:func:`tpf.rigcore.advance`) on a copy of
+        The rig's own integrator (:func:`tpf.rig.core.advance`) on a copy of
         its array, for analyses that probe it (e.g. its rates, by
         differencing): ``x`` need not be the rig's state, which is untouched.
         """
