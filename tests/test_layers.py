@@ -130,3 +130,10 @@ def test_no_import_cycles():
 def test_every_module_has_a_layer():
     assert all(layer(m) for m in MODULES)
     assert "tpf.rig.physics" in MODULES and layer("tpf.rig.physics") < layer("tpf.rig.core")
+
+
+def test_controllers_see_only_the_rig_interface():
+    """Controllers get readings, never the rig's state: ``tpf.control`` imports only ``tpf.rig.interface`` of the rig."""
+    seen = sorted((m, t) for m, (top, _) in GRAPH.items() if m.startswith("tpf.control")
+                  for t in top if t.startswith("tpf.rig") and t != "tpf.rig.interface")
+    assert not seen, seen

@@ -67,7 +67,7 @@ from ..errors import ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from ..rig.virtual import Reading, Rig
+from ..rig.interface import Reading, Rig
 
 __all__ = [
     "AntagonisticConfig",

@@ -29,7 +29,7 @@ from ..errors import ParameterError
 from .estimate import ModelEstimator, TemperatureEstimator
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from ..rig.virtual import Reading
+from ..rig.interface import Reading
 
 __all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "TRACE_KEYS", "TRACE_FIELDS", "FAULT_NONE", "FAULT_CALIBRATING",
            "FAULT_READING", "FAULT_OVERTEMPERATURE", "feedback_controller", "proposed_controller"]

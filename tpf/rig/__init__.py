@@ -5,6 +5,7 @@ compiles them for the single-run rig (Numba), ``tpf.rig.virtual`` wraps that
 core behind the :class:`Rig` protocol.
 """
 
-from .virtual import Reading, Rig, TrueState, VirtualRig
+from .interface import Reading, Rig, TrueState
+from .virtual import VirtualRig
 
 __all__ = ["Reading", "Rig", "TrueState", "VirtualRig"]
