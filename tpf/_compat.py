@@ -30,15 +30,6 @@ MOVED = {
 }
 
 
-def _caller_stacklevel() -> int:
-    """Stack level of the first frame outside the import machinery and this module."""
-    frame, level = sys._getframe(1), 1
-    while frame is not None and (frame.f_globals.get("__name__", "").startswith(("importlib", "tpf._compat"))
-                                 or frame.f_code.co_filename.startswith("<frozen")):
-        frame, level = frame.f_back, level + 1
-    return level
-
-
 class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def find_spec(self, fullname, path=None, target=None):
         if fullname in MOVED:
@@ -47,8 +38,10 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def create_module(self, spec):
         new = MOVED[spec.name]
+        # stacklevel 2: the module whose import statement asked for the old path (warnings skips
+        # the import machinery's own frames), so that the warning names it
         warnings.warn(f"{spec.name} moved to {new}; the old path goes in the next release",
-                      DeprecationWarning, stacklevel=_caller_stacklevel())
+                      DeprecationWarning, stacklevel=2)
         return importlib.import_module(new)
 
     def exec_module(self, module):

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from . import paper
+from .control.factory import CONTROLLERS
 from .data import data_dir
 from .errors import TPFError
 
@@ -98,7 +99,7 @@ def cmd_identify(args) -> int:
 
 #: Controllers the command line can run: the paper's two, the Kalman variant
 #: (issue 4) and the antagonistic drive (issue 5).
-CLI_CONTROLLERS = ("feedback", "proposed", "kalman", "antagonistic")
+CLI_CONTROLLERS = CONTROLLERS
 
 
 class _Runner:
@@ -117,24 +118,18 @@ class _Runner:
         return self._design
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
+        from .control.factory import PAPER_CONTROLLERS, build_controller
         from .loop import SCORED_PERIODS, tracking_run
         from .rig.virtual import VirtualRig
 
         th, an = self.ident.thermal, self.ident.angle
         scored = min(SCORED_PERIODS, periods)  # a short run is scored over all of its periods
-        if kind in ("feedback", "proposed"):
+        if kind not in CLI_CONTROLLERS:
+            raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
+        if kind in PAPER_CONTROLLERS:
             return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
         rig = VirtualRig(seed=seed, camera=False)
-        if kind == "kalman":
-            from .control.kalman import make_kalman_controller
-
-            ctrl = make_kalman_controller(th, an, rig, design=self.design())
-        elif kind == "antagonistic":
-            from .control.antagonistic import make_antagonistic_controller
-
-            ctrl = make_antagonistic_controller(th, an, rig)
-        else:
-            raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
+        ctrl = build_controller(kind, th, an, rig, **({"design": self.design()} if kind == "kalman" else {}))
         return tracking_run(ctrl, frequency, rig=rig, seed=seed, periods=periods, scored_periods=scored)
 
 

@@ -133,10 +133,11 @@ def build_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig, c
     (``kwargs`` are its fields); ``"kalman"`` and ``"antagonistic"`` through
     :func:`~tpf.control.kalman.make_kalman_controller` and
     :func:`~tpf.control.antagonistic.make_antagonistic_controller` (``kwargs``
-    are theirs).
+    are theirs). ``config`` defaults to each one's own default (the
+    antagonistic drive has its own filter constant).
     """
-    config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
     if kind in PAPER_CONTROLLERS:
+        config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
         options = estimator_options if estimator_options is not None else EstimatorOptions()
         return ControllerSpec.of(kind, thermal, angle, config=config, estimator_options=options,
                                  **kwargs).build(rig.bridge)
