@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpf.control.pi import EstimatedTemperatureController, proposed_controller
+from tpf.control.pi import EstimatedTemperatureController
 from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
 from tpf.control.estimate import ModelEstimator, TemperatureEstimator
@@ -235,11 +235,11 @@ def test_nis_detects_a_wrong_noise_specification():
 def test_model_estimator_plugged_in_explicitly_changes_nothing():
     thermal = _thermal()
     rig = VirtualRig(seed=7, camera=False)
-    default = tracking_run(proposed_controller(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
+    default = tracking_run(EstimatedTemperatureController(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
                            scored_periods=1, seed=7)
     rig = VirtualRig(seed=7, camera=False)
-    explicit = proposed_controller(thermal, ANGLE, rig.bridge,
-                                   estimator=ModelEstimator(thermal, rig.bridge, 0.1, DT))
+    explicit = EstimatedTemperatureController(thermal, ANGLE, rig.bridge,
+                                              estimator=ModelEstimator(thermal, rig.bridge, 0.1, DT))
     swapped = tracking_run(explicit, 0.06, rig=rig, periods=1, scored_periods=1, seed=7)
     for name, value in vars(default).items():
         if isinstance(value, np.ndarray):
@@ -250,7 +250,7 @@ def test_model_estimator_plugged_in_explicitly_changes_nothing():
 def test_replay_reproduces_the_runs_own_estimate():
     thermal = _thermal()
     rig = VirtualRig(seed=8, camera=False)
-    r = tracking_run(proposed_controller(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
+    r = tracking_run(EstimatedTemperatureController(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
                      scored_periods=1, seed=8)
     v_out, v_e = readings_of_run(r, rig.bridge, 0.1)
     tr = replay(ModelEstimator(thermal, rig.bridge, 0.1, DT), v_out, v_e)

@@ -16,7 +16,7 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
 from . import _compat, paper
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController
-from .control.estimate import TemperatureEstimator
+from .control.interface import TemperatureEstimator
 from .control.factory import ControllerSpec
 from .data import data_dir, read_directory
 from .errors import TPFError

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .control.factory import ControllerSpec
-from .control.pi import TRACE_FIELDS
+from .control.interface import TRACE_FIELDS
 from .control.variants import predicted_dR_per_K
 from .errors import ParameterError
 from .experiments import desired_angle_deg

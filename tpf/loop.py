@@ -22,7 +22,8 @@ import numpy as np
 from . import paper
 from .arrays import rows_array
 from .control.factory import PAPER_CONTROLLERS, build_controller
-from .control.pi import TRACE_FIELDS, Controller, EstimatedTemperatureController
+from .control.interface import TRACE_FIELDS, Controller
+from .control.pi import EstimatedTemperatureController
 from .errors import ParameterError
 from .control.estimate import EstimatorOptions
 from .experiments import desired_angle_deg

@@ -63,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from .. import models
-from ..control.pi import FAULT_CALIBRATING, FAULT_NONE
+from ..control.interface import FAULT_CALIBRATING, FAULT_NONE
 from ..errors import ParameterError
 from ..loop import TRAJECTORY_START_S, tracking_run
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, RigParams, ThermalModel

@@ -62,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .pi import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
+from .interface import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
 from ..errors import ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..models import AngleInverse

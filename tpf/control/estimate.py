@@ -15,10 +15,10 @@ sees at step ``k``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 from ..errors import ParameterError
 from ..params import Bridge, ThermalModel
+from .interface import TemperatureEstimator
 
 __all__ = ["EstimatorOptions", "TemperatureEstimator", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]
 
@@ -72,30 +72,6 @@ class EstimatorOptions:
             raise ParameterError("r_o_method='given' needs r_o_ohm > 0")
         if not self.rest_s >= 0:
             raise ParameterError(f"rest_s must be >= 0, got {self.rest_s}")
-
-
-@runtime_checkable
-class TemperatureEstimator(Protocol):
-    """What a controller needs from a temperature estimator.
-
-    ``start(v_out, v_e)`` is called with the first reading; ``update(v_out,
-    v_e)`` with every later one (``v_e`` is the drive that excited the bridge,
-    i.e. the previous command) and returns the temperature-rise estimate [K].
-    ``ready`` is false while the estimator is still calibrating (the
-    controller then holds V_min). After ``update``, ``R`` and ``dR`` hold the
-    measured resistance and its change, which the feed-forward of eq. (8)
-    also uses, and ``valid`` says whether the reading was plausible.
-    """
-
-    R: float
-    dR: float
-    estimate: float
-    ready: bool
-    valid: bool
-
-    def start(self, v_out: float, v_e: float) -> None: ...
-
-    def update(self, v_out: float, v_e: float) -> float: ...
 
 
 class ModelEstimator:

@@ -20,13 +20,15 @@ temperature rise reaches ``max_rise_K``, the command is ``V_min`` and
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+import warnings
 
 import numpy as np
 
 from ..arrays import rows_array
 from ..errors import ParameterError
-from .estimate import ModelEstimator, TemperatureEstimator
+from .estimate import ModelEstimator
+from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_FIELDS,
+                        TRACE_KEYS, Controller, TemperatureEstimator)
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
@@ -35,36 +37,6 @@ __all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "TRACE
            "FAULT_READING", "FAULT_OVERTEMPERATURE", "feedback_controller", "proposed_controller"]
 
 FF_PREVIOUS = ("desired", "estimated")
-#: The trace every estimated-temperature controller keeps, one value per command, and the
-#: :class:`~tpf.loop.RunResult` field each becomes: desired and estimated rise [K] (eqs. 3, 7),
-#: feed-forward and feedback terms [V^2] (eqs. 8-11), resistance by eq. (14) [ohm], fault code.
-TRACE_FIELDS = {"dT_d": "dT_d_K", "dT_est": "dT_est_K", "u_ff": "u_ff", "u_fb": "u_fb", "R": "R_ohm", "fault": "fault"}
-TRACE_KEYS = tuple(TRACE_FIELDS)
-_TRACE_KEYS = TRACE_KEYS
-FAULT_NONE = 0
-FAULT_CALIBRATING = 1
-FAULT_READING = 2
-FAULT_OVERTEMPERATURE = 3
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """The interface between the closed-loop runner and any controller.
-
-    ``reset(first)`` starts a run with the reading at ``t_0``;
-    ``command(reading, theta_d_deg)`` returns the two drive voltages
-    ``(v_in, v_in_opposing)`` to hold until the next sample. ``trace()``
-    returns the controller's internal signals for the result (arrays keyed by
-    name, one value per command).
-    """
-
-    name: str
-
-    def reset(self, first: Reading) -> None: ...
-
-    def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]: ...
-
-    def trace(self) -> dict[str, np.ndarray]: ...
 
 
 class EstimatedTemperatureController:
@@ -133,7 +105,7 @@ class EstimatedTemperatureController:
         self._dT_d_prev = 0.0
         self._inverse.reset()
         self.estimator.start(first.v_out, self._v_last)
-        self._log: list[tuple] = []  # one row per command: the values of _TRACE_KEYS
+        self._log: list[tuple] = []  # one row per command: the values of TRACE_KEYS
         self._append = self._log.append
         self._pi_consts = (c.dt_s, c.kp, c.ki)
         self._limits = (c.v_min_V, c.v_max_V, self.max_rise_K)
@@ -200,15 +172,19 @@ class EstimatedTemperatureController:
         return lim if u > lim else (-lim if u < -lim else u)
 
     def trace(self) -> dict[str, np.ndarray]:
-        rows = rows_array(self._log, len(_TRACE_KEYS))
-        return {k: rows[:, j] for j, k in enumerate(_TRACE_KEYS)}
+        rows = rows_array(self._log, len(TRACE_KEYS))
+        return {k: rows[:, j] for j, k in enumerate(TRACE_KEYS)}
 
 
 def feedback_controller(thermal: ThermalModel, angle: AngleModel, bridge: Bridge, **kwargs) -> EstimatedTemperatureController:
-    """The paper's feedback-only controller (``V_d^2 = u_FB``)."""
+    """Deprecated: ``tpf.ControllerSpec.of("feedback", ...).build(bridge)`` (or the class itself)."""
+    warnings.warn("feedback_controller is deprecated; use tpf.ControllerSpec.of('feedback', ...).build(bridge)",
+                  DeprecationWarning, stacklevel=2)
     return EstimatedTemperatureController(thermal, angle, bridge, feedforward=False, **kwargs)
 
 
 def proposed_controller(thermal: ThermalModel, angle: AngleModel, bridge: Bridge, **kwargs) -> EstimatedTemperatureController:
-    """The paper's proposed controller (``V_d^2 = u_FF + u_FB``)."""
+    """Deprecated: ``tpf.ControllerSpec.of("proposed", ...).build(bridge)`` (or the class itself)."""
+    warnings.warn("proposed_controller is deprecated; use tpf.ControllerSpec.of('proposed', ...).build(bridge)",
+                  DeprecationWarning, stacklevel=2)
     return EstimatedTemperatureController(thermal, angle, bridge, feedforward=True, **kwargs)

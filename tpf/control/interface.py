@@ -1,0 +1,73 @@
+"""What controllers and estimators promise: the protocols, the trace every controller keeps, the fault codes.
+
+The closed loop (:func:`tpf.loop.run`) needs nothing from a controller but
+:class:`Controller`; a controller of the paper's kind needs nothing from its
+estimator but :class:`TemperatureEstimator`. A student's own controller
+implements the first, a Kalman filter the second.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..rig.interface import Reading
+
+__all__ = ["Controller", "TemperatureEstimator", "TRACE_FIELDS", "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING",
+           "FAULT_READING", "FAULT_OVERTEMPERATURE"]
+
+#: The trace every estimated-temperature controller keeps, one value per command, and the
+#: :class:`~tpf.loop.RunResult` field each becomes: desired and estimated rise [K] (eqs. 3, 7),
+#: feed-forward and feedback terms [V^2] (eqs. 8-11), resistance by eq. (14) [ohm], fault code.
+TRACE_FIELDS = {"dT_d": "dT_d_K", "dT_est": "dT_est_K", "u_ff": "u_ff", "u_fb": "u_fb", "R": "R_ohm", "fault": "fault"}
+TRACE_KEYS = tuple(TRACE_FIELDS)
+
+FAULT_NONE = 0
+FAULT_CALIBRATING = 1
+FAULT_READING = 2
+FAULT_OVERTEMPERATURE = 3
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The interface between the closed-loop runner and any controller.
+
+    ``reset(first)`` starts a run with the reading at ``t_0``;
+    ``command(reading, theta_d_deg)`` returns the two drive voltages
+    ``(v_in, v_in_opposing)`` to hold until the next sample. ``trace()``
+    returns the controller's internal signals for the result (arrays keyed by
+    name, one value per command).
+    """
+
+    name: str
+
+    def reset(self, first: Reading) -> None: ...
+
+    def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]: ...
+
+    def trace(self) -> dict[str, np.ndarray]: ...
+
+
+@runtime_checkable
+class TemperatureEstimator(Protocol):
+    """What a controller needs from a temperature estimator.
+
+    ``start(v_out, v_e)`` is called with the first reading; ``update(v_out,
+    v_e)`` with every later one (``v_e`` is the drive that excited the bridge,
+    i.e. the previous command) and returns the temperature-rise estimate [K].
+    ``ready`` is false while the estimator is still calibrating (the
+    controller then holds V_min). After ``update``, ``R`` and ``dR`` hold the
+    measured resistance and its change, which the feed-forward of eq. (8)
+    also uses, and ``valid`` says whether the reading was plausible.
+    """
+
+    R: float
+    dR: float
+    estimate: float
+    ready: bool
+    valid: bool
+
+    def start(self, v_out: float, v_e: float) -> None: ...
+
+    def update(self, v_out: float, v_e: float) -> float: ...
