@@ -58,7 +58,7 @@ from tpf.identify import (IdentificationResult, PreparedTrial, fit_thermal_equat
 from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
 from tpf.models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
                      power_partials, simulate_angle, simulate_thermal, thermal_model_from_physics)
-from tpf.rig.physics import mixed_convection_h, radiative_flux
+from tpf.rig.physics import FibreConstants, mixed_convection_h, radiative_flux
 from tpf.params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
 from tpf.rig.virtual import VirtualRig
 
@@ -365,16 +365,16 @@ def loss_budget(drive_V: float, params: RigParams | None = None, settle_s: float
         rig.step(float(drive_V))
     s = rig.state
     ta, tw, tf = s.ambient_C, s.wire_C, s.fibre_C
-    area = fib.envelope_area_m2 * fib.surface_factor
-    aw, af = area * fib.wire_coverage, area * (1.0 - fib.wire_coverage)
-    h = mixed_convection_h(tw, ta, fib.outer_diameter_m, params.chamber_air_speed_m_per_s)
+    f = FibreConstants(fib)   # the areas and conductances of the rig's definition
+    aw, af = f.aw, f.af
+    h = mixed_convection_h(tw, ta, f.d_out, params.chamber_air_speed_m_per_s)
     paths = {
         "convection (winding)": h * aw * (tw - ta),
         "convection (bare fibre)": h * af * (tf - ta),
         "radiation (winding)": radiative_flux(tw, ta, fib.emissivity) * aw,
         "radiation (bare fibre)": radiative_flux(tf, ta, fib.emissivity) * af,
-        "conduction into leads": fib.lead_conductance_W_per_K * (tw - ta),
-        "conduction into clamps": fib.end_conductance_W_per_K * (tf - ta),
+        "conduction into leads": f.g_lead * (tw - ta),
+        "conduction into clamps": f.g_end * (tf - ta),
     }
     joule = s.v_applied_V**2 * s.R_ohm / (s.R_ohm + br.R2_ohm) ** 2
     return LossBudget(float(drive_V), tw, tf, float(joule), {k: float(v) for k, v in paths.items()}, float(h))
