@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import paper
 from .control.factory import ControllerSpec
 from .control.interface import TRACE_FIELDS
 from .control.variants import predicted_dR_per_K
@@ -149,7 +150,7 @@ class RunSpec:
     ambient_C: float | None = None
     periods: int = DEFAULT_PERIODS
     scored_periods: int = SCORED_PERIODS
-    amplitude_deg: float = 8.0
+    amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG
     duration_s: float | None = None
     trajectory_deg: Callable[[np.ndarray], np.ndarray] | None = None
 

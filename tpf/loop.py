@@ -290,7 +290,7 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
-                 amplitude_deg: float = 8.0, **controller_kwargs) -> RunResult:
+                 amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
     """The paper's tracking experiment (section IV) on a rig (default: a fresh virtual rig).
 
     The run is the 5 s rest and ``periods`` periods of the trajectory; it is

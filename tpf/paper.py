@@ -9,7 +9,8 @@ comparison with Table III (``python -m tpf reproduce``).
 from __future__ import annotations
 
 __all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "TABLE_III_RMS_DEG", "TABLE_III_FREQUENCIES_HZ", "KP", "KI",
-           "TAU_S", "DT_S", "V_MIN_V", "V_MAX_V", "AMBIENT_C", "TRAJECTORY_START_S", "TRAJECTORY_AMPLITUDE_DEG"]
+           "TAU_S", "DT_S", "V_MIN_V", "V_MAX_V", "AMBIENT_C", "TRAJECTORY_START_S", "TRAJECTORY_AMPLITUDE_DEG",
+           "TRAJECTORY_FREQUENCIES_HZ"]
 
 #: Table I: the reference voltages of the identification step experiments [V] (section III).
 TABLE_I_VOLTAGES_V: tuple[float, ...] = (4.0, 3.6, 3.0, 2.4, 1.8)
@@ -39,3 +40,5 @@ AMBIENT_C = 25.0
 #: The desired trajectory of section IV: rest until 5 s, then 8 - 8 cos(2 pi f (t - 5)) [deg].
 TRAJECTORY_START_S = 5.0
 TRAJECTORY_AMPLITUDE_DEG = 8.0
+#: The trajectory frequencies of section IV [Hz], as numbers.
+TRAJECTORY_FREQUENCIES_HZ: tuple[float, ...] = tuple(float(f) for f in TABLE_III_FREQUENCIES_HZ)

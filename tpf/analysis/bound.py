@@ -80,6 +80,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DataError, MissingFileError, ParameterError
+from .. import paper
 from ..data.shipped import shipped_path
 from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
@@ -161,7 +162,7 @@ class BoundSettings:
     integration_step_s: float = 0.05
     v_min_V: float = 0.1
     v_max_V: float = 4.0
-    amplitude_deg: float = 8.0
+    amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG
     smooth_K: float = 1e-6
     tol: float = 1e-9
     max_iter: int = 3000

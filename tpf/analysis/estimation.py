@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from .. import paper
 from ..control.estimate import EstimatorOptions, ModelEstimator
 from ..control.kalman import KalmanDesign, design_kalman, make_estimator, make_kalman_controller
 from ..errors import ParameterError
@@ -181,7 +182,7 @@ def pooled_rms(results: Sequence[RunResult], mask_fn=None) -> float:
 
 
 def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDesign | None = None,
-                     frequencies: Sequence[float] = (0.03, 0.06), seed: int = 1,
+                     frequencies: Sequence[float] = paper.TRAJECTORY_FREQUENCIES_HZ, seed: int = 1,
                      rig_params: RigParams | None = None, runs: dict[str, Sequence[RunResult]] | None = None,
                      **kalman_kwargs: Any) -> dict[str, float]:
     """Estimation RMS over the tracking runs, eq. (7) against the Kalman filter: ``{"model": .., "kalman": ..}``.

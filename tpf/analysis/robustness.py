@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..batch import ControllerSpec, RunSpec, tracking_batch
+from .. import paper
 from ..control.antagonistic import make_antagonistic_controller
 from ..control.kalman import design_kalman, make_kalman_controller
 from ..data.schema import atomic_write_text
@@ -358,7 +359,7 @@ class AmbientStudy:
 
 def ambient_study(thermal: ThermalModel, angle: AngleModel, ambients: Sequence[float] = DEFAULT_AMBIENTS,
                   controllers: Mapping[str, Any] | Sequence[str] | None = None,
-                  frequencies: Sequence[float] = (0.03, 0.06), seeds: Sequence[int] = (1, 2, 3),
+                  frequencies: Sequence[float] = paper.TRAJECTORY_FREQUENCIES_HZ, seeds: Sequence[int] = (1, 2, 3),
                   rig_params: RigParams | None = None, r_o_ohm: float | None = None, workers: int = 1,
                   data_dir=None) -> AmbientStudy:
     """Run every controller at every chamber temperature (models identified at 25 degC).
@@ -567,7 +568,7 @@ class MonteCarloStudy:
 def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
                 rng: np.random.Generator | None = None, max_rel: float = 0.2,
                 controllers: Mapping[str, Any] | Sequence[str] | None = None,
-                frequencies: Sequence[float] = (0.03, 0.06), base: RigParams | None = None,
+                frequencies: Sequence[float] = paper.TRAJECTORY_FREQUENCIES_HZ, base: RigParams | None = None,
                 drifts: Sequence[Drift] = DRIFTABLE, extras_n_rigs: int | None = None, workers: int = 1,
                 data_dir=None) -> MonteCarloStudy:
     """Run every controller on ``n_rigs`` drifted rigs (:func:`drifted_rigs`).
