@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import site
 import subprocess
 import sys
@@ -39,7 +40,14 @@ def _run(args, **kw):
 def installed(tmp_path_factory):
     """A virtual environment with tpf installed from its wheel; returns its python."""
     tmp = tmp_path_factory.mktemp("install")
-    build = _run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
+    # build from a clean copy (the package and the top-level files), so that no stale build/ of the
+    # working tree can slip into the wheel and nothing is written into the repository
+    src = tmp / "src"
+    shutil.copytree(REPO / "tpf", src / "tpf", ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc"))
+    for f in REPO.iterdir():
+        if f.is_file():
+            shutil.copy2(f, src / f.name)
+    build = _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
                   "-q", "-w", str(tmp / "wheel")])
     if build.returncode != 0 and "No module named pip" in build.stderr:
         pytest.skip("pip is not available in the test environment, so no wheel can be built")
