@@ -10,7 +10,7 @@ import pytest
 from tpf.analysis.sweep import crossing_frequency
 from tpf.control.antagonistic import (AntagonisticConfig, AntagonisticController, make_antagonistic_controller,
                                       master_rise)
-from tpf.control.pi import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller
+from tpf.control import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run
 from tpf.params import ControllerConfig, RigParams

@@ -29,7 +29,7 @@ from tpf.data.schema import atomic_write_text, read_directory, read_trial, write
 from tpf.errors import OverwriteError, ParameterError, TPFError
 from tpf.models import thermal_inverse
 from tpf.params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from tpf.rig.virtual import Reading
+from tpf.rig import Reading
 
 FILE_CASES = catalogue.file_cases()
 PARAMETER_CASES = catalogue.parameter_cases()

@@ -18,7 +18,7 @@ except ImportError:  # pragma: no cover - only where casadi is missing
 from tpf.control.antagonistic import make_antagonistic_controller
 from tpf.analysis.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params,
                        params_digest, rig_rates_function, solve_bound, validate_on_rig)
-from tpf.control.pi import Controller
+from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
 from tpf.rig import core as rigcore

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.control.pi import (FAULT_CALIBRATING, FAULT_NONE, FAULT_READING, Controller,
+from tpf.control import (FAULT_CALIBRATING, FAULT_NONE, FAULT_READING, Controller,
                          EstimatedTemperatureController)
 from tpf.errors import ParameterError
 from tpf.control.estimate import EstimatorOptions, ModelEstimator
 from tpf.loop import tracking_run
 from tpf.params import ControllerConfig
-from tpf.rig.virtual import Reading, VirtualRig
+from tpf.rig import Reading, VirtualRig
 
 
 @pytest.fixture(scope="module")

@@ -18,12 +18,12 @@ import pytest
 
 from tpf.analysis import faults
 from tpf.cli import main
-from tpf.control.pi import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
+from tpf.control import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
 from tpf.control.factory import build_controller
 from tpf.loop import run
 from tpf.models import bridge_resistance
 from tpf.params import ControllerConfig, RigParams
-from tpf.rig.virtual import Reading, Rig, VirtualRig
+from tpf.rig import Reading, Rig, VirtualRig
 
 SCENARIOS = faults.default_scenarios()
 CONTROLLERS = ("feedback", "proposed")

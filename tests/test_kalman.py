@@ -16,7 +16,8 @@ import pytest
 from tpf.control.pi import EstimatedTemperatureController
 from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
-from tpf.control.estimate import ModelEstimator, TemperatureEstimator
+from tpf.control.estimate import ModelEstimator
+from tpf.control.interface import TemperatureEstimator
 from tpf.control.kalman import (
     KalmanDesign,
     OneNodeKalmanEstimator,

@@ -26,7 +26,7 @@ from tpf.errors import ParameterError
 from tpf.models import (bridge_output, bridge_resistance, power_partials, saturate, thermal_inverse,
                         thermal_model_from_physics, thermal_step)
 from tpf.params import AngleModel, Bridge, ControllerConfig, ThermalModel
-from tpf.rig.virtual import Reading
+from tpf.rig import Reading
 
 SETTINGS = settings(derandomize=True, deadline=None, max_examples=200, database=None)
 

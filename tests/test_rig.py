@@ -14,7 +14,7 @@ from tpf.models import bridge_resistance
 from tpf.params import RigParams
 from tpf.rig.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
                          AIR_PRANDTL, GRAVITY)
-from tpf.rig.virtual import Rig, VirtualRig
+from tpf.rig import Rig, VirtualRig
 
 
 def _drive_profile(n):

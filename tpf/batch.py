@@ -79,7 +79,6 @@ from .rig.physics import FibreConstants
 from .rig.virtual import _NOISE_CHUNK, VirtualRig, _make_rates
 
 __all__ = [
-    "ControllerSpec",
     "RunSpec",
     "BatchedRig",
     "BatchedController",

@@ -17,7 +17,8 @@ from . import paper
 from .data.schema import RigInfo, trial_filename, write_rig_json, write_trial
 from .errors import OverwriteError, ParameterError
 from .params import RigParams
-from .rig.virtual import Rig, VirtualRig
+from .rig.interface import Rig
+from .rig.virtual import VirtualRig
 
 __all__ = [
     "TABLE_I_VOLTAGES",

@@ -29,7 +29,8 @@ from .control.estimate import EstimatorOptions
 from .experiments import desired_angle_deg
 from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .rig.virtual import Rig, VirtualRig
+from .rig.interface import Rig
+from .rig.virtual import VirtualRig
 
 __all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]

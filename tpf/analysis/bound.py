@@ -85,7 +85,8 @@ from ..data.shipped import shipped_path
 from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
 from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, node_rates
-from ..rig.virtual import Reading, VirtualRig
+from ..rig.interface import Reading
+from ..rig.virtual import VirtualRig
 
 __all__ = [
     "BoundSettings",

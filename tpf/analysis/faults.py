@@ -67,7 +67,8 @@ from ..control.interface import FAULT_CALIBRATING, FAULT_NONE
 from ..errors import ParameterError
 from ..loop import TRAJECTORY_START_S, tracking_run
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, RigParams, ThermalModel
-from ..rig.virtual import Reading, Rig, VirtualRig
+from ..rig.interface import Reading, Rig
+from ..rig.virtual import VirtualRig
 
 __all__ = [
     "ABSURD_BAND",

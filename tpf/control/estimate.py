@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError
 from ..params import Bridge, ThermalModel
-from .interface import TemperatureEstimator
+from .interface import TemperatureEstimator  # noqa: F401  (re-exported: the old path tpf.estimate had it)
 
-__all__ = ["EstimatorOptions", "TemperatureEstimator", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]
+__all__ = ["EstimatorOptions", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]  # TemperatureEstimator: tpf.control.interface
 
 R_O_METHODS = ("rest_mean", "first_sample", "given")
 INPUT_ALIGNMENTS = ("previous", "lagged")

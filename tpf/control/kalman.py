@@ -76,7 +76,6 @@ from ..models import bridge_resistance, simulate_thermal
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
 
 __all__ = [
-    "COPPER_TCR_PER_K",
     "FILTERS",
     "SensorModel",
     "TwoNodeModel",

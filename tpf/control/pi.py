@@ -27,14 +27,14 @@ import numpy as np
 from ..arrays import rows_array
 from ..errors import ParameterError
 from .estimate import ModelEstimator
-from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_FIELDS,
-                        TRACE_KEYS, Controller, TemperatureEstimator)
+from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
+                        TemperatureEstimator)
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
 
-__all__ = ["Controller", "EstimatedTemperatureController", "FF_PREVIOUS", "TRACE_KEYS", "TRACE_FIELDS", "FAULT_NONE", "FAULT_CALIBRATING",
-           "FAULT_READING", "FAULT_OVERTEMPERATURE", "feedback_controller", "proposed_controller"]
+# the interface (Controller, trace fields, fault codes) is defined in tpf.control.interface
+__all__ = ["EstimatedTemperatureController", "FF_PREVIOUS", "feedback_controller", "proposed_controller"]
 
 FF_PREVIOUS = ("desired", "estimated")
 

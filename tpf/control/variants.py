@@ -43,7 +43,7 @@ from .pi import EstimatedTemperatureController
 from ..errors import ParameterError
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ThermalModel
 
-__all__ = ["ANTI_WINDUP", "FF_RESISTANCE", "COPPER_TCR_PER_K", "VariantController", "predicted_dR_per_K"]
+__all__ = ["ANTI_WINDUP", "FF_RESISTANCE", "VariantController", "predicted_dR_per_K"]
 
 ANTI_WINDUP = ("none", "conditional", "back_calculation")
 FF_RESISTANCE = ("measured", "zero", "predicted")

@@ -53,10 +53,10 @@ import numpy as np
 from ..errors import ParameterError
 from ..params import RigParams
 from . import core as rigcore
-from .interface import Reading, Rig, TrueState
+from .interface import Reading, TrueState
 from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
 
-__all__ = ["Reading", "TrueState", "Rig", "VirtualRig"]
+__all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
 _NOISE_CHUNK = rigcore.NOISE_CHUNK
 _DEG = 180.0 / math.pi
