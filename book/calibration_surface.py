@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from tpf.calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, calibrate_rig
+from tpfbook.calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, calibrate_rig
 from tpf.data import atomic_write_text
 
 #: The widened grid: air speed from still air to beyond what chamber vendors quote for an empty

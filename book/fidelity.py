@@ -15,7 +15,8 @@ from typing import Sequence
 import numpy as np
 
 from tpf.control import EstimatedTemperatureController
-from tpf.loop import TRAJECTORY_START_S, RunResult, make_controller, tracking_run
+from tpf.control.factory import build_controller
+from tpf.loop import TRAJECTORY_START_S, RunResult, tracking_run
 from tpf.params import AngleModel, ThermalModel
 from tpf.rig import VirtualRig
 
@@ -124,7 +125,7 @@ def run_variant(thermal: ThermalModel, angle: AngleModel, frequency: float, seed
                 ff_thermal: ThermalModel | None = None, window=None) -> RunResult:
     """The proposed controller on the default virtual rig, with one or more implementation variants."""
     rig = VirtualRig(seed=seed, camera=False)
-    ctrl = make_controller("proposed", thermal, angle, rig, ff_previous=ff_previous)
+    ctrl = build_controller("proposed", thermal, angle, rig, ff_previous=ff_previous)
     if ff_thermal is not None:  # a different eq. (7) in the feed-forward only
         ctrl._b = (ff_thermal.b1, ff_thermal.b2, ff_thermal.b3, ff_thermal.b4, ff_thermal.b5)
     if tustin:

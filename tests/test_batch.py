@@ -7,8 +7,8 @@ NumPy's SIMD kernels for exp, log and pow round differently on some CPUs
 may differ by an ulp. The instruments quantise what the controller sees (AD
 board, encoder): an ulp of the state crosses a quantiser step with a
 probability of about 1e-13 per sample, so readings, estimates and commands
-agree, and the scores with them. :func:`tpf.reproducibility.compare_runs` checks
-exactly that, to the tolerances of :data:`tpf.reproducibility.TOLERANCES`.
+agree, and the scores with them. :func:`tpf.analysis.reproducibility.compare_runs` checks
+exactly that, to the tolerances of :data:`tpf.analysis.reproducibility.TOLERANCES`.
 """
 
 from __future__ import annotations
@@ -16,15 +16,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, bench_batched, run_open_loop,
+from tpf.analysis.bench import bench_batched
+from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, run_open_loop,
                        tracking_batch)
 from tpf.errors import ParameterError
-from tpf.estimate import EstimatorOptions
+from tpf.control.estimate import EstimatorOptions
 from tpf.experiments import step_voltage
 from tpf.loop import run, tracking_run
 from tpf.params import ControllerConfig, RigParams
-from tpf.reproducibility import CONTINUOUS_SIGNALS, QUANTISED_SIGNALS, TOLERANCES, compare_runs
-from tpf.rig import VirtualRig
+from tpf.analysis.reproducibility import CONTINUOUS_SIGNALS, QUANTISED_SIGNALS, TOLERANCES, compare_runs
+from tpf.rig.virtual import VirtualRig
 
 # signals compared between the two paths (RunResult attribute names)
 SIGNALS = ("theta_d_deg", "angle_deg", "angle_true_deg", "dT_d_K", "dT_est_K", "dT_true_K", "fibre_true_C",
@@ -57,7 +58,7 @@ def specs(identified):
         # another rig, another ambient, a larger V_max
         RunSpec(ControllerSpec.of("proposed", th, an, config=cfg.replace(v_max_V=4.6)), 0.09, seed=3,
                 rig_params=RigParams(chamber_air_speed_m_per_s=0.3), ambient_C=31.0, duration_s=22.0),
-        # the variants of tpf.variants
+        # the variants of tpf.control.variants
         RunSpec(ControllerSpec.of("feedback", th, an, config=cfg.replace(ki=1.4), anti_windup="conditional"),
                 0.07, seed=4, duration_s=20.0),
         RunSpec(ControllerSpec.of("proposed", th, an, config=cfg.replace(ki=1.4), anti_windup="back_calculation"),

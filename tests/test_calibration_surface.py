@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from tpf.calibrate import evaluate_rig
+from tpfbook.calibrate import evaluate_rig
 from tpf.params import RigParams
 
 SURFACE = Path(__file__).resolve().parent.parent / "data" / "calibration" / "surface.json"

@@ -8,7 +8,7 @@ import pytest
 from tpf.control import (FAULT_CALIBRATING, FAULT_NONE, FAULT_READING, Controller,
                          EstimatedTemperatureController)
 from tpf.errors import ParameterError
-from tpf.estimate import EstimatorOptions, ModelEstimator
+from tpf.control.estimate import EstimatorOptions, ModelEstimator
 from tpf.loop import tracking_run
 from tpf.params import ControllerConfig
 from tpf.rig import Reading, VirtualRig

@@ -26,9 +26,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpf import faults
-from tpf.cli import default_data_dir, main
-from tpf.data import read_directory, write_rig_json, write_trial
+import bad_input_catalogue as faults
+from tpf import data_dir as default_data_dir
+from tpf.cli import main
+from tpf.data.schema import read_directory, write_rig_json, write_trial
 from tpf.errors import (BusyError, DataError, FileAccessError, OverwriteError, ParameterError,
                         SchemaError, TPFError)
 from tpf.identify import identify, prepare_trial

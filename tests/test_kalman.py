@@ -1,4 +1,4 @@
-"""Tests of tpf.kalman: the Kalman-filter estimators (issue 4).
+"""Tests of tpf.control.kalman: the Kalman-filter estimators (issue 4).
 
 Fast: every test builds its models from physics or synthetic data; none needs
 the identification of data/identification.
@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tpf.control import EstimatedTemperatureController, proposed_controller
-from tpf.data import IdentificationData, RigInfo, Trial
+from tpf.control.pi import EstimatedTemperatureController
+from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
-from tpf.estimate import ModelEstimator, TemperatureEstimator
-from tpf.kalman import (
+from tpf.control.estimate import ModelEstimator
+from tpf.control.interface import TemperatureEstimator
+from tpf.control.kalman import (
     KalmanDesign,
     OneNodeKalmanEstimator,
     SensorModel,
@@ -27,15 +28,13 @@ from tpf.kalman import (
     identify_two_node,
     make_estimator,
     make_kalman_controller,
-    nis_bounds,
     process_noise_from_residuals,
-    readings_of_run,
-    replay,
 )
+from tpf.analysis.estimation import nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments
-from tpf.rig import VirtualRig
+from tpf.rig.virtual import VirtualRig
 
 DT = 0.01
 BRIDGE = Bridge()
@@ -237,11 +236,11 @@ def test_nis_detects_a_wrong_noise_specification():
 def test_model_estimator_plugged_in_explicitly_changes_nothing():
     thermal = _thermal()
     rig = VirtualRig(seed=7, camera=False)
-    default = tracking_run(proposed_controller(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
+    default = tracking_run(EstimatedTemperatureController(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
                            scored_periods=1, seed=7)
     rig = VirtualRig(seed=7, camera=False)
-    explicit = proposed_controller(thermal, ANGLE, rig.bridge,
-                                   estimator=ModelEstimator(thermal, rig.bridge, 0.1, DT))
+    explicit = EstimatedTemperatureController(thermal, ANGLE, rig.bridge,
+                                              estimator=ModelEstimator(thermal, rig.bridge, 0.1, DT))
     swapped = tracking_run(explicit, 0.06, rig=rig, periods=1, scored_periods=1, seed=7)
     for name, value in vars(default).items():
         if isinstance(value, np.ndarray):
@@ -252,7 +251,7 @@ def test_model_estimator_plugged_in_explicitly_changes_nothing():
 def test_replay_reproduces_the_runs_own_estimate():
     thermal = _thermal()
     rig = VirtualRig(seed=8, camera=False)
-    r = tracking_run(proposed_controller(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
+    r = tracking_run(EstimatedTemperatureController(thermal, ANGLE, rig.bridge), 0.06, rig=rig, periods=1,
                      scored_periods=1, seed=8)
     v_out, v_e = readings_of_run(r, rig.bridge, 0.1)
     tr = replay(ModelEstimator(thermal, rig.bridge, 0.1, DT), v_out, v_e)

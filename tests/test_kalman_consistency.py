@@ -5,7 +5,8 @@ from dataclasses import replace
 import pytest
 
 from tpf.data import read_directory
-from tpf.kalman import design_kalman, two_sigma_coverage
+from tpf.analysis.estimation import two_sigma_coverage
+from tpf.control.kalman import design_kalman
 from tpf.loop import tracking_run
 
 

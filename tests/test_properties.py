@@ -21,7 +21,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from tpf.control import EstimatedTemperatureController
+from tpf.control.pi import EstimatedTemperatureController
 from tpf.errors import ParameterError
 from tpf.models import (bridge_output, bridge_resistance, power_partials, saturate, thermal_inverse,
                         thermal_model_from_physics, thermal_step)

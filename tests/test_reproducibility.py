@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.data import read_directory
+from tpf.data.schema import read_directory
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run
-from tpf.reproducibility import TOLERANCES, compare_runs, measure_reproducibility, nudged_identification
+from tpf.analysis.reproducibility import TOLERANCES, compare_runs, measure_reproducibility, nudged_identification
 
 
 @pytest.fixture(scope="module")

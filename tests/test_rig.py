@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from tpf.experiments import desired_angle_deg, run_step_experiment
-from tpf.loop import make_controller, run
+from tpf.control.factory import build_controller
+from tpf.loop import run
 from tpf.models import bridge_resistance
 from tpf.params import RigParams
-from tpf.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
+from tpf.rig.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
                          AIR_PRANDTL, GRAVITY)
 from tpf.rig import Rig, VirtualRig
 
@@ -46,7 +47,7 @@ def test_closed_loop_integration_agrees_with_the_finer_reference(identified):
     res = []
     for sub in (1, 10):
         rig = VirtualRig(seed=5, camera=False, substeps=sub)
-        ctrl = make_controller("proposed", identified.thermal, identified.angle, rig)
+        ctrl = build_controller("proposed", identified.thermal, identified.angle, rig)
         res.append(run(rig, ctrl, lambda t: desired_angle_deg(t, 0.06), 30.0))
     assert np.max(np.abs(res[0].angle_true_deg - res[1].angle_true_deg)) < 0.01
     assert np.max(np.abs(res[0].fibre_true_C - res[1].fibre_true_C)) < 0.01
@@ -145,7 +146,7 @@ def test_churchill_chu_matches_the_textbook_form():
         denom = (1 + (0.559 / AIR_PRANDTL) ** (9 / 16)) ** (8 / 27)
         nusselt = (0.60 + 0.387 * ra ** (1 / 6) / denom) ** 2
         assert churchill_chu_h(ts, 25.0, 0.6e-3) == pytest.approx(nusselt * k / 0.6e-3, rel=1e-12)
-        assert 20 < churchill_chu_h(ts, 25.0, 0.6e-3) < 50        # RIG.md: 30-40 W/(m^2 K) order
+        assert 20 < churchill_chu_h(ts, 25.0, 0.6e-3) < 50        # the order of 30-40 W/(m^2 K) for a thin wire in still air
     assert mixed_convection_h(60, 25, 0.6e-3, 0.0) == churchill_chu_h(60, 25, 0.6e-3)
     assert mixed_convection_h(60, 25, 0.6e-3, 0.5) > mixed_convection_h(60, 25, 0.6e-3, 0.1)
 

@@ -1,8 +1,8 @@
-"""Tests of tpf.studies: the computations behind the book's chapters 4 to 6.
+"""Tests of tpfbook.studies: the computations behind the book's chapters 4 to 6.
 
 Expected values are derived by hand or by an independent route (an analytic
 formula, another library function), never copied from a run. Models come from
-the rig's physics (:func:`tpf.studies.physical_thermal_model`), not from the
+the rig's physics (:func:`tpfbook.studies.physical_thermal_model`), not from the
 data directory, so these tests stay fast and independent of the data.
 """
 
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from tpf import studies as S
-from tpf.calibrate import DEFAULT_GRID, PAPER_FEEDBACK_RMS, CalibrationPoint
+from tpfbook import studies as S
+from tpfbook.calibrate import DEFAULT_GRID, PAPER_FEEDBACK_RMS, CalibrationPoint
 from tpf.errors import ParameterError
 from tpf.experiments import desired_angle_deg
 from tpf.identify import FitQuality, IdentificationResult, PreparedTrial
@@ -67,7 +67,7 @@ def test_datasheet_lists_every_numeric_field_with_units_and_sources():
     n_numeric = sum(1 for obj in (params.active, params.bridge, params.instruments, params)
                     for name, v in vars(obj).items() if isinstance(v, (int, float)) and not isinstance(v, bool))
     assert len(rows) == n_numeric
-    assert all(r.source in {"paper", "RIG.md", "calibrated", "chosen", "handbook"} for r in rows)
+    assert all(r.source in {"paper", "calibrated", "chosen", "handbook"} for r in rows)
 
 
 def test_datasheet_derived_rows_match_the_properties():
@@ -75,7 +75,7 @@ def test_datasheet_derived_rows_match_the_properties():
     fib = FibreParams()
     assert rows["torsion_stiffness_Nm_per_rad"].value == pytest.approx(
         fib.shear_modulus_Pa * math.pi * fib.fibre_diameter_m**4 / 32 / fib.fibre_length_m)
-    # the whole property docstring is carried along (it records the RIG.md discrepancy)
+    # the whole property docstring is carried along
     doc = " ".join(FibreParams.torsion_stiffness_Nm_per_rad.__doc__.replace("``", "").split())
     assert rows["torsion_stiffness_Nm_per_rad"].note == doc
     assert rows["gain"].value == pytest.approx(5.0)
@@ -352,9 +352,9 @@ def test_seed_spread_and_tau_study_shapes(physics_models):
 
 
 def test_true_temperature_estimator_reports_the_truth(physics_models):
-    from tpf.control import EstimatedTemperatureController
-    from tpf.estimate import ModelEstimator
-    from tpf.rig import VirtualRig
+    from tpf.control.pi import EstimatedTemperatureController
+    from tpf.control.estimate import ModelEstimator
+    from tpf.rig.virtual import VirtualRig
 
     thermal, angle = physics_models
     rig = VirtualRig(seed=1, camera=False)

@@ -2,7 +2,7 @@
 
 A sweep over frequencies, a Monte Carlo over rigs or a benchmark of many seeds
 needs hundreds of closed-loop runs. Run one at a time, each costs about 0.1 s
-per 100 s of simulated time (:mod:`tpf.bench`); here the runs are the
+per 100 s of simulated time (:mod:`tpf.analysis.bench`); here the runs are the
 elements of NumPy arrays of shape ``(n_runs,)`` and one Python loop over the
 samples advances all of them, so a thousand runs cost little more than a few.
 
@@ -12,10 +12,10 @@ The batch gives the **same numbers** as the single-run path
 evaluated in the same order, on the same floating-point values.
 
 * **Physics**: the rate equations of the two thermal nodes are not written
-  again: :func:`tpf.rigcore.node_rates` is pure arithmetic (the rig runs it
+  again: :func:`tpf.rig.core.node_rates` is pure arithmetic (the rig runs it
   compiled), so it is called here (through :func:`tpf.rig._make_rates`) with
-  a :class:`~tpf.rig._Fibre` whose attributes are arrays, one value per run.
-  What the rig's compiled core (:mod:`tpf.rigcore`) writes with branches
+  a :class:`~tpf.rig.FibreConstants` whose attributes are arrays, one value per run.
+  What the rig's compiled core (:mod:`tpf.rig.core`) writes with branches
   (the convection coefficient, the Heun step with its shortcut for an
   undriven fibre, the stiffness floor, the DA board and amplifier, the
   bridges, AD board and encoder) is written here with :func:`numpy.where`,
@@ -36,13 +36,13 @@ evaluated in the same order, on the same floating-point values.
   estimator (eqs. 4, 7-14, the rest-mean ``R_o``, the plausibility check and
   the fault fallbacks to ``V_min``) with per-run parameters, plus the
   anti-windup and feed-forward-resistance choices of
-  :class:`tpf.variants.VariantController`.
+  :class:`tpf.control.variants.VariantController`.
 
 The opposing fibre is simulated too, but the batched controller never drives
 it (the paper's controllers are one-sided). Controllers that are not
 :class:`~tpf.control.EstimatedTemperatureController` (a Kalman filter, an
 antagonistic drive) run through :func:`tpf.loop.run` instead (see
-:mod:`tpf.sweep`).
+:mod:`tpf.analysis.sweep`).
 
 Examples
 --------
@@ -59,27 +59,26 @@ Examples
 from __future__ import annotations
 
 import math
-import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from .control import EstimatedTemperatureController
+from . import paper
+from .control.factory import ControllerSpec
+from .control.interface import TRACE_FIELDS
+from .control.variants import predicted_dR_per_K
 from .errors import ParameterError
-from .estimate import EstimatorOptions, ModelEstimator
 from .experiments import desired_angle_deg
 from .loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult
 from .models import angle_inverse_coefficients
-from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from .rig import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
-from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController, predicted_dR_per_K
+from .params import RigParams
+from .rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from .rig.physics import FibreConstants
+from .rig.virtual import _NOISE_CHUNK, VirtualRig, _make_rates
 
 __all__ = [
-    "ControllerSpec",
     "RunSpec",
     "BatchedRig",
     "BatchedController",
@@ -89,7 +88,6 @@ __all__ = [
     "run_open_loop",
     "tracking_batch",
     "tracking_window",
-    "bench_batched",
 ]
 
 _DEG = 180.0 / math.pi
@@ -99,101 +97,6 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 
 
 # =========================================================================== specifications
-@dataclass(frozen=True)
-class ControllerSpec:
-    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController`.
-
-    The batched controller reads these per run; :meth:`build` makes the
-    single-run controller with the same behaviour (for checks, and for runs
-    outside a batch).
-
-    Attributes
-    ----------
-    thermal, angle
-        Identified models, eqs. (7) and (1).
-    config
-        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
-    feedforward
-        ``True``: the proposed controller (eqs. 8, 11 added); ``False``: feedback only.
-    ff_previous
-        Which ``dT_{k-1}`` eq. (8) uses (see the parent class).
-    max_rise_K, u_ff_limit
-        Interlock and feed-forward bound (see the parent class).
-    estimator_options, plausible_dR
-        Of the :class:`~tpf.estimate.ModelEstimator` (eqs. 14 and 7).
-    anti_windup, tracking_time_s, ff_resistance, ff_reference_C
-        The choices of :class:`~tpf.variants.VariantController`.
-    name
-        Label in results; default ``"feedback"``/``"proposed"`` plus the variant.
-    """
-
-    thermal: ThermalModel
-    angle: AngleModel
-    config: ControllerConfig = field(default_factory=ControllerConfig)
-    feedforward: bool = True
-    ff_previous: str = "desired"
-    max_rise_K: float = 115.0
-    u_ff_limit: float | None = None
-    estimator_options: EstimatorOptions = field(default_factory=EstimatorOptions)
-    plausible_dR: float = 0.6
-    anti_windup: str = "none"
-    tracking_time_s: float | None = None
-    ff_resistance: str = "measured"
-    ff_reference_C: float = 25.0
-    name: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.anti_windup not in ANTI_WINDUP:
-            raise ParameterError(f"anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
-        if self.ff_resistance not in FF_RESISTANCE:
-            raise ParameterError(f"ff_resistance must be one of {FF_RESISTANCE}, got {self.ff_resistance!r}")
-        if abs(self.thermal.dt_s - self.config.dt_s) > 1e-12:
-            raise ParameterError(f"thermal model is for dt = {self.thermal.dt_s} s, "
-                                 f"controller runs at {self.config.dt_s} s")
-
-    @classmethod
-    def of(cls, kind: str, thermal: ThermalModel, angle: AngleModel, **changes: Any) -> ControllerSpec:
-        """``"feedback"`` or ``"proposed"`` (the paper's two), with optional changes."""
-        if kind not in ("feedback", "proposed"):
-            raise ParameterError(f"unknown controller {kind!r}: choose feedback or proposed")
-        return cls(thermal, angle, feedforward=(kind == "proposed"), **changes)
-
-    def replace(self, **changes: Any) -> ControllerSpec:
-        """A copy with ``changes`` applied."""
-        return replace(self, **changes)
-
-    @property
-    def is_variant(self) -> bool:
-        return self.anti_windup != "none" or self.ff_resistance != "measured"
-
-    @property
-    def label(self) -> str:
-        if self.name is not None:
-            return self.name
-        name = "proposed" if self.feedforward else "feedback"
-        if self.anti_windup != "none":
-            name += f"+{self.anti_windup}"
-        if self.ff_resistance != "measured":
-            name += f"(dR {self.ff_resistance})"
-        return name
-
-    def build(self, bridge) -> EstimatedTemperatureController:
-        """The single-run controller with this behaviour, for a rig with ``bridge``."""
-        c = self.config
-        est = ModelEstimator(self.thermal, bridge, c.v_min_V, c.dt_s, options=self.estimator_options,
-                             plausible_dR=self.plausible_dR)
-        common = dict(config=c, feedforward=self.feedforward, estimator=est, ff_previous=self.ff_previous,
-                      max_rise_K=self.max_rise_K, u_ff_limit=self.u_ff_limit)
-        if not self.is_variant:
-            ctrl = EstimatedTemperatureController(self.thermal, self.angle, bridge, **common)
-            if self.name is not None:
-                ctrl.name = self.name
-            return ctrl
-        return VariantController(self.thermal, self.angle, bridge, anti_windup=self.anti_windup,
-                                 tracking_time_s=self.tracking_time_s, ff_resistance=self.ff_resistance,
-                                 ff_reference_C=self.ff_reference_C, name=self.label, **common)
-
-
 def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                     dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
     """Duration and scoring window of the paper's tracking run, as :func:`tpf.loop.tracking_run` sets them.
@@ -246,7 +149,7 @@ class RunSpec:
     ambient_C: float | None = None
     periods: int = DEFAULT_PERIODS
     scored_periods: int = SCORED_PERIODS
-    amplitude_deg: float = 8.0
+    amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG
     duration_s: float | None = None
     trajectory_deg: Callable[[np.ndarray], np.ndarray] | None = None
 
@@ -286,10 +189,10 @@ class RunSpec:
 
 
 # =========================================================================== the batched rig
-def _fibre_arrays(fibres: Sequence[_Fibre]) -> _Fibre:
-    """One :class:`~tpf.rig._Fibre` whose every attribute is an array over the runs."""
-    out = _Fibre.__new__(_Fibre)
-    for name in _Fibre.__slots__:
+def _fibre_arrays(fibres: Sequence[FibreConstants]) -> FibreConstants:
+    """One :class:`~tpf.rig.FibreConstants` whose every attribute is an array over the runs."""
+    out = FibreConstants.__new__(FibreConstants)
+    for name in FibreConstants.__slots__:
         setattr(out, name, np.array([getattr(f, name) for f in fibres], dtype=float))
     return out
 
@@ -424,7 +327,7 @@ class BatchedRig:
         return self._noise[i], self._noise[i + 1]
 
     # ------------------------------------------------------------------ instruments
-    def _drive(self, f: _Fibre, v_cmd: np.ndarray, tw: np.ndarray) -> np.ndarray:
+    def _drive(self, f: FibreConstants, v_cmd: np.ndarray, tw: np.ndarray) -> np.ndarray:
         """rigcore.drive: DA quantisation and amplifier limits, ``v_cmd -> v_applied``."""
         lsb = self._dac_lsb
         v = np.floor(v_cmd / lsb + 0.5) * lsb                      # v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
@@ -433,7 +336,7 @@ class BatchedRig:
         v = np.where(v * g > self._amp_max_A, self._amp_max_A / g, v)  # if v * g > i_max: v = i_max / g
         return np.where(v_cmd > 0.0, v, 0.0)                       # if not v_cmd > 0.0: return 0.0
 
-    def _bridge(self, f: _Fibre, v_e: np.ndarray, tw: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    def _bridge(self, f: FibreConstants, v_e: np.ndarray, tw: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """rigcore._bridge, one bridge: amplifier output with noise, offset, AD clipping and quantisation."""
         v = self._sigma * noise                                                        # v = sigma * nbuf[i]
         r2 = self._r2
@@ -567,10 +470,10 @@ class BatchedController:
     """The paper's controllers (and the variants) for ``n_runs`` runs at once.
 
     One :class:`ControllerSpec` per run; the rig's bridge of each run (as
-    :func:`tpf.loop.make_controller` uses ``rig.bridge``). Each step mirrors
+    :class:`~tpf.control.factory.ControllerSpec` uses ``rig.bridge``). Each step mirrors
     :meth:`tpf.control.EstimatedTemperatureController.command` and
-    :meth:`tpf.estimate.ModelEstimator.update` (and, for variants,
-    :meth:`tpf.variants.VariantController.command`), with ``np.where`` for
+    :meth:`tpf.control.estimate.ModelEstimator.update` (and, for variants,
+    :meth:`tpf.control.variants.VariantController.command`), with ``np.where`` for
     their branches.
     """
 
@@ -634,7 +537,7 @@ class BatchedController:
         self._zeros = np.zeros(n)
         self._no_fault = np.zeros(n, dtype=np.int64)
 
-    # ------------------------------------------------------------------ estimator (tpf.estimate.ModelEstimator)
+    # ------------------------------------------------------------------ estimator (tpf.control.estimate.ModelEstimator)
     def _resistance(self, v_out: np.ndarray, v_e: np.ndarray) -> np.ndarray:
         """Eq. (14), as ``ModelEstimator._resistance``; ``nan`` where the bridge is not driven."""
         den = self._r3x2 * v_out + self._r4 * v_e
@@ -939,9 +842,8 @@ def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.n
                    if k in rec]
     snap_index = {"wire_C": 0, "fibre_C": 1, "wire_opposing_C": 2, "fibre_opposing_C": 3, "angle_true_deg": 4}
     want_applied = "v_applied_V" in rec
-    ctrl_names = [k for k in ("dT_d_K", "dT_est_K", "u_ff", "u_fb", "R_ohm", "fault") if k in rec]
-    ctrl_attr = {"dT_d_K": "dT_d", "dT_est_K": "dT_est", "u_ff": "u_ff", "u_fb": "u_fb", "R_ohm": "R",
-                 "fault": "fault"}
+    ctrl_attr = {field: key for key, field in TRACE_FIELDS.items()}
+    ctrl_names = [k for k in ctrl_attr if k in rec]
     rec_angle = rec.get("angle_deg")
     rec_vin = rec.get("v_in_V")
     rec_vout = rec.get("v_out_V")
@@ -1121,60 +1023,3 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                        n_samples=n_samples, windows=np.array([w for _, w in timing]), signals=signals,
                        v_max_V=np.array([r.controller.config.v_max_V for r in runs]),
                        wall_s=time.perf_counter() - t_start)
-
-
-# =========================================================================== benchmark
-def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 3, thermal: ThermalModel | None = None,
-                  angle: AngleModel | None = None, frequency_Hz: float = 0.03, workers: int = 1) -> dict[str, float]:
-    """Median wall time of ``n_runs`` closed-loop runs of ``duration_s`` each, batched.
-
-    The runs are those of :func:`tpf.bench.closed_loop_times` (the proposed
-    controller on the 0.03 Hz trajectory, one noise seed per run), with the
-    encoder angle recorded and every run's RMS computed. The models default to
-    those identified from the committed data (identification is not timed).
-    ``workers`` processes share the runs: on an idle two-core machine two
-    halve the time, but when other work holds the second core they are
-    slower than one, so one (the default) gives the steadier figure.
-
-    Returns
-    -------
-    dict
-        ``"batched_1000x100s_median_s"`` (wall time, named for the default
-        sizes; the actual ones are beside it), min, max, the median CPU time
-        of this process and its workers, runs, duration, workers and the
-        speed-up over real time.
-    """
-    if repeats < 1 or n_runs < 1:
-        raise ValueError("repeats and n_runs must be >= 1")
-    if thermal is None or angle is None:
-        from .cli import default_data_dir
-        from .identify import identify
-
-        ident = identify(default_data_dir())
-        thermal, angle = ident.thermal, ident.angle
-    spec = ControllerSpec.of("proposed", thermal, angle)
-    runs = [RunSpec(spec, frequency_Hz, seed=s, duration_s=duration_s) for s in range(n_runs)]
-    import os
-
-    times, cpu = [], []
-    for _ in range(repeats):
-        c0 = os.times()
-        t0 = time.perf_counter()
-        res = tracking_batch(runs, record="score", workers=workers)
-        res.rms()
-        times.append(time.perf_counter() - t0)
-        c1 = os.times()
-        cpu.append((c1.user - c0.user) + (c1.system - c0.system)
-                   + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
-    med = statistics.median(times)
-    return {
-        "batched_1000x100s_median_s": med,
-        "batched_min_s": min(times),
-        "batched_max_s": max(times),
-        "batched_cpu_median_s": statistics.median(cpu),
-        "batched_workers": workers,
-        "batched_runs": n_runs,
-        "batched_duration_s": duration_s,
-        "batched_repeats": repeats,
-        "batched_real_time_factor": n_runs * duration_s / med,
-    }

@@ -21,18 +21,22 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from . import paper
+from .control.factory import CONTROLLERS
+from .data import data_dir
 from .errors import TPFError, one_line
 from .safeio import Terminated, check_writable_target, describe_os_error
 from .validate import check_run_request, check_seed
 
 __all__ = ["main", "build_parser", "default_data_dir", "PAPER_TABLE_III"]
 
-PAPER_TABLE_III = {"0.03": {"feedback": 1.955, "proposed": 1.286}, "0.06": {"feedback": 2.787, "proposed": 1.262}}
-FREQUENCIES = ("0.03", "0.06")
+PAPER_TABLE_III = paper.TABLE_III_RMS_DEG
+FREQUENCIES = paper.TABLE_III_FREQUENCIES_HZ
 
 
 class UsageError(Exception):
@@ -45,9 +49,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def default_data_dir() -> Path:
-    """``data/identification`` of the source tree if tpf runs from one, else of the working directory."""
-    here = Path(__file__).resolve().parent.parent / "data" / "identification"
-    return here if here.is_dir() else Path("data") / "identification"
+    """Deprecated: use :func:`tpf.data_dir` (the shipped data, or ``$TPF_DATA_DIR``)."""
+    warnings.warn("tpf.cli.default_data_dir is deprecated; use tpf.data_dir()", DeprecationWarning, stacklevel=2)
+    return data_dir()
 
 
 def _dump(obj: Any) -> str:
@@ -76,7 +80,7 @@ def cmd_generate_data(args) -> int:
 
 
 def _identify(directory: Path, method: str = "output_error"):
-    from .data import read_directory
+    from .data.schema import read_directory
 
     data = read_directory(directory)  # validate first: bad input fails fast, before SciPy is even imported
     from .identify import identify
@@ -109,7 +113,7 @@ def cmd_identify(args) -> int:
 
 #: Controllers the command line can run: the paper's two, the Kalman variant
 #: (issue 4) and the antagonistic drive (issue 5).
-CLI_CONTROLLERS = ("feedback", "proposed", "kalman", "antagonistic")
+CLI_CONTROLLERS = CONTROLLERS
 
 
 class _Runner:
@@ -122,36 +126,30 @@ class _Runner:
 
     def design(self):
         if self._design is None:
-            from .kalman import design_kalman
+            from .control.kalman import design_kalman
 
             self._design = design_kalman(self.ident.thermal, self.data, trials=self.ident.trials)
         return self._design
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
+        from .control.factory import PAPER_CONTROLLERS, build_controller
         from .loop import SCORED_PERIODS, tracking_run
-        from .rig import VirtualRig
+        from .rig.virtual import VirtualRig
 
         th, an = self.ident.thermal, self.ident.angle
         scored = min(SCORED_PERIODS, periods)  # a short run is scored over all of its periods
-        if kind in ("feedback", "proposed"):
+        if kind not in CLI_CONTROLLERS:
+            raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
+        if kind in PAPER_CONTROLLERS:
             return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
         rig = VirtualRig(seed=seed, camera=False)
-        if kind == "kalman":
-            from .kalman import make_kalman_controller
-
-            ctrl = make_kalman_controller(th, an, rig, design=self.design())
-        elif kind == "antagonistic":
-            from .antagonistic import make_antagonistic_controller
-
-            ctrl = make_antagonistic_controller(th, an, rig)
-        else:
-            raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
+        ctrl = build_controller(kind, th, an, rig, **({"design": self.design()} if kind == "kalman" else {}))
         return tracking_run(ctrl, frequency, rig=rig, seed=seed, periods=periods, scored_periods=scored)
 
 
 def cmd_reproduce(args) -> int:
+    from .analysis.estimation import estimation_rms_K, two_sigma_coverage
     from .data import read_directory
-    from .kalman import estimation_rms_K, two_sigma_coverage
 
     runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
@@ -211,7 +209,7 @@ def cmd_track(args) -> int:
 
 
 def cmd_faults(args) -> int:
-    from .faults import run_suite
+    from .analysis.faults import run_suite
 
     ident = _identify(Path(args.data))
     report = run_suite(ident.thermal, ident.angle)
@@ -225,7 +223,7 @@ def cmd_faults(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench
+    from .analysis.bench import bench
 
     out = bench(repeats=args.repeats, batched=not args.no_batched, batched_repeats=args.batched_repeats)
     if args.json:
@@ -237,7 +235,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import sweep_report
+    from .analysis.sweep import sweep_report
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError("tpf sweep: --frequencies must all be > 0 Hz")
@@ -255,6 +253,33 @@ def cmd_sweep(args) -> int:
     if cross:
         print("passes 2 deg RMS at: " + ", ".join(f"{k} {v:.4f} Hz" if v == v and v is not None else f"{k} -"
                                                   for k, v in cross.items()))
+    return 0
+
+
+def cmd_bounds(args) -> int:
+    from .analysis.bound import EXTRA_FREQUENCIES, SWEEP_FREQUENCIES, BoundSettings, compute_bounds, default_bounds_path
+
+    output = Path(args.output) if args.output is not None else default_bounds_path()
+    if output.exists() and not args.force:
+        raise UsageError(f"tpf bounds: {output} already exists (use --force to overwrite)")
+    freqs = args.frequencies if args.frequencies is not None else list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES)
+    if not all(f > 0 for f in freqs):
+        raise UsageError("tpf bounds: --frequencies must all be > 0 Hz")
+    settings = BoundSettings() if args.control_interval is None else BoundSettings(control_interval_s=args.control_interval)
+    table = compute_bounds(freqs, settings=settings, antagonistic=not args.no_antagonistic,
+                           progress=None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True)))
+    path = table.save(output)
+    print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
+    return 0
+
+
+def cmd_monte_carlo(args) -> int:
+    from .analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, save_monte_carlo
+
+    ident = _identify(Path(args.data))
+    study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers)
+    path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
+    print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
     return 0
 
 
@@ -279,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=cmd_identify)
 
     r = sub.add_parser("reproduce", help="identify, then run both controllers at 0.03 and 0.06 Hz (Table III)")
-    r.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    r.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     r.add_argument("--seed", type=_seed, default=1, help="noise seed of the tracking runs")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_reproduce)
@@ -304,16 +329,32 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="frequency sweep: RMS, phase lag and bound for every controller")
-    w.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    w.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     w.add_argument("--frequencies", type=float, nargs="+", default=None, help="frequencies [Hz] (default 15, 0.01..0.15)")
     w.add_argument("--workers", type=_positive_int, default=2)
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_sweep)
 
     f = sub.add_parser("faults", help="run both controllers through the fault-injection scenarios")
-    f.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    f.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     f.add_argument("--json", action="store_true")
     f.set_defaults(func=cmd_faults)
+
+    o = sub.add_parser("bounds", help="recompute the achievable limit of the sweep (CasADi + IPOPT, minutes)")
+    o.add_argument("--output", type=Path, default=None, help="where to write the table (default: the shipped one)")
+    o.add_argument("--frequencies", type=float, nargs="+", default=None)
+    o.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
+    o.add_argument("--control-interval", type=float, default=None, help="seconds between input changes")
+    o.add_argument("--force", action="store_true", help="overwrite an existing table")
+    o.add_argument("--quiet", action="store_true")
+    o.set_defaults(func=cmd_bounds)
+
+    m = sub.add_parser("monte-carlo", help="recompute the stored Monte Carlo of the single-run controllers (minutes)")
+    m.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
+    m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
+    m.add_argument("--workers", type=_positive_int, default=2)
+    m.add_argument("--force", action="store_true", help="overwrite the stored file")
+    m.set_defaults(func=cmd_monte_carlo)
     return p
 
 
@@ -347,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         if getattr(args, "data", "unset") is None:
-            args.data = default_data_dir()
+            args.data = data_dir()
         return int(args.func(args) or 0)
     except UsageError as exc:
         print(one_line(str(exc)), file=sys.stderr)

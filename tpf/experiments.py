@@ -2,7 +2,7 @@
 
 :func:`generate_identification_data` records the fifteen step trials on the
 virtual rig and writes them in the schema of :mod:`tpf.data`; it is what
-``python -m tpf generate-data`` runs, and what made ``data/identification``.
+``python -m tpf generate-data`` runs, and what made the shipped ``tpf/data/identification``.
 """
 
 from __future__ import annotations
@@ -13,10 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import RigInfo, rig_json_text, trial_csv_text, trial_filename
+from . import paper
+from .data.schema import RigInfo, rig_json_text, trial_csv_text, trial_filename
 from .errors import ParameterError
 from .params import RigParams
-from .rig import Rig, VirtualRig
+from .rig.interface import Rig
+from .rig.virtual import VirtualRig
 from .safeio import AtomicDirectory
 
 __all__ = [
@@ -33,8 +35,8 @@ __all__ = [
     "generate_identification_data",
 ]
 
-TABLE_I_VOLTAGES = (4.0, 3.6, 3.0, 2.4, 1.8)
-TRIALS_PER_VOLTAGE = 3
+TABLE_I_VOLTAGES = paper.TABLE_I_VOLTAGES_V
+TRIALS_PER_VOLTAGE = paper.TRIALS_PER_VOLTAGE
 STEP_ON_S = 5.0
 STEP_OFF_S = 40.0
 #: Record length: 5 s of rest, 35 s of heating, then 30 s of cooling (about twelve of the virtual
@@ -49,7 +51,8 @@ def step_voltage(t_s, v_ref: float, v_min: float = 0.1, t_on: float = STEP_ON_S,
     return float(out) if out.ndim == 0 else out
 
 
-def desired_angle_deg(t_s, frequency_Hz: float, amplitude_deg: float = 8.0, t_start: float = 5.0):
+def desired_angle_deg(t_s, frequency_Hz: float, amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG,
+                      t_start: float = paper.TRAJECTORY_START_S):
     """Section IV's trajectory: 0 until ``t_start``, then ``-A cos(2 pi f (t - t_start)) + A``."""
     if not frequency_Hz > 0:
         raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")

@@ -14,25 +14,31 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Callable
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import paper
 from .arrays import rows_array
-from .control import Controller, EstimatedTemperatureController
+from .control.factory import PAPER_CONTROLLERS, build_controller
+from .control.interface import TRACE_FIELDS, Controller
+from .control.pi import EstimatedTemperatureController
 from .errors import ParameterError
-from .estimate import EstimatorOptions, ModelEstimator
+from .control.estimate import EstimatorOptions
 from .experiments import desired_angle_deg
+from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .rig import Rig, VirtualRig
+from .rig.interface import Rig
+from .rig.virtual import VirtualRig
 from .validate import check_run_request, check_seed
 
 __all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]
 
-CONTROLLERS = ("feedback", "proposed")
-TRAJECTORY_START_S = 5.0
+CONTROLLERS = PAPER_CONTROLLERS
+TRAJECTORY_START_S = paper.TRAJECTORY_START_S
 #: A tracking run lasts the 5 s rest plus this many periods ...
 DEFAULT_PERIODS = 3
 #: ... and is scored over its last this-many periods: the periodic response.
@@ -189,8 +195,6 @@ class RunResult:
 
     def to_rerun(self, path, recording_id: str | None = None) -> None:
         """Write this run as a rerun recording (see :func:`tpf.record.save_rrd`)."""
-        from .record import save_rrd
-
         save_rrd(self, path, recording_id=recording_id)
 
 
@@ -262,14 +266,14 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     cfg = getattr(controller, "config", None)
     vmax = v_max_V if v_max_V is not None else (cfg.v_max_V if cfg is not None else float(np.max(cmd_a)))
     for key, val in tr_c.items():
-        if key not in ("dT_d", "dT_est", "u_ff", "u_fb", "R", "fault") and len(val) == n:
+        if key not in TRACE_FIELDS and len(val) == n:
             extra[key] = val
     return RunResult(
         controller=getattr(controller, "name", type(controller).__name__), frequency_Hz=frequency_Hz,
         time_s=t, theta_d_deg=thd, angle_deg=np.asarray(angle), angle_true_deg=ang_true,
-        dT_d_K=col("dT_d"), dT_est_K=col("dT_est"), dT_true_K=fibre - fibre[0],
+        dT_true_K=fibre - fibre[0],
         fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a), v_in_opposing_V=np.asarray(cmd_b),
-        v_applied_V=v_applied, u_ff=col("u_ff"), u_fb=col("u_fb"), R_ohm=col("R"), fault=col("fault"),
+        v_applied_V=v_applied, **{field: col(key) for key, field in TRACE_FIELDS.items()},
         v_max_V=float(vmax), rms_window_s=rms_window_s or (0.0, float(t[-1])), extra=extra, meta=dict(meta or {}),
     )
 
@@ -277,20 +281,19 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
 def make_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig: Rig,
                     config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                     **kwargs) -> EstimatedTemperatureController:
-    """Build one of :data:`CONTROLLERS` for ``rig`` (its bridge and sampling period)."""
+    """Deprecated: use :class:`tpf.ControllerSpec` (or :func:`tpf.control.factory.build_controller`)."""
+    warnings.warn("tpf.loop.make_controller is deprecated; use tpf.ControllerSpec.of(kind, ...).build(rig.bridge)",
+                  DeprecationWarning, stacklevel=2)
     if kind not in CONTROLLERS:
         raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
-    config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
-    estimator = ModelEstimator(thermal, rig.bridge, config.v_min_V, config.dt_s, options=estimator_options)
-    return EstimatedTemperatureController(thermal, angle, rig.bridge, config=config,
-                                          feedforward=(kind == "proposed"), estimator=estimator, **kwargs)
+    return build_controller(kind, thermal, angle, rig, config=config, estimator_options=estimator_options, **kwargs)
 
 
 def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalModel | None = None,
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
-                 amplitude_deg: float = 8.0, **controller_kwargs) -> RunResult:
+                 amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
     """The paper's tracking experiment (section IV) on a rig (default: a fresh virtual rig).
 
     The run is the 5 s rest and ``periods`` periods of the trajectory; it is
@@ -323,8 +326,10 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     if isinstance(kind, str):
         if thermal is None or angle is None:
             raise ParameterError("tracking_run needs the identified thermal and angle models")
-        controller = make_controller(kind, thermal, angle, rig, config=config,
-                                     estimator_options=estimator_options, **controller_kwargs)
+        if kind not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        controller = build_controller(kind, thermal, angle, rig, config=config,
+                                      estimator_options=estimator_options, **controller_kwargs)
     else:
         controller = kind
     period = 1.0 / frequency_Hz

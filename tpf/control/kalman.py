@@ -3,7 +3,7 @@
 The paper estimates the temperature with eq. (7) alone: the model is driven by
 the measured resistance and the input, and the measurement never corrects it.
 Suzuki et al. [13] and Schimmack et al. [15] used Kalman filters instead. This
-module adds two, both implementing :class:`tpf.estimate.TemperatureEstimator`,
+module adds two, both implementing :class:`tpf.control.estimate.TemperatureEstimator`,
 so either controller of :mod:`tpf.control` accepts them:
 
 * :class:`OneNodeKalmanEstimator` -- a linear :class:`filterpy.kalman.KalmanFilter`
@@ -64,58 +64,38 @@ from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
-from scipy import linalg, optimize, signal, stats
+from scipy import linalg, optimize, signal
 
-from .control import EstimatedTemperatureController
-from .data import IdentificationData, read_directory
-from .errors import DataError, ParameterError
+from .pi import EstimatedTemperatureController
+from ..data.schema import IdentificationData, read_directory
+from ..data.shipped import data_dir
+from ..errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
-from .identify import PreparedTrial, fit_angle, prepare_trial
-from .loop import RunResult, tracking_run
-from .models import bridge_resistance, simulate_angle, simulate_thermal
-from .params import AngleModel, Bridge, ControllerConfig, Instruments, RigParams, ThermalModel
-from .rig import VirtualRig
+from ..identify import PreparedTrial, _rest_rows, fit_angle, prepare_trial
+from ..models import bridge_resistance, simulate_thermal
+from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
 
 __all__ = [
-    "COPPER_TCR_PER_K",
     "FILTERS",
     "SensorModel",
     "TwoNodeModel",
     "TwoNodeFit",
     "KalmanDesign",
     "fibre_process_noise",
-    "two_sigma_coverage",
     "OneNodeKalmanEstimator",
     "TwoNodeEKF",
-    "EstimatorTrace",
     "identify_two_node",
     "process_noise_from_residuals",
     "one_node_process_noise",
     "design_kalman",
     "make_estimator",
     "make_kalman_controller",
+    "EstimatorTrace",
     "replay",
-    "replay_estimators",
-    "readings_of_run",
-    "low_drive_mask",
-    "rerun_series",
-    "nis_bounds",
-    "pooled_rms",
-    "estimation_rms_K",
 ]
-
-#: Temperature coefficient of annealed copper at 20 degC [1/K] (handbook value;
-#: the paper's heater is enamelled copper wire).
-COPPER_TCR_PER_K = 0.00393
 
 #: The filters :func:`make_estimator` builds.
 FILTERS = ("ekf", "kf")
-
-
-def _default_data_dir() -> Path:
-    """``data/identification`` of the source tree if tpf runs from one, else of the working directory."""
-    here = Path(__file__).resolve().parent.parent / "data" / "identification"
-    return here if here.is_dir() else Path("data") / "identification"
 
 
 # --------------------------------------------------------------------------- sensor
@@ -332,11 +312,6 @@ class TwoNodeFit:
         """RMS residual over samples whose excitation is at least ``min_drive_V``."""
         e = np.concatenate([r[v >= min_drive_V] for r, v in zip(self.residual_K, self.excitation_V)])
         return float(np.sqrt(np.mean(e * e)))
-
-
-def _rest_rows(v_in: np.ndarray) -> int:
-    changed = np.nonzero(v_in != v_in[0])[0]
-    return int(changed[0]) if changed.size else len(v_in)
 
 
 def _trial_signals(trial, sensor: SensorModel, v_rest: float):
@@ -642,7 +617,7 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
     thermal
         Eq. (7) as identified (:func:`tpf.identify.identify`).
     source
-        The identification directory (default ``data/identification``) or data read.
+        The identification directory (default :func:`tpf.data_dir`) or data read.
     instruments
         The specification the filters assume (default the nominal one).
     trials
@@ -655,7 +630,7 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
         ``False`` gives the earlier design, whose fibre band was far too
         narrow (12 % of samples inside +/- 2 sigma on the tracking runs).
     """
-    data = _as_data(source if source is not None else _default_data_dir())
+    data = _as_data(source if source is not None else data_dir())
     info = data.rig
     if fit is None:
         fit = identify_two_node(data, instruments)
@@ -677,7 +652,7 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
 
 # --------------------------------------------------------------------------- estimators
 class _KalmanEstimatorBase:
-    """Shared plumbing: two :class:`~tpf.estimate.ModelEstimator` s and the history.
+    """Shared plumbing: two :class:`~tpf.control.estimate.ModelEstimator` s and the history.
 
     ``_conv`` is the paper's estimator, fed exactly as in the proposed
     controller: its ``R``, ``dR``, ``ready`` and ``valid`` are what this
@@ -1048,7 +1023,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
         A :class:`KalmanDesign`; default: :func:`design_kalman` on ``data``
         (takes a few seconds: pass a design to build several controllers).
     data
-        The identification directory for the design (default ``data/identification``).
+        The identification directory for the design (default :func:`tpf.data_dir`).
     filter
         ``"ekf"`` (default, the two-node filter) or ``"kf"`` (one node).
     angle_model
@@ -1089,8 +1064,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
     return ctrl
 
 
-# --------------------------------------------------------------------------- replay and scores
-@dataclass(frozen=True)
+# --------------------------------------------------------------------------- replay
 class EstimatorTrace:
     """One estimator replayed over a record: estimate, uncertainty and consistency per sample.
 
@@ -1157,130 +1131,3 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
             wire = h["wire"]
     return EstimatorTrace(estimate_K=est, sigma_K=sig, nis=nis, ready=ready, wire_K=wire, history=h)
 
-
-def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
-                      kinds: Sequence[str] = ("model", "kf", "ekf"), dt_s: float | None = None,
-                      options: EstimatorOptions | None = None, record: bool = True) -> dict[str, EstimatorTrace]:
-    """Replay the same readings through several estimators.
-
-    Kinds: ``"model"`` (eq. 7, :class:`~tpf.estimate.ModelEstimator`), ``"kf"``,
-    ``"ekf"``, and ``"ekf-no-ref"`` (the EKF with ``reference_state=False``).
-    ``record=False`` skips the filters' histories (a little faster).
-    """
-    dt = design.thermal.dt_s if dt_s is None else dt_s
-    out = {}
-    for kind in kinds:
-        if kind == "model":
-            est = ModelEstimator(design.thermal, design.sensor.bridge, design.v_rest_V, dt, options=options)
-        elif kind == "ekf-no-ref":
-            est = make_estimator(design, "ekf", dt, options=options, record=record, reference_state=False)
-        else:
-            est = make_estimator(design, kind, dt, options=options, record=record)
-        out[kind] = replay(est, v_out, v_e)
-    return out
-
-
-def low_drive_mask(v_e: np.ndarray, v_min: float) -> np.ndarray:
-    """Samples whose reading was excited at ``V_min`` (the cooling phases: weakest bridge signal)."""
-    return np.asarray(v_e, dtype=float) <= v_min + 1e-9
-
-
-def rerun_series(estimate_K: np.ndarray, sigma_K: np.ndarray, prefix: str = "temperature/kalman",
-                 label: str = "Kalman") -> dict[str, tuple[np.ndarray, str, tuple[int, int, int]]]:
-    """Series for :func:`tpf.record.save_rrd`'s ``extra``: the estimate and its +/- 2 sigma band."""
-    est = np.asarray(estimate_K, dtype=float)
-    sig = np.nan_to_num(np.asarray(sigma_K, dtype=float), nan=0.0)
-    return {f"{prefix}/estimate": (est, f"{label} estimate [K]", (44, 160, 44)),
-            f"{prefix}/upper": (est + 2.0 * sig, f"{label} +2 sigma [K]", (152, 223, 138)),
-            f"{prefix}/lower": (est - 2.0 * sig, f"{label} -2 sigma [K]", (152, 223, 138))}
-
-
-def readings_of_run(result: RunResult, bridge: Bridge, v_rest: float) -> tuple[np.ndarray, np.ndarray]:
-    """The controller's readings of a closed-loop run, rebuilt: ``(v_out, v_e)``.
-
-    ``v_e`` is the previous command (the rest drive first); ``v_out`` is the
-    forward bridge of ``R_ohm`` (the resistance eq. 14 gave), which eq. (14)
-    inverts exactly, so replaying the run's own estimator reproduces its
-    estimate (to rounding).
-    """
-    v_e = np.concatenate(([v_rest], result.v_in_V[:-1]))
-    R = result.R_ohm
-    v_out = bridge.gain * v_e * (bridge.R2_ohm / (R + bridge.R2_ohm) - 0.5)
-    return v_out, v_e
-
-
-def nis_bounds(n: int, dof: int = 1, confidence: float = 0.95) -> tuple[float, float]:
-    """Two-sided chi-square bounds for the mean NIS of ``n`` independent samples of ``dof`` each.
-
-    ``n * mean(NIS)`` is chi-square with ``n dof`` degrees of freedom if the
-    filter is consistent, so the mean lies in the returned interval with
-    probability ``confidence``.
-    """
-    if n < 1:
-        raise ParameterError("need at least one sample")
-    a = (1.0 - confidence) / 2.0
-    return float(stats.chi2.ppf(a, n * dof) / n), float(stats.chi2.ppf(1.0 - a, n * dof) / n)
-
-
-def pooled_rms(results: Sequence[RunResult], mask_fn=None) -> float:
-    """Estimation RMS [K] (estimate minus true fibre rise) pooled over runs' scoring windows.
-
-    ``mask_fn(result) -> bool array`` narrows the samples (default the window).
-    """
-    errs = []
-    for r in results:
-        m = r.scored_mask(None) if mask_fn is None else mask_fn(r)
-        errs.append(r.dT_est_K[m] - r.dT_true_K[m])
-    e = np.concatenate(errs)
-    return float(np.sqrt(np.mean(e * e)))
-
-
-def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridge: Bridge,
-                       v_rest: float) -> dict[str, float]:
-    """How honest the two-node filter's band is over closed-loop runs.
-
-    Replays each run's readings through a fresh :class:`TwoNodeEKF` (the
-    same filter, fed the same readings, gives the run's own estimate) and
-    pools the scoring windows. Returns ``"coverage"``, the share of samples
-    whose true fibre rise lies within ``estimate +/- 2 sigma`` (0.95 for a
-    consistent Gaussian filter); ``"nees"``, the mean normalised estimation
-    error squared ``(e/sigma)^2`` (1 when consistent, only a simulation can
-    compute it); ``"nis"``, the mean normalised innovation squared (1 when
-    consistent, computable on a real rig); ``"median_sigma_K"`` and
-    ``"rms_K"``.
-    """
-    err, sig, nis = [], [], []
-    for r in results:
-        v_out, v_e = readings_of_run(r, bridge, v_rest)
-        tr = replay(make_estimator(design, "ekf", r.time_s[1] - r.time_s[0], record=False), v_out, v_e)
-        w = r.scored_mask()
-        err.append(tr.estimate_K[w] - r.dT_true_K[w])
-        sig.append(tr.sigma_K[w])
-        nis.append(tr.nis[w])
-    e, s, n = np.concatenate(err), np.concatenate(sig), np.concatenate(nis)
-    return {"coverage": float(np.mean(np.abs(e) <= 2.0 * s)), "nees": float(np.mean((e / s) ** 2)),
-            "nis": float(np.nanmean(n)), "median_sigma_K": float(np.median(s)), "rms_K": float(np.sqrt(np.mean(e * e)))}
-
-
-def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDesign | None = None,
-                     frequencies: Sequence[float] = (0.03, 0.06), seed: int = 1,
-                     rig_params: RigParams | None = None, runs: dict[str, Sequence[RunResult]] | None = None,
-                     **kalman_kwargs: Any) -> dict[str, float]:
-    """Estimation RMS over the tracking runs, eq. (7) against the Kalman filter: ``{"model": .., "kalman": ..}``.
-
-    Each estimator is scored in its own closed loop against the rig's true
-    fibre rise, pooled over the scoring windows of the runs at
-    ``frequencies``: ``"model"`` the proposed controller (eq. 7),
-    ``"kalman"`` :func:`make_kalman_controller`'s. Pass ``runs={"proposed":
-    [...], "kalman": [...]}`` to score runs already made (no new runs).
-    """
-    if runs is None:
-        if design is None:
-            design = design_kalman(thermal)
-        runs = {"proposed": [], "kalman": []}
-        for f in frequencies:
-            runs["proposed"].append(tracking_run("proposed", f, thermal, angle, rig_params=rig_params, seed=seed))
-            rig = VirtualRig(rig_params, seed=seed, camera=False)
-            ctrl = make_kalman_controller(thermal, angle, rig, design=design, **kalman_kwargs)
-            runs["kalman"].append(tracking_run(ctrl, f, rig=rig, seed=seed))
-    return {"model": pooled_rms(runs["proposed"]), "kalman": pooled_rms(runs["kalman"])}

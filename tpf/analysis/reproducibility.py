@@ -38,14 +38,14 @@ from typing import Any
 
 import numpy as np
 
-from .data import IdentificationData
-from .errors import ParameterError
+from ..data.schema import IdentificationData
+from ..errors import ParameterError
 from .bound import load_bounds, solve_bound
-from .identify import IdentificationResult, identify
-from .kalman import KalmanDesign, design_kalman, make_kalman_controller
-from .loop import RunResult, tracking_run
-from .params import RigParams
-from .rig import VirtualRig
+from ..identify import IdentificationResult, identify
+from ..control.kalman import KalmanDesign, design_kalman, make_kalman_controller
+from ..loop import RunResult, tracking_run
+from ..params import RigParams
+from ..rig.virtual import VirtualRig
 from .robustness import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
 
 __all__ = ["TOLERANCES", "Tolerance", "SpreadRow", "ReproducibilityReport", "RunComparison", "compare_runs",

@@ -20,7 +20,7 @@ nylon fibre (f), with temperatures in degC:
 
 with Joule power ``P = V_in^2 R(T_w) / (R(T_w) + R2)^2``, the copper law for
 ``R(T_w)``, convection ``h`` from the chamber's slowly moving air (natural and
-forced convection combined, :func:`tpf.physics.mixed_convection_h`) and
+forced convection combined, :func:`tpf.rig.physics.mixed_convection_h`) and
 grey-body radiation.
 The centre joint is light and overdamped; both fibres act on it:
 
@@ -37,7 +37,7 @@ quantised encoder zeroed at reset, and a thermographic camera with noise,
 gain and offset errors. All noise comes from one seeded generator.
 
 Speed: the integrator and the instruments, the hot path of every run, are
-compiled with Numba (:mod:`tpf.rigcore`); a sample costs about 2 us from
+compiled with Numba (:mod:`tpf.rig.core`); a sample costs about 2 us from
 Python, against about 10 us for the same arithmetic in plain Python. The
 first use in a fresh checkout compiles them (a few seconds, once: Numba
 caches the machine code beside the sources).
@@ -47,115 +47,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import ParameterError
-from .params import Bridge, FibreParams, RigParams
-from . import rigcore
-from .physics import KELVIN, STEFAN_BOLTZMANN, mixed_convection_h
-from .rigcore import node_rates
+from ..errors import ParameterError
+from ..params import RigParams
+from . import core as rigcore
+from .interface import Reading, TrueState
+from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
 
-__all__ = ["Reading", "TrueState", "Rig", "VirtualRig"]
+__all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
 _NOISE_CHUNK = rigcore.NOISE_CHUNK
 _DEG = 180.0 / math.pi
 
 
-class Reading(NamedTuple):
-    """What the rig's instruments report at one sample.
-
-    Attributes
-    ----------
-    v_out
-        Bridge amplifier output of the active fibre, as the AD board read it [V].
-    v_out_opposing
-        The same for the opposing fibre [V] (0 when its bridge is not driven).
-    angle_deg
-        Encoder angle of the centre joint [deg], zero at reset.
-    camera_C
-        Thermographic camera reading of the active fibre [degC]; ``nan`` when
-        the rig has no camera. Controllers never use it.
-    """
-
-    v_out: float
-    v_out_opposing: float
-    angle_deg: float
-    camera_C: float
-
-
 _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __new__
 
 
-class TrueState(NamedTuple):
-    """The virtual rig's true state (for evaluation, never for control)."""
-
-    wire_C: float
-    fibre_C: float
-    wire_opposing_C: float
-    fibre_opposing_C: float
-    angle_deg: float
-    R_ohm: float
-    R_opposing_ohm: float
-    v_applied_V: float
-    v_applied_opposing_V: float
-    ambient_C: float
-
-
-@runtime_checkable
-class Rig(Protocol):
-    """The interface between controllers and rigs.
-
-    ``reset()`` returns the reading at ``t_0``, with the rig at rest (drive at
-    its rest voltage). ``step(v_in, v_in_opposing)`` applies the two drive
-    voltages for one sample period and returns the reading at the end of it:
-    so the reading at ``t_k`` was taken while the drive chosen at ``t_{k-1}``
-    was on, which is what excited the bridge.
-    """
-
-    sample_period_s: float
-    bridge: Bridge
-
-    def reset(self) -> Reading: ...
-
-    def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading: ...
-
-
-class _Fibre:
-    """Precomputed constants of one fibre for the integrator (plain floats)."""
-
-    __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
-                 "d_out", "r20", "alpha", "k0", "beta_k", "c", "b")
-
-    def __init__(self, p: FibreParams) -> None:
-        self.cw = p.wire_heat_capacity_J_per_K
-        self.cf = p.fibre_heat_capacity_J_per_K
-        self.gwf = p.wire_fibre_conductance_W_per_K
-        area = p.envelope_area_m2 * p.surface_factor
-        self.aw = area * p.wire_coverage
-        self.af = area * (1.0 - p.wire_coverage)
-        self.g_lead = p.lead_conductance_W_per_K
-        self.g_end = p.end_conductance_W_per_K
-        self.eps_sigma_w = p.emissivity * STEFAN_BOLTZMANN * self.aw
-        self.eps_sigma_f = p.emissivity * STEFAN_BOLTZMANN * self.af
-        self.d_out = p.outer_diameter_m
-        self.r20 = p.heater_resistance_ohm / (1.0 + p.copper_tcr_per_K * (p.heater_reference_C - 20.0))
-        self.alpha = p.copper_tcr_per_K
-        self.k0 = p.torsion_stiffness_Nm_per_rad
-        self.beta_k = p.shear_modulus_tc_per_K
-        self.c = p.torque_coefficient_Nm_per_K
-        self.b = p.viscosity_Nms_per_rad
-
-    def resistance(self, tw: float) -> float:
-        return self.r20 * (1.0 + self.alpha * (tw - 20.0))
-
-    def stiffness(self, tf: float, t0: float) -> float:
-        return self.k0 * max(0.2, 1.0 - self.beta_k * (tf - t0))
+#: One fibre's constants (the definition's :class:`~tpf.rig.physics.FibreConstants`).
+_Fibre = FibreConstants
 
 
 def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]], Callable[[float], tuple[float, float]]]:
-    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rigcore.node_rates`), and its loss conductances.
+    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rig.physics.node_rates`), and its loss conductances.
 
     The constants are bound; they may be arrays (one value per run), as in
     :mod:`tpf.batch`.
@@ -171,7 +86,7 @@ def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]
         return hc * aw + g_lead, hc * af + g_end
 
     def rates(tw: float, tf: float, v: float, gw: float, gf: float, ta: float, tak4: float) -> tuple[float, float]:
-        return node_rates(tw, tf, v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
+        return node_rates(tw, tf, v * v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
 
     return rates, conductances
 
@@ -267,14 +182,14 @@ class VirtualRig:
         return round(cam / res) * res if res > 0 else cam
 
     def _read(self, v_a: float, v_b: float, ta: float) -> Reading:
-        """Every instrument sampled at the current state (:func:`tpf.rigcore.read`, then the camera)."""
+        """Every instrument sampled at the current state (:func:`tpf.rig.core.read`, then the camera)."""
         va, vb, angle = rigcore.read(self._c, self._normals(2), v_a, v_b)
         return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
     def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
         """One Heun step of ``h`` seconds of the state ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``, in place.
 
-        The rig's own integrator (:func:`tpf.rigcore.advance`) on a copy of
+        The rig's own integrator (:func:`tpf.rig.core.advance`) on a copy of
         its array, for analyses that probe it (e.g. its rates, by
         differencing): ``x`` need not be the rig's state, which is untouched.
         """

@@ -41,10 +41,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError, MissingFileError, ParameterError, SchemaError
-from .params import Bridge
-from .safeio import atomic_write_bytes, read_regular_file
-from .validate import MAX_RIG_JSON_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES, strict_json_loads
+from ..errors import DataError, MissingFileError, ParameterError, SchemaError
+from ..params import Bridge
+from ..safeio import atomic_write_bytes, read_regular_file
+from ..validate import MAX_RIG_JSON_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES, strict_json_loads
 
 __all__ = [
     "COLUMNS",

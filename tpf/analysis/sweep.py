@@ -13,13 +13,13 @@ tracking experiment (5 s rest, three periods of
   (:mod:`tpf.batch`);
 * any other controller given by a factory ``f(thermal, angle, rig) ->
   Controller``, run one at a time through :func:`tpf.loop.tracking_run`;
-  ``"kalman"`` (:func:`tpf.kalman.make_kalman_controller`) and
-  ``"antagonistic"`` (:func:`tpf.antagonistic.make_antagonistic_controller`)
+  ``"kalman"`` (:func:`tpf.control.kalman.make_kalman_controller`) and
+  ``"antagonistic"`` (:func:`tpf.control.antagonistic.make_antagonistic_controller`)
   are found by name when their modules can be imported.
 
 It reports each controller's RMS, its phase lag (:meth:`RunResult.phase_lag_s`),
 the frequency at which its RMS passes 2 deg (linear interpolation between
-sweep points, :func:`crossing_frequency`), and, when :mod:`tpf.bound` has
+sweep points, :func:`crossing_frequency`), and, when :mod:`tpf.analysis.bound` has
 stored bounds for this rig, the achievable limit and each controller's ratio
 to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 """
@@ -27,7 +27,6 @@ to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 import sys
 import time
@@ -37,12 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from .batch import ControllerSpec, RunSpec, tracking_batch
-from .errors import ParameterError
-from .loop import DEFAULT_PERIODS, tracking_run
-from .params import AngleModel, RigParams, ThermalModel
-from .rig import VirtualRig
-from .validate import check_run_request
+from .bound import SWEEP_FREQUENCIES, load_bounds
+from ..batch import ControllerSpec, RunSpec, tracking_batch
+from ..control.antagonistic import make_antagonistic_controller
+from ..control.kalman import design_kalman, make_kalman_controller
+from ..data.shipped import data_dir as shipped_data_dir
+from ..errors import ParameterError, TPFError
+from ..identify import identify
+from ..loop import DEFAULT_PERIODS, tracking_run
+from ..params import AngleModel, RigParams, ThermalModel
+from ..rig.virtual import VirtualRig
+from ..validate import check_run_request
 
 __all__ = [
     "SWEEP_FREQUENCIES",
@@ -60,14 +64,12 @@ __all__ = [
     "sweep_report",
 ]
 
-#: The default sweep: 15 frequencies, 0.01 to 0.15 Hz in steps of 0.01 Hz (the grid of :mod:`tpf.bound`).
-SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Controllers simulated by the batch.
 BATCHED = ("feedback", "proposed")
-#: Controllers found by name: ``name -> (module, factory function)``, used only if importable.
-EXTRA_FACTORIES: dict[str, tuple[str, str]] = {
-    "kalman": ("tpf.kalman", "make_kalman_controller"),
-    "antagonistic": ("tpf.antagonistic", "make_antagonistic_controller"),
+#: Controllers that run one rig at a time, by name: ``name -> factory``.
+EXTRA_FACTORIES: dict[str, Callable[..., Any]] = {
+    "kalman": make_kalman_controller,
+    "antagonistic": make_antagonistic_controller,
 }
 #: The tracking-error threshold whose crossing frequency is reported [deg].
 THRESHOLD_DEG = 2.0
@@ -83,7 +85,7 @@ def crossing_frequency(frequencies: Sequence[float], rms_deg: Sequence[float],
     first upward crossing. Returns ``nan`` when the RMS stays below the
     threshold over the whole sweep, and the lowest frequency when it is
     already above there (the crossing lies at or below the sweep). The same
-    rule for every controller (:mod:`tpf.antagonistic` re-exports it).
+    rule for every controller (:mod:`tpf.control.antagonistic` re-exports it).
 
     Examples
     --------
@@ -105,15 +107,8 @@ def crossing_frequency(frequencies: Sequence[float], rms_deg: Sequence[float],
 
 
 def available_extras(names: Sequence[str] = tuple(EXTRA_FACTORIES)) -> dict[str, Factory]:
-    """The named extra controllers whose modules import, as ``{name: factory}``."""
-    out = {}
-    for name in names:
-        module, attr = EXTRA_FACTORIES[name]
-        try:
-            out[name] = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError):
-            continue
-    return out
+    """The named extra controllers, as ``{name: factory}``."""
+    return {name: EXTRA_FACTORIES[name] for name in names}
 
 
 def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, thermal: ThermalModel,
@@ -125,7 +120,7 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
     ``{name: "feedback" | "proposed" | ControllerSpec | factory}``. Default:
     every batched controller and every importable extra.
 
-    The Kalman controller's design (:func:`tpf.kalman.design_kalman`, a few
+    The Kalman controller's design (:func:`tpf.control.kalman.design_kalman`, a few
     seconds) is made once here, from ``data_dir`` (default the committed
     identification data).
     """
@@ -156,25 +151,21 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
         else:
             raise ParameterError(f"controller {name!r}: expected a name, a ControllerSpec or a factory")
     if "kalman" in factories and factories["kalman"] is available_extras(["kalman"]).get("kalman"):
-        from .kalman import design_kalman
-
         # the design once for all runs; a partial, so that worker processes can receive it
         factories["kalman"] = functools.partial(factories["kalman"], design=design_kalman(thermal, data_dir))
     return specs, factories
 
 
 def stored_bounds(frequencies: Sequence[float], params: RigParams | None = None) -> dict[str, np.ndarray]:
-    """The achievable limits stored by :mod:`tpf.bound` at ``frequencies`` (``nan`` where none).
+    """The achievable limits stored by :mod:`tpf.analysis.bound` at ``frequencies`` (``nan`` where none).
 
     Returns ``{"bound": ..., "antagonistic_bound": ...}`` with the keys that
-    have at least one stored value, or ``{}`` when :mod:`tpf.bound` is missing
+    have at least one stored value, or ``{}`` when :mod:`tpf.analysis.bound` is missing
     or has no stored table for this rig.
     """
     try:
-        from .bound import load_bounds
-
         table = load_bounds(params=params)
-    except Exception:  # no module, no file, or a table for another rig: no bound
+    except TPFError:  # no file, or a table for another rig: no bound
         return {}
     out = {}
     for key, seq in (("bound", table.single), ("antagonistic_bound", table.antagonistic)):
@@ -463,12 +454,9 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
     only when stored for this rig). ``workers`` processes share the runs
     (the one-at-a-time controllers dominate the time and split evenly).
     """
-    from .cli import default_data_dir
-    from .identify import identify
-
     for f in frequencies if frequencies is not None else ():
         check_run_request(f, DEFAULT_PERIODS)  # every run's length, before anything is computed
-    data_dir = data_dir if data_dir is not None else default_data_dir()
+    data_dir = data_dir if data_dir is not None else shipped_data_dir()
     ident = identify(data_dir)
     res = sweep(ident.thermal, ident.angle, frequencies=frequencies, controllers=controllers, seeds=seeds,
                 progress=progress, workers=workers, data_dir=data_dir)

@@ -56,24 +56,21 @@ the gaps to the controllers. The optimal inputs are validated on the
 open loop on a noise-free rig, they give the bound's RMS.
 
 The physics here is written a second time, in CasADi, mirroring
-:func:`tpf.rigcore.node_rates` and :func:`tpf.rigcore.advance` line by line
+:func:`tpf.rig.core.node_rates` and :func:`tpf.rig.core.advance` line by line
 (the rig's step freezes the convection coefficient over a 10 ms step; the
 continuous-time rates here evaluate it at the current winding temperature,
 which is what the rig's step converges to). ``tests/test_bound.py`` checks the
 two against each other to 1e-9 relative.
 
-The stored bounds of the book's sweep are in ``data/bounds/bounds.json``,
-made by ``python -m tpf.bound`` (:func:`main`, which calls
-:func:`compute_bounds`).
+The stored bounds of the book's sweep are shipped in ``tpf/data/bounds/bounds.json``,
+made by ``python -m tpf bounds --force`` (which calls :func:`compute_bounds`).
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -82,10 +79,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
-from .params import RigParams
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
-from .rig import Reading, VirtualRig, _Fibre
+from ..errors import DataError, MissingFileError, ParameterError
+from .. import paper
+from ..data.shipped import shipped_path
+from ..loop import TRAJECTORY_START_S, run
+from ..params import RigParams
+from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, node_rates
+from ..rig.interface import Reading
+from ..rig.virtual import VirtualRig
 
 __all__ = [
     "BoundSettings",
@@ -105,7 +106,6 @@ __all__ = [
     "bound_rms",
     "SWEEP_FREQUENCIES",
     "EXTRA_FREQUENCIES",
-    "main",
 ]
 
 _DEG = 180.0 / math.pi
@@ -113,23 +113,22 @@ _DEG = 180.0 / math.pi
 SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Beyond the sweep, where the antagonistic bound passes 2 deg.
 EXTRA_FREQUENCIES: tuple[float, ...] = (0.175, 0.2, 0.25)
-#: The command that made ``data/bounds/bounds.json``.
-RECOMPUTE_COMMAND = "python -m tpf.bound --output data/bounds/bounds.json"
-_SCHEMA = "tpf.bound/1"
+#: The command that recomputes the shipped ``tpf/data/bounds/bounds.json``.
+RECOMPUTE_COMMAND = "python -m tpf bounds --force"
+_SCHEMA = "tpf.bound/1"  # the stored format's name (kept when the module moved)
 
 
 def _casadi():
     try:
         import casadi
     except ImportError as exc:  # pragma: no cover - exercised only without casadi
-        raise ImportError("tpf.bound needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
+        raise ImportError("tpf.analysis.bound needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
     return casadi
 
 
 def default_bounds_path() -> Path:
-    """``data/bounds/bounds.json`` of the source tree if tpf runs from one, else of the working directory."""
-    here = Path(__file__).resolve().parent.parent / "data" / "bounds" / "bounds.json"
-    return here if here.parent.is_dir() else Path("data") / "bounds" / "bounds.json"
+    """The stored bounds shipped with tpf (``tpf/data/bounds/bounds.json``)."""
+    return shipped_path("bounds", "bounds.json")
 
 
 # --------------------------------------------------------------------------- settings
@@ -164,7 +163,7 @@ class BoundSettings:
     integration_step_s: float = 0.05
     v_min_V: float = 0.1
     v_max_V: float = 4.0
-    amplitude_deg: float = 8.0
+    amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG
     smooth_K: float = 1e-6
     tol: float = 1e-9
     max_iter: int = 3000
@@ -185,7 +184,7 @@ class BoundSettings:
 
 # --------------------------------------------------------------------------- the physics, in CasADi
 def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
-    """Mixed convection coefficient, mirroring :func:`tpf.rigcore.h_conv`."""
+    """Mixed convection coefficient, mirroring :func:`tpf.rig.core.h_conv`."""
     film = 0.5 * (tw + ta) + KELVIN
     x = film / KELVIN
     d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
@@ -197,8 +196,8 @@ def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
     return nu * kd * x**0.81
 
 
-def _fibre_rates(ca, f: _Fibre, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float):
-    """Rates [K/s] of one fibre's two nodes, mirroring :func:`tpf.rig._make_rates` (``v2 = V_in^2``)."""
+def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float):
+    """Rates [K/s] of one fibre's two nodes: the definition's :func:`~tpf.rig.physics.node_rates` on CasADi symbols (``v2 = V_in^2``)."""
     r20a = f.r20 * f.alpha
     r0 = f.r20 - 20.0 * r20a
     hc = _h_conv(ca, tw, ta, _RA_CONST * f.d_out**3, 0.0241 / f.d_out, air_speed * f.d_out / _NU0, smooth)
@@ -207,20 +206,12 @@ def _fibre_rates(ca, f: _Fibre, r2: float, air_speed: float, tw, tf, v2, ta, smo
     tak = ta + KELVIN
     tak *= tak
     tak4 = tak * tak
-    R = r0 + r20a * tw
-    s = R + r2
-    twk = tw + KELVIN
-    tfk = tf + KELVIN
-    twk *= twk
-    tfk *= tfk
-    q_wf = f.gwf * (tw - tf)
-    dw = (v2 * R / (s * s) - q_wf - gw * (tw - ta) - f.eps_sigma_w * (twk * twk - tak4)) * (1.0 / f.cw)
-    df = (q_wf - gf * (tf - ta) - f.eps_sigma_f * (tfk * tfk - tak4)) * (1.0 / f.cf)
-    return dw, df
+    return node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, f.gwf, f.eps_sigma_w, f.eps_sigma_f,
+                      1.0 / f.cw, 1.0 / f.cf)
 
 
-def _joint_rate(ca, a: _Fibre, b: _Fibre, t0: float, tf_a, tf_b, th):
-    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rigcore.advance`."""
+def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th):
+    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig.core.advance`."""
     sa = 1.0 - a.beta_k * (tf_a - t0)
     sb = 1.0 - b.beta_k * (tf_b - t0)
     kk = a.k0 * ca.fmax(sa, 0.2) + b.k0 * ca.fmax(sb, 0.2)
@@ -242,14 +233,14 @@ def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
     -------
     casadi.Function
         ``rates(x, u, ta) -> dx`` with ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``
-        (degC and rad, as :func:`tpf.rigcore.advance`), ``u = [V_A^2, V_B^2]``
+        (degC and rad, as :func:`tpf.rig.core.advance`), ``u = [V_A^2, V_B^2]``
         the squared drives [V^2] and ``ta`` the ambient temperature [degC];
         ``dx`` in K/s and rad/s. The torque-free temperature is
         ``params.ambient_C``, as on the rig.
     """
     ca = _casadi()
     params = params if params is not None else RigParams()
-    a, b = _Fibre(params.active), _Fibre(params.opposing)
+    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
     r2, air, t0 = params.bridge.R2_ohm, params.chamber_air_speed_m_per_s, params.ambient_C
     x = ca.SX.sym("x", 5)
     u = ca.SX.sym("u", 2)
@@ -717,9 +708,9 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
     return {
         "description": "Lowest RMS tracking error any input in [V_min, V_max] reaches on the virtual rig's "
-                       "noise-free physics, over the periodic response (tpf.bound). Simulated rig.",
+                       "noise-free physics, over the periodic response (tpf.analysis.bound). Simulated rig.",
         "command": RECOMPUTE_COMMAND,
-        "function": "tpf.bound.compute_bounds",
+        "function": "tpf.analysis.bound.compute_bounds",
         "rig_params_sha256_16": params_digest(params),
         "rig_summary": {"ambient_C": params.ambient_C, "chamber_air_speed_m_per_s": params.chamber_air_speed_m_per_s,
                         "R2_ohm": params.bridge.R2_ohm, "safe_ceiling_C": params.safe_ceiling_C,
@@ -776,13 +767,20 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
 
 
 def load_bounds(path: str | Path | None = None, params: RigParams | None = None, check: bool = True) -> BoundTable:
-    """Read a stored :class:`BoundTable` (default ``data/bounds/bounds.json``).
+    """Read a stored :class:`BoundTable` (default: the shipped ``tpf/data/bounds/bounds.json``).
 
     With ``check`` (default), refuse a table made for a different rig
     (its parameter digest differs from ``params``'s).
     """
     path = Path(path) if path is not None else default_bounds_path()
-    table = BoundTable.from_json(json.loads(Path(path).read_text()))
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise MissingFileError(f"{path}: no stored bounds; compute them with `{RECOMPUTE_COMMAND}`") from None
+    try:
+        table = BoundTable.from_json(json.loads(text))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{path}: not a table of bounds ({exc})") from None
     if check:
         want = params_digest(params)
         if table.meta.get("rig_params_sha256_16") != want:
@@ -906,8 +904,6 @@ def validate_on_rig(result: BoundResult, params: RigParams | None = None, settle
     for the rig to settle into its periodic response; the RMS is taken over
     the last period, on the true angle.
     """
-    from .loop import TRAJECTORY_START_S, run
-
     params = noise_free_params(params)
     rig = VirtualRig(params, seed=0, camera=False)
     dt = rig.sample_period_s
@@ -928,25 +924,3 @@ def validate_on_rig(result: BoundResult, params: RigParams | None = None, settle
     res = run(rig, ctrl, trajectory, duration, rms_window_s=window, frequency_Hz=result.frequency_Hz,
               v_max_V=result.settings.v_max_V, meta={"bound": result.rms_deg})
     return RigValidation(bound_rms_deg=result.rms_deg, rig_rms_deg=res.rms(true_angle=True), run=res)
-
-
-# --------------------------------------------------------------------------- command line
-def main(argv: list[str] | None = None) -> int:
-    """``python -m tpf.bound [--output PATH] [--frequencies F ...] [--no-antagonistic]``: recompute the stored bounds."""
-    p = argparse.ArgumentParser(prog="python -m tpf.bound", description=__doc__.splitlines()[0])
-    p.add_argument("--output", default=str(default_bounds_path()), help="where to write the JSON table")
-    p.add_argument("--frequencies", type=float, nargs="+", default=list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES))
-    p.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
-    p.add_argument("--control-interval", type=float, default=BoundSettings.control_interval_s)
-    p.add_argument("--quiet", action="store_true")
-    args = p.parse_args(argv)
-    settings = BoundSettings(control_interval_s=args.control_interval)
-    table = compute_bounds(args.frequencies, settings=settings, antagonistic=not args.no_antagonistic,
-                           progress=None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True)))
-    path = table.save(args.output)
-    print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

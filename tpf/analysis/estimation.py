@@ -1,0 +1,164 @@
+"""Temperature estimators replayed over records and scored against the truth (chapter 7, ``tpf reproduce``).
+
+:func:`replay` feeds a record of readings to any
+:class:`~tpf.control.estimate.TemperatureEstimator` as a controller would;
+:func:`estimation_rms_K` scores eq. (7) and the two-node Kalman filter of
+:mod:`tpf.control.kalman` over the paper's tracking runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from .. import paper
+from ..control.estimate import EstimatorOptions, ModelEstimator
+from ..control.kalman import EstimatorTrace, KalmanDesign, design_kalman, make_estimator, make_kalman_controller, replay
+from ..errors import ParameterError
+from ..loop import RunResult, tracking_run
+from ..params import AngleModel, Bridge, RigParams, ThermalModel
+from ..rig.virtual import VirtualRig
+
+__all__ = [
+    "replay_estimators",
+    "readings_of_run",
+    "low_drive_mask",
+    "rerun_series",
+    "nis_bounds",
+    "pooled_rms",
+    "two_sigma_coverage",
+    "estimation_rms_K",
+]
+
+
+@dataclass(frozen=True)
+def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
+                      kinds: Sequence[str] = ("model", "kf", "ekf"), dt_s: float | None = None,
+                      options: EstimatorOptions | None = None, record: bool = True) -> dict[str, EstimatorTrace]:
+    """Replay the same readings through several estimators.
+
+    Kinds: ``"model"`` (eq. 7, :class:`~tpf.control.estimate.ModelEstimator`), ``"kf"``,
+    ``"ekf"``, and ``"ekf-no-ref"`` (the EKF with ``reference_state=False``).
+    ``record=False`` skips the filters' histories (a little faster).
+    """
+    dt = design.thermal.dt_s if dt_s is None else dt_s
+    out = {}
+    for kind in kinds:
+        if kind == "model":
+            est = ModelEstimator(design.thermal, design.sensor.bridge, design.v_rest_V, dt, options=options)
+        elif kind == "ekf-no-ref":
+            est = make_estimator(design, "ekf", dt, options=options, record=record, reference_state=False)
+        else:
+            est = make_estimator(design, kind, dt, options=options, record=record)
+        out[kind] = replay(est, v_out, v_e)
+    return out
+
+
+def low_drive_mask(v_e: np.ndarray, v_min: float) -> np.ndarray:
+    """Samples whose reading was excited at ``V_min`` (the cooling phases: weakest bridge signal)."""
+    return np.asarray(v_e, dtype=float) <= v_min + 1e-9
+
+
+def rerun_series(estimate_K: np.ndarray, sigma_K: np.ndarray, prefix: str = "temperature/kalman",
+                 label: str = "Kalman") -> dict[str, tuple[np.ndarray, str, tuple[int, int, int]]]:
+    """Series for :func:`tpf.record.save_rrd`'s ``extra``: the estimate and its +/- 2 sigma band."""
+    est = np.asarray(estimate_K, dtype=float)
+    sig = np.nan_to_num(np.asarray(sigma_K, dtype=float), nan=0.0)
+    return {f"{prefix}/estimate": (est, f"{label} estimate [K]", (44, 160, 44)),
+            f"{prefix}/upper": (est + 2.0 * sig, f"{label} +2 sigma [K]", (152, 223, 138)),
+            f"{prefix}/lower": (est - 2.0 * sig, f"{label} -2 sigma [K]", (152, 223, 138))}
+
+
+def readings_of_run(result: RunResult, bridge: Bridge, v_rest: float) -> tuple[np.ndarray, np.ndarray]:
+    """The controller's readings of a closed-loop run, rebuilt: ``(v_out, v_e)``.
+
+    ``v_e`` is the previous command (the rest drive first); ``v_out`` is the
+    forward bridge of ``R_ohm`` (the resistance eq. 14 gave), which eq. (14)
+    inverts exactly, so replaying the run's own estimator reproduces its
+    estimate (to rounding).
+    """
+    v_e = np.concatenate(([v_rest], result.v_in_V[:-1]))
+    R = result.R_ohm
+    v_out = bridge.gain * v_e * (bridge.R2_ohm / (R + bridge.R2_ohm) - 0.5)
+    return v_out, v_e
+
+
+def nis_bounds(n: int, dof: int = 1, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided chi-square bounds for the mean NIS of ``n`` independent samples of ``dof`` each.
+
+    ``n * mean(NIS)`` is chi-square with ``n dof`` degrees of freedom if the
+    filter is consistent, so the mean lies in the returned interval with
+    probability ``confidence``.
+    """
+    if n < 1:
+        raise ParameterError("need at least one sample")
+    a = (1.0 - confidence) / 2.0
+    return float(stats.chi2.ppf(a, n * dof) / n), float(stats.chi2.ppf(1.0 - a, n * dof) / n)
+
+
+def pooled_rms(results: Sequence[RunResult], mask_fn=None) -> float:
+    """Estimation RMS [K] (estimate minus true fibre rise) pooled over runs' scoring windows.
+
+    ``mask_fn(result) -> bool array`` narrows the samples (default the window).
+    """
+    errs = []
+    for r in results:
+        m = r.scored_mask(None) if mask_fn is None else mask_fn(r)
+        errs.append(r.dT_est_K[m] - r.dT_true_K[m])
+    e = np.concatenate(errs)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridge: Bridge,
+                       v_rest: float) -> dict[str, float]:
+    """How honest the two-node filter's band is over closed-loop runs.
+
+    Replays each run's readings through a fresh :class:`TwoNodeEKF` (the
+    same filter, fed the same readings, gives the run's own estimate) and
+    pools the scoring windows. Returns ``"coverage"``, the share of samples
+    whose true fibre rise lies within ``estimate +/- 2 sigma`` (0.95 for a
+    consistent Gaussian filter); ``"nees"``, the mean normalised estimation
+    error squared ``(e/sigma)^2`` (1 when consistent, only a simulation can
+    compute it); ``"nis"``, the mean normalised innovation squared (1 when
+    consistent, computable on a real rig); ``"median_sigma_K"`` and
+    ``"rms_K"``.
+    """
+    err, sig, nis = [], [], []
+    for r in results:
+        v_out, v_e = readings_of_run(r, bridge, v_rest)
+        tr = replay(make_estimator(design, "ekf", r.time_s[1] - r.time_s[0], record=False), v_out, v_e)
+        w = r.scored_mask()
+        err.append(tr.estimate_K[w] - r.dT_true_K[w])
+        sig.append(tr.sigma_K[w])
+        nis.append(tr.nis[w])
+    e, s, n = np.concatenate(err), np.concatenate(sig), np.concatenate(nis)
+    return {"coverage": float(np.mean(np.abs(e) <= 2.0 * s)), "nees": float(np.mean((e / s) ** 2)),
+            "nis": float(np.nanmean(n)), "median_sigma_K": float(np.median(s)), "rms_K": float(np.sqrt(np.mean(e * e)))}
+
+
+def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDesign | None = None,
+                     frequencies: Sequence[float] = paper.TRAJECTORY_FREQUENCIES_HZ, seed: int = 1,
+                     rig_params: RigParams | None = None, runs: dict[str, Sequence[RunResult]] | None = None,
+                     **kalman_kwargs: Any) -> dict[str, float]:
+    """Estimation RMS over the tracking runs, eq. (7) against the Kalman filter: ``{"model": .., "kalman": ..}``.
+
+    Each estimator is scored in its own closed loop against the rig's true
+    fibre rise, pooled over the scoring windows of the runs at
+    ``frequencies``: ``"model"`` the proposed controller (eq. 7),
+    ``"kalman"`` :func:`make_kalman_controller`'s. Pass ``runs={"proposed":
+    [...], "kalman": [...]}`` to score runs already made (no new runs).
+    """
+    if runs is None:
+        if design is None:
+            design = design_kalman(thermal)
+        runs = {"proposed": [], "kalman": []}
+        for f in frequencies:
+            runs["proposed"].append(tracking_run("proposed", f, thermal, angle, rig_params=rig_params, seed=seed))
+            rig = VirtualRig(rig_params, seed=seed, camera=False)
+            ctrl = make_kalman_controller(thermal, angle, rig, design=design, **kalman_kwargs)
+            runs["kalman"].append(tracking_run(ctrl, f, rig=rig, seed=seed))
+    return {"model": pooled_rms(runs["proposed"]), "kalman": pooled_rms(runs["kalman"])}
