@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -35,7 +34,6 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
 def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
                       kinds: Sequence[str] = ("model", "kf", "ekf"), dt_s: float | None = None,
                       options: EstimatorOptions | None = None, record: bool = True) -> dict[str, EstimatorTrace]:

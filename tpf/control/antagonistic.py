@@ -57,7 +57,6 @@ rise reaches ``max_rise_K`` is held at V_min (as
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np

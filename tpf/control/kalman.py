@@ -72,7 +72,7 @@ from ..data.shipped import data_dir
 from ..errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..identify import PreparedTrial, _rest_rows, fit_angle, prepare_trial
-from ..models import bridge_resistance, simulate_thermal
+from ..models import bridge_resistance, simulate_angle, simulate_thermal
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
 
 __all__ = [
@@ -1065,6 +1065,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
 
 
 # --------------------------------------------------------------------------- replay
+@dataclass(frozen=True)
 class EstimatorTrace:
     """One estimator replayed over a record: estimate, uncertainty and consistency per sample.
 
