@@ -1,26 +1,47 @@
 # tpf: two commands do all the set-up on a fresh machine.
 #   make book   install, execute every chapter, build the HTML book
 #   make test   install, run pytest and nbval over the chapters
-# Everything is installed into .venv from requirements.lock (PyPI only).
+#   make lab    install JupyterLab too, and open the book's chapters in it
+#   make test-python   pytest on every Python 3.11, 3.12, 3.13 found (fresh venvs, non-editable)
+# Everything is installed into .venv from requirements.lock (PyPI only);
+# `make lab` adds requirements-lab.lock.
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test pytest nbval book check-book bench data clean
+.PHONY: install test pytest nbval book check-book bench data clean lab test-python
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	@# the lock pins setuptools: venvs of Python 3.12+ have none, and the editable install needs it
 	$(PY) -m pip install --quiet -r requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -c "import tpf, numpy, scipy, numba, filterpy, rerun, nbval"
 	touch $(STAMP)
 
 test: install pytest nbval
+
+# JupyterLab and the rerun viewer's notebook widget, served from the installed
+# package's own files (no network): `make lab RERUN_NOTEBOOK_ASSET=inline` when
+# the browser is not on this machine.
+LAB_STAMP := $(VENV)/.lab-installed
+RERUN_NOTEBOOK_ASSET ?= serve-local
+LAB_ARGS ?=
+
+$(LAB_STAMP): $(STAMP) requirements-lab.lock
+	$(PY) -m pip install --quiet -r requirements-lab.lock
+	touch $(LAB_STAMP)
+
+lab: $(LAB_STAMP)
+	RERUN_NOTEBOOK_ASSET=$(RERUN_NOTEBOOK_ASSET) $(VENV)/bin/jupyter lab --ServerApp.root_dir=book $(LAB_ARGS)
+
+test-python:
+	tools/test-python.sh $(TEST_PYTHONS)
 
 pytest: install
 	MPLBACKEND=Agg $(PY) -m pytest tests -q
@@ -45,4 +66,4 @@ data: install
 	$(PY) -m tpf generate-data data/identification --seed 0 --force
 
 clean:
-	rm -rf book/_build .pytest_cache
+	rm -rf book/_build .pytest_cache .venv-test

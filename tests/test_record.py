@@ -7,7 +7,7 @@ import pytest
 
 from tpf.errors import OverwriteError
 from tpf.loop import tracking_run
-from tpf.record import SERIES, read_rrd_counts, save_rrd
+from tpf.record import SERIES, groups_of, read_rrd_counts, read_rrd_views, save_rrd
 
 
 @pytest.fixture(scope="module")
@@ -35,3 +35,13 @@ def test_extra_series_and_overwrite_protection(result, tmp_path):
         save_rrd(result, tmp_path / "bad.rrd", extra={"x/y": (band[:-1], "short", (0, 0, 0))})
     assert not (tmp_path / "bad.rrd").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["run.rrd"]   # no temporary files left behind
+
+
+def test_recording_carries_one_plot_per_group(result, tmp_path):
+    """The blueprint in the file: one time-series view per group, extra groups included."""
+    band = np.asarray(result.dT_est_K)
+    path = save_rrd(result, tmp_path / "run.rrd", extra={"temperature/upper": (band, "upper", (1, 2, 3)),
+                                                         "kalman/gain": (band, "gain", (4, 5, 6))})
+    assert read_rrd_views(path) == {"angle": "TimeSeries", "temperature": "TimeSeries", "input": "TimeSeries",
+                                    "sensor": "TimeSeries", "kalman": "TimeSeries"}
+    assert groups_of(["/sensor/r", "angle/x", "zeta/q", "input/v"]) == ["angle", "input", "sensor", "zeta"]

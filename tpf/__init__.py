@@ -1,1 +1,3 @@
 """tpf: models, controllers and a virtual rig for a twisted polymeric fibre actuator."""
+
+from ._version import __version__  # noqa: F401

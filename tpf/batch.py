@@ -75,6 +75,7 @@ from .loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult
 from .models import angle_inverse_coefficients
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
 from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from .progress import ProgressLike, open_bar
 from .rig import _NOISE_CHUNK, VirtualRig, _Fibre, _make_rates
 from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController, predicted_dR_per_K
 
@@ -908,7 +909,7 @@ class BatchResult:
 
 # =========================================================================== the loop
 def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.ndarray,
-              record: Sequence[str] = RECORDABLE, progress: bool = False) -> dict[str, np.ndarray]:
+              record: Sequence[str] = RECORDABLE, progress: ProgressLike = False) -> dict[str, np.ndarray]:
     """Advance all runs together, as :func:`tpf.loop.run` advances one.
 
     Parameters
@@ -920,7 +921,8 @@ def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.n
     record
         Names from :data:`RECORDABLE` to keep.
     progress
-        Show a tqdm bar on stderr.
+        ``True``: a tqdm bar on stderr; ``None``/``False``: silent; or a bar
+        factory (:mod:`tpf.progress`). It counts time steps.
 
     Returns
     -------
@@ -948,11 +950,7 @@ def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.n
     v_out, _, angle = rig.reset()
     controller.reset(v_out)
     steps = range(n_steps)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_steps, desc=f"{n_runs} runs", unit="step", leave=False, mininterval=0.5)
+    bar = open_bar(progress, n_steps, f"{n_runs} runs", unit="step", leave=False, mininterval=0.5)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for k in steps:
             if rec_angle is not None:
@@ -971,10 +969,10 @@ def run_batch(rig: BatchedRig, controller: BatchedController, trajectories: np.n
             v_out, _, angle = rig.step(v)
             if want_applied:
                 rec["v_applied_V"][k] = rig._v_a   # applied over [t_k, t_k+1] (snapshot k+1)
-            if bar is not None and k % 500 == 499:
+            if k % 500 == 499:
                 bar.update(500)
-    if bar is not None:
-        bar.close()
+    bar.update(n_steps % 500)
+    bar.close()
     out = {}
     for name, arr in rec.items():
         a = np.ascontiguousarray(arr.T)
@@ -1058,7 +1056,7 @@ def _batch_worker(args: tuple) -> BatchResult:
 
 
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
-                   progress: bool = False, workers: int = 1) -> BatchResult:
+                   progress: ProgressLike = False, workers: int = 1) -> BatchResult:
     """Run the paper's tracking experiment (section IV) for every :class:`RunSpec`, batched.
 
     Each run's result equals ``tpf.loop.tracking_run`` (or :func:`tpf.loop.run`)
@@ -1075,7 +1073,7 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
         enough for :meth:`BatchResult.rms` and :meth:`BatchResult.phase_lag_s`),
         or a list of names.
     progress
-        tqdm progress bar on stderr.
+        A bar over the time steps (see :func:`run_batch`; one process only).
     workers
         Processes to share the runs among (runs are independent, so the result
         does not depend on this). ``1`` runs in this process.

@@ -85,6 +85,7 @@ import numpy as np
 from .errors import ParameterError
 from .params import RigParams
 from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
+from .progress import ProgressLike, open_bar, terminal_bar
 from .rig import Reading, VirtualRig, _Fibre
 
 __all__ = [
@@ -734,7 +735,7 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
 def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQUENCIES, params: RigParams | None = None,
                    settings: BoundSettings | None = None, antagonistic: bool = True,
-                   progress: Callable[[str], None] | None = None) -> BoundTable:
+                   progress: Callable[[str], None] | None = None, bar: ProgressLike = None) -> BoundTable:
     """Solve the bound (and the antagonistic bound) at every frequency, warm-starting along the sweep.
 
     Parameters
@@ -748,6 +749,9 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
         the previous antagonistic solution, the first from the single-fibre one).
     progress
         Called with a line of text after each solve (e.g. ``print``).
+    bar
+        A progress bar over the solves: ``None`` (silent), ``True`` (tqdm) or a
+        factory (:mod:`tpf.progress`).
     """
     params = params if params is not None else RigParams()
     solver = BoundSolver(params, settings)
@@ -755,11 +759,14 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
     single: list[BoundResult] = []
     both: list[BoundResult] = []
     start = time.perf_counter()
+    meter = open_bar(bar, len(freqs) * (2 if antagonistic else 1), "bound", unit="solve")
     for f in freqs:
         r = solver.solve(float(f), antagonistic=False, warm=single[-1] if single else None)
         if not r.success:  # retry cold
             r = solver.solve(float(f), antagonistic=False)
         single.append(r)
+        meter.set_postfix_str(f"{f:.3f} Hz: {r.rms_deg:.3f} deg")
+        meter.update(1)
         if progress:
             progress(f"bound {f:.3f} Hz: {r.rms_deg:.4f} deg ({r.status}, {r.iterations} it, {r.solve_time_s:.1f} s)")
         if antagonistic:
@@ -767,9 +774,12 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
             if not r2.success:
                 r2 = solver.solve(float(f), antagonistic=True, warm=r)
             both.append(r2)
+            meter.set_postfix_str(f"{f:.3f} Hz antagonistic: {r2.rms_deg:.3f} deg")
+            meter.update(1)
             if progress:
                 progress(f"antagonistic bound {f:.3f} Hz: {r2.rms_deg:.4f} deg "
                          f"({r2.status}, {r2.iterations} it, {r2.solve_time_s:.1f} s)")
+    meter.close()
     meta = _meta(params, solver.settings)
     meta["total_time_s"] = round(time.perf_counter() - start, 1)
     return BoundTable(frequency_Hz=freqs, single=tuple(single), antagonistic=tuple(both), meta=meta)
@@ -935,14 +945,18 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m tpf.bound [--output PATH] [--frequencies F ...] [--no-antagonistic]``: recompute the stored bounds."""
     p = argparse.ArgumentParser(prog="python -m tpf.bound", description=__doc__.splitlines()[0])
     p.add_argument("--output", default=str(default_bounds_path()), help="where to write the JSON table")
-    p.add_argument("--frequencies", type=float, nargs="+", default=list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES))
+    p.add_argument("--frequencies", type=float, nargs="+", default=list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES),
+                   help="frequencies [Hz] to solve (default: the sweep's and the extra ones)")
     p.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
-    p.add_argument("--control-interval", type=float, default=BoundSettings.control_interval_s)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--control-interval", type=float, default=BoundSettings.control_interval_s,
+                   help="interval [s] over which the optimal input is held constant")
+    p.add_argument("--quiet", action="store_true", help="print neither progress nor a line per solve")
     args = p.parse_args(argv)
     settings = BoundSettings(control_interval_s=args.control_interval)
+    bar = terminal_bar(not args.quiet)   # a bar on a terminal, else one line per solve (unless --quiet)
+    lines = None if args.quiet or bar is not None else (lambda line: print(line, file=sys.stderr, flush=True))
     table = compute_bounds(args.frequencies, settings=settings, antagonistic=not args.no_antagonistic,
-                           progress=None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True)))
+                           progress=lines, bar=bar)
     path = table.save(args.output)
     print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
     return 0

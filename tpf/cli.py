@@ -21,7 +21,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ._version import __version__
 from .errors import TPFError
+from .progress import open_bar, terminal_bar
 
 __all__ = ["main", "build_parser", "default_data_dir", "PAPER_TABLE_III"]
 
@@ -55,6 +57,11 @@ def _dump(obj: Any) -> str:
         return v
 
     return json.dumps(clean(obj), indent=2)
+
+
+def _progress(args):
+    """A progress-bar factory for a long command: on a terminal only, and never with ``--json``."""
+    return terminal_bar(enabled=not args.json)
 
 
 # --------------------------------------------------------------------------- commands
@@ -138,17 +145,23 @@ class _Runner:
 def cmd_reproduce(args) -> int:
     from .kalman import estimation_rms_K
 
-    runner = _Runner(Path(args.data))
     kinds = ("feedback", "proposed", "kalman")
+    bar = open_bar(_progress(args), 1 + len(FREQUENCIES) * len(kinds), "reproduce", unit="step")
+    bar.set_postfix_str("identification")
+    runner = _Runner(Path(args.data))
+    bar.update(1)
     rms: dict[str, dict[str, float]] = {}
     runs: dict[str, list] = {"proposed": [], "kalman": []}
     for f in FREQUENCIES:
         rms[f] = {}
         for kind in kinds:
+            bar.set_postfix_str(f"{kind} at {f} Hz")
             res = runner.track(kind, float(f), args.seed)
+            bar.update(1)
             rms[f][kind] = res.rms()
             if kind in runs:
                 runs[kind].append(res)
+    bar.close()
     ident = runner.ident
     out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
            "estimation_rms_K": estimation_rms_K(ident.thermal, ident.angle, runs=runs)}
@@ -219,7 +232,8 @@ def cmd_sweep(args) -> int:
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError("tpf sweep: --frequencies must all be > 0 Hz")
-    out = sweep_report(frequencies=args.frequencies, data_dir=args.data, workers=args.workers, progress=True)
+    out = sweep_report(frequencies=args.frequencies, data_dir=args.data, workers=args.workers,
+                       progress=_progress(args))
     if args.json:
         print(_dump(out))
         return 0
@@ -237,60 +251,66 @@ def cmd_sweep(args) -> int:
 
 
 # --------------------------------------------------------------------------- parser
+_JSON_HELP = "print one JSON object instead of text (its keys are a stable contract)"
+_DATA_HELP = "identification directory (default data/identification)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="tpf", description="Twisted polymeric fibre actuator: models, virtual rig, controllers "
                                         "(a reproduction of Hayashi et al., IEEE RA-L 2019). All data are simulated.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
     g = sub.add_parser("generate-data", help="record the Table I step trials on the virtual rig")
-    g.add_argument("directory", type=Path)
-    g.add_argument("--seed", type=_seed, default=0)
+    g.add_argument("directory", type=Path, help="directory to write the trials into (created if missing)")
+    g.add_argument("--seed", type=_seed, default=0, help="noise seed of the virtual rig (default 0)")
     g.add_argument("--force", action="store_true", help="overwrite existing files")
-    g.add_argument("--json", action="store_true")
+    g.add_argument("--json", action="store_true", help=_JSON_HELP)
     g.set_defaults(func=cmd_generate_data)
 
     i = sub.add_parser("identify", help="fit eq. (7) and eq. (1) to a directory of step trials")
-    i.add_argument("directory", type=Path)
-    i.add_argument("--method", choices=("output_error", "equation_error"), default="output_error")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("directory", type=Path, help="directory of step trials (as written by generate-data)")
+    i.add_argument("--method", choices=("output_error", "equation_error"), default="output_error",
+                   help="fit the simulated output to the data (default) or the equations' residuals")
+    i.add_argument("--json", action="store_true", help=_JSON_HELP)
     i.set_defaults(func=cmd_identify)
 
     r = sub.add_parser("reproduce", help="identify, then run both controllers at 0.03 and 0.06 Hz (Table III)")
-    r.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    r.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
     r.add_argument("--seed", type=_seed, default=1, help="noise seed of the tracking runs")
-    r.add_argument("--json", action="store_true")
+    r.add_argument("--json", action="store_true", help=_JSON_HELP)
     r.set_defaults(func=cmd_reproduce)
 
     t = sub.add_parser("track", help="one tracking run on the virtual rig")
     t.add_argument("--frequency", type=float, required=True, help="trajectory frequency [Hz]")
     t.add_argument("--controller", required=True, help="feedback, proposed, kalman or antagonistic")
-    t.add_argument("--data", type=Path, default=None)
-    t.add_argument("--seed", type=_seed, default=1)
-    t.add_argument("--periods", type=_positive_int, default=3)
+    t.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
+    t.add_argument("--seed", type=_seed, default=1, help="noise seed of the run (default 1)")
+    t.add_argument("--periods", type=_positive_int, default=3, help="periods of the trajectory to run (default 3)")
     t.add_argument("--rrd", type=Path, default=None, help="write a rerun recording of the run")
     t.add_argument("--force", action="store_true", help="overwrite an existing --rrd file")
-    t.add_argument("--json", action="store_true")
+    t.add_argument("--json", action="store_true", help=_JSON_HELP)
     t.set_defaults(func=cmd_track)
 
     b = sub.add_parser("bench", help="median wall time of a 100 s closed-loop run")
-    b.add_argument("--repeats", type=_positive_int, default=9)
+    b.add_argument("--repeats", type=_positive_int, default=9, help="timed repeats of the single run (default 9)")
     b.add_argument("--batched-repeats", type=_positive_int, default=3,
                    help="repeats of the batched benchmark (1,000 runs of 100 s each)")
     b.add_argument("--no-batched", action="store_true", help="skip the batched benchmark")
-    b.add_argument("--json", action="store_true")
+    b.add_argument("--json", action="store_true", help=_JSON_HELP)
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("sweep", help="frequency sweep: RMS, phase lag and bound for every controller")
-    w.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
+    w.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
     w.add_argument("--frequencies", type=float, nargs="+", default=None, help="frequencies [Hz] (default 15, 0.01..0.15)")
-    w.add_argument("--workers", type=_positive_int, default=2)
-    w.add_argument("--json", action="store_true")
+    w.add_argument("--workers", type=_positive_int, default=2, help="processes to share the runs (default 2)")
+    w.add_argument("--json", action="store_true", help=_JSON_HELP)
     w.set_defaults(func=cmd_sweep)
 
     f = sub.add_parser("faults", help="run both controllers through the fault-injection scenarios")
-    f.add_argument("--data", type=Path, default=None, help="identification directory (default data/identification)")
-    f.add_argument("--json", action="store_true")
+    f.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
+    f.add_argument("--json", action="store_true", help=_JSON_HELP)
     f.set_defaults(func=cmd_faults)
     return p
 

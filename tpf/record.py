@@ -13,7 +13,10 @@ A finished :class:`~tpf.loop.RunResult` is logged column-wise, one
 
 Each series' name and colour are logged once, as static data. A run can carry
 further series (:func:`save_rrd`'s ``extra``), such as a Kalman filter's
-uncertainty band. Open a recording with ``rerun FILE.rrd``.
+uncertainty band. Every recording carries a blueprint (:func:`blueprint`): one
+time-series plot per group, stacked, so that the viewer opens with the series
+of a group in one plot rather than one plot per series. Open a recording with
+``rerun FILE.rrd``.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from .errors import OverwriteError
 if TYPE_CHECKING:  # pragma: no cover
     from .loop import RunResult
 
-__all__ = ["SERIES", "series_of", "save_rrd", "read_rrd_counts"]
+__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "save_rrd", "read_rrd_counts",
+           "read_rrd_views"]
 
 APPLICATION_ID = "tpf"
 
@@ -48,6 +52,34 @@ SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
     "input/u_fb": ("u_fb", "u_FB [V^2]", (148, 103, 189)),
     "sensor/r_tpf": ("R_ohm", "R_TPF [ohm]", (23, 190, 207)),
 }
+
+
+#: The groups, in the order the viewer stacks their plots, with the plots' titles.
+GROUPS: dict[str, str] = {
+    "angle": "angle [deg]",
+    "temperature": "temperature rise [K]",
+    "input": "input",
+    "sensor": "sensor",
+}
+
+
+def groups_of(entities) -> list[str]:
+    """The top-level groups of entity paths: those of :data:`GROUPS` first, in its order, then any others."""
+    tops = {str(e).strip("/").split("/", 1)[0] for e in entities}
+    return [g for g in GROUPS if g in tops] + sorted(tops - set(GROUPS))
+
+
+def blueprint(entities=SERIES):
+    """A rerun blueprint with one time-series view per group of ``entities``, stacked vertically.
+
+    Each view's origin is its group (``angle``, ``temperature``, ...), so every
+    series under ``angle/`` shares one plot, and so on.
+    """
+    import rerun.blueprint as rrb
+
+    views = [rrb.TimeSeriesView(origin=g, name=GROUPS.get(g, g)) for g in groups_of(entities)]
+    return rrb.Blueprint(rrb.Vertical(*views), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"))
 
 
 def series_of(result: "RunResult") -> dict[str, np.ndarray]:
@@ -97,6 +129,7 @@ def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | N
     os.close(fd)
     try:
         rec.save(tmp)
+        rec.send_blueprint(blueprint(series))
         rec.flush()
         rec.disconnect()
         os.replace(tmp, path)
@@ -119,3 +152,22 @@ def read_rrd_counts(path: str | os.PathLike) -> dict[str, int]:
         entity = str(chunk.entity_path).lstrip("/")
         counts[entity] = counts.get(entity, 0) + int(chunk.num_rows)
     return counts
+
+
+def read_rrd_views(path: str | os.PathLike) -> dict[str, str]:
+    """The views of a recording's blueprint, read back with rerun's reader: space origin -> view class."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    views: dict[str, str] = {}
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+            if "ViewBlueprint:space_origin" not in names or "ViewBlueprint:class_identifier" not in names:
+                continue
+            for origin, kind in zip(batch.column("ViewBlueprint:space_origin").to_pylist(),
+                                    batch.column("ViewBlueprint:class_identifier").to_pylist()):
+                if origin and kind:
+                    views[str(origin[0]).strip("/")] = str(kind[0])
+    return views

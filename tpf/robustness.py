@@ -43,6 +43,7 @@ from .batch import ControllerSpec, RunSpec, tracking_batch
 from .errors import ParameterError
 from .estimate import EstimatorOptions
 from .params import AngleModel, RigParams, ThermalModel
+from .progress import ProgressLike, open_bar, terminal_bar
 from .sweep import resolve_controllers, run_single_jobs
 
 __all__ = [
@@ -564,7 +565,7 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
                 controllers: Mapping[str, Any] | Sequence[str] | None = None,
                 frequencies: Sequence[float] = (0.03, 0.06), base: RigParams | None = None,
                 drifts: Sequence[Drift] = DRIFTABLE, extras_n_rigs: int | None = None, workers: int = 1,
-                data_dir=None) -> MonteCarloStudy:
+                data_dir=None, progress: ProgressLike = None) -> MonteCarloStudy:
     """Run every controller on ``n_rigs`` drifted rigs (:func:`drifted_rigs`).
 
     Parameters
@@ -589,6 +590,9 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
         (they take about 0.1 s per simulated 10 s each); default all.
     workers
         Processes.
+    progress
+        A bar over the batch (one step) and the single runs (one step each):
+        ``None`` (silent), ``True`` (tqdm) or a factory (:mod:`tpf.progress`).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     base = base if base is not None else RigParams()
@@ -611,24 +615,28 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
                 where.append((n, i, j))
             runs.append(RunSpec(spec, f, seed=1, rig_params=base))
             where.append((n, -1, j))
+    m = n_rigs if extras_n_rigs is None else min(n_rigs, int(extras_n_rigs))
+    jobs = [((n, i, j), fac, thermal, angle, f, int(seeds[i]), rigs[i], None)
+            for n, fac in factories.items() for j, f in enumerate(freqs) for i in range(m)]
+    jobs += [((n, -1, j), fac, thermal, angle, f, 1, base, None) for n, fac in factories.items()
+             for j, f in enumerate(freqs)]
+    bar = open_bar(progress, (1 if runs else 0) + len(jobs), "Monte Carlo", unit="job")
     if runs:
         res = tracking_batch(runs, record=("angle_deg", "fibre_C"), workers=workers)
+        bar.set_postfix_str(f"batched {len(runs)} runs")
+        bar.update(1)
         r_rms, r_max = res.rms(), res.max_fibre_temperature_C()
         for idx, (n, i, j) in enumerate(where):
             if i < 0:
                 nominal.setdefault(n, np.full(len(freqs), np.nan))[j] = r_rms[idx]
             else:
                 rms[n][i, j], tmax[n][i, j] = r_rms[idx], r_max[idx]
-    m = n_rigs if extras_n_rigs is None else min(n_rigs, int(extras_n_rigs))
-    jobs = [((n, i, j), fac, thermal, angle, f, int(seeds[i]), rigs[i], None)
-            for n, fac in factories.items() for j, f in enumerate(freqs) for i in range(m)]
-    jobs += [((n, -1, j), fac, thermal, angle, f, 1, base, None) for n, fac in factories.items()
-             for j, f in enumerate(freqs)]
-    for (n, i, j), sc in run_single_jobs(jobs, workers):
+    for (n, i, j), sc in run_single_jobs(jobs, workers, bar):
         if i < 0:
             nominal.setdefault(n, np.full(len(freqs), np.nan))[j] = sc["rms_deg"]
         else:
             rms[n][i, j], tmax[n][i, j] = sc["rms_deg"], sc["max_fibre_C"]
+    bar.close()
     return MonteCarloStudy(drifts=tuple(drifts), factors=factors, seeds=seeds, frequencies=freqs, rms_deg=rms,
                            max_fibre_C=tmax, nominal_rms_deg=nominal, max_rel=float(max_rel),
                            gain_factor=np.array([angle_gain_factor(p, base) for p in rigs]),
@@ -687,13 +695,14 @@ def load_monte_carlo(path: str | Path = MC_EXTRAS_PATH) -> MonteCarloStudy:
 
 
 def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,
-                       extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2) -> MonteCarloStudy:
+                       extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2,
+                       progress: ProgressLike = None) -> MonteCarloStudy:
     """The Kalman (chapter 7) and antagonistic controllers on the Monte Carlo's rigs, at 0.06 Hz.
 
     The same rigs and noise seeds as :func:`monte_carlo` with
     ``np.random.default_rng(seed)`` and ``n_rigs`` (so the two studies merge);
     ``extras_n_rigs`` runs only the first rigs (for the test that recomputes
-    stored values).
+    stored values). ``progress`` as in :func:`monte_carlo`.
     """
     import functools
 
@@ -705,7 +714,8 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
     kalman = functools.partial(make_kalman_controller, design=design_kalman(thermal, data_dir))
     return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed),
                        controllers={"kalman": kalman, "antagonistic": make_antagonistic_controller},
-                       frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir)
+                       frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir,
+                       progress=progress)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -717,10 +727,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m tpf.robustness", description=main.__doc__)
     p.add_argument("--force", action="store_true", help="overwrite the stored file")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="processes for the single runs")
     args = p.parse_args(argv)
     ident = identify(default_data_dir())
-    study = extras_monte_carlo(ident.thermal, ident.angle, workers=args.workers)
+    study = extras_monte_carlo(ident.thermal, ident.angle, workers=args.workers, progress=terminal_bar())
     path = save_monte_carlo(study, MC_EXTRAS_PATH, force=args.force)
     print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
     return 0

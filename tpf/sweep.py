@@ -29,7 +29,6 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from .batch import ControllerSpec, RunSpec, tracking_batch
 from .errors import ParameterError
 from .loop import tracking_run
 from .params import AngleModel, RigParams, ThermalModel
+from .progress import ProgressLike, open_bar
 from .rig import VirtualRig
 
 __all__ = [
@@ -373,7 +373,7 @@ def run_single_jobs(jobs: Sequence[tuple], workers: int = 1, bar=None) -> list[t
 
 def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float] | None = None,
           controllers: Sequence[str] | Mapping[str, Any] | None = None, seeds: Sequence[int] = (1,),
-          rig_params: RigParams | None = None, progress: bool = True, workers: int = 1,
+          rig_params: RigParams | None = None, progress: ProgressLike = True, workers: int = 1,
           data_dir=None, bounds: bool = True) -> SweepResult:
     """Run the tracking experiment at every frequency for every controller.
 
@@ -391,7 +391,8 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
     rig_params
         The rig (default calibrated).
     progress
-        A tqdm progress bar on stderr.
+        ``True``: a tqdm bar on stderr; ``None``/``False``: silent; or a bar
+        factory (:mod:`tpf.progress`).
     workers
         Processes for the single-run controllers (and to split the batch);
         with more than one, factories must be picklable (module-level
@@ -418,11 +419,7 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
     wall: dict[str, float] = {}
     jobs = [((n, i, j), fac, thermal, angle, float(f), s, params, None)
             for n, fac in factories.items() for i, f in enumerate(freqs) for j, s in enumerate(seeds)]
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=(1 if specs else 0) + len(jobs), desc="sweep", unit="job", file=sys.stderr)
+    bar = open_bar(progress, (1 if specs else 0) + len(jobs), "sweep", unit="job")
     if specs:
         t0 = time.perf_counter()
         runs, where = [], []
@@ -436,23 +433,21 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
         for k, (n, i, j) in enumerate(where):
             rms[n][i, j], lag[n][i, j], tmax[n][i, j] = r_rms[k], r_lag[k], r_max[k]
         wall["batched"] = time.perf_counter() - t0
-        if bar is not None:
-            bar.set_postfix_str(f"batched {len(runs)} runs")
-            bar.update(1)
+        bar.set_postfix_str(f"batched {len(runs)} runs")
+        bar.update(1)
     if jobs:
         t0 = time.perf_counter()
         for (n, i, j), sc in run_single_jobs(jobs, workers, bar):
             rms[n][i, j], lag[n][i, j], tmax[n][i, j] = sc["rms_deg"], sc["phase_lag_s"], sc["max_fibre_C"]
         wall["single_runs"] = time.perf_counter() - t0
-    if bar is not None:
-        bar.close()
+    bar.close()
     found = stored_bounds(freqs.tolist(), params) if bounds else {}
     return SweepResult(frequency_Hz=freqs, seeds=seeds, rms_deg=rms, phase_lag_s=lag, max_fibre_C=tmax,
                        bounds=found, wall_s=wall)
 
 
 def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequence[str] | None = None,
-                 progress: bool = True, data_dir=None, seeds: Sequence[int] = (1,), workers: int = 2) -> dict[str, Any]:
+                 progress: ProgressLike = True, data_dir=None, seeds: Sequence[int] = (1,), workers: int = 2) -> dict[str, Any]:
     """Identify from the data, run :func:`sweep`, return its JSON (the ``python -m tpf sweep --json`` contract).
 
     ``{"frequency_Hz": [...], "rms_deg": {"feedback": [...], "proposed": [...],

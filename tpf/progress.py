@@ -1,0 +1,79 @@
+"""Progress of long computations, reported without deciding how it is shown.
+
+A library function that runs for a while takes a ``progress`` argument:
+
+* ``None`` or ``False``: silent;
+* a *factory*, called as ``progress(total=N, desc="...")``, returning a bar with
+  ``update(n=1)``, ``set_postfix_str(text)`` and ``close()``. ``tqdm.tqdm`` is
+  one; a test can pass its own counter;
+* ``True``: a tqdm bar on stderr (``tqdm.auto``, so it is a widget in a notebook).
+
+Whether a bar is shown is the caller's decision. The command line shows one only
+on a terminal and never with ``--json`` (:func:`terminal_bar`), so piped or
+machine-read output stays clean.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from typing import Any, Protocol, TextIO
+
+__all__ = ["Bar", "ProgressLike", "open_bar", "terminal_bar"]
+
+
+class Bar(Protocol):
+    """What a progress bar must do (a subset of ``tqdm.tqdm``)."""
+
+    def update(self, n: int = 1) -> Any: ...
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> Any: ...
+
+    def close(self) -> Any: ...
+
+
+#: ``None``/``False`` (silent), ``True`` (tqdm on stderr) or a factory ``(total=, desc=) -> Bar``.
+ProgressLike = bool | Callable[..., Bar] | None
+
+
+class _Silent:
+    """A bar that shows nothing."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def open_bar(progress: ProgressLike, total: int, desc: str, **options: Any) -> Bar:
+    """A bar for ``total`` steps as ``progress`` asks (see the module's docstring).
+
+    ``options`` (such as ``unit="run"``) are passed to a tqdm bar and ignored by
+    other factories that do not take them.
+    """
+    if progress is None or progress is False:
+        return _Silent()
+    if progress is True:
+        from tqdm.auto import tqdm
+
+        return tqdm(total=total, desc=desc, file=sys.stderr, **options)
+    try:
+        return progress(total=total, desc=desc, **options)
+    except TypeError:  # a factory that takes only total and desc
+        return progress(total=total, desc=desc)
+
+
+def terminal_bar(enabled: bool = True, stream: TextIO | None = None) -> Callable[..., Bar] | None:
+    """tqdm on ``stream`` (default stderr) if ``enabled`` and ``stream`` is a terminal, else ``None``."""
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, "isatty", None)
+    if not enabled or isatty is None or not isatty():
+        return None
+    from tqdm import tqdm
+
+    return functools.partial(tqdm, file=stream, mininterval=0.5, dynamic_ncols=True)
