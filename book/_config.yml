@@ -75,6 +75,10 @@ sphinx:
     - sphinx.ext.napoleon
     - sphinxcontrib.bibtex
     - sphinx-mathjax-offline   # the package's module name has hyphens
+  # The book's own extension (_ext/rerun_viewer.py): the {rerun-viewer} directive, and the
+  # rerun web viewer and the recordings it names copied into _static/rerun/ of the build.
+  local_extensions:
+    rerun_viewer: _ext
   config:
     bibtex_default_style: plain
     # The library's docstrings are numpydoc style.

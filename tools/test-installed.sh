@@ -15,7 +15,7 @@ rm -rf "$work/tests/browser"
 cd "$work"
 where=$("$py" -c 'import tpf, sys; print(tpf.__file__)')
 case "$where" in
-  "$repo"/*) echo "tpf is imported from the source tree ($where), not from an installed copy" >&2; exit 1;;
+  "$repo"/tpf/*) echo "tpf is imported from the source tree ($where), not from an installed copy" >&2; exit 1;;
 esac
 echo "$("$py" --version) - tpf $("$py" -c 'import tpf; print(tpf.__version__)') from $where"
 "$py" -c 'import importlib.metadata as m

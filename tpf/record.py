@@ -34,8 +34,8 @@ from .errors import OverwriteError
 if TYPE_CHECKING:  # pragma: no cover
     from .loop import RunResult
 
-__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "save_rrd", "read_rrd_counts",
-           "read_rrd_views"]
+__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
+           "read_rrd_counts", "read_rrd_views"]
 
 APPLICATION_ID = "tpf"
 
@@ -87,6 +87,46 @@ def series_of(result: "RunResult") -> dict[str, np.ndarray]:
     return {path: np.asarray(getattr(result, attr), dtype=float) for path, (attr, _, _) in SERIES.items()}
 
 
+def recording_of(result: "RunResult", recording_id: str | None = None,
+                 extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
+    """``result`` logged into a new, unconnected rerun recording stream (held in memory).
+
+    Returns ``(stream, series)``, ``series`` being every entity path logged (see
+    :func:`save_rrd` for the arguments). The stream goes to a file
+    (:func:`save_rrd`) or to a viewer (:func:`notebook_viewer`).
+    """
+    import rerun as rr
+
+    if recording_id is None:
+        key = f"{result.controller}-{result.frequency_Hz}-{result.meta.get('seed')}"
+        recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/{key}"))
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    series = {p: (v, SERIES[p][1], SERIES[p][2]) for p, v in series_of(result).items()}
+    series.update(extra or {})
+    time = rr.TimeColumn("time", duration=np.asarray(result.time_s, dtype=float))
+    for entity, (values, name, colour) in series.items():
+        values = np.asarray(values, dtype=float)
+        if values.shape != result.time_s.shape:
+            raise ValueError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
+        rec.log(entity, rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
+        rec.send_columns(entity, indexes=[time], columns=rr.Scalars.columns(scalars=values))
+    return rec, series
+
+
+def notebook_viewer(result: "RunResult", width: int | str = "auto", height: int = 640,
+                    extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
+    """The rerun viewer for ``result`` inside a Jupyter notebook (needs the ``rerun-notebook`` package).
+
+    Returns a ``rerun.notebook.Viewer``; display it as a cell's last value. The
+    viewer's files come from where ``RERUN_NOTEBOOK_ASSET`` says (``serve-local``:
+    served from the installed package by this kernel, no network needed).
+    """
+    from rerun.notebook import Viewer
+
+    rec, series = recording_of(result, extra=extra)
+    return Viewer(width=width, height=height, recording=rec, blueprint=blueprint(series))
+
+
 def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
@@ -106,24 +146,10 @@ def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | N
     extra
         More series: entity path -> (values, display name, RGB colour).
     """
-    import rerun as rr
-
     path = Path(path)
     if path.exists() and not force:
         raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
-    if recording_id is None:
-        key = f"{result.controller}-{result.frequency_Hz}-{result.meta.get('seed')}"
-        recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/{key}"))
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-    series = {p: (v, SERIES[p][1], SERIES[p][2]) for p, v in series_of(result).items()}
-    series.update(extra or {})
-    time = rr.TimeColumn("time", duration=np.asarray(result.time_s, dtype=float))
-    for entity, (values, name, colour) in series.items():
-        values = np.asarray(values, dtype=float)
-        if values.shape != result.time_s.shape:
-            raise ValueError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
-        rec.log(entity, rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
-        rec.send_columns(entity, indexes=[time], columns=rr.Scalars.columns(scalars=values))
+    rec, series = recording_of(result, recording_id, extra)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
