@@ -272,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("identify", help="fit eq. (7) and eq. (1) to a directory of step trials")
     i.add_argument("directory", type=Path, help="directory of step trials (as written by generate-data)")
     i.add_argument("--method", choices=("output_error", "equation_error"), default="output_error",
-                   help="fit the simulated output to the data (default) or the equations' residuals")
+                   help="output_error: eq. (7) run recursively, fitted to the measured rise (default, the paper's); "
+                        "equation_error: linear least squares of one-step predictions")
     i.add_argument("--json", action="store_true", help=_JSON_HELP)
     i.set_defaults(func=cmd_identify)
 

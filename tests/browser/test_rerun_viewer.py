@@ -184,9 +184,10 @@ def series_pixels(png: bytes, tolerance: int = 12) -> dict[str, int]:
             for path, (_, _, colour) in SERIES.items()}
 
 
-# Distinctive colours of the recording (grey and black ones, such as the desired series', are not
-# used: the viewer's own interface is grey).
-DRAWN = ("angle/measured", "angle/true", "temperature/estimated", "input/v_in")
+# Distinctive colours of the recording, one series per plot (grey and black ones, such as the desired
+# series', are not used: the viewer's own interface is grey; the measured angle is not either: the
+# true angle, drawn over it, hides most of it).
+DRAWN = ("angle/true", "temperature/estimated", "input/v_in", "sensor/r_tpf")
 
 
 def test_viewer_files_are_in_the_build(built):
