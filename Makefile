@@ -28,7 +28,7 @@ test: install pytest nbval
 
 # JupyterLab and the rerun viewer's notebook widget, served from the installed
 # package's own files (no network): `make lab RERUN_NOTEBOOK_ASSET=inline` when
-# the browser is not on this machine.
+# the browser is not on this machine. As root (a container) JupyterLab needs --allow-root.
 LAB_STAMP := $(VENV)/.lab-installed
 RERUN_NOTEBOOK_ASSET ?= serve-local
 LAB_ARGS ?=
@@ -38,7 +38,8 @@ $(LAB_STAMP): $(STAMP) requirements-lab.lock
 	touch $(LAB_STAMP)
 
 lab: $(LAB_STAMP)
-	RERUN_NOTEBOOK_ASSET=$(RERUN_NOTEBOOK_ASSET) $(VENV)/bin/jupyter lab --ServerApp.root_dir=book $(LAB_ARGS)
+	RERUN_NOTEBOOK_ASSET=$(RERUN_NOTEBOOK_ASSET) $(VENV)/bin/jupyter lab --ServerApp.root_dir=book \
+	  $(if $(filter 0,$(shell id -u)),--allow-root) $(LAB_ARGS)
 
 test-python:
 	tools/test-python.sh $(TEST_PYTHONS)

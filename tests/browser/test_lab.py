@@ -58,7 +58,7 @@ def lab(tmp_path_factory):
     log = open(root.parent / "lab.log", "w")
     proc = subprocess.Popen([str(JUPYTER), "lab", "--no-browser", f"--ServerApp.root_dir={root}", "--ServerApp.ip=127.0.0.1",
                              f"--ServerApp.port={port}", f"--IdentityProvider.token={TOKEN}",
-                             "--expose-app-in-browser"], env=env, stdout=log, stderr=subprocess.STDOUT)
+                             "--expose-app-in-browser", *(["--allow-root"] if os.geteuid() == 0 else [])], env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
         end = time.monotonic() + 120
         while time.monotonic() < end:
@@ -108,7 +108,12 @@ def test_chapter_runs_in_lab_and_the_viewer_draws(lab, tmp_path):
             .filter(c => c.model.type === 'code').flatMap(c => c.model.outputs.toJSON())
             .filter(o => o.output_type === 'error').map(o => o.ename + ': ' + o.evalue)""")
         assert not errors, f"cells failed in JupyterLab: {errors}"
-        # the inline viewer: scroll to it, wait until it has drawn the recording
+        # the inline viewer: scroll to its cell, wait until it has drawn the recording
+        where = browser.evaluate("""(() => { const w = window.jupyterapp.shell.currentWidget;
+            const i = w.content.widgets.findIndex(c => c.model.sharedModel.getSource().includes('notebook_viewer('));
+            w.content.activeCellIndex = i; w.content.scrollToItem(i, 'center');
+            return [i, w.content.widgets[i].model.outputs.toJSON().map(o => Object.keys(o.data || {}).join('+')
+                    || o.output_type)]; })()""")
         end = time.monotonic() + 240
         counts, png = {}, b""
         while time.monotonic() < end:
@@ -130,7 +135,7 @@ def test_chapter_runs_in_lab_and_the_viewer_draws(lab, tmp_path):
         if png:
             SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
             SCREENSHOT.write_bytes(png)
-        assert png, "the chapter shows no inline rerun viewer"
+        assert png, f"the chapter shows no inline rerun viewer (cell {where[0]}, outputs {where[1]})"
         assert all(counts.get(k, 0) >= 30 for k in DRAWN), \
             f"the inline viewer did not draw the recording's series: pixels {counts} (screenshot {SCREENSHOT})"
     finally:

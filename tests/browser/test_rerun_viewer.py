@@ -7,7 +7,7 @@ The test presses the page's button and then checks that
 
 * the viewer's WebAssembly and the recording were fetched from the book's own
   files (the server's log), and nothing from elsewhere (every host name but
-  127.0.0.1 is unresolvable);
+  this machine's is unresolvable);
 * the viewer drew the recording: a screenshot of the viewer's area holds the
   colours that the recording gives its series (``tpf.record.SERIES``), which no
   other part of the viewer uses.
@@ -45,7 +45,7 @@ RECORDING = "tracking_proposed_0.06Hz.rrd"
 CHROMIUM = next((p for p in (shutil.which("chromium"), "/usr/bin/chromium") if p and os.access(p, os.X_OK)), None)
 FLAGS = ["--headless", "--no-sandbox", "--no-first-run", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--disable-default-apps", "--disable-extensions",
-         "--mute-audio", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1", "--use-angle=swiftshader",
+         "--mute-audio", "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1, EXCLUDE localhost", "--use-angle=swiftshader",
          "--enable-unsafe-swiftshader", "--window-size=1280,1400"]
 LOAD_TIMEOUT_S = 240
 
@@ -203,7 +203,6 @@ def test_viewer_loads_the_recording_and_draws(built, browser):
         browser.goto(url)
         assert browser.evaluate("!document.querySelector('.tpf-rerun-load').hidden"), \
             "served over HTTP, the page should offer the button"
-        browser.evaluate("document.querySelector('.tpf-rerun').scrollIntoView()")
         browser.evaluate("document.querySelector('.tpf-rerun-load').click()")
         end = time.monotonic() + LOAD_TIMEOUT_S
         counts: dict[str, int] = {}
@@ -212,8 +211,10 @@ def test_viewer_loads_the_recording_and_draws(built, browser):
             time.sleep(5.0)
             state = browser.evaluate("document.querySelector('.tpf-rerun').dataset.state")
             assert state != "failed", browser.evaluate("document.querySelector('.tpf-rerun-status').textContent")
-            rect = browser.evaluate("(() => { const r = document.querySelector('.tpf-rerun-viewer')"
-                                    ".getBoundingClientRect(); return [r.x, r.y + scrollY, r.width, r.height]; })()")
+            # centred in the window, clear of the page's fixed header
+            rect = browser.evaluate("(() => { const el = document.querySelector('.tpf-rerun-viewer');"
+                                    " el.scrollIntoView({block: 'center'}); const r = el.getBoundingClientRect();"
+                                    " return [r.x, r.y + scrollY, r.width, r.height]; })()")
             if rect[2] < 100 or rect[3] < 100:
                 continue
             shot = browser.page("Page.captureScreenshot", format="png", captureBeyondViewport=True,
