@@ -14,6 +14,7 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
 """
 
 from . import _compat, paper
+from ._version import __version__
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController
 from .control.interface import TemperatureEstimator
@@ -28,7 +29,6 @@ from .rig import Reading, Rig, VirtualRig
 
 _compat.install()
 
-__version__ = "0.1.0"
 
 __all__ = [
     # data and identification
@@ -40,5 +40,5 @@ __all__ = [
     "ControllerSpec",
     # running
     "desired_angle_deg", "run", "tracking_run", "RunResult", "RunSpec", "tracking_batch",
-    "TPFError",
+    "TPFError", "__version__",
 ]

@@ -13,7 +13,10 @@ A finished :class:`~tpf.loop.RunResult` is logged column-wise, one
 
 Each series' name and colour are logged once, as static data. A run can carry
 further series (:func:`save_rrd`'s ``extra``), such as a Kalman filter's
-uncertainty band. Open a recording with ``rerun FILE.rrd``.
+uncertainty band. Every recording carries a blueprint (:func:`blueprint`): one
+time-series plot per group, stacked, so that the viewer opens with the series
+of a group in one plot rather than one plot per series. Open a recording with
+``rerun FILE.rrd``.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from .safeio import atomic_write_bytes, check_free_space, check_writable_target
 if TYPE_CHECKING:  # pragma: no cover
     from .loop import RunResult
 
-__all__ = ["SERIES", "series_of", "save_rrd", "read_rrd_counts"]
+__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
+           "read_rrd_counts", "read_rrd_views"]
 
 APPLICATION_ID = "tpf"
 
@@ -50,9 +54,78 @@ SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
 }
 
 
+#: The groups, in the order the viewer stacks their plots, with the plots' titles.
+GROUPS: dict[str, str] = {
+    "angle": "angle [deg]",
+    "temperature": "temperature rise [K]",
+    "input": "input",
+    "sensor": "sensor",
+}
+
+
+def groups_of(entities) -> list[str]:
+    """The top-level groups of entity paths: those of :data:`GROUPS` first, in its order, then any others."""
+    tops = {str(e).strip("/").split("/", 1)[0] for e in entities}
+    return [g for g in GROUPS if g in tops] + sorted(tops - set(GROUPS))
+
+
+def blueprint(entities=SERIES):
+    """A rerun blueprint with one time-series view per group of ``entities``, stacked vertically.
+
+    Each view's origin is its group (``angle``, ``temperature``, ...), so every
+    series under ``angle/`` shares one plot, and so on.
+    """
+    import rerun.blueprint as rrb
+
+    views = [rrb.TimeSeriesView(origin=g, name=GROUPS.get(g, g)) for g in groups_of(entities)]
+    return rrb.Blueprint(rrb.Vertical(*views), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"))
+
+
 def series_of(result: "RunResult") -> dict[str, np.ndarray]:
     """The arrays a recording holds, keyed by entity path."""
     return {path: np.asarray(getattr(result, attr), dtype=float) for path, (attr, _, _) in SERIES.items()}
+
+
+def recording_of(result: "RunResult", recording_id: str | None = None,
+                 extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
+    """``result`` logged into a new, unconnected rerun recording stream (held in memory).
+
+    Returns ``(stream, series)``, ``series`` being every entity path logged (see
+    :func:`save_rrd` for the arguments). The stream goes to a file
+    (:func:`save_rrd`) or to a viewer (:func:`notebook_viewer`).
+    """
+    import rerun as rr
+
+    if recording_id is None:
+        key = f"{result.controller}-{result.frequency_Hz}-{result.meta.get('seed')}"
+        recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/{key}"))
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    series = {p: (v, SERIES[p][1], SERIES[p][2]) for p, v in series_of(result).items()}
+    series.update(extra or {})
+    time = rr.TimeColumn("time", duration=np.asarray(result.time_s, dtype=float))
+    for entity, (values, name, colour) in series.items():
+        values = np.asarray(values, dtype=float)
+        if values.shape != result.time_s.shape:
+            rec.disconnect()
+            raise ParameterError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
+        rec.log(entity, rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
+        rec.send_columns(entity, indexes=[time], columns=rr.Scalars.columns(scalars=values))
+    return rec, series
+
+
+def notebook_viewer(result: "RunResult", width: int | str = "auto", height: int = 640,
+                    extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
+    """The rerun viewer for ``result`` inside a Jupyter notebook (needs the ``rerun-notebook`` package).
+
+    Returns a ``rerun.notebook.Viewer``; display it as a cell's last value. The
+    viewer's files come from where ``RERUN_NOTEBOOK_ASSET`` says (``serve-local``:
+    served from the installed package by this kernel, no network needed).
+    """
+    from rerun.notebook import Viewer
+
+    rec, series = recording_of(result, extra=extra)
+    return Viewer(width=width, height=height, recording=rec, blueprint=blueprint(series))
 
 
 def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | None = None,
@@ -78,25 +151,11 @@ def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | N
     extra
         More series: entity path -> (values, display name, RGB colour).
     """
-    import rerun as rr
-
     path = check_writable_target(path, force=force, make_parents=True)
-    if recording_id is None:
-        key = f"{result.controller}-{result.frequency_Hz}-{result.meta.get('seed')}"
-        recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/{key}"))
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-    memory = rec.memory_recording()
-    series = {p: (v, SERIES[p][1], SERIES[p][2]) for p, v in series_of(result).items()}
-    series.update(extra or {})
-    time = rr.TimeColumn("time", duration=np.asarray(result.time_s, dtype=float))
-    for entity, (values, name, colour) in series.items():
-        values = np.asarray(values, dtype=float)
-        if values.shape != result.time_s.shape:
-            rec.disconnect()
-            raise ParameterError(f"series {entity} has {values.shape} values, expected {result.time_s.shape}")
-        rec.log(entity, rr.SeriesLines(colors=[colour], names=[name], widths=[1.5]), static=True)
-        rec.send_columns(entity, indexes=[time], columns=rr.Scalars.columns(scalars=values))
-    data = memory.drain_as_bytes()  # flushes first; after disconnect() the sink would start a new stream
+    rec, series = recording_of(result, recording_id, extra)
+    memory = rec.memory_recording()   # the backlog of the unconnected stream, then the blueprint
+    rec.send_blueprint(blueprint(series))
+    data = memory.drain_as_bytes()    # flushes first; after disconnect() the sink would start a new stream
     rec.disconnect()
     if path.parent.is_dir():
         check_free_space(path, len(data))
@@ -116,3 +175,22 @@ def read_rrd_counts(path: str | os.PathLike) -> dict[str, int]:
         entity = str(chunk.entity_path).lstrip("/")
         counts[entity] = counts.get(entity, 0) + int(chunk.num_rows)
     return counts
+
+
+def read_rrd_views(path: str | os.PathLike) -> dict[str, str]:
+    """The views of a recording's blueprint, read back with rerun's reader: space origin -> view class."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    views: dict[str, str] = {}
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+            if "ViewBlueprint:space_origin" not in names or "ViewBlueprint:class_identifier" not in names:
+                continue
+            for origin, kind in zip(batch.column("ViewBlueprint:space_origin").to_pylist(),
+                                    batch.column("ViewBlueprint:class_identifier").to_pylist()):
+                if origin and kind:
+                    views[str(origin[0]).strip("/")] = str(kind[0])
+    return views

@@ -87,6 +87,7 @@ from ..params import RigParams
 from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, node_rates
 from ..rig.interface import Reading
 from ..rig.virtual import VirtualRig
+from ..progress import ProgressLike, open_bar
 
 __all__ = [
     "BoundSettings",
@@ -725,7 +726,7 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
 def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQUENCIES, params: RigParams | None = None,
                    settings: BoundSettings | None = None, antagonistic: bool = True,
-                   progress: Callable[[str], None] | None = None) -> BoundTable:
+                   progress: Callable[[str], None] | None = None, bar: ProgressLike = None) -> BoundTable:
     """Solve the bound (and the antagonistic bound) at every frequency, warm-starting along the sweep.
 
     Parameters
@@ -739,6 +740,9 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
         the previous antagonistic solution, the first from the single-fibre one).
     progress
         Called with a line of text after each solve (e.g. ``print``).
+    bar
+        A progress bar over the solves: ``None`` (silent), ``True`` (tqdm) or a
+        factory (:mod:`tpf.progress`).
     """
     params = params if params is not None else RigParams()
     solver = BoundSolver(params, settings)
@@ -746,11 +750,14 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
     single: list[BoundResult] = []
     both: list[BoundResult] = []
     start = time.perf_counter()
+    meter = open_bar(bar, len(freqs) * (2 if antagonistic else 1), "bound", unit="solve")
     for f in freqs:
         r = solver.solve(float(f), antagonistic=False, warm=single[-1] if single else None)
         if not r.success:  # retry cold
             r = solver.solve(float(f), antagonistic=False)
         single.append(r)
+        meter.set_postfix_str(f"{f:.3f} Hz: {r.rms_deg:.3f} deg")
+        meter.update(1)
         if progress:
             progress(f"bound {f:.3f} Hz: {r.rms_deg:.4f} deg ({r.status}, {r.iterations} it, {r.solve_time_s:.1f} s)")
         if antagonistic:
@@ -758,9 +765,12 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
             if not r2.success:
                 r2 = solver.solve(float(f), antagonistic=True, warm=r)
             both.append(r2)
+            meter.set_postfix_str(f"{f:.3f} Hz antagonistic: {r2.rms_deg:.3f} deg")
+            meter.update(1)
             if progress:
                 progress(f"antagonistic bound {f:.3f} Hz: {r2.rms_deg:.4f} deg "
                          f"({r2.status}, {r2.iterations} it, {r2.solve_time_s:.1f} s)")
+    meter.close()
     meta = _meta(params, solver.settings)
     meta["total_time_s"] = round(time.perf_counter() - start, 1)
     return BoundTable(frequency_Hz=freqs, single=tuple(single), antagonistic=tuple(both), meta=meta)
