@@ -85,7 +85,7 @@ TOLERANCES: dict[str, Tolerance] = {
     "estimation_rms_K": Tolerance(2e-3, "K", 2,
                                   "closed-loop estimation RMS when a command crosses a DA step differently"),
     "max_fibre_C": Tolerance(2e-3, "degC", 1, "hottest fibre temperature of a run"),
-    "phase_lag_s": Tolerance(1e-2, "s", 2, "phase lag: a whole number of 10 ms samples"),
+    "phase_lag_s": Tolerance(1e-2, "s", 1, "phase lag: a whole number of 10 ms samples (one sample apart when a loop diverges)"),
     "bound": Tolerance(1e-9, "relative", 4,
                        "achievable bound (IPOPT): its own convergence tolerance; a cold solve, a warm-started "
                        "one and one on a nudged rig agree to about 1e-12"),
