@@ -3,6 +3,7 @@
 #   make test   install, run pytest and nbval over the chapters
 #   make lab    install JupyterLab too, and open the book's chapters in it
 #   make test-python   pytest on every Python 3.11, 3.12, 3.13 found (fresh venvs, non-editable)
+#   make test-no-avx512   make test's checks with NumPy's AVX-512 kernels off
 # Everything is installed into .venv from requirements.lock (PyPI only);
 # `make lab` adds requirements-lab.lock.
 
@@ -11,7 +12,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test pytest nbval book check-book bench data clean lab test-python
+.PHONY: install test pytest nbval book check-book bench data clean lab test-python test-no-avx512
 
 install: $(STAMP)
 
@@ -25,6 +26,12 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 test: install pytest nbval
+
+# The same tests with NumPy's AVX-512 kernels switched off (they round exp, log and pow differently):
+# on an AVX-512 machine this is the other half of the reproducibility check (see README).
+NO_AVX512 := X86_V4 AVX512_ICL AVX512_SPR
+test-no-avx512: install
+	NPY_DISABLE_CPU_FEATURES="$(NO_AVX512)" $(MAKE) --no-print-directory pytest nbval
 
 # JupyterLab and the rerun viewer's notebook widget, served from the installed
 # package's own files (no network): `make lab RERUN_NOTEBOOK_ASSET=inline` when

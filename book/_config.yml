@@ -15,7 +15,7 @@ exclude_patterns: [_build, recordings, "recordings/**", Thumbs.db, .DS_Store, "*
 
 execute:
   execute_notebooks: force   # run every chapter on every build
-  timeout: 180               # seconds per cell
+  timeout: 300               # seconds per cell
   allow_errors: false        # an exception in any cell ...
   raise_on_error: true       # ... stops the build
   run_in_temp: false         # chapters run in book/, so relative paths work

@@ -472,14 +472,14 @@ TRACK_REQUESTS = {
 @pytest.mark.parametrize("name", list(TRACK_REQUESTS))
 def test_run_requests_refused_before_work(capsys, monkeypatch, name):
     import tpf.cli as tcli
-    import tpf.sweep as tsweep
+    import tpf.analysis.sweep as tsweep
 
     def no_work(*a, **k):
         raise AssertionError("work started before the request was checked")
 
     monkeypatch.setattr(tcli, "_Runner", no_work)
     monkeypatch.setattr(tsweep, "sweep", no_work)
-    monkeypatch.setattr("tpf.identify.identify", no_work)
+    monkeypatch.setattr(sys.modules["tpf.identify"], "identify", no_work)
     argv, words = TRACK_REQUESTS[name]
     t0 = time.monotonic()
     cli(capsys, *argv, fragments=(words,))
@@ -729,7 +729,7 @@ def test_identify_on_noisy_camera_data(tmp_path, identified):
 def test_an_invalid_start_value_does_not_stop_the_fit(identified, monkeypatch):
     """The equation-error start is biased by camera noise and can have b3 < 0 (the issue saw -0.0151): it is a
     start value, not a model, so it must not be validated; only the output-error result is."""
-    import tpf.identify as tid
+    tid = sys.modules["tpf.identify"]   # the module (tpf.identify is also the function)
 
     trials = [p for p in identified.trials if p.trial == 1]
     reference = tid.fit_thermal_output_error(trials)

@@ -187,7 +187,7 @@ def cmd_reproduce(args) -> int:
     print("Table III, RMS error [deg] (virtual rig, simulated; paper in brackets)")
     print(f"{'':18s}{'f = 0.03 Hz':>20s}{'f = 0.06 Hz':>20s}")
     for kind in kinds:
-        # two decimals: what is reproducible on every machine (tpf.reproducibility); the paper printed three
+        # two decimals: what is reproducible on every machine (tpf.analysis.reproducibility); the paper printed three
         cells = [f"{rms[f][kind]:.2f}" + (f" ({PAPER_TABLE_III[f][kind]:.3f})" if kind in PAPER_TABLE_III[f] else "")
                  for f in FREQUENCIES]
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
@@ -365,17 +365,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     o = sub.add_parser("bounds", help="recompute the achievable limit of the sweep (CasADi + IPOPT, minutes)")
     o.add_argument("--output", type=Path, default=None, help="where to write the table (default: the shipped one)")
-    o.add_argument("--frequencies", type=float, nargs="+", default=None)
+    o.add_argument("--frequencies", type=float, nargs="+", default=None,
+                   help="frequencies [Hz] to solve (default: the sweep's and the extra ones)")
     o.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
     o.add_argument("--control-interval", type=float, default=None, help="seconds between input changes")
     o.add_argument("--force", action="store_true", help="overwrite an existing table")
-    o.add_argument("--quiet", action="store_true")
+    o.add_argument("--quiet", action="store_true", help="print neither progress nor a line per solve")
     o.set_defaults(func=cmd_bounds)
 
     m = sub.add_parser("monte-carlo", help="recompute the stored Monte Carlo of the single-run controllers (minutes)")
     m.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
     m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
-    m.add_argument("--workers", type=_positive_int, default=2)
+    m.add_argument("--workers", type=_positive_int, default=2, help="processes for the single runs (default 2)")
     m.add_argument("--force", action="store_true", help="overwrite the stored file")
     m.set_defaults(func=cmd_monte_carlo)
     return p
