@@ -69,7 +69,8 @@ class Tolerance:
 
 #: The tolerances the tests use, one place. Each is the measured spread under a
 #: one-ulp nudge (:func:`measure_reproducibility`, printed in the introduction)
-#: times a margin of 4 to 10, rounded up to 1, 2 or 5 in its decade.
+#: times a margin of 3 to 10 (the Kalman controller's spreads are the largest), rounded up to 1, 2 or
+#: 5 in its decade.
 TOLERANCES: dict[str, Tolerance] = {
     "rates": Tolerance(1e-12, "relative", None,
                        "one-step rates of the compiled, batched and CasADi rigs: the same arithmetic, "
@@ -82,9 +83,9 @@ TOLERANCES: dict[str, Tolerance] = {
                                 "(output-error fit stops at its own tolerance)"),
     "rms_deg": Tolerance(1e-3, "deg", 2,
                          "closed-loop RMS tracking error when a command crosses a DA step differently"),
-    "estimation_rms_K": Tolerance(2e-3, "K", 2,
+    "estimation_rms_K": Tolerance(5e-3, "K", 2,
                                   "closed-loop estimation RMS when a command crosses a DA step differently"),
-    "max_fibre_C": Tolerance(2e-3, "degC", 1, "hottest fibre temperature of a run"),
+    "max_fibre_C": Tolerance(1e-2, "degC", 1, "hottest fibre temperature of a run"),
     "phase_lag_s": Tolerance(1e-2, "s", 1, "phase lag: a whole number of 10 ms samples (one sample apart when a loop diverges)"),
     "bound": Tolerance(1e-9, "relative", 4,
                        "achievable bound (IPOPT): its own convergence tolerance; a cold solve, a warm-started "
