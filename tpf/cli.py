@@ -208,6 +208,11 @@ def cmd_bench(args) -> int:
         print(_dump(out))
         return 0
     for key, value in out.items():
+        if key == "controller_step_s":
+            for name, st in value.items():
+                print(f"controller_step_s[{name}]: median {1e3 * st['median']:.3f} ms, p99 {1e3 * st['p99']:.3f} ms"
+                      + ("" if st["real_time"] else " (NOT real time: p99 over half the sample)"))
+            continue
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     return 0
 
@@ -289,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("track", help="one tracking run on the virtual rig")
     t.add_argument("--frequency", type=float, required=True, help="trajectory frequency [Hz]")
-    t.add_argument("--controller", required=True, help="feedback, proposed, kalman or antagonistic")
+    t.add_argument("--controller", required=True, help="feedback, proposed, kalman, antagonistic, preview or mpc")
     t.add_argument("--data", type=Path, default=None)
     t.add_argument("--seed", type=_seed, default=1)
     t.add_argument("--periods", type=_positive_int, default=3)

@@ -24,9 +24,9 @@ from .arrays import rows_array
 from .control.factory import PAPER_CONTROLLERS, build_controller
 from .control.interface import TRACE_FIELDS, Controller
 from .control.pi import EstimatedTemperatureController
+from .control.preview import SinusoidReference
 from .errors import ParameterError
 from .control.estimate import EstimatorOptions
-from .experiments import desired_angle_deg
 from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
 from .rig.interface import Rig
@@ -227,6 +227,9 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         raise ParameterError(f"trajectory must give {n} values, got shape {thd.shape}")
     if not np.isfinite(thd).all():
         raise ParameterError("trajectory has non-finite values")
+    set_reference = getattr(controller, "set_reference", None)
+    if set_reference is not None:  # a controller with preview (tpf.control.preview) sees the trajectory ahead
+        set_reference(trajectory if callable(trajectory) else thd, dt)
     snap = getattr(rig, "snapshot", None)
     reading = rig.reset()
     controller.reset(reading)
@@ -328,8 +331,6 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     duration = TRAJECTORY_START_S + periods * period
     window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - rig.sample_period_s)
 
-    def trajectory(t):
-        return desired_angle_deg(t, frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
-
+    trajectory = SinusoidReference(frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
     return run(rig, controller, trajectory, duration, rms_window_s=window, frequency_Hz=frequency_Hz,
                meta={"seed": seed, "periods": periods, "scored_periods": scored_periods})

@@ -11,16 +11,26 @@ import os
 import statistics
 import time
 
+import numpy as np
+
 from ..batch import ControllerSpec, RunSpec, tracking_batch
 from ..data.shipped import data_dir as shipped_data_dir
 from ..experiments import desired_angle_deg
 from ..identify import identify
 from ..control.factory import build_controller
 from ..loop import run
+from ..control.kalman import design_kalman
+from ..control.preview import SinusoidReference
 from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
 
-__all__ = ["bench", "closed_loop_times", "rig_only_times"]
+__all__ = ["bench", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
+           "REAL_TIME_BUDGET_S"]
+
+#: Controllers whose compute per sample ``bench`` measures (``controller_step_s``).
+STEP_CONTROLLERS = ("feedback", "proposed", "kalman", "antagonistic", "preview", "mpc")
+#: Compute budget per sample for real time: half the 10 ms sample period [s].
+REAL_TIME_BUDGET_S = 0.005
 
 
 def _proposed_run(ident, seed: int, duration_s: float):
@@ -70,6 +80,58 @@ def rig_only_times(repeats: int = 9, duration_s: float = 100.0, data_dir=None) -
     return times
 
 
+class _TimedController:
+    """Wraps a controller and records the wall time of every ``command`` call."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.config = getattr(inner, "config", None)
+        self.times: list[float] = []
+        if hasattr(inner, "set_reference"):
+            self.set_reference = inner.set_reference
+
+    def reset(self, first):
+        self.inner.reset(first)
+
+    def command(self, reading, theta_d_deg):
+        t0 = time.perf_counter()
+        out = self.inner.command(reading, theta_d_deg)
+        self.times.append(time.perf_counter() - t0)
+        return out
+
+    def trace(self):
+        return self.inner.trace()
+
+
+def controller_step_times(names=STEP_CONTROLLERS, frequency_Hz: float = 0.06, duration_s: float = 60.0,
+                          data_dir=None) -> dict[str, list[float]]:
+    """Wall time [s] of each controller's ``command`` (one 10 ms sample: estimate and control law), per sample.
+
+    Each controller tracks ``frequency_Hz`` for ``duration_s`` on a virtual
+    rig (camera off), its commands timed one by one; the rig is not timed.
+    """
+    data_dir = data_dir if data_dir is not None else shipped_data_dir()
+    ident = _identified(data_dir)
+    out: dict[str, list[float]] = {}
+    for name in names:
+        rig = VirtualRig(seed=0, camera=False)
+        kwargs = {}
+        if name == "kalman":
+            kwargs["design"] = design_kalman(ident.thermal, data_dir, trials=ident.trials)
+        ctrl = _TimedController(build_controller(name, ident.thermal, ident.angle, rig, **kwargs))
+        run(rig, ctrl, SinusoidReference(frequency_Hz), duration_s)
+        out[name] = ctrl.times
+    return out
+
+
+def _step_summary(times: list[float]) -> dict[str, float]:
+
+    a = np.asarray(times)
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+            "samples": int(a.size), "real_time": bool(np.percentile(a, 99) < REAL_TIME_BUDGET_S)}
+
+
 def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> dict[str, float]:
     """The benchmark figures (the ``bench --json`` contract).
 
@@ -77,6 +139,11 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
     (10,000 steps, rig included). ``rig_only_100s_median_s``: the rig's share
     (:func:`rig_only_times`). ``batched_1000x100s_median_s``: median wall
     time of 1,000 such runs advanced together (:func:`bench_batched`).
+    ``controller_step_s``: per controller, the median and 99th percentile
+    (and maximum) of one sample's compute [s] (:func:`controller_step_times`),
+    and whether the 99th percentile is inside :data:`REAL_TIME_BUDGET_S`.
+    ``load_average_1min``: the machine's load when measured (other work
+    slows every figure).
     """
     if repeats < 1 or batched_repeats < 1:
         raise ValueError("repeats must be >= 1")
@@ -90,6 +157,8 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "rig_only_100s_median_s": statistics.median(rig_only_times(repeats)),
         "repeats": repeats,
     }
+    out["controller_step_s"] = {name: _step_summary(t) for name, t in controller_step_times().items()}
+    out["load_average_1min"] = os.getloadavg()[0]
     if batched:
         b = bench_batched(n_runs=1000, duration_s=100.0, repeats=batched_repeats)
         out.update({k: v for k, v in b.items() if k.startswith("batched")})

@@ -40,6 +40,8 @@ from .bound import SWEEP_FREQUENCIES, load_bounds
 from ..batch import ControllerSpec, RunSpec, tracking_batch
 from ..control.antagonistic import make_antagonistic_controller
 from ..control.kalman import design_kalman, make_kalman_controller
+from ..control.mpc import make_mpc_controller
+from ..control.preview import make_preview_controller
 from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError, TPFError
 from ..identify import identify
@@ -69,6 +71,8 @@ BATCHED = ("feedback", "proposed")
 EXTRA_FACTORIES: dict[str, Callable[..., Any]] = {
     "kalman": make_kalman_controller,
     "antagonistic": make_antagonistic_controller,
+    "preview": make_preview_controller,
+    "mpc": make_mpc_controller,
 }
 #: The tracking-error threshold whose crossing frequency is reported [deg].
 THRESHOLD_DEG = 2.0

@@ -20,6 +20,8 @@ from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
 from .kalman import make_kalman_controller
 from .pi import EstimatedTemperatureController
+from .mpc import make_mpc_controller
+from .preview import make_preview_controller
 from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController
 
 __all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "CONTROLLERS", "build_controller"]
@@ -27,7 +29,7 @@ __all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "CONTROLLERS", "build_controll
 #: The paper's two controllers (Table III).
 PAPER_CONTROLLERS = ("feedback", "proposed")
 #: Every controller :func:`build_controller` makes by name.
-CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic")
+CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic", "preview", "mpc")
 
 
 @dataclass(frozen=True)
@@ -147,4 +149,8 @@ def build_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig, c
         return make_kalman_controller(thermal, angle, rig, config=config, **kwargs)
     if kind == "antagonistic":
         return make_antagonistic_controller(thermal, angle, rig, config=config, **kwargs)
+    if kind == "preview":
+        return make_preview_controller(thermal, angle, rig, config=config, **kwargs)
+    if kind == "mpc":
+        return make_mpc_controller(thermal, angle, rig, config=config, **kwargs)
     raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")

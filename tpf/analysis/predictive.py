@@ -1,0 +1,87 @@
+"""Studies of the predictive controllers (preview feed-forward, MPC) on runs the sweep does not score.
+
+The sweep scores the frequencies 0.01-0.15 Hz (step 0.01) with noise seed 1.
+The choices of the predictive controllers (the preview's lead, the MPC's
+horizon and weights) are made here on other frequencies and other seeds
+(:data:`STUDY_FREQUENCIES`, :data:`STUDY_SEEDS`), so that the sweep is not
+the data they were tuned on. The score of a choice is the geometric mean
+RMS over those runs (every frequency counts alike, whatever its size).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.factory import build_controller
+from ..loop import tracking_run
+from ..params import AngleModel, ThermalModel
+from ..rig.virtual import VirtualRig
+
+__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "ChoiceStudy", "choice_study", "lead_study"]
+
+#: Frequencies of the choice studies: between and beside the sweep's, never on them [Hz].
+STUDY_FREQUENCIES = (0.025, 0.045, 0.085, 0.125)
+#: Noise seeds of the choice studies (the sweep uses seed 1).
+STUDY_SEEDS = (101, 102)
+
+
+@dataclass(frozen=True)
+class ChoiceStudy:
+    """RMS [deg] of one controller for each candidate value of one choice, on the study runs.
+
+    ``rms_deg[i, j, s]``: candidate ``values[i]``, ``frequency_Hz[j]``, ``seeds[s]``.
+    """
+
+    name: str
+    values: tuple
+    frequency_Hz: tuple[float, ...]
+    seeds: tuple[int, ...]
+    rms_deg: np.ndarray
+
+    @property
+    def score(self) -> np.ndarray:
+        """Geometric mean RMS over frequencies and seeds, per candidate."""
+        return np.exp(np.mean(np.log(self.rms_deg), axis=(1, 2)))
+
+    @property
+    def best(self):
+        return self.values[int(np.argmin(self.score))]
+
+    def plot(self, ax=None):
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots(figsize=(6, 3.5))
+        x = np.arange(len(self.values))
+        for j, f in enumerate(self.frequency_Hz):
+            r = self.rms_deg[:, j, :].mean(axis=1)
+            ax.plot(x, r / r.min(), marker="o", lw=1, label=f"{f:g} Hz")
+        ax.plot(x, self.score / self.score.min(), "k-", lw=2, label="geometric mean")
+        ax.set_xticks(x, [str(v) for v in self.values])
+        ax.set_xlabel(self.name)
+        ax.set_ylabel("RMS / its best")
+        ax.legend(fontsize=8)
+        return ax
+
+
+def choice_study(make: Callable[[object, VirtualRig], object], values: Sequence, name: str,
+                 frequencies: Sequence[float] = STUDY_FREQUENCIES, seeds: Sequence[int] = STUDY_SEEDS) -> ChoiceStudy:
+    """Run ``make(value, rig)`` (a controller for the rig) for every value, frequency and seed."""
+    rms = np.full((len(values), len(frequencies), len(seeds)), math.nan)
+    for i, v in enumerate(values):
+        for j, f in enumerate(frequencies):
+            for s, seed in enumerate(seeds):
+                rig = VirtualRig(seed=seed, camera=False)
+                rms[i, j, s] = tracking_run(make(v, rig), float(f), rig=rig, seed=seed).rms()
+    return ChoiceStudy(name, tuple(values), tuple(float(f) for f in frequencies), tuple(int(s) for s in seeds), rms)
+
+
+def lead_study(thermal: ThermalModel, angle: AngleModel, leads: Sequence[float] = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4),
+               **kwargs) -> ChoiceStudy:
+    """The preview controller's RMS for each lead [s] (:func:`choice_study`)."""
+    return choice_study(lambda lead, rig: build_controller("preview", thermal, angle, rig, lead_s=lead),
+                        leads, "lead [s]", **kwargs)
