@@ -11,5 +11,6 @@ chapters:
   - file: 07_kalman
   - file: 08_beyond
   - file: 09_limits_antagonistic
+  - file: 10_predictive
   - file: appendix_faults
   - file: api

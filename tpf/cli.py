@@ -257,11 +257,17 @@ def cmd_bounds(args) -> int:
 
 
 def cmd_monte_carlo(args) -> int:
-    from .analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, save_monte_carlo
+    from .analysis.robustness import (MC_EXTRAS_PATH, MC_PREDICTIVE_COMMAND, MC_PREDICTIVE_PATH, extras_monte_carlo,
+                                      predictive_monte_carlo, save_monte_carlo)
 
     ident = _identify(Path(args.data))
-    study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers)
-    path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
+    if args.predictive:
+        study = predictive_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers)
+        path = save_monte_carlo(study, args.output if args.output is not None else MC_PREDICTIVE_PATH,
+                                force=args.force, command=MC_PREDICTIVE_COMMAND)
+    else:
+        study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers)
+        path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
     print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
     return 0
 
@@ -337,6 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
     m.add_argument("--workers", type=_positive_int, default=2)
     m.add_argument("--force", action="store_true", help="overwrite the stored file")
+    m.add_argument("--predictive", action="store_true", help="the preview and MPC controllers (issue 13) instead")
     m.set_defaults(func=cmd_monte_carlo)
     return p
 

@@ -21,7 +21,7 @@ from ..loop import tracking_run
 from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
 
-__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "ChoiceStudy", "choice_study", "lead_study"]
+__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
 
 #: Frequencies of the choice studies: between and beside the sweep's, never on them [Hz].
 STUDY_FREQUENCIES = (0.025, 0.045, 0.085, 0.125)
@@ -85,3 +85,10 @@ def lead_study(thermal: ThermalModel, angle: AngleModel, leads: Sequence[float] 
     """The preview controller's RMS for each lead [s] (:func:`choice_study`)."""
     return choice_study(lambda lead, rig: build_controller("preview", thermal, angle, rig, lead_s=lead),
                         leads, "lead [s]", **kwargs)
+
+
+def mpc_study(thermal: ThermalModel, angle: AngleModel, name: str, values: Sequence, **kwargs) -> ChoiceStudy:
+    """The MPC's RMS for each value of one of its choices (``"horizon_s"``, ``"move_weight"``, ``"resolve_every"``)."""
+    extra = kwargs.pop("fixed", {})
+    return choice_study(lambda v, rig: build_controller("mpc", thermal, angle, rig, **{name: v, **extra}),
+                        values, name, **kwargs)

@@ -66,6 +66,9 @@ __all__ = [
     "angle_gain_factor",
     "MC_EXTRAS_PATH",
     "MC_EXTRAS_COMMAND",
+    "MC_PREDICTIVE_PATH",
+    "MC_PREDICTIVE_COMMAND",
+    "predictive_monte_carlo",
     "save_monte_carlo",
     "load_monte_carlo",
     "extras_monte_carlo",
@@ -701,4 +704,17 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
     kalman = functools.partial(make_kalman_controller, design=design_kalman(thermal, data_dir))
     return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed),
                        controllers={"kalman": kalman, "antagonistic": make_antagonistic_controller},
+                       frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir)
+
+
+#: The Monte Carlo of the predictive controllers (preview, MPC; issue 13), stored, made by
+#: :data:`MC_PREDICTIVE_COMMAND`.
+MC_PREDICTIVE_PATH = shipped_path("robustness", "monte_carlo_predictive.json")
+MC_PREDICTIVE_COMMAND = "python -m tpf monte-carlo --predictive --force"
+
+
+def predictive_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,
+                           extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2) -> MonteCarloStudy:
+    """The preview and MPC controllers on the Monte Carlo's rigs at 0.06 Hz (the rigs of :func:`extras_monte_carlo`)."""
+    return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed), controllers=["preview", "mpc"],
                        frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir)
