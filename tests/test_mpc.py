@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from tpf.analysis.faults import default_scenarios, run_suite
 from tpf.control.factory import CONTROLLERS, build_controller
 from tpf.control.interface import FAULT_READING
 from tpf.control.mpc import MPCController
@@ -83,3 +84,9 @@ def test_lost_reading_commands_v_min(identified):
     assert v > 0.1  # running (trajectory has started)
     v, _ = ctrl.command(reading._replace(v_out=float("nan")), 0.0)
     assert v == ctrl.config.v_min_V and ctrl.fault == FAULT_READING
+
+
+def test_predictive_controllers_pass_fault_scenarios(identified):
+    chosen = [sc for sc in default_scenarios() if sc.name in ("reading_lost", "da_saturated")]
+    report = run_suite(identified.thermal, identified.angle, scenarios=chosen, controllers=("preview", "mpc"))
+    assert report.passed

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import paper
 from .arrays import rows_array
-from .control.factory import PAPER_CONTROLLERS, build_controller
+from .control.factory import CONTROLLERS as FACTORY_CONTROLLERS, PAPER_CONTROLLERS, build_controller
 from .control.interface import TRACE_FIELDS, Controller
 from .control.pi import EstimatedTemperatureController
 from .control.preview import SinusoidReference
@@ -303,7 +303,8 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     Parameters
     ----------
     kind
-        ``"feedback"``, ``"proposed"``, or a controller object.
+        A name of :data:`tpf.control.factory.CONTROLLERS` (``"feedback"``, ``"proposed"``, ``"preview"``,
+        ``"mpc"``, ...), or a controller object.
     frequency_Hz
         Trajectory frequency (0.03 and 0.06 Hz in the paper).
     thermal, angle
@@ -321,8 +322,8 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     if isinstance(kind, str):
         if thermal is None or angle is None:
             raise ParameterError("tracking_run needs the identified thermal and angle models")
-        if kind not in CONTROLLERS:
-            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        if kind not in FACTORY_CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(FACTORY_CONTROLLERS)}")
         controller = build_controller(kind, thermal, angle, rig, config=config,
                                       estimator_options=estimator_options, **controller_kwargs)
     else:
