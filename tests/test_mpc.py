@@ -28,7 +28,6 @@ def test_prediction_is_the_linearised_model_simulated(mpc, identified):
     ctrl, rig = mpc
     ctrl.set_reference(SinusoidReference(0.06))
     ctrl.reset(rig.reset())
-    ctrl.estimator.R_o = 0.78
     ctrl._theta = 1.5
     dT0, dR, R, u0 = 20.0, 0.06, 0.84, 2.0
     free, G = ctrl._predict_matrices(dT0, dR, R, u0)
@@ -36,7 +35,7 @@ def test_prediction_is_the_linearised_model_simulated(mpc, identified):
     u_blocks = rng.uniform(0.01, 9.0, ctrl.M)
     th = identified.thermal
     s2 = ((R + rig.bridge.R2_ohm) / rig.bridge.R2_ohm) ** 2
-    kappa = COPPER_TCR_PER_K * 0.78
+    kappa = COPPER_TCR_PER_K * (R - dR)
     a = th.b1 + kappa * (th.b2 + 2 * th.b4 * dR + th.b5 * u0 / s2)
     h = (th.b3 + th.b5 * dR) / s2
     c0 = th.b1 * dT0 + th.b2 * dR + th.b4 * dR**2 + (th.b3 + th.b5 * dR) * u0 / s2 - a * dT0 - h * u0
@@ -90,3 +89,22 @@ def test_predictive_controllers_pass_fault_scenarios(identified):
     chosen = [sc for sc in default_scenarios() if sc.name in ("reading_lost", "da_saturated")]
     report = run_suite(identified.thermal, identified.angle, scenarios=chosen, controllers=("preview", "mpc"))
     assert report.passed
+
+
+def test_stored_predictive_monte_carlo_recomputes(identified, data_dir):
+    """tpf/data/robustness holds preview and MPC on the 200 Monte Carlo rigs at 0.06 Hz; recompute two rigs.
+
+    Tolerance: closed-loop RMS moves by up to ~1e-4 deg between CPUs (SIMD and BLAS rounding), more
+    than the bit equality a same-machine recomputation gives.
+    """
+    from tpf.analysis.robustness import MC_PREDICTIVE_PATH, load_monte_carlo, predictive_monte_carlo
+
+    stored = load_monte_carlo(MC_PREDICTIVE_PATH)
+    assert stored.n_rigs == 200 and stored.frequencies == (0.06,)
+    fresh = predictive_monte_carlo(identified.thermal, identified.angle, data_dir=data_dir, extras_n_rigs=2,
+                                   workers=1)
+    assert np.array_equal(fresh.factors, stored.factors) and np.array_equal(fresh.seeds, stored.seeds)
+    for name in ("preview", "mpc"):
+        assert np.isfinite(stored.rms_deg[name]).all()
+        np.testing.assert_allclose(fresh.rms_deg[name][:2], stored.rms_deg[name][:2], rtol=0, atol=2e-3)
+        np.testing.assert_allclose(fresh.nominal_rms_deg[name], stored.nominal_rms_deg[name], rtol=0, atol=2e-3)

@@ -145,7 +145,8 @@ class MPCController:
         th = self.thermal
         r2 = self.bridge.R2_ohm
         s2 = ((R + r2) / r2) ** 2
-        kappa = COPPER_TCR_PER_K * self.estimator.R_o if math.isfinite(self.estimator.R_o) else 0.0
+        r_o = R - dR  # the estimator's reference resistance (R and dR are in its protocol)
+        kappa = COPPER_TCR_PER_K * r_o if math.isfinite(r_o) and r_o > 0 else 0.0
         dv0 = u0 / s2
         a = th.b1 + kappa * (th.b2 + 2.0 * th.b4 * dR + th.b5 * dv0)
         a = min(max(a, 0.0), 0.99999)
