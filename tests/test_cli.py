@@ -55,7 +55,7 @@ def test_track_json_shape_and_rrd(tmp_path):
     assert again.returncode == 2 and "already exists" in again.stderr
 
 
-@pytest.mark.parametrize("kind", ["kalman", "antagonistic"])
+@pytest.mark.parametrize("kind", ["kalman", "antagonistic", "preview", "mpc"])
 def test_track_other_controllers(kind):
     out = _json(tpf("track", "--frequency", "0.06", "--controller", kind, "--periods", "1", "--json"))
     assert out["rms_deg"] > 0 and out["max_fibre_temperature_C"] < 150
@@ -64,6 +64,10 @@ def test_track_other_controllers(kind):
 def test_bench_json_shape():
     out = _json(tpf("bench", "--json", "--repeats", "1", "--no-batched"))
     assert out["closed_loop_100s_median_s"] > 0
+    steps = out["controller_step_s"]
+    assert set(steps) == {"feedback", "proposed", "kalman", "antagonistic", "preview", "mpc"}
+    for st in steps.values():
+        assert 0 < st["median"] <= st["p99"] <= st["max"] and st["samples"] == 6000
 
 
 def _copy(data_dir, tmp_path):
