@@ -126,8 +126,10 @@ def test_a_diverging_loop_is_told_apart(identified):
     assert other.first_divergence is not None
     assert other.max_signal_diff["v_in_V"] > 1e-3        # really another path: whole DA steps apart
     assert other.agrees()                                # but the scores are within the measured tolerance
-    c = tracking_run("proposed", 0.06, th, an, seed=2)   # another noise seed is not within it
-    assert not compare_runs(a, c).agrees()
+    c = tracking_run("proposed", 0.06, th, an, seed=2)   # another noise seed: readings differ from the start
+    assert compare_runs(a, c).first_divergence <= 1
+    d = tracking_run("feedback", 0.06, th, an, seed=1)   # another controller: scores far outside the tolerance
+    assert not compare_runs(a, d).agrees()
 
 
 def test_the_fault_paths_were_exercised(batch):

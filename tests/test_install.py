@@ -52,7 +52,7 @@ def installed(tmp_path_factory):
     if build.returncode != 0 and "No module named pip" in build.stderr:
         pytest.skip("pip is not available in the test environment, so no wheel can be built")
     assert build.returncode == 0, build.stderr
-    wheel = next((tmp / "wheel").glob("tpf-*.whl"))
+    wheel = next((tmp / "wheel").glob("tpf_actuator-*.whl"))
     env_dir = tmp / "venv"
     venv.EnvBuilder(with_pip=False).create(env_dir)
     py = env_dir / ("Scripts/python.exe" if os.name == "nt" else "bin/python")

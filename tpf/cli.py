@@ -243,6 +243,11 @@ def cmd_bench(args) -> int:
         print(_dump(out))
         return 0
     for key, value in out.items():
+        if key == "controller_step_s":
+            for name, st in value.items():
+                print(f"controller_step_s[{name}]: median {1e3 * st['median']:.3f} ms, p99 {1e3 * st['p99']:.3f} ms"
+                      + ("" if st["real_time"] else " (NOT real time: p99 over half the sample)"))
+            continue
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     return 0
 
@@ -289,12 +294,19 @@ def cmd_bounds(args) -> int:
 
 
 def cmd_monte_carlo(args) -> int:
-    from .analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, save_monte_carlo
+    from .analysis.robustness import (MC_EXTRAS_PATH, MC_PREDICTIVE_COMMAND, MC_PREDICTIVE_PATH, extras_monte_carlo,
+                                      predictive_monte_carlo, save_monte_carlo)
 
     ident = _identify(Path(args.data))
-    study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers,
-                               progress=terminal_bar())
-    path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
+    if args.predictive:
+        study = predictive_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers,
+                                       progress=terminal_bar())
+        path = save_monte_carlo(study, args.output if args.output is not None else MC_PREDICTIVE_PATH,
+                                force=args.force, command=MC_PREDICTIVE_COMMAND)
+    else:
+        study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers,
+                                   progress=terminal_bar())
+        path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
     print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
     return 0
 
@@ -334,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("track", help="one tracking run on the virtual rig")
     t.add_argument("--frequency", type=float, required=True, help="trajectory frequency [Hz]")
-    t.add_argument("--controller", required=True, help="feedback, proposed, kalman or antagonistic")
+    t.add_argument("--controller", required=True, help="feedback, proposed, kalman, antagonistic, preview or mpc")
     t.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
     t.add_argument("--seed", type=_seed, default=1, help="noise seed of the run (default 1)")
     t.add_argument("--periods", type=_positive_int, default=3, help="periods of the trajectory to run (default 3)")
@@ -378,6 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
     m.add_argument("--workers", type=_positive_int, default=2, help="processes for the single runs (default 2)")
     m.add_argument("--force", action="store_true", help="overwrite the stored file")
+    m.add_argument("--predictive", action="store_true", help="the preview and MPC controllers (issue 13) instead")
     m.set_defaults(func=cmd_monte_carlo)
     return p
 

@@ -22,12 +22,12 @@ import numpy as np
 
 from . import paper
 from .arrays import rows_array
-from .control.factory import PAPER_CONTROLLERS, build_controller
+from .control.factory import CONTROLLERS as FACTORY_CONTROLLERS, PAPER_CONTROLLERS, build_controller
 from .control.interface import TRACE_FIELDS, Controller
 from .control.pi import EstimatedTemperatureController
+from .control.preview import SinusoidReference
 from .errors import ParameterError
 from .control.estimate import EstimatorOptions
-from .experiments import desired_angle_deg
 from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
 from .rig.interface import Rig
@@ -229,6 +229,9 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         raise ParameterError(f"trajectory must give {n} values, got shape {thd.shape}")
     if not np.isfinite(thd).all():
         raise ParameterError("trajectory has non-finite values")
+    set_reference = getattr(controller, "set_reference", None)
+    if set_reference is not None:  # a controller with preview (tpf.control.preview) sees the trajectory ahead
+        set_reference(trajectory if callable(trajectory) else thd, dt)
     snap = getattr(rig, "snapshot", None)
     reading = rig.reset()
     controller.reset(reading)
@@ -302,7 +305,8 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     Parameters
     ----------
     kind
-        ``"feedback"``, ``"proposed"``, or a controller object.
+        A name of :data:`tpf.control.factory.CONTROLLERS` (``"feedback"``, ``"proposed"``, ``"preview"``,
+        ``"mpc"``, ...), or a controller object.
     frequency_Hz
         Trajectory frequency (0.03 and 0.06 Hz in the paper).
     thermal, angle
@@ -326,8 +330,8 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     if isinstance(kind, str):
         if thermal is None or angle is None:
             raise ParameterError("tracking_run needs the identified thermal and angle models")
-        if kind not in CONTROLLERS:
-            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        if kind not in FACTORY_CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(FACTORY_CONTROLLERS)}")
         controller = build_controller(kind, thermal, angle, rig, config=config,
                                       estimator_options=estimator_options, **controller_kwargs)
     else:
@@ -336,8 +340,6 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     duration = TRAJECTORY_START_S + periods * period
     window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - rig.sample_period_s)
 
-    def trajectory(t):
-        return desired_angle_deg(t, frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
-
+    trajectory = SinusoidReference(frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
     return run(rig, controller, trajectory, duration, rms_window_s=window, frequency_Hz=frequency_Hz,
                meta={"seed": seed, "periods": periods, "scored_periods": scored_periods})
