@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_thermal_equation_error, fit_thermal_output_error,
-                          holdout_validation, identify, nominal_pair_stiffness)
-from tpf.models import simulate_angle, simulate_thermal
+from tpf.errors import ParameterError
+from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_angle_softening, fit_thermal_equation_error,
+                          fit_thermal_output_error, holdout_validation, identify, nominal_pair_stiffness)
+from tpf.models import AngleInverse, angle_transfer_function, simulate_angle, simulate_thermal
+from tpf.uncertainty import angle_standard_errors
 from tpf.params import AngleModel, ThermalModel
 
 TRUE_THERMAL = ThermalModel(b1=0.996, b2=0.004, b3=0.012, b4=-0.15, b5=0.015)
@@ -119,3 +121,60 @@ def test_unknown_method_is_refused(data_dir):
 
     with pytest.raises(ParameterError, match="unknown identification method"):
         identify(data_dir, method="grg")
+
+
+# --------------------------------------------------------------------------- the softening spring
+TRUE_SOFTENING = AngleModel(c=7.0e-7, b=4.5e-5, k_s=1.0e-4, softening_per_K=0.0025)
+
+
+def test_softening_recursion_is_the_backward_difference():
+    """simulate_angle with a softening spring is b (th_k - th_{k-1})/dt + k_s (1 - beta dT_k) th_k = c dT_k."""
+    dT = np.concatenate((np.linspace(0.0, 40.0, 700), np.full(1500, 40.0), np.linspace(40.0, 5.0, 500)))
+    dt, m = 0.01, TRUE_SOFTENING
+    out = simulate_angle(m, dT, dt, theta0_rad=0.01)
+    prev = np.concatenate(([0.01], out[:-1]))
+    residual = m.b * (out - prev) / dt + m.k_s * (1 - m.softening_per_K * dT) * out - m.c * dT
+    assert np.max(np.abs(residual)) < 1e-18
+    # static gain grows with the rise: c / (k_s (1 - beta dT))
+    assert out[2199] == pytest.approx(m.c * 40.0 / (m.k_s * (1 - 0.1)), rel=1e-6)
+    # beta = 0 is the paper's eq. (1), unchanged
+    lin = AngleModel(c=m.c, b=m.b, k_s=m.k_s)
+    np.testing.assert_array_equal(simulate_angle(lin, dT, dt), simulate_angle(TRUE_ANGLE.replace(c=m.c), dT, dt))
+
+
+def test_softening_fit_recovers_beta(synthetic):
+    """Records made by the softening spring: the linear fit is biased, the softening fit recovers all three."""
+    trials = [PreparedTrial(**{**p.__dict__, "theta": simulate_angle(TRUE_SOFTENING, simulate_thermal(
+        TRUE_THERMAL, p.dR, p.dV2), p.dt)}) for p in synthetic]
+    fit = fit_angle_softening(trials, k_s=TRUE_SOFTENING.k_s)
+    assert fit.softening_per_K == pytest.approx(TRUE_SOFTENING.softening_per_K, rel=0.05)
+    assert fit.c / fit.b == pytest.approx(TRUE_SOFTENING.c / TRUE_SOFTENING.b, rel=0.02)
+    linear = fit_angle(trials, k_s=TRUE_SOFTENING.k_s)
+    rmse = evaluate(TRUE_THERMAL, fit, trials).angle_from_camera_rmse_deg
+    assert rmse < 0.5 * evaluate(TRUE_THERMAL, linear, trials).angle_from_camera_rmse_deg
+    # on records of the paper's linear eq. (1) it finds (almost) no softening
+    flat = fit_angle_softening(synthetic, k_s=TRUE_ANGLE.k_s)
+    assert flat.softening_per_K < 3e-4
+
+
+def test_identify_reports_the_softening_model(identified):
+    r = identified
+    s = r.angle_softening
+    assert s is not None and s.k_s == r.angle.k_s and not s.is_linear and r.angle.is_linear
+    # measured on the committed data: beta = 0.00197 1/K, camera-to-angle RMSE 0.143 -> 0.028 deg
+    assert 0.0015 < s.softening_per_K < 0.0025
+    assert r.fit_softening.angle_from_camera_rmse_deg < 0.3 * r.fit.angle_from_camera_rmse_deg
+    js = r.to_json()["angle_softening"]
+    assert set(js) >= {"c", "b", "k_s", "softening_per_K", "fit"} and js["softening_per_K"] == s.softening_per_K
+
+
+def test_softening_is_validated_and_refused_by_eq4():
+    for bad in (-1e-4, 0.01, float("nan")):
+        with pytest.raises(ParameterError):
+            AngleModel(c=1.0, b=1.0, k_s=1.0, softening_per_K=bad)
+    with pytest.raises(ParameterError, match="eq. \\(4\\)"):
+        AngleInverse(TRUE_SOFTENING, tau_s=0.7, dt_s=0.01)
+    with pytest.raises(ParameterError, match="transfer function"):
+        angle_transfer_function(TRUE_SOFTENING)
+    with pytest.raises(ParameterError, match="softening"):
+        angle_standard_errors(TRUE_SOFTENING, _synthetic_trials(np.random.default_rng(1))[:1])

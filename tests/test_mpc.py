@@ -4,59 +4,86 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import signal
 
 from tpf.analysis.faults import default_scenarios, run_suite
-from tpf.control.factory import CONTROLLERS, build_controller
+from tpf.analysis.sweep import resolve_controllers
+from tpf.control.factory import (CONTROLLERS, PREDICTIVE_CONTROLLERS, angle_model_for, build_controller,
+                                predictive_angle_model)
 from tpf.control.interface import FAULT_READING
-from tpf.control.mpc import MPCController
+from tpf.control.mpc import _block_lengths
 from tpf.control.preview import SinusoidReference
 from tpf.errors import ParameterError
-from tpf.loop import run, tracking_run
-from tpf.params import COPPER_TCR_PER_K
+from tpf.loop import tracking_run
+from tpf.models import simulate_angle
+from tpf.params import COPPER_TCR_PER_K, RigParams
 from tpf.rig.virtual import VirtualRig
 from tpf.analysis.reproducibility import TOLERANCES
-from tpf.analysis.robustness import MC_PREDICTIVE_PATH, load_monte_carlo, predictive_monte_carlo
+from tpf.analysis.robustness import (MC_PREDICTIVE_PATH, REIDENTIFIED_MPC, identified_on_rig, load_monte_carlo,
+                                    predictive_monte_carlo)
 
 
-@pytest.fixture()
-def mpc(identified):
+def _simulate_plan(ctrl, thermal, bridge, model, dT0, dR, R, u0, u_blocks, theta0_deg):
+    """The model the QP plans with, stepped sample by sample: eq. (7) linearised, then eq. (1) as identified."""
+    s2 = ((R + bridge.R2_ohm) / bridge.R2_ohm) ** 2
+    kappa = COPPER_TCR_PER_K * (R - dR)
+    th = thermal
+    a = th.b1 + kappa * (th.b2 + 2 * th.b4 * dR + th.b5 * u0 / s2)
+    h = (th.b3 + th.b5 * dR) / s2
+    c0 = th.b1 * dT0 + th.b2 * dR + th.b4 * dR**2 + (th.b3 + th.b5 * dR) * u0 / s2 - a * dT0 - h * u0
+    dT, rises = dT0, []
+    for uj in np.repeat(u_blocks, ctrl._lengths):
+        dT = a * dT + c0 + h * uj
+        rises.append(dT)
+    theta = np.degrees(simulate_angle(model, np.asarray(rises), ctrl.config.dt_s, np.radians(theta0_deg)))
+    return theta[ctrl._rows]
+
+
+@pytest.mark.parametrize("softening", [False, True])
+def test_prediction_is_the_model_simulated(identified, softening):
+    """free + G u is the planning model stepped by hand: exactly for the paper's eq. (1), and to first
+    order about the warm-start plan (a Gauss-Newton step: the error shrinks 4 x when the step halves)
+    for the softening spring."""
+    model = identified.angle_softening if softening else identified.angle
     rig = VirtualRig(seed=2, camera=False)
-    return build_controller("mpc", identified.thermal, identified.angle, rig, horizon_s=1.0), rig
-
-
-def test_prediction_is_the_linearised_model_simulated(mpc, identified):
-    """free + G u equals a step-by-step simulation of the affine model the QP plans with."""
-    ctrl, rig = mpc
+    ctrl = build_controller("mpc", identified.thermal, model, rig, horizon_s=1.0)
     ctrl.set_reference(SinusoidReference(0.06))
     ctrl.reset(rig.reset())
     ctrl._theta = 1.5
     dT0, dR, R, u0 = 20.0, 0.06, 0.84, 2.0
-    free, G = ctrl._predict_matrices(dT0, dR, R, u0)
     rng = np.random.default_rng(0)
-    u_blocks = rng.uniform(0.01, 9.0, ctrl.M)
-    th = identified.thermal
-    s2 = ((R + rig.bridge.R2_ohm) / rig.bridge.R2_ohm) ** 2
-    kappa = COPPER_TCR_PER_K * (R - dR)
-    a = th.b1 + kappa * (th.b2 + 2 * th.b4 * dR + th.b5 * u0 / s2)
-    h = (th.b3 + th.b5 * dR) / s2
-    c0 = th.b1 * dT0 + th.b2 * dR + th.b4 * dR**2 + (th.b3 + th.b5 * dR) * u0 / s2 - a * dT0 - h * u0
-    u = np.repeat(u_blocks, ctrl.L)
-    dT, theta, thetas = dT0, 1.5, []
-    for uj in u:
-        dT = a * dT + c0 + h * uj
-        theta = ctrl._p * theta + (1 - ctrl._p) * ctrl._g * dT
-        thetas.append(theta)
-    assert np.allclose(free + G @ u_blocks, np.asarray(thetas)[ctrl._rows], rtol=1e-9, atol=1e-9)
+    warm = rng.uniform(0.01, 9.0, ctrl.M)
+    free, G = ctrl._predict_matrices(dT0, dR, R, u0, warm)
+
+    def error(u):
+        sim = _simulate_plan(ctrl, identified.thermal, rig.bridge, model, dT0, dR, R, u0, u, 1.5)
+        return np.max(np.abs(free + G @ u - sim))
+
+    assert error(warm) < 1e-9
+    step = rng.uniform(-2.0, 2.0, ctrl.M)
+    if not softening:
+        assert error(warm + step) < 1e-9
+    else:
+        e1, e2 = error(warm + step), error(warm + 0.5 * step)
+        assert 1e-6 < e1 < 0.05 and 3.5 < e1 / e2 < 4.5
 
 
 def test_bad_choices_are_refused(identified):
     rig = VirtualRig(seed=1, camera=False)
-    for kw in ({"resolve_every": 0}, {"horizon_s": 0.05}, {"move_weight": -1.0}, {"max_rise_K": 0.0}):
+    for kw in ({"resolve_every": 0}, {"horizon_s": 0.05}, {"move_weight": -1.0}, {"max_rise_K": 0.0},
+               {"coarse_every": 0}, {"coarse_every": 2.5}, {"fine_s": -1.0}, {"fine_s": float("nan")}):
         with pytest.raises(ParameterError):
             build_controller("mpc", identified.thermal, identified.angle, rig, **kw)
     with pytest.raises(ParameterError, match="trajectory in advance"):
         build_controller("mpc", identified.thermal, identified.angle, rig).reset(rig.reset())
+
+
+def test_move_blocking_covers_the_horizon():
+    """Blocks of resolve_every over fine_s, then of coarse_every; they add up to the horizon."""
+    lengths = _block_lengths(500, 5, 100, 25)
+    assert lengths.sum() == 500 and list(lengths[:20]) == [5] * 20 and set(lengths[20:]) == {25}
+    assert _block_lengths(300, 5, 300, 25).tolist() == [5] * 60  # fine over the whole horizon: uniform
+    assert _block_lengths(503, 5, 100, 25).sum() == 505  # rounded up to whole decisions
+    assert len(_block_lengths(3, 5, 0, 25)) == 2  # never fewer than two blocks
 
 
 def test_mpc_tracks_within_the_limits_and_beats_the_proposed_controller(identified):
@@ -89,7 +116,8 @@ def test_lost_reading_commands_v_min(identified):
 
 def test_predictive_controllers_pass_fault_scenarios(identified):
     chosen = [sc for sc in default_scenarios() if sc.name in ("reading_lost", "da_saturated")]
-    report = run_suite(identified.thermal, identified.angle, scenarios=chosen, controllers=("preview", "mpc"))
+    report = run_suite(identified.thermal, identified.angle, scenarios=chosen, controllers=("preview", "mpc"),
+                       predictive_angle=identified.angle_softening)
     assert report.passed
 
 
@@ -105,7 +133,41 @@ def test_stored_predictive_monte_carlo_recomputes(identified, data_dir):
     fresh = predictive_monte_carlo(identified.thermal, identified.angle, data_dir=data_dir, extras_n_rigs=2,
                                    workers=1)
     assert np.array_equal(fresh.factors, stored.factors) and np.array_equal(fresh.seeds, stored.seeds)
-    for name in ("preview", "mpc"):
+    for name in ("preview", "mpc", REIDENTIFIED_MPC):
         assert np.isfinite(stored.rms_deg[name]).all()
         np.testing.assert_allclose(fresh.rms_deg[name][:2], stored.rms_deg[name][:2], rtol=0, atol=TOLERANCES["rms_deg"].value)
         np.testing.assert_allclose(fresh.nominal_rms_deg[name], stored.nominal_rms_deg[name], rtol=0, atol=TOLERANCES["rms_deg"].value)
+
+
+def test_predictive_controllers_are_built_on_the_softening_model(identified):
+    """angle_model_for gives preview and MPC eq. (1) with the softening spring, every other controller the paper's
+    eq. (1); the sweep's factories and the fault suite do the same; eq. (4)'s controllers refuse a softening model."""
+    soft = identified.angle_softening
+    for kind in PREDICTIVE_CONTROLLERS:
+        assert angle_model_for(kind, identified) is soft
+    for kind in ("feedback", "proposed", "kalman", "antagonistic"):
+        assert angle_model_for(kind, identified) is identified.angle
+    rig = VirtualRig(seed=1, camera=False)
+    with pytest.raises(ParameterError, match=r"eq\. \(4\)"):
+        build_controller("proposed", identified.thermal, soft, rig)
+    assert build_controller("preview", identified.thermal, soft, rig).angle is soft
+    specs, factories = resolve_controllers(["proposed", "preview", "mpc"], identified.thermal, identified.angle)
+    assert specs["proposed"].angle is identified.angle
+    for kind in PREDICTIVE_CONTROLLERS:
+        built = factories[kind](identified.thermal, identified.angle, VirtualRig(seed=1, camera=False))
+        assert built.angle == soft
+    assert predictive_angle_model(soft) is soft
+
+
+def test_identified_on_rig_reidentifies_the_rig_it_is_given(identified):
+    """On the calibrated rig the protocol reproduces the shipped records (seed 0), so the models agree to the
+    identification tolerance; on a drifted rig they follow the drift of the angle gain."""
+    tol = TOLERANCES["identification"].value
+    ctrl = identified_on_rig("mpc", None, None, VirtualRig(seed=1, camera=False))
+    soft = identified.angle_softening
+    assert ctrl.angle.c == pytest.approx(soft.c, rel=tol) and ctrl.angle.b == pytest.approx(soft.b, rel=tol)
+    assert ctrl.thermal.b3 == pytest.approx(identified.thermal.b3, rel=tol)
+    stiff = RigParams().replace(active=RigParams().active.replace(
+        torque_coefficient_Nm_per_K=1.15 * RigParams().active.torque_coefficient_Nm_per_K))
+    drifted = identified_on_rig("mpc", None, None, VirtualRig(stiff, seed=1, camera=False))
+    assert drifted.angle.gain_rad_per_K / soft.gain_rad_per_K == pytest.approx(1.15, rel=0.02)

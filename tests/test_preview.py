@@ -37,6 +37,19 @@ def test_preview_inverse_solves_eq1_exactly_ahead():
     assert np.allclose(m.c * got, m.b * dth + m.k_s * th, rtol=1e-12, atol=1e-14)
 
 
+def test_preview_inverse_solves_the_softened_eq1():
+    """With a softening spring: c dT = b dtheta/dt + k_s (1 - beta dT) theta, and the preview controller keeps it."""
+    m = AngleModel(c=2.0, b=0.5, k_s=3.0, softening_per_K=0.003)
+    inv = PreviewInverse(m, 0.01, lead_s=0.0)
+    ref = SinusoidReference(0.1)
+    inv.set_reference(ref)
+    t = np.arange(3000) * 0.01
+    got = inv.desired_rise_K(t)
+    th, dth = np.radians(ref(t)), np.radians(ref.rate_deg_s(t))
+    assert np.allclose(m.c * got, m.b * dth + m.k_s * (1 - m.softening_per_K * got) * th, rtol=1e-12, atol=1e-14)
+    assert np.max(got) < np.max((m.b * dth + m.k_s * th) / m.c)  # a softening spring needs less rise
+
+
 def test_sampled_and_function_references_agree_with_the_analytic_one():
     ref = SinusoidReference(0.05)
     t = np.arange(0, 60.0, 0.01)

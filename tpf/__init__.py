@@ -18,7 +18,7 @@ from ._version import __version__
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController
 from .control.interface import TemperatureEstimator
-from .control.factory import ControllerSpec
+from .control.factory import ControllerSpec, build_controller
 from .data import data_dir, read_directory
 from .errors import TPFError
 from .experiments import desired_angle_deg, generate_identification_data
@@ -37,7 +37,7 @@ __all__ = [
     "ThermalModel", "AngleModel", "RigParams", "ControllerConfig", "paper",
     # rigs and controllers
     "Rig", "Reading", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
-    "ControllerSpec",
+    "ControllerSpec", "build_controller",
     # running
     "desired_angle_deg", "run", "tracking_run", "RunResult", "RunSpec", "tracking_batch",
     "TPFError", "__version__",

@@ -67,7 +67,8 @@ import numpy as np
 
 from . import paper
 from .control.factory import ControllerSpec
-from .control.interface import TRACE_FIELDS
+from .control.interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING,
+                                TRACE_FIELDS)
 from .control.variants import predicted_dR_per_K
 from .errors import ParameterError
 from .experiments import desired_angle_deg
@@ -670,7 +671,9 @@ class BatchedController:
             fault = self._no_fault
             ok = self._true
         else:
-            fault = np.where(~self.ready, 1, np.where(~self.valid, 2, np.where(over, 3, 0)))
+            # the verdict of tpf.control.interface.interlock_fault, run by run
+            fault = np.where(~self.ready, FAULT_CALIBRATING,
+                             np.where(~self.valid, FAULT_READING, np.where(over, FAULT_OVERTEMPERATURE, FAULT_NONE)))
             ok = fault == 0
         e = dT_d - dT_est                                                       # eq. (10)
         integral = self._integral + e * self.dt

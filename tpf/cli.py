@@ -109,6 +109,11 @@ def cmd_identify(args) -> int:
     print(f"eq. (1):  c={an.c:.4g} N m/K  b={an.b:.4g} N m s/rad  k_s={an.k_s:.4g} N m/rad (scale fixed by k_s)")
     print(f"          c/k_s = {math.degrees(an.gain_rad_per_K):.4f} deg/K, b/k_s = {an.time_constant_s:.3f} s")
     print(f"fit:      temperature RMSE {fit.temperature_rmse_K:.3f} K, angle RMSE {fit.angle_rmse_deg:.3f} deg")
+    if result.angle_softening is not None and result.fit_softening is not None:
+        sa = result.angle_softening
+        print(f"eq. (1) with a softening spring (the predictive controllers' model): softening "
+              f"{sa.softening_per_K:.4g} 1/K, c/k_s = {math.degrees(sa.gain_rad_per_K):.4f} deg/K at rest, "
+              f"b/k_s = {sa.time_constant_s:.3f} s; angle RMSE {result.fit_softening.angle_rmse_deg:.3f} deg")
     se = out["std_error"]
     print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
           + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
@@ -139,7 +144,7 @@ class _Runner:
         return self._design
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
-        from .control.factory import PAPER_CONTROLLERS, build_controller
+        from .control.factory import PAPER_CONTROLLERS, angle_model_for, build_controller
         from .loop import SCORED_PERIODS, tracking_run
         from .rig.virtual import VirtualRig
 
@@ -150,7 +155,8 @@ class _Runner:
         if kind in PAPER_CONTROLLERS:
             return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
         rig = VirtualRig(seed=seed, camera=False)
-        ctrl = build_controller(kind, th, an, rig, **({"design": self.design()} if kind == "kalman" else {}))
+        ctrl = build_controller(kind, th, angle_model_for(kind, self.ident), rig,
+                                **({"design": self.design()} if kind == "kalman" else {}))
         return tracking_run(ctrl, frequency, rig=rig, seed=seed, periods=periods, scored_periods=scored)
 
 

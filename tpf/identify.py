@@ -24,6 +24,7 @@ modulus, :func:`nominal_pair_stiffness`.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +36,7 @@ from scipy import optimize, signal
 from .data.schema import IdentificationData, Trial, read_directory
 from .errors import DataError, ParameterError
 from .models import bridge_resistance, r2_voltage, simulate_angle, simulate_thermal
-from .params import AngleModel, Bridge, FibreParams, ThermalModel
+from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, ThermalModel
 
 __all__ = [
     "PreparedTrial",
@@ -44,6 +45,7 @@ __all__ = [
     "fit_thermal_output_error",
     "fit_thermal_equation_error",
     "fit_angle",
+    "fit_angle_softening",
     "FitQuality",
     "evaluate",
     "IdentificationResult",
@@ -251,6 +253,33 @@ def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleMod
     return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s)
 
 
+def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
+                        start: AngleModel | None = None) -> AngleModel:
+    """Output-error fit of eq. (1) with a softening spring, ``k_s (1 - beta dT)``, camera rise to encoder angle.
+
+    The paper's eq. (1) has one stiffness; a nylon fibre's shear modulus, and
+    with it the torsional stiffness, falls as it warms, so the static gain
+    ``c / (k_s (1 - beta dT))`` grows with the rise. The step records at five
+    voltages reach different rises and so fix ``beta`` together with
+    ``c/b`` and ``k_s/b`` (started from the linear fit, ``start``, default
+    :func:`fit_angle`). ``k_s`` sets the scale as there.
+    """
+    k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
+    linear = start if start is not None else fit_angle(trials, k_s=k_s)
+    dt = trials[0].dt
+
+    def fun(x):
+        model = AngleModel(c=math.exp(x[0]), b=math.exp(x[1]), k_s=1.0,
+                           softening_per_K=min(max(float(x[2]), 0.0), MAX_SOFTENING_PER_K))
+        return np.concatenate([simulate_angle(model, p.dT, dt) - p.theta for p in trials])
+
+    x0 = [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s), 0.0]
+    sol = optimize.least_squares(fun, x0, bounds=([-np.inf, -np.inf, 0.0], [np.inf, np.inf, MAX_SOFTENING_PER_K]),
+                                 xtol=1e-12, ftol=1e-12)
+    gain, tau = math.exp(sol.x[0]), math.exp(sol.x[1])
+    return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s, softening_per_K=float(sol.x[2]))
+
+
 # --------------------------------------------------------------------------- evaluation
 @dataclass(frozen=True)
 class FitQuality:
@@ -304,6 +333,8 @@ class IdentificationResult:
     method: str
     R_o_ohm: float
     trials: tuple[PreparedTrial, ...] = field(repr=False)
+    angle_softening: AngleModel | None = None
+    fit_softening: FitQuality | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The ``identify --json`` contract (keys may be added, never renamed)."""
@@ -311,10 +342,15 @@ class IdentificationResult:
         out.update({"c": self.angle.c, "b": self.angle.b, "k_s": self.angle.k_s})
         out["fit"] = {"temperature_rmse_K": self.fit.temperature_rmse_K, "angle_rmse_deg": self.fit.angle_rmse_deg,
                       "angle_from_camera_rmse_deg": self.fit.angle_from_camera_rmse_deg}
+        if self.angle_softening is not None and self.fit_softening is not None:
+            a, f = self.angle_softening, self.fit_softening
+            out["angle_softening"] = {"c": a.c, "b": a.b, "k_s": a.k_s, "softening_per_K": a.softening_per_K,
+                                      "fit": {"angle_rmse_deg": f.angle_rmse_deg,
+                                              "angle_from_camera_rmse_deg": f.angle_from_camera_rmse_deg}}
         out["method"] = self.method
         out["R_o_ohm"] = self.R_o_ohm
         out["units"] = {"c": "N m/K", "b": "N m s/rad", "k_s": "N m/rad", "b1": "1", "b2": "K/ohm",
-                        "b3": "K/V^2", "b4": "K/ohm^2", "b5": "K/(ohm V^2)"}
+                        "b3": "K/V^2", "b4": "K/ohm^2", "b5": "K/(ohm V^2)", "softening_per_K": "1/K"}
         return out
 
     def plot(self, trial_names=None, ax=None):
@@ -361,9 +397,11 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
         raise ParameterError(f"unknown identification method {method!r}: use 'output_error' or 'equation_error'")
     angle = fit_angle(trials)
     fit = evaluate(thermal, angle, trials)
+    softening = fit_angle_softening(trials, k_s=angle.k_s, start=angle)
     R_o = float(np.mean([p.R_o for p in trials]))
     return IdentificationResult(thermal=thermal, angle=angle, fit=fit, method=method, R_o_ohm=R_o,
-                                trials=tuple(trials))
+                                trials=tuple(trials), angle_softening=softening,
+                                fit_softening=evaluate(thermal, softening, trials))
 
 
 def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,

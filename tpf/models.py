@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy import signal
 
 from .errors import ParameterError
@@ -35,6 +36,7 @@ __all__ = [
     "angle_inverse_coefficients",
     "AngleInverse",
     "simulate_angle",
+    "first_order_recursion",
     "power_partials",
     "thermal_model_from_physics",
     "thermal_step",
@@ -51,7 +53,13 @@ __all__ = [
 
 # --------------------------------------------------------------------------- eqs. (1)-(4)
 def angle_transfer_function(model: AngleModel) -> signal.TransferFunction:
-    """Eq. (2): ``G_Ttheta(s) = (c/b) / (s + k_s/b)``, temperature rise [K] to angle [rad]."""
+    """Eq. (2): ``G_Ttheta(s) = (c/b) / (s + k_s/b)``, temperature rise [K] to angle [rad].
+
+    Only the paper's linear eq. (1) has a transfer function; a softening spring is refused.
+    """
+    if not model.is_linear:
+        raise ParameterError("eq. (2) is the transfer function of the paper's linear eq. (1); "
+                             "an AngleModel with softening_per_K > 0 has none")
     return signal.TransferFunction([model.c / model.b], [1.0, model.k_s / model.b])
 
 
@@ -77,6 +85,9 @@ def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> 
     """
     if not tau_s > 0 or not dt_s > 0:
         raise ParameterError(f"tau_s and dt_s must be > 0, got tau_s={tau_s}, dt_s={dt_s}")
+    if not model.is_linear:
+        raise ParameterError("eq. (4) inverts the paper's linear eq. (1); an AngleModel with softening_per_K > 0 "
+                             "is for simulate_angle and the predictive controllers (preview, mpc)")
     denom = tau_s + dt_s
     a1 = tau_s / denom
     a2 = (model.b + model.k_s * dt_s) / (model.c * denom)
@@ -129,17 +140,51 @@ class AngleInverse:
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
     """Angle response of eq. (1) to a temperature-rise sequence, by backward difference.
 
-    ``b (theta_k - theta_{k-1})/dt + k_s theta_k = c dT_k``, so
-    ``theta_k = (b theta_{k-1} + c dt dT_k) / (b + k_s dt)``; ``theta_{-1} = theta0``.
+    ``b (theta_k - theta_{k-1})/dt + k_s s_k theta_k = c dT_k``, so
+    ``theta_k = (b theta_{k-1} + c dt dT_k) / (b + k_s dt s_k)``; ``theta_{-1} = theta0``.
+    ``s_k = 1`` for the paper's eq. (1); ``s_k = 1 - softening dT_k`` for the
+    softening spring (:class:`~tpf.params.AngleModel`), which makes the
+    recursion's pole vary with the rise (:func:`first_order_recursion`).
 
     Returns the angle in radians, one value per sample of ``dT_K``.
     """
     dT = np.asarray(dT_K, dtype=float)
+    if not model.is_linear:
+        den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
+        return first_order_recursion(model.b / den, (model.c * dt_s / den) * dT, float(theta0_rad))
     den = model.b + model.k_s * dt_s
     num_gain = model.c * dt_s / den
     pole = model.b / den
     zi = np.array([pole * theta0_rad])
     out, _ = signal.lfilter([num_gain], [1.0, -pole], dT, zi=zi)
+    return out
+
+
+def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.ndarray:
+    """``y_k = pole_k y_{k-1} + drive_k`` from ``y_{-1} = y0``: a first-order filter whose pole varies.
+
+    ``pole`` has one value per sample (length ``n``); ``drive`` is ``(n,)`` or
+    ``(n, m)`` (``m`` sequences filtered at once, with ``y0`` a scalar or
+    ``(m,)``). The softened eq. (1) (:func:`simulate_angle`) and its
+    linearisation in :mod:`tpf.control.mpc` are such filters; compiled with Numba.
+    """
+    a = np.ascontiguousarray(pole, dtype=float)
+    x = np.asarray(drive, dtype=float)
+    if a.ndim != 1 or x.shape[:1] != a.shape or x.ndim not in (1, 2):
+        raise ParameterError(f"pole must be (n,) and drive (n,) or (n, m); got {a.shape} and {x.shape}")
+    x2 = np.ascontiguousarray(x.reshape(len(a), -1))
+    start = np.broadcast_to(np.asarray(y0, dtype=float), x2.shape[1:]).copy()
+    out = _recursion(a, x2, start)
+    return out.reshape(x.shape)
+
+
+@njit(cache=True)
+def _recursion(a, x, y):  # pragma: no cover - compiled
+    out = np.empty_like(x)
+    for k in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            y[j] = a[k] * y[j] + x[k, j]
+            out[k, j] = y[j]
     return out
 
 

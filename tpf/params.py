@@ -35,12 +35,18 @@ __all__ = [
     "AngleModel",
     "ThermalModel",
     "COPPER_TCR_PER_K",
+    "MAX_SOFTENING_PER_K",
 ]
 
 #: Temperature coefficient of resistance of annealed copper at 20 degC [1/K] (handbook value; the
 #: paper's heater is enamelled copper wire). The rig's fibres default to it, and it is what a
 #: controller designer would assume (Kalman sensor model, predicted feed-forward resistance, interlock).
 COPPER_TCR_PER_K = 0.00393
+
+#: Largest stiffness softening an :class:`AngleModel` accepts [1/K]: at it, half the spring's
+#: stiffness is left at a rise of 125 K, beyond the controllers' 115 K interlock, so the softened
+#: eq. (1) stays a stable first-order lag over every rise a run can reach.
+MAX_SOFTENING_PER_K = 0.004
 
 
 def _check_finite(obj: Any) -> None:
@@ -456,6 +462,13 @@ class ControllerConfig(_Validated):
 class AngleModel(_Validated):
     """Parameters of the temperature-to-angle model, eq. (1): ``c dT = b dtheta/dt + k_s theta``.
 
+    With ``softening_per_K`` > 0 the spring softens as the fibre warms,
+    ``c dT = b dtheta/dt + k_s (1 - softening_per_K dT) theta``: a nylon
+    fibre's shear modulus falls with temperature, so its torsional stiffness
+    does too. The paper's eq. (1) is the case ``softening_per_K = 0`` (the
+    default); :func:`tpf.identify.identify` fits both
+    (``IdentificationResult.angle`` and ``.angle_softening``).
+
     Angles are in radians inside the model (``theta`` in eq. 1); data files
     and results use degrees.
 
@@ -472,15 +485,32 @@ class AngleModel(_Validated):
     b
         Viscosity coefficient [N m s / rad].
     k_s
-        Spring constant [N m / rad].
+        Spring constant [N m / rad] at the start of the record (``dT = 0``).
+    softening_per_K
+        Relative loss of stiffness per kelvin of rise [1/K]; 0 is the paper's
+        eq. (1). At most :data:`MAX_SOFTENING_PER_K`, so that the spring stays
+        stiff over every rise the rig can reach.
     """
 
     c: float
     b: float
     k_s: float
+    softening_per_K: float = 0.0
 
     def _validate(self) -> None:
         _check_positive(self, "c", "b", "k_s")
+        if not 0.0 <= self.softening_per_K <= MAX_SOFTENING_PER_K:
+            raise ParameterError(f"AngleModel.softening_per_K must be in [0, {MAX_SOFTENING_PER_K:g}] 1/K, "
+                                 f"got {self.softening_per_K!r}")
+
+    @property
+    def is_linear(self) -> bool:
+        """Whether this is the paper's eq. (1) (no softening)."""
+        return self.softening_per_K == 0.0
+
+    def stiffness_factor(self, dT_K):
+        """``1 - softening_per_K dT``: the spring's stiffness relative to ``k_s`` at a rise ``dT`` [K]."""
+        return 1.0 - self.softening_per_K * dT_K
 
     @property
     def gain_rad_per_K(self) -> float:

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import signal
 
-from .errors import DataError
+from .errors import DataError, ParameterError
 from .identify import (IdentificationResult, PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate,
                        fit_angle, fit_thermal_equation_error, fit_thermal_output_error)
 from .models import simulate_angle, simulate_thermal
@@ -165,6 +165,9 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial]) ->
     trials = list(trials)
     if not trials:
         raise DataError("no trials")
+    if not angle.is_linear:
+        raise ParameterError("angle_standard_errors is for the fit of the paper's eq. (1), "
+                             "not for an AngleModel with softening_per_K > 0")
     gain, tau = angle.gain_rad_per_K, angle.time_constant_s
     res, jac = [], []
     for p in trials:

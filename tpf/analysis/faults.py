@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from .. import models
+from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
 from ..control.interface import FAULT_CALIBRATING, FAULT_NONE
 from ..errors import ParameterError
 from ..loop import TRAJECTORY_START_S, tracking_run
@@ -984,7 +985,8 @@ def run_scenario(scenario: Scenario, kind: str, thermal: ThermalModel, angle: An
 
 def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scenario] | None = None,
               controllers: Sequence[str] = ("feedback", "proposed"), rig_params: RigParams | None = None,
-              interlock: Interlock | None = Interlock(), config: ControllerConfig | None = None) -> FaultReport:
+              interlock: Interlock | None = Interlock(), config: ControllerConfig | None = None,
+              predictive_angle: AngleModel | None = None, data_dir=None) -> FaultReport:
     """Run every controller through every scenario (default :func:`default_scenarios`).
 
     Each controller's fault-free run is made once per trajectory and seed and
@@ -995,6 +997,11 @@ def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scen
     ----------
     thermal, angle
         Identified models (e.g. ``tpf.identify.identify(DIR)``).
+    predictive_angle, data_dir
+        The angle model of the predictive controllers (``"preview"``, ``"mpc"``):
+        ``predictive_angle`` if given (e.g. ``identify(DIR).angle_softening``),
+        else eq. (1) with the softening spring identified from ``data_dir``
+        (default the shipped data; :func:`tpf.control.factory.predictive_angle_model`).
     scenarios
         The scenarios (default :func:`default_scenarios`).
     controllers
@@ -1016,6 +1023,10 @@ def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scen
         raise ParameterError(f"scenario names must be unique, got {names}")
     params = rig_params if rig_params is not None else RigParams()
     config = config if config is not None else ControllerConfig(dt_s=params.sample_period_s)
+    # the predictive controllers run on eq. (1) with the softening spring (tpf.control.factory.angle_model_for)
+    if predictive_angle is None and any(k in PREDICTIVE_CONTROLLERS for k in controllers):
+        predictive_angle = predictive_angle_model(angle, data_dir)
+    angle_of = {k: predictive_angle if k in PREDICTIVE_CONTROLLERS else angle for k in controllers}
     outcomes: list[ScenarioOutcome] = []
     runs: dict[tuple[str, str], Any] = {}
     logs: dict[tuple[str, str], dict[str, np.ndarray]] = {}
@@ -1024,8 +1035,8 @@ def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scen
         for kind in controllers:
             key = (kind, sc.frequency_Hz, sc.periods, sc.seed)
             if key not in nominals:
-                nominals[key] = _nominal_run(sc, kind, thermal, angle, params, interlock, config)
-            outcome, res, log = run_scenario(sc, kind, thermal, angle, params, interlock,
+                nominals[key] = _nominal_run(sc, kind, thermal, angle_of[kind], params, interlock, config)
+            outcome, res, log = run_scenario(sc, kind, thermal, angle_of[kind], params, interlock,
                                              nominal=nominals[key], config=config)
             outcomes.append(outcome)
             runs[(sc.name, kind)] = res

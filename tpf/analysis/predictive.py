@@ -21,12 +21,16 @@ from ..loop import tracking_run
 from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
 
-__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
+__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
 
 #: Frequencies of the choice studies: between and beside the sweep's, never on them [Hz].
 STUDY_FREQUENCIES = (0.025, 0.045, 0.085, 0.125)
 #: Noise seeds of the choice studies (the sweep uses seed 1).
 STUDY_SEEDS = (101, 102)
+#: Scores closer than this (relative) to the best count as equal where a choice costs compute: the
+#: cheapest among them (the shortest horizon) is taken. At the study runs' scores (about 0.5 deg) it
+#: is a few thousandths of a degree, below the two decimals the sweep prints.
+CHOICE_TOLERANCE = 0.005
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,12 @@ class ChoiceStudy:
     @property
     def best(self):
         return self.values[int(np.argmin(self.score))]
+
+    def within(self, rel: float = CHOICE_TOLERANCE) -> tuple:
+        """The candidates whose score is within ``rel`` (relative) of the best, in the order given."""
+        sc = self.score
+        best = np.nanmin(sc)
+        return tuple(v for v, s in zip(self.values, sc) if s <= (1.0 + rel) * best)
 
     def plot(self, ax=None):
         import matplotlib.pyplot as plt

@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -48,6 +49,9 @@ from ..data.schema import atomic_write_text
 from ..data.shipped import data_dir as shipped_data_dir, shipped_path
 from ..errors import DataError, MissingFileError, ParameterError
 from ..control.estimate import EstimatorOptions
+from ..control.factory import angle_model_for, build_controller
+from ..experiments import generate_identification_data
+from ..identify import identify
 from ..params import AngleModel, RigParams, ThermalModel
 from ..progress import ProgressLike, open_bar
 from .sweep import resolve_controllers, run_single_jobs
@@ -70,6 +74,8 @@ __all__ = [
     "MC_PREDICTIVE_PATH",
     "MC_PREDICTIVE_COMMAND",
     "predictive_monte_carlo",
+    "identified_on_rig",
+    "REIDENTIFIED_MPC",
     "save_monte_carlo",
     "load_monte_carlo",
     "extras_monte_carlo",
@@ -723,10 +729,38 @@ MC_PREDICTIVE_PATH = shipped_path("robustness", "monte_carlo_predictive.json")
 MC_PREDICTIVE_COMMAND = "python -m tpf monte-carlo --predictive --force"
 
 
+#: The Monte Carlo entry of the MPC built on models identified on each drifted rig itself.
+REIDENTIFIED_MPC = "mpc (identified on each rig)"
+
+
+def identified_on_rig(kind: str, thermal: ThermalModel, angle: AngleModel, rig, **kwargs):  # noqa: ARG001
+    """Controller ``kind`` on models identified on ``rig`` itself, not the ones given.
+
+    The Table I protocol is recorded on a virtual rig with ``rig``'s
+    parameters (:func:`tpf.experiments.generate_identification_data`, seed 0,
+    into a temporary directory) and identified (:func:`tpf.identify.identify`),
+    as an experimenter would for each new fibre; ``thermal`` and ``angle`` are
+    ignored. A factory ``f(thermal, angle, rig)`` with ``kind`` bound
+    (``functools.partial(identified_on_rig, "mpc")``). About 5 s a rig.
+    """
+    with tempfile.TemporaryDirectory(prefix="tpf-identify-") as directory:
+        generate_identification_data(directory, seed=0, params=rig.params)
+        ident = identify(directory)
+    return build_controller(kind, ident.thermal, angle_model_for(kind, ident), rig, **kwargs)
+
+
 def predictive_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,
                            extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2,
                            progress: ProgressLike = None) -> MonteCarloStudy:
-    """The preview and MPC controllers on the Monte Carlo's rigs at 0.06 Hz (the rigs of :func:`extras_monte_carlo`)."""
-    return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed), controllers=["preview", "mpc"],
+    """The preview and MPC controllers on the Monte Carlo's rigs at 0.06 Hz (the rigs of :func:`extras_monte_carlo`).
+
+    ``"preview"`` and ``"mpc"`` run on the models identified on the calibrated
+    rig (from ``data_dir``), like every other controller of the Monte Carlo;
+    :data:`REIDENTIFIED_MPC` runs the MPC on models identified on each drifted
+    rig (:func:`identified_on_rig`), which tells the models' share of the spread
+    from the controller's.
+    """
+    controllers = {"preview": "preview", "mpc": "mpc", REIDENTIFIED_MPC: functools.partial(identified_on_rig, "mpc")}
+    return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed), controllers=controllers,
                        frequencies=(0.06,), extras_n_rigs=extras_n_rigs, workers=workers, data_dir=data_dir,
                        progress=progress)

@@ -38,6 +38,7 @@ import numpy as np
 from .bound import SWEEP_FREQUENCIES, load_bounds
 from ..batch import ControllerSpec, RunSpec, tracking_batch
 from ..control.antagonistic import make_antagonistic_controller
+from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, with_angle_model
 from ..control.kalman import design_kalman, make_kalman_controller
 from ..control.mpc import make_mpc_controller
 from ..control.preview import make_preview_controller
@@ -126,7 +127,10 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
 
     The Kalman controller's design (:func:`tpf.control.kalman.design_kalman`, a few
     seconds) is made once here, from ``data_dir`` (default the committed
-    identification data).
+    identification data). So is the angle model of the predictive controllers
+    (``"preview"``, ``"mpc"``): eq. (1) with the softening spring, identified
+    from ``data_dir`` (:func:`tpf.control.factory.angle_model_for`), or
+    ``angle`` itself if it is already a softening model.
     """
     if controllers is None:
         controllers = list(BATCHED) + list(EXTRA_FACTORIES)
@@ -157,6 +161,13 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
     if "kalman" in factories and factories["kalman"] is available_extras(["kalman"]).get("kalman"):
         # the design once for all runs; a partial, so that worker processes can receive it
         factories["kalman"] = functools.partial(factories["kalman"], design=design_kalman(thermal, data_dir))
+    predictive = [n for n in PREDICTIVE_CONTROLLERS
+                  if n in factories and factories[n] is available_extras([n]).get(n)]
+    if predictive:
+        # eq. (1) with the softening spring, identified once from the same records (angle_model_for)
+        softening = predictive_angle_model(angle, data_dir)
+        for n in predictive:
+            factories[n] = functools.partial(with_angle_model, factories[n], softening)
     return specs, factories
 
 

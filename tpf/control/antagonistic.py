@@ -61,7 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .interface import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING
+from .interface import FAULT_NONE, interlock_fault
 from ..errors import ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..models import AngleInverse
@@ -263,14 +263,8 @@ class AntagonisticController:
         for f, dT, dT_d, dT_ff in ((master, dT_m, m_d, m_ff), (slave, dT_s, s_d, s_d)):
             est = f.est
             u_ff = u_fb = 0.0
-            if not est.ready:
-                fault = FAULT_CALIBRATING
-            elif not est.valid:
-                fault = FAULT_READING
-            elif dT >= ac.max_rise_K:
-                fault = FAULT_OVERTEMPERATURE
-            else:
-                fault = FAULT_NONE
+            fault = interlock_fault(est, dT, ac.max_rise_K)
+            if not fault:
                 e = dT_d - dT  # eq. (10)
                 integral = f.integral + e * c.dt_s
                 u_ff = self._feedforward(est, dT_ff, f.dT_d_prev)  # eqs. (8), (11)

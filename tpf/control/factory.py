@@ -14,7 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError
+from ..identify import identify
 from ..params import AngleModel, ControllerConfig, ThermalModel
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
@@ -24,12 +26,58 @@ from .mpc import make_mpc_controller
 from .preview import make_preview_controller
 from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController
 
-__all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "CONTROLLERS", "build_controller"]
+__all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "CONTROLLERS", "build_controller",
+           "angle_model_for", "predictive_angle_model", "with_angle_model"]
 
 #: The paper's two controllers (Table III).
 PAPER_CONTROLLERS = ("feedback", "proposed")
+#: The controllers that use the trajectory ahead (:mod:`tpf.control.preview`, :mod:`tpf.control.mpc`).
+PREDICTIVE_CONTROLLERS = ("preview", "mpc")
 #: Every controller :func:`build_controller` makes by name.
-CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic", "preview", "mpc")
+CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic") + PREDICTIVE_CONTROLLERS
+
+
+def angle_model_for(kind: str, identified) -> AngleModel:
+    """The identified angle model controller ``kind`` is built on.
+
+    The predictive controllers invert or predict eq. (1) exactly, so their
+    error is the model's error: they get eq. (1) with the softening spring
+    (``identified.angle_softening``, fitted to the same records) when the
+    identification has one. Every other controller gets the paper's eq. (1)
+    (``identified.angle``), the only form eq. (4) inverts.
+
+    Parameters
+    ----------
+    kind
+        One of :data:`CONTROLLERS`.
+    identified
+        A :class:`tpf.identify.IdentificationResult`.
+    """
+    softening = getattr(identified, "angle_softening", None)
+    return softening if kind in PREDICTIVE_CONTROLLERS and softening is not None else identified.angle
+
+
+def predictive_angle_model(angle: AngleModel, data_dir=None) -> AngleModel:
+    """The angle model of the predictive controllers where only ``angle`` is given.
+
+    ``angle`` itself if it is already a softening model; otherwise eq. (1)
+    with the softening spring identified from ``data_dir`` (default the
+    committed identification data), as :func:`angle_model_for` picks it.
+    """
+    if not angle.is_linear:
+        return angle
+    return angle_model_for("mpc", identify(data_dir if data_dir is not None else shipped_data_dir()))
+
+
+def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
+    """``make(thermal, angle, rig, **kwargs)``, ignoring the angle model the caller gives.
+
+    A factory with the signature ``f(thermal, angle, rig)`` whose angle model
+    is fixed in advance: ``functools.partial(with_angle_model, make, angle)``
+    (picklable, for worker processes). The sweep gives the predictive
+    controllers their model this way (:func:`angle_model_for`).
+    """
+    return make(thermal, angle, rig, **kwargs)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 from ..rig.interface import Reading
 
 __all__ = ["Controller", "TemperatureEstimator", "TRACE_FIELDS", "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING",
-           "FAULT_READING", "FAULT_OVERTEMPERATURE"]
+           "FAULT_READING", "FAULT_OVERTEMPERATURE", "interlock_fault"]
 
 #: The trace every estimated-temperature controller keeps, one value per command, and the
 #: :class:`~tpf.loop.RunResult` field each becomes: desired and estimated rise [K] (eqs. 3, 7),
@@ -27,6 +27,23 @@ FAULT_NONE = 0
 FAULT_CALIBRATING = 1
 FAULT_READING = 2
 FAULT_OVERTEMPERATURE = 3
+
+
+def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
+    """The interlock's verdict on one sample: a fault code, :data:`FAULT_NONE` when the control law may act.
+
+    In this order: the estimator still calibrating (:data:`FAULT_CALIBRATING`),
+    a lost or absurd reading (:data:`FAULT_READING`), the estimated rise at or
+    above ``max_rise_K`` (:data:`FAULT_OVERTEMPERATURE`). On any fault every
+    controller commands ``V_min``.
+    """
+    if not estimator.ready:
+        return FAULT_CALIBRATING
+    if not estimator.valid:
+        return FAULT_READING
+    if dT_est >= max_rise_K:
+        return FAULT_OVERTEMPERATURE
+    return FAULT_NONE
 
 
 @runtime_checkable

@@ -6,8 +6,11 @@ solution of a convex quadratic programme:
 
 * **model**: eq. (7) with ``dR`` tied to the temperature rise by the copper
   heater's coefficient (``dR ~ dR_k + alpha R_o (dT - dT_k)``), linearised
-  about the present estimate, and eq. (1) discretised exactly (zero-order
-  hold on ``dT``). The input enters as ``u = V_in^2`` (eq. 11 turns the
+  about the present estimate, and eq. (1) by backward difference, as it was
+  identified (:func:`tpf.models.simulate_angle`). With a softening spring
+  (``AngleModel.softening_per_K > 0``) eq. (1) is linearised about the rise
+  the previous plan predicts (one Gauss-Newton step of the nonlinear
+  problem per solve). The input enters as ``u = V_in^2`` (eq. 11 turns the
   drive across ``R2`` into it at the measured ``R``), so the model is
   affine in ``u``;
 * **state**: the eq. (7) estimate of the temperature rise (the estimator of
@@ -15,17 +18,25 @@ solution of a convex quadratic programme:
   and the angle eq. (1) predicts from that estimate; never the encoder nor
   the true temperature;
 * **cost**: squared angle error against the known trajectory
-  (:mod:`tpf.control.preview`) at the end of every block of the plan, plus
+  (:mod:`tpf.control.preview`) every ``resolve_every`` samples of the plan, plus
   ``move_weight`` times the squared change of ``u`` between blocks;
 * **constraints**: ``V_min^2 <= u <= V_max^2`` (eq. 13), so no command leaves
   the paper's limits; the interlock of the proposed controller (V_min while
   calibrating, on a lost or absurd reading, and at ``max_rise_K``) is kept.
 
-The input is blocked (``resolve_every`` samples per decision), so a
-``horizon_s`` of 3 s at 10 ms and 5 samples per block is 60 decisions. The
-QP is dense with bounds only; it is solved with DAQP (dense dual active-set) through CasADi's
-``conic`` interface, warm-started from the previous plan shifted by one
-block.
+The input is blocked: over the plan's first ``fine_s`` seconds one
+decision holds for ``resolve_every`` samples, further ahead for
+``coarse_every`` samples (move blocking), so the default 5 s horizon at
+10 ms is 36 decisions (20 of 5 samples, 16 of 25) instead of 100; the
+angle error is scored every ``resolve_every`` samples over the whole horizon.
+Chapter 10 shows that the coarser far end leaves the study's score the same
+to four decimals (1e-4 deg) and cuts the QP's size by a factor of three,
+which keeps the 99th percentile of the compute per sample inside half the
+sample period.
+
+The QP is dense with bounds only; it is solved with DAQP (dense dual
+active-set) through CasADi's ``conic`` interface, warm-started from the
+previous plan moved on by ``resolve_every`` samples.
 """
 
 from __future__ import annotations
@@ -34,21 +45,27 @@ import math
 
 import casadi as ca
 import numpy as np
-from scipy import signal
 
 from ..arrays import rows_array
 from ..errors import ParameterError
+from ..models import first_order_recursion
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
 from .estimate import EstimatorOptions, ModelEstimator
-from .interface import FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS
+from .interface import FAULT_NONE, TRACE_KEYS, interlock_fault
 from .preview import PreviewInverse, as_reference
 
 __all__ = ["MPCController", "make_mpc_controller", "DEFAULT_HORIZON_S", "DEFAULT_RESOLVE_EVERY",
-           "DEFAULT_MOVE_WEIGHT"]
+           "DEFAULT_MOVE_WEIGHT", "DEFAULT_FINE_S", "DEFAULT_COARSE_EVERY"]
 
-#: Defaults chosen by the study of :mod:`tpf.analysis.predictive` on runs the sweep does not score.
-DEFAULT_HORIZON_S = 3.0
+#: Defaults chosen by the study of :mod:`tpf.analysis.predictive` on runs the sweep does not score: the
+#: shortest horizon within :data:`~tpf.analysis.predictive.CHOICE_TOLERANCE` of the best score (a longer
+#: plan costs compute and gains less than that), and a move weight whose curve is flat to that tolerance.
+DEFAULT_HORIZON_S = 5.0
+#: Move blocking (chosen with the horizon): the plan's first second in blocks of ``resolve_every``
+#: samples, the rest in blocks of a quarter second.
+DEFAULT_FINE_S = 1.0
+DEFAULT_COARSE_EVERY = 25
 DEFAULT_RESOLVE_EVERY = 5
 DEFAULT_MOVE_WEIGHT = 1e-3
 
@@ -69,7 +86,11 @@ class MPCController:
     horizon_s
         Length of the plan [s].
     resolve_every
-        Samples per block of the plan; the QP is solved once per block.
+        Samples per block over the plan's first ``fine_s`` seconds; the QP
+        is solved once per such block (and its first block applied).
+    fine_s, coarse_every
+        Move blocking: after ``fine_s`` seconds the plan's blocks are
+        ``coarse_every`` samples long.
     move_weight
         Weight of the squared change of ``u`` [V^4] between blocks, against
         the squared angle error [deg^2].
@@ -85,14 +106,18 @@ class MPCController:
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, estimator=None, horizon_s: float = DEFAULT_HORIZON_S,
                  resolve_every: int = DEFAULT_RESOLVE_EVERY, move_weight: float = DEFAULT_MOVE_WEIGHT,
-                 max_rise_K: float = 115.0) -> None:
+                 max_rise_K: float = 115.0, fine_s: float = DEFAULT_FINE_S,
+                 coarse_every: int = DEFAULT_COARSE_EVERY) -> None:
         self.config = c = config if config is not None else ControllerConfig()
         if abs(thermal.dt_s - c.dt_s) > 1e-12:
             raise ParameterError(f"thermal model is for dt = {thermal.dt_s} s, controller runs at {c.dt_s} s")
-        if int(resolve_every) != resolve_every or resolve_every < 1:
-            raise ParameterError(f"resolve_every must be a positive integer, got {resolve_every}")
+        for name, value in (("resolve_every", resolve_every), ("coarse_every", coarse_every)):
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ParameterError(f"{name} must be a positive integer, got {value}")
         if not (math.isfinite(horizon_s) and horizon_s >= 2 * resolve_every * c.dt_s):
             raise ParameterError(f"horizon_s must cover at least two blocks, got {horizon_s}")
+        if not (math.isfinite(fine_s) and fine_s >= 0):
+            raise ParameterError(f"fine_s must be >= 0, got {fine_s}")
         if not (math.isfinite(move_weight) and move_weight >= 0):
             raise ParameterError(f"move_weight must be >= 0, got {move_weight}")
         if not max_rise_K > 0:
@@ -100,18 +125,23 @@ class MPCController:
         self.thermal, self.angle, self.bridge = thermal, angle, bridge
         self.estimator = estimator if estimator is not None else ModelEstimator(thermal, bridge, c.v_min_V, c.dt_s)
         self.L = int(resolve_every)
-        self.M = int(round(horizon_s / (self.L * c.dt_s)))
-        self.horizon_s = self.M * self.L * c.dt_s
+        self._lengths = _block_lengths(int(round(horizon_s / c.dt_s)), self.L, int(round(fine_s / c.dt_s)),
+                                       int(coarse_every))
+        self.M = len(self._lengths)
+        n = int(self._lengths.sum())
+        self._n = n
+        self.horizon_s = n * c.dt_s
         self.move_weight = float(move_weight)
         self.max_rise_K = float(max_rise_K)
         self.name = "mpc"
         self._inverse = PreviewInverse(angle, c.dt_s, 0.0)
-        self._p = math.exp(-angle.k_s * c.dt_s / angle.b)  # eq. (1), exact ZOH on dT
-        self._g = math.degrees(angle.c / angle.k_s)  # deg/K
-        n = self.M * self.L
-        self._n = n
-        self._rows = np.arange(1, self.M + 1) * self.L - 1  # fine samples scored: each block's last
-        self._start = np.arange(self.M) * self.L
+        # eq. (1) by backward difference in degrees: theta_k = (b theta_{k-1} + c' dt dT_k) / (b + k_s dt s_k)
+        self._ang = (angle.b, math.degrees(angle.c) * c.dt_s, angle.k_s * c.dt_s, angle.softening_per_K)
+        self._rows = np.arange(self.L - 1, n, self.L)  # fine samples scored: every resolve_every-th
+        self._start = np.concatenate(([0], np.cumsum(self._lengths)[:-1]))
+        j = np.arange(1, n + 1)[:, None]
+        self._step_from = np.clip(j - self._start[None, :], 0, n)  # samples since block m began, at sample j
+        self._step_to = np.clip(j - self._start[None, :] - self._lengths[None, :], 0, n)  # ... since it ended
         D = np.eye(self.M) - np.eye(self.M, k=-1)
         self._DtD = D.T @ D
         self._solver = ca.conic("mpc", self.SOLVER, {"h": ca.Sparsity.dense(self.M, self.M),
@@ -130,7 +160,7 @@ class MPCController:
         c = self.config
         self._v_last = c.v_min_V
         self._k = 0
-        self._theta = 0.0  # eq. (1)'s angle from the estimate [deg]
+        self._theta = 0.0  # eq. (1)'s angle from the estimate at the latest sample [deg]
         self._plan = np.full(self.M, c.v_min_V ** 2)
         self._plan_pos = self.L  # no plan yet: solve at the first ready sample
         self._inverse.reset()
@@ -140,8 +170,13 @@ class MPCController:
         self.solve_failures = 0
         self.fault = FAULT_NONE
 
-    def _predict_matrices(self, dT0: float, dR: float, R: float, u0: float):
-        """The affine prediction ``theta[rows] = free + G u`` about the present estimate."""
+    def _theta_next(self, theta: float, dT: float) -> float:
+        """One sample of eq. (1) [deg], by backward difference (softened spring if the model has one)."""
+        b, cdt, kdt, beta = self._ang
+        return (b * theta + cdt * dT) / (b + kdt * (1.0 - beta * dT))
+
+    def _predict_matrices(self, dT0: float, dR: float, R: float, u0: float, warm: np.ndarray):
+        """The affine prediction ``theta[rows] = free + G u`` about the present estimate and the plan ``warm``."""
         th = self.thermal
         r2 = self.bridge.R2_ohm
         s2 = ((R + r2) / r2) ** 2
@@ -153,30 +188,28 @@ class MPCController:
         h = (th.b3 + th.b5 * dR) / s2  # per unit u = V_in^2
         f0 = th.b1 * dT0 + th.b2 * dR + th.b4 * dR * dR + (th.b3 + th.b5 * dR) * dv0
         c0 = f0 - a * dT0 - h * u0
-        n, p, g = self._n, self._p, self._g
-        j = np.arange(1, n + 1)
-        # free response (u = 0): dT_j = a^j dT0 + c0 (1 - a^j)/(1 - a); theta follows eq. (1)
-        aj = a ** j
+        n = self._n
+        aj = a ** np.arange(1, n + 1)
+        # eq. (7) linearised: dT_j = a^j dT0 + c0 (1 - a^j)/(1 - a) + (response to the blocks of u)
         dT_free = aj * dT0 + c0 * (1.0 - aj) / (1.0 - a)
-        # theta_j = p theta_{j-1} + (1 - p) g dT_j
-        from_theta = p ** j * self._theta
-        th_free = from_theta + _lfilter1(p, (1.0 - p) * g * dT_free)
-        # unit step of u from fine sample 0: response of theta
-        step_dT = h * (1.0 - aj) / (1.0 - a)
-        step_th = _lfilter1(p, (1.0 - p) * g * step_dT)
-        S = np.concatenate(([0.0], step_th))  # S[m] = response m samples after the step starts
-        rows = self._rows
-        i = rows[:, None] + 1  # samples elapsed at the scored row
-        start = self._start[None, :]
-        a_idx = np.clip(i - start, 0, n)
-        b_idx = np.clip(i - start - self.L, 0, n)
-        G = S[a_idx] - S[b_idx]
-        return th_free[rows], G
+        step = np.concatenate(([0.0], h * (1.0 - aj) / (1.0 - a)))  # rise m samples after a unit step of u
+        S = step[self._step_from] - step[self._step_to]  # (n, M): rise per unit u of each block
+        dT_bar = dT_free + S @ warm
+        # eq. (1) along the planned rise, and its linearisation there
+        b, cdt, kdt, beta = self._ang
+        den = b + kdt * (1.0 - beta * dT_bar)
+        pole = b / den
+        theta_bar = first_order_recursion(pole, cdt * dT_bar / den, self._theta)
+        G = first_order_recursion(pole, ((cdt + kdt * beta * theta_bar) / den)[:, None] * S)[self._rows]
+        return theta_bar[self._rows] - G @ warm, G
 
     def _solve(self, dT0: float, dR: float, R: float) -> None:
         c = self.config
         u_prev = self._v_last ** 2
-        free, G = self._predict_matrices(dT0, dR, R, u_prev)
+        # the previous plan, one block of resolve_every samples later, on this plan's blocks
+        fine = np.repeat(self._plan, self._lengths)
+        warm = np.concatenate((fine[self.L:], np.repeat(fine[-1:], self.L)))[self._start]
+        free, G = self._predict_matrices(dT0, dR, R, u_prev, warm)
         t = (self._k + self._rows + 1) * c.dt_s
         target = self.reference.angle_deg(t)
         e = free - target
@@ -184,7 +217,6 @@ class MPCController:
         H = G.T @ G + lam * self._DtD
         gvec = G.T @ e
         gvec[0] -= lam * u_prev
-        warm = np.concatenate((self._plan[1:], self._plan[-1:]))
         sol = self._solver(h=H, g=gvec, lbx=c.v_min_V ** 2, ubx=c.v_max_V ** 2, x0=warm)
         self.solve_count += 1
         u = np.asarray(sol["x"]).ravel()
@@ -199,14 +231,9 @@ class MPCController:
         est = self.estimator
         dT_est = est.update(reading.v_out, self._v_last)
         dT_d = self._inverse.step(0.0)
-        if not est.ready:
-            fault = FAULT_CALIBRATING
-        elif not est.valid:
-            fault = FAULT_READING
-        elif dT_est >= self.max_rise_K:
-            fault = FAULT_OVERTEMPERATURE
-        else:
-            fault = FAULT_NONE
+        fault = interlock_fault(est, dT_est, self.max_rise_K)
+        # the model's angle at this sample, eq. (1) from the estimate: the plan starts from it
+        self._theta = self._theta_next(self._theta, dT_est)
         u = 0.0
         if fault:
             v = c.v_min_V
@@ -217,8 +244,6 @@ class MPCController:
             u = float(self._plan[0])
             self._plan_pos += 1
             v = min(max(math.sqrt(u), c.v_min_V), c.v_max_V)  # eq. (13)
-        # the model's angle from the estimate, eq. (1) (the next solve starts from it)
-        self._theta = self._p * self._theta + (1.0 - self._p) * self._g * dT_est
         self.fault = fault
         self._v_last = v
         self._k += 1
@@ -230,9 +255,25 @@ class MPCController:
         return {k: rows[:, j] for j, k in enumerate(TRACE_KEYS)}
 
 
-def _lfilter1(p: float, x: np.ndarray) -> np.ndarray:
-    """``y_j = p y_{j-1} + x_j`` from ``y_{-1} = 0`` (the first-order recursion of eq. 1)."""
-    return signal.lfilter([1.0], [1.0, -p], x)
+def _block_lengths(samples: int, first: int, fine: int, coarse: int) -> np.ndarray:
+    """Samples per block of the plan: blocks of ``first`` over the first ``fine`` samples, then of ``coarse``.
+
+    Move blocking: the input is planned finely where it is applied soon and
+    coarsely further ahead, so a long horizon costs few decision variables.
+    Every block is a whole number of ``first`` samples (a ``coarse`` that is
+    not is rounded up to one), there are at least two fine blocks, and the
+    last block is cut to end the horizon at ``samples`` rounded up to a whole
+    ``first``.
+    """
+    samples = max(samples, 2 * first)
+    lengths = [first] * max(2, min(-(-fine // first), -(-samples // first)))
+    total = sum(lengths)
+    while total < samples:
+        step = min(max(coarse, first), samples - total)
+        step = -(-step // first) * first
+        lengths.append(step)
+        total += step
+    return np.asarray(lengths, dtype=int)
 
 
 def make_mpc_controller(thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,

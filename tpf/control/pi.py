@@ -27,8 +27,7 @@ import numpy as np
 from ..arrays import rows_array
 from ..errors import ParameterError
 from .estimate import ModelEstimator
-from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
-                        TemperatureEstimator)
+from .interface import FAULT_NONE, TRACE_KEYS, TemperatureEstimator, interlock_fault
 from ..models import AngleInverse
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
@@ -123,14 +122,8 @@ class EstimatedTemperatureController:
         dT_est = est.update(reading.v_out, self._v_last)
         dT_d = self._inverse.step(theta_d_deg * 0.017453292519943295)  # eq. (4)
         u_ff = u_fb = 0.0
-        if not est.ready:
-            fault = FAULT_CALIBRATING
-        elif not est.valid:
-            fault = FAULT_READING
-        elif dT_est >= max_rise:
-            fault = FAULT_OVERTEMPERATURE
-        else:
-            fault = FAULT_NONE
+        fault = interlock_fault(est, dT_est, max_rise)
+        if not fault:
             if self.feedforward:
                 u_ff = self._feedforward(dT_d, dT_est, est.dR, est.R)
             u_fb = self._pi(dT_d - dT_est, u_ff)  # eqs. (9), (10)

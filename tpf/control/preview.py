@@ -7,7 +7,8 @@ inverse can be exact:
 
 ``dT_d(t) = (b dtheta_d/dt + k_s theta_d) / c``    (eq. 1 solved for dT)
 
-with the trajectory's analytic derivative, evaluated ``lead_s`` ahead of
+(with a softening spring, :class:`~tpf.params.AngleModel`, the denominator is
+``c + k_s beta theta_d``), with the trajectory's analytic derivative, evaluated ``lead_s`` ahead of
 the sample to make up for the thermal lag between the command and the
 fibre's temperature. Everything else is the proposed controller: the same
 PI (eqs. 9, 10), the same eq. (7) estimator, the same eq. (8)/(11)
@@ -143,8 +144,9 @@ class PreviewInverse:
     Has the interface of :class:`tpf.models.AngleInverse` (``reset``,
     ``step``), so that it can stand in for eq. (4) in the proposed
     controller: ``step`` ignores the angle it is given and returns
-    ``(b dtheta_d/dt + k_s theta_d) / c`` [K] at ``t_k + lead_s`` of its own
-    clock (sample ``k`` since ``reset``).
+    ``(b dtheta_d/dt + k_s theta_d) / c`` [K] (with a softening spring
+    ``(b dtheta_d/dt + k_s theta_d) / (c + k_s beta theta_d)``) at
+    ``t_k + lead_s`` of its own clock (sample ``k`` since ``reset``).
     """
 
     def __init__(self, model: AngleModel, dt_s: float, lead_s: float = DEFAULT_LEAD_S) -> None:
@@ -171,7 +173,8 @@ class PreviewInverse:
         m = self.model
         th = np.radians(self.reference.angle_deg(t_s))
         dth = np.radians(self.reference.rate_deg_s(t_s))
-        return (m.b * dth + m.k_s * th) / m.c
+        # b dtheta/dt + k_s (1 - beta dT) theta = c dT, solved for dT (beta = 0: the paper's eq. 1)
+        return (m.b * dth + m.k_s * th) / (m.c + m.k_s * m.softening_per_K * th)
 
     def reset(self) -> None:
         self._k = 0
@@ -195,7 +198,10 @@ class PreviewController(EstimatedTemperatureController):
 
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, lead_s: float = DEFAULT_LEAD_S, **kwargs) -> None:
-        super().__init__(thermal, angle, bridge, config=config, feedforward=True, **kwargs)
+        # the parent's eq. (4) is replaced below, so it is built on the linear part of the angle model
+        super().__init__(thermal, angle.replace(softening_per_K=0.0), bridge, config=config, feedforward=True,
+                         **kwargs)
+        self.angle = angle
         self._inverse = PreviewInverse(angle, self.config.dt_s, lead_s)
         self.lead_s = float(lead_s)
         self.name = "preview"
