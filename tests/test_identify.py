@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from tpf.errors import ParameterError
+from tpf import data_dir as tpf_data_dir
 from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_angle_softening, fit_thermal_equation_error,
-                          fit_thermal_output_error, holdout_validation, identify, nominal_pair_stiffness)
+                          fit_thermal_output_error, holdout_validation, identify, identify_angle_softening,
+                          nominal_pair_stiffness)
 from tpf.models import AngleInverse, angle_transfer_function, simulate_angle, simulate_thermal
 from tpf.uncertainty import angle_standard_errors
 from tpf.params import AngleModel, ThermalModel
@@ -164,6 +166,7 @@ def test_identify_reports_the_softening_model(identified):
     # measured on the committed data: beta = 0.00197 1/K, camera-to-angle RMSE 0.143 -> 0.028 deg
     assert 0.0015 < s.softening_per_K < 0.0025
     assert r.fit_softening.angle_from_camera_rmse_deg < 0.3 * r.fit.angle_from_camera_rmse_deg
+    assert identify_angle_softening(tpf_data_dir()) == s  # the same fit without the thermal one
     js = r.to_json()["angle_softening"]
     assert set(js) >= {"c", "b", "k_s", "softening_per_K", "fit"} and js["softening_per_K"] == s.softening_per_K
 

@@ -46,6 +46,7 @@ __all__ = [
     "fit_thermal_equation_error",
     "fit_angle",
     "fit_angle_softening",
+    "identify_angle_softening",
     "FitQuality",
     "evaluate",
     "IdentificationResult",
@@ -402,6 +403,16 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
     return IdentificationResult(thermal=thermal, angle=angle, fit=fit, method=method, R_o_ohm=R_o,
                                 trials=tuple(trials), angle_softening=softening,
                                 fit_softening=evaluate(thermal, softening, trials))
+
+
+def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> AngleModel:
+    """Eq. (1) with the softening spring from a directory in the data schema, without the thermal fit.
+
+    The same model as ``identify(source).angle_softening`` (the same trials,
+    the same linear start, the same fit), for callers that need only it.
+    """
+    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    return fit_angle_softening(_prepare_all(data))
 
 
 def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,

@@ -16,7 +16,7 @@ from typing import Any
 
 from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError
-from ..identify import identify
+from ..identify import identify_angle_softening
 from ..params import AngleModel, ControllerConfig, ThermalModel
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
@@ -62,11 +62,12 @@ def predictive_angle_model(angle: AngleModel, data_dir=None) -> AngleModel:
 
     ``angle`` itself if it is already a softening model; otherwise eq. (1)
     with the softening spring identified from ``data_dir`` (default the
-    committed identification data), as :func:`angle_model_for` picks it.
+    committed identification data): the model :func:`angle_model_for` picks
+    from ``identify(data_dir)``, fitted without the thermal model.
     """
     if not angle.is_linear:
         return angle
-    return angle_model_for("mpc", identify(data_dir if data_dir is not None else shipped_data_dir()))
+    return identify_angle_softening(data_dir if data_dir is not None else shipped_data_dir())
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
