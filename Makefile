@@ -1,5 +1,5 @@
 # tpf: two commands do all the set-up on a fresh machine.
-#   make book   install, execute every chapter, build the HTML book
+#   make book   install, execute the chapters whose code or library changed, build the HTML book
 #   make test   install, run pytest and nbval over the chapters
 #   make lab    install JupyterLab too, and open the book's chapters in it
 #   make test-python   pytest on every Python 3.11, 3.12, 3.13 found (fresh venvs, non-editable)
@@ -12,7 +12,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test pytest nbval book check-book bench data clean lab test-python test-no-avx512
+.PHONY: install test pytest nbval book book-cold book-reproducibility check-book bench data clean lab test-python test-no-avx512
 
 install: $(STAMP)
 
@@ -55,12 +55,37 @@ pytest: install
 	MPLBACKEND=Agg $(PY) -m pytest tests -q
 
 nbval: install
-	cd book && MPLBACKEND=Agg ../$(PY) -m pytest --nbval-lax -q -p no:cacheprovider $$(ls *.ipynb)
+	cd book && MPLBACKEND=Agg ../$(PY) -m pytest --nbval-lax -q -p no:cacheprovider --durations=5 $$(ls *.ipynb)
+
+# Chapters are executed through jupyter-cache (book/_config.yml: execute_notebooks: cache): a chapter
+# whose code is unchanged is not executed again. The cache knows only the chapters' code, so it is
+# cleared whenever anything they import or read changes: the library (tpf/, its data included), the
+# book's helpers and stored results (book/tpfbook, book/data, book/_ext, book/*.py) or the pinned
+# versions. `--all` re-reads every page, so that a warning anywhere still fails the build.
+BOOK_CACHE  := book/_build/.jupyter_cache
+BOOK_HASH   := book/_build/.source-hash
+BOOK_INPUTS  = $(shell find tpf book/tpfbook book/_ext book/data -type f -not -path '*/__pycache__/*' \
+                 -not -name '*.pyc' 2>/dev/null | LC_ALL=C sort) $(wildcard book/*.py) requirements.lock
 
 book: install
+	@mkdir -p book/_build
+	@hash=$$(cat $(BOOK_INPUTS) | sha256sum | cut -c1-16); \
+	if [ "$$(cat $(BOOK_HASH) 2>/dev/null)" != "$$hash" ]; then \
+	  [ -d $(BOOK_CACHE) ] && echo "library, helpers or stored results changed: clearing $(BOOK_CACHE)"; \
+	  rm -rf $(BOOK_CACHE); echo "$$hash" > $(BOOK_HASH); \
+	fi
 	@# the inline backend, so that chapters executed by the build keep their figures
 	MPLBACKEND=module://matplotlib_inline.backend_inline $(VENV)/bin/jupyter-book build book --all -W --keep-going
 	@echo "Open book/_build/html/index.html"
+
+# Execute every chapter again, whatever the cache holds.
+book-cold:
+	rm -rf $(BOOK_CACHE) $(BOOK_HASH)
+	$(MAKE) --no-print-directory book
+
+# The stored reproducibility measurement of the appendix (a few minutes; its test recomputes a part).
+book-reproducibility: install
+	cd book && ../$(PY) -m tpfbook.reproducibility --force
 
 check-book: book
 	@command -v chromium >/dev/null || { echo "installing Debian's chromium for the browser check"; \

@@ -1,6 +1,8 @@
 # Jupyter Book 1 configuration of the tpf book.
-# Build with `make book` (jupyter-book build book --all -W --keep-going):
-# every chapter is executed, and any warning or cell error fails the build.
+# Build with `make book` (jupyter-book build book --all -W --keep-going): chapters are executed
+# through jupyter-cache, so a chapter runs again only when its code changed, or when the Makefile
+# cleared the cache because the library or the book's helpers changed; any warning or cell error
+# fails the build.
 # Nothing here needs the network: no launch or repository buttons, no analytics,
 # and MathJax is served from the book itself (sphinx-mathjax-offline).
 
@@ -14,7 +16,7 @@ only_build_toc_files: true
 exclude_patterns: [_build, recordings, "recordings/**", Thumbs.db, .DS_Store, "**.ipynb_checkpoints"]
 
 execute:
-  execute_notebooks: force   # run every chapter on every build
+  execute_notebooks: cache   # run a chapter only when its code changed (jupyter-cache)
   timeout: 300               # seconds per cell
   allow_errors: false        # an exception in any cell ...
   raise_on_error: true       # ... stops the build

@@ -14,4 +14,5 @@ chapters:
   - file: 09_limits_antagonistic
   - file: 10_predictive
   - file: appendix_faults
+  - file: appendix_reproducibility
   - file: api
