@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["bode", "mark_frequencies", "time_traces"]
+__all__ = ["bode", "mark_frequencies", "time_traces", "fault_run", "railed_drive"]
 
 _STYLES = ("-", "--", ":", "-.")
 
@@ -53,3 +53,63 @@ def time_traces(ax, t_s: np.ndarray, traces: Mapping[str, np.ndarray], reference
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=8, **(legend or {}))
+
+
+def fault_run(res, nominal, faults: Sequence, v_max_V: float, t_range: tuple[float, float]):
+    """A run with a fault against the same run without it: angle, rise, drive and fault code.
+
+    ``faults`` are the scenario's faults (their ``start_s`` and ``end_s`` are shaded).
+    Returns the figure.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True,
+                           gridspec_kw={"height_ratios": [2, 1.5, 1.2, 0.6]})
+    t = res.time_s
+    for a in ax:
+        for f in faults:
+            a.axvspan(f.start_s, min(f.end_s, t[-1]), color="C3", alpha=0.12, lw=0)
+    ax[0].plot(t, res.theta_d_deg, "k", lw=1.2, label="desired")
+    ax[0].plot(t, nominal.angle_deg, color="0.6", lw=1.0, label="without the fault")
+    ax[0].plot(t, res.angle_deg, "C0", lw=1.0, label="with the fault")
+    ax[0].set_ylabel("angle [deg]")
+    ax[1].plot(t, res.dT_d_K, "k", lw=1.0, label="desired")
+    ax[1].plot(t, res.dT_est_K, "C1", lw=1.0, label="estimated")
+    ax[1].plot(t, res.dT_true_K, "C3", lw=1.0, ls="--", label="true (fibre)")
+    ax[1].set_ylabel("rise [K]")
+    ax[2].plot(t, res.v_in_V, "C2", lw=1.0, label="commanded")
+    ax[2].plot(t, res.v_applied_V, "C4", lw=0.8, ls=":", label="applied to the heater")
+    ax[2].axhline(v_max_V, color="0.5", lw=0.6, ls=":", label="$V_{max}$")
+    ax[2].set_ylabel("drive [V]")
+    ax[3].step(t, res.fault, "C3", where="post", lw=1.0)
+    ax[3].set_yticks([0, 1, 2, 3])
+    ax[3].set_ylabel("fault code")
+    ax[3].set_xlabel("time [s]")
+    for a in ax[:3]:
+        a.legend(loc="upper right", fontsize=8)
+    ax[0].set_xlim(*t_range)
+    fig.tight_layout()
+    return fig
+
+
+def railed_drive(bare, guarded, ceiling_C: float, trip_C: float):
+    """Fibre and winding temperatures and the drive, a railed drive stage without and with the interlock."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for res, colour, what in ((bare, "C3", "no interlock"), (guarded, "C0", "with the interlock")):
+        ax[0].plot(res.time_s, res.fibre_true_C, colour, label=f"fibre, {what}")
+        ax[0].plot(res.time_s, res.wire_true_C, colour, lw=0.7, ls=":", label=f"winding, {what}")
+        ax[1].plot(res.time_s, res.v_applied_V, colour, lw=0.8, label=f"applied, {what}")
+    ax[0].axhline(ceiling_C, color="k", lw=0.8, ls="--", label="safe ceiling")
+    ax[0].axhline(trip_C, color="0.5", lw=0.8, ls="-.", label="interlock trip (winding)")
+    ax[0].set_ylim(20, 260)
+    ax[0].set_ylabel("temperature [degC]")
+    ax[0].legend(loc="upper left", fontsize=8, ncol=2)
+    ax[1].plot(guarded.time_s, guarded.v_in_V, "k", lw=1.0, label="commanded (both)")
+    ax[1].set_ylabel("drive [V]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_xlim(4, 8)
+    ax[1].legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    return fig
