@@ -21,7 +21,7 @@ execute:
   allow_errors: false        # an exception in any cell ...
   raise_on_error: true       # ... stops the build
   run_in_temp: false         # chapters run in book/, so relative paths work
-  stderr_output: show
+  stderr_output: warn        # a cell that writes to stderr (a warning) fails the build (-W)
   exclude_patterns: []
 
 parse:
