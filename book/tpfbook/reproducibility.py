@@ -25,7 +25,7 @@ import numpy as np
 
 import tpf
 from tpf.analysis.reproducibility import measure_reproducibility
-from tpf.safeio import atomic_write_bytes
+from tpf.safeio import atomic_write_bytes, check_writable_target
 
 from .show import Table
 
@@ -121,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="replace an existing file")
     args = parser.parse_args(argv)
     try:
+        check_writable_target(args.output, force=args.force, make_parents=True)   # before minutes of work
         result = measure(progress=lambda label: print(label, file=sys.stderr, flush=True))
         text = json.dumps(result, indent=1, allow_nan=False) + "\n"
         atomic_write_bytes(args.output, text.encode(), force=args.force, make_parents=True)
