@@ -58,8 +58,9 @@ def test_result_object(runs):
     assert res.rms() == pytest.approx(np.sqrt(np.mean((res.angle_deg - res.theta_d_deg)[
         (res.time_s >= t0 - 1e-9) & (res.time_s <= t1 + 1e-9)] ** 2)))
     s = res.summary()
-    assert set(s) == {"rms_deg", "max_fibre_temperature_C", "saturated_fraction"}
+    assert set(s) == {"rms_deg", "max_fibre_temperature_C", "saturated_fraction", "clipped_samples", "over_ceiling"}
     assert 0.0 <= s["saturated_fraction"] <= 1.0
+    assert s["clipped_samples"] == 0 and s["over_ceiling"] is False  # the paper's controller stays in range
     assert res.phase_lag_s() < runs[("feedback", 0.03)].phase_lag_s()
     fig = res.plot()
     assert len(fig.axes) == 3

@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pytest
 
+from tpf.errors import FibreDamageError, OverheatWarning
 from tpf.analysis import faults
 from tpf.cli import main
 from tpf.control import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
@@ -155,17 +156,21 @@ def test_a_fault_that_never_clears_is_not_recovered(ident):
     assert np.all(res.v_in_V[res.time_s >= 20.0] == CFG.v_min_V)  # safe, though useless
 
 
-def test_without_the_interlock_a_railed_drive_melts_the_fibre(ident):
-    """The counterfactual: no controller can stop a drive stage that ignores it."""
+def test_without_the_interlock_a_railed_drive_damages_the_fibre(ident):
+    """The counterfactual: no controller can stop a drive stage that ignores it; the rig stops at damage."""
     def short_run(interlock):
         rig = faults.FaultyRig(VirtualRig(seed=1, camera=False), [faults.DASaturated(6.0, 8.0)], interlock)
         ctrl = build_controller("proposed", ident.thermal, ident.angle, rig)
         return run(rig, ctrl, lambda t: np.where(t < 5.0, 0.0, 8.0), 8.0), rig
 
-    bare, _ = short_run(None)
+    with pytest.warns(OverheatWarning), pytest.raises(FibreDamageError, match="damage temperature") as info:
+        short_run(None)
+    bare = info.value.result
+    assert bare.over_ceiling and 6.0 < bare.over_ceiling_s < bare.time_s[-1] < 8.0
+    assert bare.max_fibre_temperature_C >= PARAMS.damage_C
+    assert bare.clipped_samples > 0                    # the railed stage's 35 V: the amplifier's 3 A limit
+    assert np.nanmax(bare.v_in_V) <= CFG.v_max_V       # the controller did nothing wrong
     guarded, rig = short_run(faults.Interlock())
-    assert bare.max_fibre_temperature_C > PARAMS.safe_ceiling_C
-    assert np.max(bare.v_in_V) <= CFG.v_max_V          # the controller did nothing wrong
     assert guarded.max_fibre_temperature_C < PARAMS.safe_ceiling_C
     assert rig.interlock_trips >= 2
     # the wire never got far past the trip point: one sample of full power at most per closing

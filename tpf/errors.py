@@ -18,6 +18,8 @@ __all__ = [
     "OverwriteError",
     "FileAccessError",
     "BusyError",
+    "FibreDamageError",
+    "OverheatWarning",
     "one_line",
 ]
 
@@ -64,3 +66,19 @@ class FileAccessError(TPFError, OSError):
 
 class BusyError(TPFError, BlockingIOError):
     """Another run is writing the same output (a concurrent ``generate-data``)."""
+
+
+class FibreDamageError(TPFError, RuntimeError):
+    """The (virtual) fibre reached its damage temperature: the rig stops.
+
+    Raised by :class:`tpf.rig.VirtualRig` when a fibre reaches
+    :attr:`tpf.params.RigParams.damage_C`. :func:`tpf.loop.run` attaches
+    the run up to that sample as :attr:`result` (a
+    :class:`~tpf.loop.RunResult`), so that what happened can be plotted.
+    """
+
+    result = None
+
+
+class OverheatWarning(UserWarning):
+    """A fibre crossed the rig's safe ceiling (:attr:`tpf.params.RigParams.safe_ceiling_C`)."""

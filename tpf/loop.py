@@ -12,8 +12,10 @@ periods, and :meth:`RunResult.rms` scores it over the periodic response.
 
 from __future__ import annotations
 
+import math
 import numbers
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Mapping, Sequence
 import warnings
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,15 +28,15 @@ from .control.factory import CONTROLLERS as FACTORY_CONTROLLERS, PAPER_CONTROLLE
 from .control.interface import TRACE_FIELDS, Controller
 from .control.pi import EstimatedTemperatureController
 from .control.preview import SinusoidReference
-from .errors import ParameterError
+from .errors import FibreDamageError, ParameterError
 from .control.estimate import EstimatorOptions
 from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from .rig.interface import Rig
+from .rig.interface import Rig, command_error
 from .rig.virtual import VirtualRig
 from .validate import check_run_request, check_seed
 
-__all__ = ["RunResult", "run", "tracking_run", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
+__all__ = ["RunResult", "run", "tracking_run", "plot_runs", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
            "DEFAULT_PERIODS", "SCORED_PERIODS"]
 
 CONTROLLERS = PAPER_CONTROLLERS
@@ -69,8 +71,21 @@ class RunResult:
         Heater resistance from eq. (14), as the controller measured it.
     fault
         Controller fault code per sample (0 none; see :mod:`tpf.control`).
+    v_max_V
+        The controller's ``V_max`` (its :class:`~tpf.params.ControllerConfig`, or
+        ``run(..., v_max_V=)``), which :attr:`saturated_fraction` refers to;
+        ``nan`` when neither says (never guessed from the commands).
     rms_window_s
         The scoring window ``(start, end)`` [s].
+    clipped_samples, max_clip_V
+        Commands the rig's amplifier clipped (outside its supply range,
+        :class:`tpf.params.Instruments`), and the largest difference between
+        such a command and the drive applied [V]; ``None`` for a rig that
+        does not report it (:attr:`tpf.rig.VirtualRig.protection`).
+    over_ceiling_s
+        Time [s] at which a fibre first crossed the rig's safe ceiling,
+        ``None`` if none did (or the rig does not report it); see
+        :attr:`over_ceiling`.
     """
 
     controller: str
@@ -95,6 +110,9 @@ class RunResult:
     rms_window_s: tuple[float, float]
     extra: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    clipped_samples: int | None = None
+    max_clip_V: float | None = None
+    over_ceiling_s: float | None = None
 
     def scored_mask(self, window: tuple[float, float] | None = None) -> np.ndarray:
         """Boolean mask of the samples in ``window`` (default: the scoring window, :attr:`rms_window_s`)."""
@@ -128,9 +146,16 @@ class RunResult:
 
     @property
     def saturated_fraction(self) -> float:
-        """Share of commands at ``V_max`` (after the rest period)."""
+        """Share of commands at or above ``V_max`` (after the rest period); ``nan`` if ``V_max`` is unknown."""
+        if not np.isfinite(self.v_max_V):
+            return float("nan")
         active = self.time_s >= TRAJECTORY_START_S
         return float(np.mean(self.v_in_V[active] >= self.v_max_V - 1e-12)) if active.any() else 0.0
+
+    @property
+    def over_ceiling(self) -> bool:
+        """Whether a fibre crossed the rig's safe ceiling during the run (the rig also warned)."""
+        return self.over_ceiling_s is not None
 
     def phase_lag_s(self) -> float:
         """Delay [s] that best aligns the measured angle with the desired one in the window.
@@ -151,19 +176,40 @@ class RunResult:
         return float(lags[int(np.argmax(corr))] * dt)
 
     def summary(self) -> dict[str, float]:
-        """The ``track --json`` figures."""
+        """The ``track --json`` figures (``clipped_samples`` is ``None`` for a rig that does not count them)."""
         return {"rms_deg": self.rms(), "max_fibre_temperature_C": self.max_fibre_temperature_C,
-                "saturated_fraction": self.saturated_fraction}
+                "saturated_fraction": self.saturated_fraction, "clipped_samples": self.clipped_samples,
+                "over_ceiling": self.over_ceiling}
 
-    def plot(self, axes=None, title: str | None = None):
-        """The paper's Figs. 5-8 style: angle, temperature and input panels."""
+    @property
+    def label(self) -> str:
+        """The run in a legend: controller, frequency and score (``"proposed, 0.06 Hz: RMS 1.71 deg"``)."""
+        f = f", {self.frequency_Hz:g} Hz" if self.frequency_Hz else ""
+        return f"{self.controller}{f}: RMS {self.rms():.2f} deg"
+
+    def plot(self, axes=None, title: str | None = None, label: str | None = None, color=None):
+        """The paper's Figs. 5-8 style: angle, temperature and input panels.
+
+        Alone (``label`` and ``color`` not given) the figure shows this run in
+        full. With ``label`` or ``color`` the run is drawn as one of several
+        on the same ``axes`` (three, as this returns or :func:`plot_runs`
+        makes): measured angle, estimated rise and command in one colour,
+        the desired angle and rise once, one legend with each run's label
+        (default :attr:`label`, with its score). Returns the figure.
+        """
         import matplotlib.pyplot as plt
 
         if axes is None:
             fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True,
                                      gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
         else:
+            if len(axes) != 3:
+                raise ParameterError(f"axes must be the three panels (angle, temperature, input), got {len(axes)}")
             fig = axes[0].figure
+        if label is not None or color is not None:
+            self._plot_overlay(axes, label if label is not None else self.label, color)
+            fig.tight_layout()
+            return fig
         t = self.time_s
         ax = axes[0]
         ax.plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired")
@@ -185,17 +231,103 @@ class RunResult:
         ax.plot(t, self.u_fb, color="C4", lw=0.8, label="$u_{FB}$")
         if np.any(self.u_ff):
             ax.plot(t, self.u_ff, color="C5", lw=0.8, label="$u_{FF}$")
-        ax.axhline(self.v_max_V**2, color="0.5", lw=0.6, ls=":")
-        ax.set_ylim(-self.v_max_V**2, 2.0 * self.v_max_V**2)
+        vmax = self.v_max_V if np.isfinite(self.v_max_V) else float(np.nanmax(np.abs(self.v_in_V), initial=1.0))
+        ax.axhline(vmax**2, color="0.5", lw=0.6, ls=":")
+        ax.set_ylim(-vmax**2, 2.0 * vmax**2)
         ax.set_ylabel("[V$^2$]")
         ax.set_xlabel("time [s]")
         ax.legend(loc="upper right", fontsize=8, ncol=3)
         fig.tight_layout()
         return fig
 
-    def to_rerun(self, path, recording_id: str | None = None) -> None:
-        """Write this run as a rerun recording (see :func:`tpf.record.save_rrd`)."""
-        save_rrd(self, path, recording_id=recording_id)
+    def _plot_overlay(self, axes, label: str, color) -> None:
+        """This run as one of several on ``axes``: its own colour, the references once, one legend."""
+        t = self.time_s
+        if color is None:  # the next colour of the angle panel's cycle
+            color = axes[0]._get_lines.get_next_color()
+        first = not any(line.get_gid() == "tpf-desired" for line in axes[0].lines)
+        if first:
+            axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
+            axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
+            w0, w1 = self.rms_window_s
+            axes[0].axvspan(w0, w1, color="0.92", zorder=0, label="scored window")
+            axes[0].set_ylabel("angle [deg]")
+            axes[1].set_ylabel("estimated rise [K]")
+            axes[2].set_ylabel("$V_{in}$ [V]")
+            axes[2].set_xlabel("time [s]")
+        axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label)
+        axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
+        axes[2].plot(t, self.v_in_V, color=color, lw=0.8)
+        for ax in axes[1:]:
+            legend = ax.get_legend()
+            if legend is not None:
+                legend.remove()
+        axes[0].legend(loc="upper left", fontsize=8)
+
+    def to_rerun(self, path, force: bool = False, recording_id: str | None = None):
+        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`); returns its path.
+
+        An existing file is replaced only with ``force=True`` (and only a
+        regular file; see :func:`tpf.record.save_rrd`).
+        """
+        return save_rrd(self, path, recording_id=recording_id, force=force)
+
+
+def plot_runs(runs: Sequence[RunResult], labels: Sequence[str] | None = None, axes=None, title: str | None = None):
+    """Several runs in one figure (:meth:`RunResult.plot`'s three panels), one colour each, one legend.
+
+    Each run's label is ``labels[i]`` or its :attr:`RunResult.label` (controller,
+    frequency, RMS score). Returns the figure.
+
+    Examples
+    --------
+    >>> fig = tpf.plot_runs([mine, proposed])                     # doctest: +SKIP
+    """
+    import matplotlib.pyplot as plt
+
+    runs = list(runs)
+    if not runs or not all(isinstance(r, RunResult) for r in runs):
+        raise ParameterError("plot_runs needs a sequence of tpf.RunResult, one or more")
+    if labels is not None and len(labels) != len(runs):
+        raise ParameterError(f"plot_runs: {len(labels)} labels for {len(runs)} runs")
+    if axes is None:
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
+    for i, r in enumerate(runs):
+        r.plot(axes=axes, label=labels[i] if labels is not None else r.label, color=f"C{i % 10}")
+    fig = axes[0].figure
+    if title is not None:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def _check_run_parts(rig, controller) -> None:
+    """Refuse a rig or controller that is not one (swapped, or a model passed instead), naming what was expected."""
+    if not all(hasattr(rig, a) for a in ("reset", "step", "sample_period_s")):
+        raise ParameterError(f"run: rig must be a tpf.Rig (reset(), step(v_in, v_in_opposing), sample_period_s), "
+                             f"got {type(rig).__name__}" + (" (were rig and controller swapped?)"
+                                                            if callable(getattr(rig, "command", None)) else ""))
+    missing = [a for a in ("reset", "command", "trace") if not callable(getattr(controller, a, None))]
+    if missing:
+        raise ParameterError(f"run: controller must be a tpf.Controller (reset(first), command(reading, "
+                             f"theta_d_deg), trace()); {type(controller).__name__} has no {', '.join(missing)}")
+
+
+def _trace_of(controller, name: str) -> dict[str, np.ndarray]:
+    """``controller.trace()`` as float arrays, or a :class:`ParameterError` saying what a trace is."""
+    tr = controller.trace()
+    expected = ("a dict of one value per command keyed by name (tpf.control.TRACE_KEYS: "
+                + ", ".join(TRACE_FIELDS) + "), {} if it keeps none")
+    if not isinstance(tr, Mapping):
+        raise ParameterError(f"controller {name!r}: trace() returned {type(tr).__name__}; it must return {expected}")
+    out = {}
+    for key, values in tr.items():
+        try:
+            out[key] = np.asarray(values, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise ParameterError(f"controller {name!r}: trace()[{key!r}] is not numbers; trace() must return "
+                                 f"{expected}") from None
+    return out
 
 
 def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.ndarray] | np.ndarray,
@@ -209,8 +341,13 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     rig
         Any :class:`~tpf.rig.Rig`. If it has ``snapshot()`` (the virtual rig),
         its true state is recorded too; otherwise those arrays are ``nan``.
+        If it has ``protection`` (the virtual rig), the result reports the
+        commands its amplifier clipped and whether a fibre crossed the safe
+        ceiling.
     controller
-        Any :class:`~tpf.control.Controller`.
+        Any :class:`~tpf.control.Controller`. Its commands must be finite
+        numbers of volts: a NaN or infinite one stops the run with a
+        :class:`~tpf.errors.ParameterError` naming the sample.
     trajectory
         Desired angle [deg]: a function of time (vectorised) or an array with
         one value per sample.
@@ -218,7 +355,19 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         Length of the run; ``round(duration_s / dt)`` commands are issued.
     rms_window_s
         Scoring window; default the whole run.
+    v_max_V
+        The ``V_max`` the result's :attr:`~RunResult.saturated_fraction` refers
+        to (default: the controller's ``config.v_max_V``). It does not limit
+        the drive: the rig's amplifier does, and the result counts what it
+        clipped.
+
+    Raises
+    ------
+    FibreDamageError
+        When a fibre reached its damage temperature; the error's ``result``
+        is the run up to that sample.
     """
+    _check_run_parts(rig, controller)
     dt = rig.sample_period_s
     n = int(round(duration_s / dt))
     if n < 2:
@@ -233,6 +382,7 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     if set_reference is not None:  # a controller with preview (tpf.control.preview) sees the trajectory ahead
         set_reference(trajectory if callable(trajectory) else thd, dt)
     snap = getattr(rig, "snapshot", None)
+    name = getattr(controller, "name", type(controller).__name__)
     reading = rig.reset()
     controller.reset(reading)
     angle = [0.0] * n
@@ -242,42 +392,109 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     command = controller.command
     step = rig.step
     thd_list = thd.tolist()
-    for k in range(n):
-        angle[k] = reading.angle_deg
+    done = n
+    try:
+        for k in range(n):
+            angle[k] = reading.angle_deg
+            if truth is not None:
+                truth[k] = snap()
+            out = command(reading, thd_list[k])
+            try:
+                va, vb = out
+                va = float(va)
+                vb = float(vb)
+            except (TypeError, ValueError, OverflowError):
+                va, vb = _command_volts(out, name, k, dt)
+            if va - va or vb - vb:  # nan or infinite (x - x is 0.0 for every finite x)
+                _command_volts(out, name, k, dt)
+            cmd_a[k] = va
+            cmd_b[k] = vb
+            reading = step(va, vb)
+    except FibreDamageError as err:
+        # sample k's command was applied and took a fibre to its damage temperature: the partial result ends
+        # with the state it reached (sample k + 1: truth only, no reading or command)
+        done = k + 2
+        for lst in (angle, cmd_a, cmd_b):
+            lst[k + 1:] = [math.nan]
         if truth is not None:
-            truth[k] = snap()
-        va, vb = command(reading, thd_list[k])
-        cmd_a[k] = va
-        cmd_b[k] = vb
-        reading = step(va, vb)
+            truth[k + 1:] = [snap(), None]
+        t = np.arange(done) * dt
+        thd = np.append(thd[: k + 1], thd[k + 1] if k + 1 < n else thd[k])
+        err.result = _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
+                               frequency_Hz, v_max_V, meta, damaged=True)
+        raise
+    return _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
+                     frequency_Hz, v_max_V, meta)
+
+
+def _command_volts(out, name: str, k: int, dt: float) -> tuple[float, float]:
+    """``out`` as two finite floats (a whole number too large for a float becomes the largest float, which the
+    amplifier clips), or the refusal naming sample ``k``."""
+    try:
+        pair = tuple(out)
+    except TypeError:
+        pair = ()
+    if len(pair) != 2:
+        raise ParameterError(f"controller {name!r}: command() must return two drive voltages (v_in, v_in_opposing), "
+                             f"got {out!r} for sample {k}")
+    volts = []
+    for which, v in zip(("v_in", "v_in_opposing"), pair):
+        if isinstance(v, numbers.Integral) and not -2**1023 < v < 2**1023:
+            x = sys.float_info.max if v > 0 else -sys.float_info.max
+        else:
+            try:
+                x = float(v)
+            except (TypeError, ValueError, OverflowError):
+                x = math.nan
+        if not math.isfinite(x):
+            raise command_error(f"controller {name!r}", which, v, k, dt)
+        volts.append(x)
+    return volts[0], volts[1]
+
+
+def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n, rms_window_s, frequency_Hz,
+              v_max_V, meta, damaged: bool = False) -> RunResult:
+    """The :class:`RunResult` of the first ``n`` samples of a run."""
     if truth is not None:
         truth[n] = snap()
-        tr = rows_array(truth, len(truth[0]))
+        tr = rows_array(truth[: n + 1], len(truth[0]))
         wire, fibre, ang_true = tr[:n, 0], tr[:n, 1], np.degrees(tr[:n, 4])
         v_applied = tr[1:, 5]
         extra = {"fibre_opposing_C": tr[:n, 3], "wire_opposing_C": tr[:n, 2], "v_applied_opposing_V": tr[1:, 6]}
     else:
         wire = fibre = ang_true = v_applied = np.full(n, np.nan)
         extra = {}
-    tr_c = controller.trace()
+    tr_c = _trace_of(controller, name)
     nanv = np.full(n, np.nan)
 
-    def col(name: str) -> np.ndarray:
-        v = tr_c.get(name)
-        return v if v is not None and len(v) == n else nanv
+    def col(key: str) -> np.ndarray:
+        v = tr_c.get(key)
+        if v is not None and damaged and v.shape == (n - 1,):  # no command at the last sample
+            v = np.append(v, np.nan)
+        return v if v is not None and v.shape == (n,) else nanv
 
     cfg = getattr(controller, "config", None)
-    vmax = v_max_V if v_max_V is not None else (cfg.v_max_V if cfg is not None else float(np.max(cmd_a)))
+    vmax = v_max_V if v_max_V is not None else getattr(cfg, "v_max_V", float("nan"))
     for key, val in tr_c.items():
-        if key not in TRACE_FIELDS and len(val) == n:
+        if damaged and val.shape[:1] == (n - 1,):
+            val = np.concatenate([val, np.full((1,) + val.shape[1:], np.nan)])
+        if key not in TRACE_FIELDS and val.shape[:1] == (n,):
             extra[key] = val
+    prot = getattr(rig, "protection", None)
+    t = t[:n]
+    window = rms_window_s or (0.0, float(t[-1]))
     return RunResult(
-        controller=getattr(controller, "name", type(controller).__name__), frequency_Hz=frequency_Hz,
-        time_s=t, theta_d_deg=thd, angle_deg=np.asarray(angle), angle_true_deg=ang_true,
+        controller=name, frequency_Hz=frequency_Hz,
+        time_s=t, theta_d_deg=thd[:n], angle_deg=np.asarray(angle[:n], dtype=float), angle_true_deg=ang_true,
         dT_true_K=fibre - fibre[0],
-        fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a), v_in_opposing_V=np.asarray(cmd_b),
+        fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a[:n], dtype=float),
+        v_in_opposing_V=np.asarray(cmd_b[:n], dtype=float),
         v_applied_V=v_applied, **{field: col(key) for key, field in TRACE_FIELDS.items()},
-        v_max_V=float(vmax), rms_window_s=rms_window_s or (0.0, float(t[-1])), extra=extra, meta=dict(meta or {}),
+        v_max_V=float(vmax), rms_window_s=window, extra=extra,
+        meta=dict(meta or {}, **({"stopped_by_damage_at_s": float(t[-1])} if damaged else {})),  # noqa: E501
+        clipped_samples=None if prot is None else int(prot.clipped_samples),
+        max_clip_V=None if prot is None else float(prot.max_clip_V),
+        over_ceiling_s=None if prot is None else prot.over_ceiling_s,
     )
 
 

@@ -319,7 +319,11 @@ class Instruments(_Validated):
         DA board (PEX 340416): 16 bit over +/-10 V.
     amplifier_gain, amplifier_max_V, amplifier_max_A
         Power supply (PMX35-3A) under external analogue control:
-        0..10 V in for 0..35 V out, at most 3 A.
+        0..10 V in for 0..35 V out, at most 3 A. This is the range of the
+        drive: the virtual rig clips a command outside 0..35 V (or one that
+        would draw more than 3 A) and counts it
+        (:attr:`tpf.rig.VirtualRig.protection`,
+        :attr:`tpf.loop.RunResult.clipped_samples`).
     encoder_resolution_deg
         Chosen: 16,000 counts per turn (4 x 4,000 lines), 0.0225 deg.
     camera_noise_K, camera_resolution_K, camera_gain, camera_offset_K
@@ -404,6 +408,18 @@ class RigParams(_Validated):
         Fibre temperature that must never be exceeded: well below the 180 degC
         at which twisted nylon actuators are heat-set (annealed into their
         coiled shape; Haines et al. 2014), so that the fibre never relaxes.
+        The virtual rig warns (:class:`~tpf.errors.OverheatWarning`) when a
+        fibre crosses it, and a :class:`~tpf.loop.RunResult` flags the run
+        (``over_ceiling``).
+    damage_C
+        Fibre temperature at which the fibre is damaged, 180 degC: the
+        heat-set temperature above (Haines et al. 2014). Nylon 6,6 softens
+        through its glass transition near 50 degC, which a fibre survives
+        (the softening spring of :class:`FibreParams`), and melts at about
+        265 degC (Kohan 1995); a heat-set fibre taken past the temperature it
+        was set at relaxes its inserted twist, for good, long before it
+        melts. The virtual rig stops with a :class:`~tpf.errors.FibreDamageError`
+        when a fibre reaches it.
     """
 
     active: FibreParams = field(default_factory=FibreParams)
@@ -415,6 +431,7 @@ class RigParams(_Validated):
     sample_period_s: float = 0.01
     rest_voltage_V: float = 0.1
     safe_ceiling_C: float = 150.0
+    damage_C: float = 180.0
 
     def _validate(self) -> None:
         _check_positive(self, "sample_period_s")
@@ -423,6 +440,9 @@ class RigParams(_Validated):
             raise ParameterError(f"RigParams.ambient_C must be in [-20, 80] degC, got {self.ambient_C}")
         if not self.ambient_C < self.safe_ceiling_C:
             raise ParameterError("RigParams.safe_ceiling_C must be above the ambient temperature")
+        if not self.safe_ceiling_C < self.damage_C:
+            raise ParameterError(f"RigParams.damage_C ({self.damage_C!r} degC) must be above the safe ceiling "
+                                 f"({self.safe_ceiling_C!r} degC)")
 
 
 # --------------------------------------------------------------------------- controller

@@ -557,6 +557,11 @@ class FaultyRig:
 
     # ------------------------------------------------------------------ passthrough
     @property
+    def protection(self):
+        """The inner rig's protection record (:attr:`tpf.rig.VirtualRig.protection`), ``None`` if it keeps none."""
+        return getattr(self.inner, "protection", None)
+
+    @property
     def time_s(self) -> float:
         """Time of the latest reading [s]."""
         return self._k * self.sample_period_s

@@ -32,8 +32,9 @@ from numba import njit
 
 from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
 
-__all__ = ["node_rates", "pack", "h_conv", "conductances", "drive", "advance", "read", "step",
-           "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
+__all__ = ["node_rates", "pack", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step",
+           "step_checked", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK",
+           "SNAPSHOT"]
 
 # ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
 # state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
@@ -49,7 +50,9 @@ _S = _C + 2 * _NF
 (R2, T0, IBSUM, DA_LSB, V_MAX, I_MAX, G_REF, GAIN, AD_LSB, LIM, TOP, OFFSET, SIGMA, RES, ZERO,
  E35, E16, E175, E05, E13, E081, TA, DT) = range(_S, _S + 23)
 ENCODER_ZERO = ZERO
-NOISE = _S + 23
+# the amplifier's record since reset: commands it clipped, the largest clip [V] (see count_clip)
+(CLIPS, CLIP_MAX) = range(_S + 23, _S + 25)
+NOISE = _S + 25
 NOISE_CHUNK = 4096
 _N = NOISE + NOISE_CHUNK
 K_C = KELVIN
@@ -150,13 +153,34 @@ def drive(c, f, v_cmd, tw):
     if not v_cmd > 0.0:  # also catches nan: the amplifier is unipolar
         return 0.0
     lsb = c[DA_LSB]
-    v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
-    if v > c[V_MAX]:
+    if v_cmd > c[V_MAX] + lsb:  # beyond the supply (rounding would overflow for a huge command)
         v = c[V_MAX]
+    else:
+        v = ((v_cmd / lsb + 0.5) // 1.0) * lsb
+        if v > c[V_MAX]:
+            v = c[V_MAX]
     g = 1.0 / (c[f + R20] * (1.0 + c[f + ALPHA] * (tw - 20.0)) + c[R2]) + c[G_REF]
     if v * g > c[I_MAX]:  # current limit of the amplifier
         v = c[I_MAX] / g
     return v
+
+
+@njit(cache=True)
+def count_clip(c, v_cmd, v):
+    """Count the command ``v_cmd`` as clipped if the applied ``v`` differs from it by more than one DA step.
+
+    That is a command outside the amplifier's supply range (below 0 V, above
+    ``V_MAX``) or one whose current would exceed ``I_MAX``; rounding to the DA
+    board's step is not clipping. ``c[CLIPS]`` counts them, ``c[CLIP_MAX]``
+    keeps the largest ``|v_cmd - v|`` [V].
+    """
+    d = v_cmd - v
+    if d < 0.0:
+        d = -d
+    if d > c[DA_LSB]:
+        c[CLIPS] += 1.0
+        if d > c[CLIP_MAX]:
+            c[CLIP_MAX] = d
 
 
 @njit(cache=True)
@@ -246,3 +270,19 @@ def step(c, i, v_in, v_in_opposing):
     vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
     advance(c, va, vb, c[TA], c[DT])
     return read(c, i, va, vb)
+
+
+@njit(cache=True)
+def step_checked(c, i, v_in, v_in_opposing):
+    """:func:`step` that also counts clipped commands (:func:`count_clip`) and returns the hotter fibre.
+
+    Returns ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``.
+    """
+    va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
+    vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
+    count_clip(c, v_in, va)
+    count_clip(c, v_in_opposing, vb)
+    advance(c, va, vb, c[TA], c[DT])
+    r_a, r_b, angle = read(c, i, va, vb)
+    hot = c[TF_A] if c[TF_A] > c[TF_B] else c[TF_B]
+    return r_a, r_b, angle, hot

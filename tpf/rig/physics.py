@@ -292,6 +292,8 @@ def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r
     """
     if not v_cmd > 0.0:
         return 0.0
+    if v_cmd > amplifier_max_V + dac_lsb_V:  # beyond the supply (rounding would overflow for a huge command)
+        return min(amplifier_max_V, amplifier_max_A / (1.0 / (f.resistance(tw) + r2_ohm) + 1.0 / (2.0 * r1_ohm)))
     v = math.floor(v_cmd / dac_lsb_V + 0.5) * dac_lsb_V
     v = min(v, amplifier_max_V)
     conductance = 1.0 / (f.resistance(tw) + r2_ohm) + 1.0 / (2.0 * r1_ohm)

@@ -31,6 +31,16 @@ temperature. Within one 10 ms sample the drive is held (the DA board is a
 zero-order hold) and the state advances by Heun's method, with the convection
 coefficients taken at the start of the (sub)step; ``substeps`` refines that.
 
+Protection, as on hardware: the power amplifier's supply range (0..35 V,
+3 A) limits the drive, and a command outside it is clipped and counted; a
+NaN or infinite command is refused (:class:`~tpf.errors.ParameterError`
+naming the sample). A fibre that crosses the safe ceiling
+(``RigParams.safe_ceiling_C``, 150 degC) raises an
+:class:`~tpf.errors.OverheatWarning` once per run; one that reaches its
+damage temperature (``RigParams.damage_C``, 180 degC) stops the rig with a
+:class:`~tpf.errors.FibreDamageError`. :attr:`VirtualRig.protection` reports
+all of it.
+
 Instruments: DA board (16 bit) and power amplifier (0..35 V, 3 A), bridge
 amplifier with noise, offset and the AD board's 16-bit quantisation, a
 quantised encoder zeroed at reset, and a thermographic camera with noise,
@@ -46,14 +56,17 @@ caches the machine code beside the sources).
 from __future__ import annotations
 
 import math
+import numbers
+import sys
+import warnings
 from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import FibreDamageError, OverheatWarning, ParameterError
 from ..params import RigParams
 from . import core as rigcore
-from .interface import Reading, TrueState
+from .interface import Protection, Reading, TrueState, command_error
 from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
 
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
@@ -146,6 +159,7 @@ class VirtualRig:
         self._clock = [0]            # samples since reset
         self._amb = [self._ambient_const]  # ambient at the latest reading [degC]
         self._noise: list = [None, 0]  # generator, index in the chunk of the next normal
+        self._guard: list = [None, False]  # time the safe ceiling was first crossed [s], damaged
         self.step = self._make_step()
         self.snapshot = self._state.tolist
         self.reset()
@@ -231,6 +245,8 @@ class VirtualRig:
         c[rigcore.NOISE:] = rng.standard_normal(_NOISE_CHUNK)
         self._noise[:] = [rng, 0]
         self._clock[0] = 0
+        self._guard[:] = [None, False]
+        c[rigcore.CLIPS] = c[rigcore.CLIP_MAX] = 0.0
         ta = self._amb[0] = self.ambient_at(0.0)
         v_a = rigcore.drive(c, rigcore.FIBRE_A, float(self.params.rest_voltage_V), ta)
         a, b = self._a, self._b
@@ -248,7 +264,15 @@ class VirtualRig:
         return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
-        """Apply the drives for one sample period; return the reading at its end.
+        """Apply the drives [V] for one sample period; return the reading at its end.
+
+        A NaN or infinite drive is refused (:class:`~tpf.errors.ParameterError`
+        naming the sample; nothing is applied); a finite one outside the
+        amplifier's supply range is clipped and counted (:attr:`protection`).
+        Crossing the safe ceiling warns (:class:`~tpf.errors.OverheatWarning`,
+        once per run); reaching the damage temperature raises
+        :class:`~tpf.errors.FibreDamageError`, and the rig refuses further
+        steps until :meth:`reset`.
 
         (Each rig replaces this method by the closure :meth:`_make_step`
         builds, which does the same with its constants bound: it is the hot
@@ -256,22 +280,78 @@ class VirtualRig:
         """
         return self._make_step()(v_in, v_in_opposing)
 
+    @property
+    def protection(self) -> Protection:
+        """What the rig's protection saw since the last reset: clipped commands, the ceiling, damage."""
+        c = self._c
+        return Protection(int(c[rigcore.CLIPS]), float(c[rigcore.CLIP_MAX]), self._guard[0], self._guard[1])
+
+    def _hot(self, k: int) -> None:
+        """A fibre is at or above the safe ceiling after sample ``k``: warn once, stop at damage."""
+        p, c, guard = self.params, self._c, self._guard
+        tf_a, tf_b = float(c[rigcore.TF_A]), float(c[rigcore.TF_B])
+        which, hot = ("active", tf_a) if tf_a >= tf_b else ("opposing", tf_b)
+        t = k * self.sample_period_s
+        if hot >= p.damage_C:
+            guard[1] = True
+            raise FibreDamageError(
+                f"the {which} fibre reached {hot:.0f} degC at t = {t:.2f} s, its damage temperature "
+                f"(RigParams.damage_C = {p.damage_C:g} degC): the rig stopped; {self._clip_note()}"
+                f"reset() the rig for a fresh fibre")
+        if guard[0] is None:
+            guard[0] = t
+            warnings.warn(OverheatWarning(
+                f"the {which} fibre crossed the safe ceiling of {p.safe_ceiling_C:g} degC at t = {t:.2f} s "
+                f"({hot:.0f} degC); it is damaged at {p.damage_C:g} degC"), stacklevel=3)
+
+    def _clip_note(self) -> str:
+        n = int(self._c[rigcore.CLIPS])
+        return f"the amplifier clipped {n} command{'s' * (n != 1)} so far; " if n else ""
+
+    def _volts(self, value, name: str) -> float:
+        """A command that ``float()`` refused: a whole number too large for a float is the largest float
+        (finite: the amplifier clips it); anything else is refused."""
+        if isinstance(value, numbers.Integral):
+            return sys.float_info.max if value > 0 else -sys.float_info.max
+        try:
+            return float(value)
+        except (TypeError, ValueError, OverflowError):
+            raise command_error("VirtualRig.step", name, value, self._clock[0], self.sample_period_s) from None
+
+    def _refuse(self, v_in, v_in_opposing) -> ParameterError:
+        """The error for a command that is not a finite number of volts (NaN or infinite)."""
+        bad = ("v_in", v_in) if not math.isfinite(float(v_in)) else ("v_in_opposing", v_in_opposing)
+        return command_error("VirtualRig.step", *bad, self._clock[0], self.sample_period_s)
+
     def _make_step(self) -> Callable[..., Reading]:
         """Build ``step(v_in, v_in_opposing=0.0)`` for this rig (see :meth:`step`)."""
-        c, clock, ns = self._c, self._clock, self._noise
+        c, clock, ns, guard = self._c, self._clock, self._noise, self._guard
+        ceiling = self.params.safe_ceiling_C
+        hot_check, refuse, volts = self._hot, self._refuse, self._volts
+        count_clip = rigcore.count_clip
+        tf_a, tf_b = rigcore.TF_A, rigcore.TF_B
         dt = self.sample_period_s
         n = self.substeps
         h = dt / n
         fast = self._ambient_fn is None and n == 1 and not self.camera
         ta = self._ambient_const
         last = _NOISE_CHUNK - 2
-        core_step, drive, advance = rigcore.step, rigcore.drive, rigcore.advance
+        core_step, drive, advance = rigcore.step_checked, rigcore.drive, rigcore.advance
         fibre_a, fibre_b, noise = rigcore.FIBRE_A, rigcore.FIBRE_B, rigcore.NOISE
         tw_a, tw_b, v_a, v_b = rigcore.TW_A, rigcore.TW_B, rigcore.V_A, rigcore.V_B
         ambient_at, read, amb = self.ambient_at, self._read, self._amb
         new, nan = _new_reading, math.nan
 
         def step(v_in: float, v_in_opposing: float = 0.0) -> Reading:
+            try:
+                a = float(v_in)
+                b = float(v_in_opposing)
+            except (TypeError, ValueError, OverflowError):
+                a, b = volts(v_in, "v_in"), volts(v_in_opposing, "v_in_opposing")
+            if a - a or b - b:  # nan or infinite (x - x is 0.0 for every finite x)
+                raise refuse(v_in, v_in_opposing)
+            if guard[1]:
+                raise FibreDamageError("the fibre reached its damage temperature: reset() the rig for a fresh fibre")
             k = clock[0] = clock[0] + 1
             if fast:  # constant ambient, one sub-step, no camera: all of it compiled
                 i = ns[1]
@@ -279,14 +359,20 @@ class VirtualRig:
                     c[noise:] = ns[0].standard_normal(_NOISE_CHUNK)
                     i = 0
                 ns[1] = i + 2
-                va, vb, angle = core_step(c, i, float(v_in), float(v_in_opposing))
+                va, vb, angle, hot = core_step(c, i, a, b)
+                if hot >= ceiling:
+                    hot_check(k)
                 # (the one nan object: readings compare equal as tuples, as with the camera fitted)
                 return new(Reading, (va, vb, angle, nan))
-            va = c[v_a] = drive(c, fibre_a, float(v_in), c[tw_a])
-            vb = c[v_b] = drive(c, fibre_b, float(v_in_opposing), c[tw_b])
+            va = c[v_a] = drive(c, fibre_a, a, c[tw_a])
+            vb = c[v_b] = drive(c, fibre_b, b, c[tw_b])
+            count_clip(c, a, va)
+            count_clip(c, b, vb)
             t = (k - 1) * dt
             for j in range(n):
                 advance(c, va, vb, float(ambient_at(t + j * h)), h)
+            if c[tf_a] >= ceiling or c[tf_b] >= ceiling:
+                hot_check(k)
             t_now = amb[0] = ambient_at(k * dt) if self._ambient_fn is not None else ta
             return read(va, vb, t_now)
 
