@@ -11,20 +11,30 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
     ident = tpf.identify(tpf.data_dir())
     res = tpf.tracking_run("proposed", 0.06, ident.thermal, ident.angle, seed=1)
     res.plot()
+
+The building blocks of the paper's controller are public too, for a
+controller of one's own: :class:`ModelEstimator` (eqs. 14 and 7),
+:class:`AngleInverse` (eq. 4 with the filter of eq. 3; ``step_deg`` or
+``step`` in radians), :func:`feedforward_input` (eqs. 8 and 11),
+:func:`saturate` (eq. 13) and :func:`interlock_fault` (the fault codes
+``FAULT_*``); :class:`Controller` says what a controller may read.
 """
 
 from . import _compat, paper
 from ._version import __version__
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController
-from .control.interface import TemperatureEstimator
+from .control.estimate import EstimatorOptions, ModelEstimator
+from .control.interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
+                                TemperatureEstimator, interlock_fault)
 from .control.factory import ControllerSpec, build_controller
 from .data import data_dir, read_directory
-from .errors import TPFError
+from .errors import FibreDamageError, OverheatWarning, ParameterError, TPFError
 from .experiments import desired_angle_deg, generate_identification_data
 from .identify import IdentificationResult, identify
-from .loop import RunResult, run, tracking_run
-from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from .loop import RunResult, plot_runs, run, tracking_run
+from .models import AngleInverse, feedforward_input, saturate
+from .params import AngleModel, Bridge, ControllerConfig, RigParams, ThermalModel
 from .rig import Reading, Rig, VirtualRig
 
 _compat.install()
@@ -36,9 +46,12 @@ __all__ = [
     # parameters and the paper's numbers
     "ThermalModel", "AngleModel", "RigParams", "ControllerConfig", "paper",
     # rigs and controllers
-    "Rig", "Reading", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
+    "Rig", "Reading", "Bridge", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
     "ControllerSpec", "build_controller",
+    # the building blocks of the paper's controller
+    "ModelEstimator", "EstimatorOptions", "AngleInverse", "feedforward_input", "saturate", "interlock_fault",
+    "FAULT_NONE", "FAULT_CALIBRATING", "FAULT_READING", "FAULT_OVERTEMPERATURE", "TRACE_KEYS",
     # running
-    "desired_angle_deg", "run", "tracking_run", "RunResult", "RunSpec", "tracking_batch",
-    "TPFError", "__version__",
+    "desired_angle_deg", "run", "tracking_run", "RunResult", "plot_runs", "RunSpec", "tracking_batch",
+    "TPFError", "ParameterError", "FibreDamageError", "OverheatWarning", "__version__",
 ]

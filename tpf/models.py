@@ -29,12 +29,13 @@ from numba import njit
 from scipy import signal
 
 from .errors import ParameterError
-from .params import AngleModel, Bridge, ThermalModel
+from .params import AngleModel, Bridge, ThermalModel, expect
 
 __all__ = [
     "angle_transfer_function",
     "angle_inverse_coefficients",
     "AngleInverse",
+    "MAX_DESIRED_ANGLE_RAD",
     "simulate_angle",
     "first_order_recursion",
     "power_partials",
@@ -83,6 +84,7 @@ def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> 
     dt_s
         Sampling period [s], > 0.
     """
+    expect(model, AngleModel, "the angle model (eq. 1)")
     if not tau_s > 0 or not dt_s > 0:
         raise ParameterError(f"tau_s and dt_s must be > 0, got tau_s={tau_s}, dt_s={dt_s}")
     if not model.is_linear:
@@ -95,8 +97,20 @@ def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> 
     return a1, a2, a3
 
 
+#: Largest desired angle :class:`AngleInverse` accepts [rad], half a turn: the paper's joint turns by 16 deg, no
+#: twisted-fibre joint of its kind by half a turn, and a larger value is what degrees passed as radians look like.
+MAX_DESIRED_ANGLE_RAD = math.pi
+_DEG = math.pi / 180.0
+
+
 class AngleInverse:
-    """Eq. (4) as a running filter: desired angle in, desired temperature rise out.
+    """Eq. (4) as a running filter (the inverse of eq. 1 behind the low-pass of eq. 3): desired angle in,
+    desired temperature rise [K] out.
+
+    The angle comes in radians (:meth:`step`, :meth:`run`) or degrees
+    (:meth:`step_deg`, :meth:`run_deg`), as the method's name says. A desired
+    angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused:
+    that is degrees given where radians belong.
 
     Parameters
     ----------
@@ -110,6 +124,8 @@ class AngleInverse:
     >>> for _ in range(5000):
     ...     dT = inv.step(0.1)          # hold 0.1 rad
     >>> round(dT, 6)                    # static inverse: k_s/c * theta
+    0.2
+    >>> round(inv.step_deg(5.729577951308232), 6)   # the same 0.1 rad, in degrees
     0.2
     """
 
@@ -126,15 +142,33 @@ class AngleInverse:
 
     def step(self, theta_rad: float) -> float:
         """Advance one sample with the desired angle ``theta_k`` [rad]; return ``dT_k`` [K]."""
+        if not -MAX_DESIRED_ANGLE_RAD <= theta_rad <= MAX_DESIRED_ANGLE_RAD:
+            _refuse_angle(theta_rad, "step")
         dT = self.a1 * self._dT + self.a2 * theta_rad - self.a3 * self._theta
         self._dT = dT
         self._theta = theta_rad
         return dT
 
+    def step_deg(self, theta_deg: float) -> float:
+        """:meth:`step` with the desired angle in degrees (as trajectories and results give it)."""
+        return self.step(theta_deg * _DEG)
+
     def run(self, theta_rad: np.ndarray) -> np.ndarray:
-        """Filter a whole sequence from rest (eq. 4 applied recursively)."""
+        """Filter a whole sequence [rad] from rest (eq. 4 applied recursively); returns ``dT`` [K]."""
         theta = np.asarray(theta_rad, dtype=float)
+        if theta.size and not np.max(np.abs(theta)) <= MAX_DESIRED_ANGLE_RAD:
+            _refuse_angle(float(theta.flat[np.argmax(~(np.abs(theta) <= MAX_DESIRED_ANGLE_RAD))]), "run")
         return signal.lfilter([self.a2, -self.a3], [1.0, -self.a1], theta)
+
+    def run_deg(self, theta_deg: np.ndarray) -> np.ndarray:
+        """:meth:`run` with the desired angles in degrees."""
+        return self.run(np.radians(np.asarray(theta_deg, dtype=float)))
+
+
+def _refuse_angle(theta_rad: float, method: str) -> None:
+    raise ParameterError(f"AngleInverse.{method} takes the desired angle in radians: {theta_rad!r} rad "
+                         f"({math.degrees(theta_rad):.0f} deg) is beyond half a turn, not a desired angle of this "
+                         f"actuator; degrees go to AngleInverse.{method}_deg")
 
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
@@ -296,10 +330,11 @@ def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: 
     return out
 
 
-def thermal_inverse(model: ThermalModel, dT_k, dT_prev, dR_k):
-    """Eq. (8): the ``dV2_k`` that makes eq. (7) reach ``dT_k`` from ``dT_prev``.
+def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
+    """Eq. (8): the ``dV2_k`` [V^2 across R2] that makes eq. (7) reach ``dT_k`` from ``dT_prev``.
 
-    ``dV2_k = (dT_k - b1 dT_{k-1} - dR_k (b2 + b4 dR_k)) / (b3 + b5 dR_k)``.
+    ``dV2_k = (dT_k - b1 dT_{k-1} - dR_k (b2 + b4 dR_k)) / (b3 + b5 dR_k)``,
+    with the rises ``dT_K``, ``dT_prev_K`` [K] and ``dR_ohm = R_k - R_o`` [ohm].
 
     The denominator is the model's sensitivity to the input; it is positive
     for any physical model and plausible ``dR``. Where it is not, there is no
@@ -307,8 +342,9 @@ def thermal_inverse(model: ThermalModel, dT_k, dT_prev, dR_k):
     scalars (arrays give ``nan`` there); :class:`tpf.control.ProposedController`
     guards against it before calling.
     """
-    den = model.b3 + model.b5 * dR_k
-    num = dT_k - model.b1 * dT_prev - dR_k * (model.b2 + model.b4 * dR_k)
+    expect(model, ThermalModel, "the thermal model (eq. 7)")
+    den = model.b3 + model.b5 * dR_ohm
+    num = dT_K - model.b1 * dT_prev_K - dR_ohm * (model.b2 + model.b4 * dR_ohm)
     if np.ndim(den) == 0:
         if not den > 0:
             raise ParameterError(f"eq. (8) has no solution: input sensitivity b3 + b5 dR = {den:.3g} <= 0")
@@ -317,18 +353,24 @@ def thermal_inverse(model: ThermalModel, dT_k, dT_prev, dR_k):
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
 
 
-def feedforward_input(model: ThermalModel, dT_k, dT_prev, dR_k, R_k, R2: float):
-    """Eq. (11): the feed-forward term ``u_FF`` [V^2 of the drive].
+def feedforward_input(model: ThermalModel, dT_K, dT_prev_K, dR_ohm, R_ohm, R2_ohm: float):
+    """Eqs. (8) and (11): the feed-forward term ``u_FF`` [V^2 of the drive].
 
-    ``u_FF = ((R_TPF + R2)/R2)^2 * dV2_k`` with ``dV2_k`` from eq. (8). As in
-    the paper, ``V_o^2`` is not added back: at V_min it is 0.0079 V^2.
+    ``u_FF = ((R_TPF + R2)/R2)^2 * dV2_k`` with ``dV2_k`` from eq. (8):
+    the input that takes the fibre from the rise ``dT_prev_K`` to ``dT_K``
+    [K] in one sample, given the measured resistance ``R_ohm`` (eq. 14),
+    its change ``dR_ohm = R - R_o`` and the bridge's series resistor
+    ``R2_ohm``. As in the paper, ``V_o^2`` is not added back: at V_min it is
+    0.0079 V^2. The paper's proposed controller passes the previous
+    *desired* rise as ``dT_prev_K`` and bounds the result
+    (:class:`tpf.EstimatedTemperatureController`).
     """
-    scale = (R_k + R2) / R2
-    return scale * scale * thermal_inverse(model, dT_k, dT_prev, dR_k)
+    scale = (R_ohm + R2_ohm) / R2_ohm
+    return scale * scale * thermal_inverse(model, dT_K, dT_prev_K, dR_ohm)
 
 
 def saturate(vd2, v_min: float, v_max: float):
-    """Eq. (13): the applied voltage from the demanded ``V_d^2``.
+    """Eq. (13): the drive voltage [V] from the demanded ``V_d^2`` [V^2] and the limits ``v_min``, ``v_max`` [V].
 
     ``V_in = V_max`` if ``V_d^2 > V_max^2``; ``sqrt(V_d^2)`` if
     ``V_min^2 < V_d^2 <= V_max^2``; ``V_min`` otherwise. The paper states the
@@ -347,9 +389,9 @@ def saturate(vd2, v_min: float, v_max: float):
             v = math.sqrt(vd2)
             return v if v > v_min else v_min  # guards a V_min so small that V_min^2 underflows
         return v_min
-    arr = np.asarray(vd2, dtype=float)
-    out = np.sqrt(np.clip(np.nan_to_num(arr, nan=0.0), v_min * v_min, v_max * v_max))
-    return np.where(np.isnan(arr), v_min, np.clip(out, v_min, v_max))
+    arr = np.nan_to_num(np.asarray(vd2, dtype=float), nan=-1.0)  # nan: V_min, as for scalars
+    root = np.maximum(np.sqrt(np.clip(arr, 0.0, v_max * v_max)), v_min)
+    return np.where(arr > v_max * v_max, v_max, np.where(arr > v_min * v_min, np.minimum(root, v_max), v_min))
 
 
 # --------------------------------------------------------------------------- bridge, eq. (14)

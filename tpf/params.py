@@ -36,6 +36,7 @@ __all__ = [
     "ThermalModel",
     "COPPER_TCR_PER_K",
     "MAX_SOFTENING_PER_K",
+    "expect",
 ]
 
 #: Temperature coefficient of resistance of annealed copper at 20 degC [1/K] (handbook value; the
@@ -47,6 +48,23 @@ COPPER_TCR_PER_K = 0.00393
 #: stiffness is left at a rise of 125 K, beyond the controllers' 115 K interlock, so the softened
 #: eq. (1) stays a stable first-order lag over every rise a run can reach.
 MAX_SOFTENING_PER_K = 0.004
+
+
+def expect(value: Any, cls: type, name: str) -> Any:
+    """``value`` if it is a ``cls``; else a :class:`ParameterError` naming ``name`` and what was expected.
+
+    For the identified models it says when the two were swapped (an
+    :class:`AngleModel` where a :class:`ThermalModel` belongs, or the other way).
+    """
+    if isinstance(value, cls):
+        return value
+    hint = ""
+    swapped = {"ThermalModel": "AngleModel", "AngleModel": "ThermalModel"}.get(cls.__name__)
+    if swapped is not None and type(value).__name__ == swapped:
+        hint = " (were the thermal and angle models swapped? thermal is eq. (7), angle eq. (1))"
+    elif type(value).__name__ == "IdentificationResult":
+        hint = f" (the identification result holds it: use .{'thermal' if cls.__name__ == 'ThermalModel' else 'angle'})"
+    raise ParameterError(f"{name} must be a tpf.{cls.__name__}, got {type(value).__name__}{hint}")
 
 
 def _check_finite(obj: Any) -> None:

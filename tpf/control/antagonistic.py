@@ -65,7 +65,7 @@ from .interface import FAULT_NONE, interlock_fault
 from ..errors import ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..models import AngleInverse
-from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
+from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel, expect
 from ..rig.interface import Reading, Rig
 
 __all__ = [
@@ -187,6 +187,8 @@ class AntagonisticController:
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, antagonistic: AntagonisticConfig | None = None,
                  estimator_options: EstimatorOptions | None = None, u_ff_limit: float | None = None) -> None:
+        expect(thermal, ThermalModel, "thermal (eq. 7)")
+        expect(angle, AngleModel, "angle (eq. 1)")
         self.config = config if config is not None else ControllerConfig()
         self.antagonistic = antagonistic if antagonistic is not None else AntagonisticConfig()
         c = self.config

@@ -14,10 +14,11 @@ sees at step ``k``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ..errors import ParameterError
-from ..params import Bridge, ThermalModel
+from ..params import Bridge, ThermalModel, expect
 from .interface import TemperatureEstimator  # noqa: F401  (re-exported: the old path tpf.estimate had it)
 
 __all__ = ["EstimatorOptions", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]  # TemperatureEstimator: tpf.control.interface
@@ -77,6 +78,16 @@ class EstimatorOptions:
 class ModelEstimator:
     """The paper's estimator: eq. (14), then eq. (7) run recursively.
 
+    Use: ``start(first.v_out, v_min)`` with the first reading, then at every
+    sample ``dT = update(reading.v_out, v_prev)`` [K], ``v_prev`` being the
+    drive commanded at the previous sample (the one that excited the bridge)
+    [V]. After ``update``, ``R`` [ohm] (eq. 14) and ``dR = R - R_o`` [ohm]
+    are the measured resistance and its change (the feed-forward of eq. 8
+    needs them), ``ready`` is false while ``R_o`` is being measured (the
+    rest period), ``valid`` false for a lost or absurd reading (the estimate
+    is then held; :func:`tpf.control.interlock_fault` turns both into fault
+    codes).
+
     Parameters
     ----------
     thermal
@@ -103,6 +114,19 @@ class ModelEstimator:
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,
                  options: EstimatorOptions | None = None, plausible_dR: float = 0.6,
                  adc_range_V: float = 10.0) -> None:
+        expect(thermal, ThermalModel, "ModelEstimator: thermal (eq. 7)")
+        expect(bridge, Bridge, "ModelEstimator: bridge (the rig's rig.bridge)")
+        if options is not None:
+            expect(options, EstimatorOptions, "ModelEstimator: options")
+        for name, value in (("v_rest", v_rest), ("dt_s", dt_s)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < math.inf:
+                raise ParameterError(f"ModelEstimator: {name} must be a number >= 0 ({'V' if name == 'v_rest' else 's'}), "
+                                     f"got {value!r}")
+        if not dt_s > 0:
+            raise ParameterError(f"ModelEstimator: dt_s must be > 0 s, got {dt_s!r}")
+        if abs(thermal.dt_s - dt_s) > 1e-12:
+            raise ParameterError(f"ModelEstimator: the thermal model is for dt = {thermal.dt_s} s, the estimator "
+                                 f"runs at {dt_s} s (rig.sample_period_s)")
         self.thermal = thermal
         self.bridge = bridge
         self.v_rest = float(v_rest)

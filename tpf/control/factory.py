@@ -17,7 +17,7 @@ from typing import Any
 from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError
 from ..identify import identify_angle_softening
-from ..params import AngleModel, ControllerConfig, ThermalModel
+from ..params import AngleModel, ControllerConfig, ThermalModel, expect
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
 from .kalman import make_kalman_controller
@@ -125,6 +125,9 @@ class ControllerSpec:
     name: str | None = None
 
     def __post_init__(self) -> None:
+        expect(self.thermal, ThermalModel, "thermal (eq. 7)")
+        expect(self.angle, AngleModel, "angle (eq. 1)")
+        expect(self.config, ControllerConfig, "config")
         if self.anti_windup not in ANTI_WINDUP:
             raise ParameterError(f"anti_windup must be one of {ANTI_WINDUP}, got {self.anti_windup!r}")
         if self.ff_resistance not in FF_RESISTANCE:

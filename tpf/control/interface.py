@@ -32,6 +32,11 @@ FAULT_OVERTEMPERATURE = 3
 def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
     """The interlock's verdict on one sample: a fault code, :data:`FAULT_NONE` when the control law may act.
 
+    ``estimator`` is a :class:`TemperatureEstimator` after its ``update``
+    (e.g. :class:`tpf.ModelEstimator`), ``dT_est`` its estimate [K],
+    ``max_rise_K`` the largest estimated rise allowed [K] (the paper's
+    controllers use 115 K: 140 degC from 25 degC, under the 150 degC ceiling).
+
     In this order: the estimator still calibrating (:data:`FAULT_CALIBRATING`),
     a lost or absurd reading (:data:`FAULT_READING`), the estimated rise at or
     above ``max_rise_K`` (:data:`FAULT_OVERTEMPERATURE`). On any fault every
@@ -52,9 +57,33 @@ class Controller(Protocol):
 
     ``reset(first)`` starts a run with the reading at ``t_0``;
     ``command(reading, theta_d_deg)`` returns the two drive voltages
-    ``(v_in, v_in_opposing)`` to hold until the next sample. ``trace()``
-    returns the controller's internal signals for the result (arrays keyed by
-    name, one value per command).
+    ``(v_in, v_in_opposing)`` [V] to hold until the next sample (finite
+    numbers: :func:`tpf.run` refuses a NaN or infinite one, naming the
+    sample; the rig's amplifier clips one outside its supply range).
+    ``trace()`` returns the controller's internal signals for the result: a
+    dict of sequences keyed by name, one value per command (``{}`` if it
+    keeps none; anything but a dict is a :class:`~tpf.errors.ParameterError`).
+
+    What a controller may read, as on the paper's rig:
+
+    * from each :class:`~tpf.rig.Reading`: ``v_out`` (the bridge amplifier's
+      output [V], the only measurement the paper's controllers use: the
+      temperature is estimated from it by eqs. 14 and 7) and
+      ``v_out_opposing`` (the opposing fibre's bridge, when it is driven).
+      ``angle_deg`` (the encoder) is there for evaluation and for angle
+      feedback designs, which must say that they use it: in the paper the
+      controller never sees the angle. ``camera_C`` is for identification only;
+    * of the rig, when it is built (:func:`tpf.build_controller` passes the rig):
+      ``rig.bridge`` (the sensing module's resistors, for eq. 14) and
+      ``rig.sample_period_s``; never its true state (``snapshot``, ``state``).
+
+    The trace keys the runner records and plots (:data:`TRACE_FIELDS`):
+    ``dT_d`` desired rise [K] (eqs. 3-4), ``dT_est`` estimated rise [K]
+    (eq. 7), ``u_ff`` and ``u_fb`` the feed-forward and feedback terms
+    [V^2] (eqs. 8-11), ``R`` the resistance by eq. (14) [ohm], ``fault`` the
+    fault code (:data:`FAULT_NONE` ...). A missing key is ``nan`` in the
+    :class:`~tpf.loop.RunResult`; any other key of one value per command goes
+    to its ``extra``.
     """
 
     name: str

@@ -73,7 +73,7 @@ from ..errors import DataError, ParameterError
 from .estimate import EstimatorOptions, ModelEstimator
 from ..identify import PreparedTrial, _rest_rows, fit_angle, prepare_trial
 from ..models import bridge_resistance, simulate_angle, simulate_thermal
-from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
+from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel, expect
 
 __all__ = [
     "FILTERS",
@@ -1045,6 +1045,8 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
     EstimatedTemperatureController
         Named ``"kalman"`` (``"kalman-kf"`` for the one-node filter).
     """
+    expect(thermal, ThermalModel, "thermal (eq. 7)")
+    expect(angle, AngleModel, "angle (eq. 1)")
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
     if design is None:
         design = design_kalman(thermal, data, instruments)

@@ -29,7 +29,7 @@ from ..errors import ParameterError
 from .estimate import ModelEstimator
 from .interface import FAULT_NONE, TRACE_KEYS, TemperatureEstimator, interlock_fault
 from ..models import AngleInverse
-from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
+from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel, expect
 from ..rig.interface import Reading
 
 # the interface (Controller, trace fields, fault codes) is defined in tpf.control.interface
@@ -73,7 +73,10 @@ class EstimatedTemperatureController:
                  config: ControllerConfig | None = None, feedforward: bool = True,
                  estimator: TemperatureEstimator | None = None, ff_previous: str = "desired",
                  max_rise_K: float = 115.0, u_ff_limit: float | None = None) -> None:
-        self.config = config if config is not None else ControllerConfig()
+        expect(thermal, ThermalModel, "thermal (eq. 7)")
+        expect(angle, AngleModel, "angle (eq. 1)")
+        expect(bridge, Bridge, "bridge (the rig's rig.bridge)")
+        self.config = expect(config, ControllerConfig, "config") if config is not None else ControllerConfig()
         if ff_previous not in FF_PREVIOUS:
             raise ParameterError(f"ff_previous must be one of {FF_PREVIOUS}, got {ff_previous!r}")
         if not max_rise_K > 0:

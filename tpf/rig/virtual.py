@@ -64,7 +64,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import FibreDamageError, OverheatWarning, ParameterError
-from ..params import RigParams
+from ..params import RigParams, expect
 from . import core as rigcore
 from .interface import Protection, Reading, TrueState, command_error
 from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
@@ -135,7 +135,7 @@ class VirtualRig:
     def __init__(self, params: RigParams | None = None, seed: int = 0,
                  ambient: float | Callable[[float], float] | None = None,
                  camera: bool = True, substeps: int = 1) -> None:
-        self.params = params if params is not None else RigParams()
+        self.params = expect(params, RigParams, "VirtualRig: params") if params is not None else RigParams()
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.seed = seed
