@@ -81,10 +81,22 @@ def test_the_coursework_example_runs_from_outside_the_repository(installed, tmp_
     assert not Path(data).is_relative_to(REPO) and (Path(data) / "rig.json").is_file(), data
     res = _run([str(installed), "example.py"], cwd=work, env=env)
     assert res.returncode == 0, res.stderr
-    lines = res.stdout.split()
-    rms, t_max, mine = float(lines[0]), float(lines[1]), float(lines[2])
-    assert 0.5 < rms < 3.0 and 30.0 < t_max < 150.0 and mine > 0.0, res.stdout
-    assert (work / "proposed.rrd").stat().st_size > 0
+    # "my PI, 0.06 Hz: RMS 2.07 deg, hottest fibre 63 degC", then the same for "proposed"
+    rows = re.findall(r"^(.+?), 0\.06 Hz: RMS ([0-9.]+) deg, hottest fibre ([0-9]+) degC$", res.stdout, flags=re.M)
+    assert [r[0] for r in rows] == ["my PI", "proposed"], res.stdout
+    for _, rms, t_max in rows:
+        assert 0.5 < float(rms) < 3.0 and 30.0 < float(t_max) < 150.0, res.stdout
+    assert "Warning" not in res.stderr, res.stderr   # the paper's limits: no clipping, no overheating
+    assert (work / "mine.rrd").stat().st_size > 0 and (work / "compare.png").stat().st_size > 0
+
+
+def test_the_coursework_example_is_a_pi_on_the_estimate_in_at_most_30_lines():
+    code = readme_example()
+    assert len(code.splitlines()) <= 30
+    for block in ("tpf.ModelEstimator(", "tpf.AngleInverse(", "tpf.saturate(", "tpf.interlock_fault(",
+                  "tpf.plot_runs(", "to_rerun("):
+        assert block in code
+    assert "angle_deg" not in code    # the paper's kind of controller: the bridge only, never the encoder
 
 
 def test_data_dir_follows_the_environment_variable(installed, tmp_path):
