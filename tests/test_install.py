@@ -105,3 +105,68 @@ def test_data_dir_follows_the_environment_variable(installed, tmp_path):
     res = _run([str(installed), "-c", "import tpf; print(tpf.data_dir())"], cwd=tmp_path, env=env)
     assert res.returncode == 0, res.stderr
     assert Path(res.stdout.strip()) == tmp_path
+
+
+# --------------------------------------------------------------------------- a chapter outside the checkout
+#: A small chapter (about 30 s): it needs tpf, numpy, scipy and matplotlib, and a kernel.
+SMALL_CHAPTER = "03_discretisation.ipynb"
+
+_EXECUTE = """
+import sys, nbformat
+from nbclient import NotebookClient
+nb = nbformat.read(sys.argv[1], as_version=4)
+nb.cells.append(nbformat.v4.new_code_cell(
+    "import tpf, tpfbook, calibration_surface, sys; print(sys.executable); print(tpf.__file__); "
+    "print(tpfbook.__file__); print(calibration_surface.DEFAULT_PATH.is_file())"))
+NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": "."}}).execute()
+nbformat.write(nb, "executed.ipynb")
+print(nb.cells[-1].outputs[0]["text"])
+"""
+
+
+@pytest.fixture(scope="module")
+def with_book(installed, tmp_path_factory):
+    """``installed`` plus the book's helper package (``book/pyproject.toml``), built and installed as a wheel."""
+    tmp = tmp_path_factory.mktemp("book")
+    src = tmp / "src"
+    shutil.copytree(REPO / "book" / "tpfbook", src / "tpfbook", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "calibration_surface.py", "fidelity.py"):
+        shutil.copy2(REPO / "book" / name, src / name)
+    build = _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
+                  "-q", "-w", str(tmp / "wheel")])
+    assert build.returncode == 0, build.stderr
+    wheel = next((tmp / "wheel").glob("tpfbook-*.whl"))
+    inst = _run([sys.executable, "-m", "pip", "--python", str(installed), "install", "--no-deps", "--no-index", "-q",
+                 str(wheel)])
+    assert inst.returncode == 0, inst.stderr
+    return installed
+
+
+def test_the_book_extra_lists_what_the_chapters_import():
+    import tomllib
+
+    extras = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    names = {re.split(r"[\[<>=]", req)[0] for req in extras["book"]}
+    assert {"ipykernel", "myst-nb", "nbclient", "sympy", "rerun-sdk"} <= names
+    locked = dict(line.split("==") for line in (REPO / "requirements.lock").read_text().splitlines()
+                  if "==" in line and not line.startswith("#"))
+    for req in extras["book"]:   # each lower bound is at or below the locked version
+        name, low = re.match(r"([\w.-]+)(?:\[.*\])?>=([\d.]+)", req).groups()
+        version = tuple(int(x) for x in re.findall(r"\d+", locked[name])[:len(low.split("."))])
+        assert version >= tuple(int(x) for x in low.split(".")), (req, locked[name])
+
+
+def test_a_chapter_runs_from_a_temporary_directory_after_a_non_editable_install(with_book, tmp_path):
+    work = tmp_path / "reader"
+    work.mkdir()
+    shutil.copy2(REPO / "book" / SMALL_CHAPTER, work / SMALL_CHAPTER)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "TPF_DATA_DIR")}
+    env["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
+    res = _run([str(with_book), "-c", _EXECUTE, SMALL_CHAPTER], cwd=work, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    executable, tpf_file, tpfbook_file, surface = res.stdout.split()[-4:]
+    assert Path(executable).parent == with_book.parent, "the kernel is not the fresh environment's python"
+    for f in (tpf_file, tpfbook_file):
+        assert not Path(f).is_relative_to(REPO), f"the chapter imported the source tree ({f})"
+    assert surface == "True"   # the calibration surface chapter 4 reads is shipped with tpf's data
+    assert (work / "executed.ipynb").stat().st_size > 0
