@@ -268,6 +268,7 @@ def test_degrees_given_to_the_radian_inverse_are_refused(ident):
     np.testing.assert_allclose(a.run_deg(theta), b.run(np.radians(theta)), rtol=1e-12, atol=1e-12)
     with pytest.raises(ParameterError):
         a.step(math.nan)
+    assert tpf.AngleInverse.step_rad is tpf.AngleInverse.step and tpf.AngleInverse.run_rad is tpf.AngleInverse.run
 
 
 def test_the_blocks_are_public_and_documented():

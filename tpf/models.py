@@ -107,8 +107,8 @@ class AngleInverse:
     """Eq. (4) as a running filter (the inverse of eq. 1 behind the low-pass of eq. 3): desired angle in,
     desired temperature rise [K] out.
 
-    The angle comes in radians (:meth:`step`, :meth:`run`) or degrees
-    (:meth:`step_deg`, :meth:`run_deg`), as the method's name says. A desired
+    The angle comes in radians (:meth:`step` or :meth:`step_rad`, :meth:`run`
+    or :meth:`run_rad`) or degrees (:meth:`step_deg`, :meth:`run_deg`). A desired
     angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused:
     that is degrees given where radians belong.
 
@@ -149,6 +149,8 @@ class AngleInverse:
         self._theta = theta_rad
         return dT
 
+    step_rad = step  #: :meth:`step` by a name that says its unit
+
     def step_deg(self, theta_deg: float) -> float:
         """:meth:`step` with the desired angle in degrees (as trajectories and results give it)."""
         return self.step(theta_deg * _DEG)
@@ -159,6 +161,8 @@ class AngleInverse:
         if theta.size and not np.max(np.abs(theta)) <= MAX_DESIRED_ANGLE_RAD:
             _refuse_angle(float(theta.flat[np.argmax(~(np.abs(theta) <= MAX_DESIRED_ANGLE_RAD))]), "run")
         return signal.lfilter([self.a2, -self.a3], [1.0, -self.a1], theta)
+
+    run_rad = run  #: :meth:`run` by a name that says its unit
 
     def run_deg(self, theta_deg: np.ndarray) -> np.ndarray:
         """:meth:`run` with the desired angles in degrees."""

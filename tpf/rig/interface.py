@@ -40,7 +40,10 @@ class Reading(NamedTuple):
     v_out_opposing
         The same for the opposing fibre [V] (0 when its bridge is not driven).
     angle_deg
-        Encoder angle of the centre joint [deg], zero at reset.
+        Encoder angle of the centre joint [deg], zero at reset. The paper's
+        controllers never read it (they estimate the temperature from
+        ``v_out`` alone); it is there to score a run, and for a controller
+        that is meant to use angle feedback.
     camera_C
         Thermographic camera reading of the active fibre [degC]; ``nan`` when
         the rig has no camera. Controllers never use it.

@@ -122,6 +122,21 @@ class VirtualRig:
         Integration sub-steps per sample (1 is accurate to better than
         0.01 K and 0.01 deg; see the tests).
 
+    Attributes
+    ----------
+    sample_period_s
+        The sampling period [s] (a controller may use it).
+    bridge
+        The sensing module's resistors, :class:`tpf.params.Bridge` (a
+        controller may use them, for eq. 14).
+    params
+        Everything the rig is built from (not for controllers).
+    protection
+        What the rig's protection saw since the last reset (clipped commands,
+        the safe ceiling, damage): :class:`tpf.rig.interface.Protection`.
+    state
+        The true state (evaluation only, never for control).
+
     Examples
     --------
     >>> rig = VirtualRig(seed=1)
