@@ -266,9 +266,16 @@ def noise_free_params(params: RigParams | None = None) -> RigParams:
 
 
 def params_digest(params: RigParams | None = None) -> str:
-    """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored bounds to a rig."""
+    """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored bounds to a rig.
+
+    Every parameter counts except the damage temperature (``damage_C``): the
+    bound is held to the safe ceiling below it, so it never reaches it, and
+    the rig's stop at damage cannot change a bound.
+    """
     params = params if params is not None else RigParams()
-    text = json.dumps(asdict(params), sort_keys=True, default=float)
+    values = asdict(params)
+    values.pop("damage_C")
+    text = json.dumps(values, sort_keys=True, default=float)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
