@@ -92,7 +92,7 @@ def fault_run(res, nominal, faults: Sequence, v_max_V: float, t_range: tuple[flo
     return fig
 
 
-def railed_drive(bare, guarded, ceiling_C: float, trip_C: float):
+def railed_drive(bare, guarded, ceiling_C: float, trip_C: float, damage_C: float | None = None):
     """Fibre and winding temperatures and the drive, a railed drive stage without and with the interlock."""
     import matplotlib.pyplot as plt
 
@@ -103,6 +103,8 @@ def railed_drive(bare, guarded, ceiling_C: float, trip_C: float):
         ax[1].plot(res.time_s, res.v_applied_V, colour, lw=0.8, label=f"applied, {what}")
     ax[0].axhline(ceiling_C, color="k", lw=0.8, ls="--", label="safe ceiling")
     ax[0].axhline(trip_C, color="0.5", lw=0.8, ls="-.", label="interlock trip (winding)")
+    if damage_C is not None:
+        ax[0].axhline(damage_C, color="C3", lw=0.8, ls="--", label="damage (the rig stops)")
     ax[0].set_ylim(20, 260)
     ax[0].set_ylabel("temperature [degC]")
     ax[0].legend(loc="upper left", fontsize=8, ncol=2)
