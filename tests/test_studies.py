@@ -386,3 +386,28 @@ def test_html_table_escapes_and_formats():
     assert '<td><code>x&lt;y</code></td><td style="min-width:16em">1.23</td>' in text
     assert '<td><code>z</code></td><td style="min-width:16em">-</td>' in text
     assert text.count("<tr>") == 3
+
+
+def test_table_iii_seeds_batched_runs_equal_single_runs(physics_models):
+    thermal, angle = physics_models
+    tab = S.table_iii_seeds(thermal, angle, [1, 2, 3], frequencies=(0.06,), controllers=("feedback", "proposed"))
+    assert tab.seeds == (1, 2, 3) and tab.controllers == ("feedback", "proposed") and tab.frequencies == (0.06,)
+    for k in tab.controllers:
+        single = [tracking_run(k, 0.06, thermal, angle, seed=s).rms() for s in tab.seeds]
+        np.testing.assert_allclose(tab.rms[(k, 0.06)], single, atol=1e-3)   # TOLERANCES["rms_deg"]
+    assert tab.printed("proposed", 0.06) == tab.rms[("proposed", 0.06)][0]
+    np.testing.assert_array_equal(tab.others("proposed", 0.06), tab.rms[("proposed", 0.06)][1:])
+    assert tab.seed_label() == "seeds 2-3"
+    text = tab.text({"0.06": {"feedback": 2.787, "proposed": 1.262}})
+    lines = text.splitlines()
+    assert "seed 1" in lines[1] and "seeds 2-3" in lines[1]
+    o = tab.others("feedback", 0.06)
+    assert f"{o.mean():.2f} ± {o.std(ddof=1):.2f}" in lines[2] and "2.787" in lines[2]
+
+
+def test_table_iii_seeds_needs_a_design_for_the_kalman_filter_and_another_seed(physics_models):
+    thermal, angle = physics_models
+    with pytest.raises(ParameterError, match="kalman_design"):
+        S.table_iii_seeds(thermal, angle, [1, 2], controllers=("kalman",))
+    with pytest.raises(ParameterError, match="at least one other"):
+        S.table_iii_seeds(thermal, angle, [1], controllers=("proposed",))

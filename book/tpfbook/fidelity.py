@@ -179,14 +179,14 @@ def both(fn, **kw) -> dict[float, float]:
 
 
 def angle_grid(thermal: ThermalModel, angle: AngleModel, gains: Sequence[float], lags: Sequence[float],
-               seed: int = 1) -> dict[float, np.ndarray]:
-    """RMS [deg] of the proposed controller whose eq. (1) is scaled (rig unchanged), per frequency."""
+               seed: int = 1, controller: str = "proposed") -> dict[float, np.ndarray]:
+    """RMS [deg] of ``controller`` whose eq. (1) is scaled (rig unchanged), ``{f: (n_gain, n_lag)}``."""
     out = {f: np.empty((len(gains), len(lags))) for f in FREQS}
     for i, g in enumerate(gains):
         for j, l in enumerate(lags):
             model = scaled_angle(angle, g, l)
             for f in FREQS:
-                out[f][i, j] = tracking_run("proposed", f, thermal, model, seed=seed).rms()
+                out[f][i, j] = tracking_run(controller, f, thermal, model, seed=seed).rms()
     return out
 
 
@@ -355,12 +355,14 @@ def _angle_run(thermal, angle, kind, f, seed, values):
 #: path, two of them together, and eq. (1)'s gain and time constant (both
 #: paths, two parameters).
 HYPOTHESES: tuple[Hypothesis, ...] = (
-    Hypothesis("eq. (8) input gain: u_FF x g", ("g",), ((0.4, 2.8),), _ff("ff_gain")),
-    Hypothesis("eq. (7) time constant in the feed-forward x s", ("s",), ((0.4, 2.8),), _ff("ff_time_constant")),
-    Hypothesis("eq. (7) b4, b5 in the feed-forward x n", ("n",), ((0.0, 2.4),), _ff("ff_nonlinear")),
+    Hypothesis("eq. (8)'s b3, b5 / g: u_FF x g", ("g",), ((0.25, 6.25),), _ff("ff_gain")),
+    Hypothesis("eq. (7) time constant in the feed-forward x s", ("s",), ((0.25, 3.25),),
+               _ff("ff_time_constant")),
+    Hypothesis("eq. (7) b4, b5 in the feed-forward x n", ("n",), ((0.0, 6.0),), _ff("ff_nonlinear")),
     Hypothesis("tau of the feed-forward's reference [s]", ("tau",), ((0.1, 2.5),), _ff("ff_tau_s")),
     Hypothesis("feed-forward timing: lead [s]", ("lead",), ((-1.5, 3.3),), _ff("ff_shift_s")),
-    Hypothesis("u_FF x g and a lead [s], together", ("g", "lead"), ((0.3, 1.5), (-1.0, 3.0)), _gain_and_lead),
+    Hypothesis("u_FF x g and a lead [s], together", ("g", "lead"), ((0.25, 4.25), (-1.0, 3.0)),
+               _gain_and_lead),
     Hypothesis("eq. (1): c/k_s x g, b/k_s x l", ("g", "l"), ((0.7, 1.0), (1.0, 5.0)), _angle_run,
                path="both", start=(0.9, 2.5)),
 )
@@ -424,14 +426,14 @@ def fit_hypothesis(h: Hypothesis, thermal: ThermalModel, angle: AngleModel, poin
 
     A feed-forward hypothesis: the best point (least squares over the two
     frequencies) of a grid over its bounds, ``points`` per parameter (default
-    25 for one parameter, 9 for two), so that the fitted value is a grid
+    49 for one parameter, 9 for two), so that the fitted value is a grid
     point and prints alike on every machine. Eq. (1)'s mismatch:
     :func:`scipy.optimize.least_squares` from ``h.start``, which meets both
     numbers.
     """
     grid, grid_rms = np.empty(0), {}
     if h.path == "feed-forward":
-        pts = _grid(h, points or (25 if len(h.parameters) == 1 else 9))
+        pts = _grid(h, points or (49 if len(h.parameters) == 1 else 9))
         misses = np.array([_proposed_miss(h, thermal, angle, v, fit_seed) for v in pts])
         values = pts[int(np.argmin((misses ** 2).sum(axis=1)))]
         if len(h.parameters) == 1:
@@ -523,6 +525,10 @@ def _row_cells(rows: dict[str, dict[float, float]], fmt: str = "10.2f") -> str:
     return "".join(f"{rows[k][f]:{fmt}}" for k in CONTROLLERS for f in FREQS)
 
 
+def _lag_cells(rows: dict[str, dict[float, float]]) -> str:
+    return _row_cells(rows, "10.1f")
+
+
 def rows_header(first: str, width: int) -> str:
     """Column header for four numbers: feedback and proposed at 0.03 and 0.06 Hz."""
     return f"{first:{width}s}" + "".join(f"{k[:4]} {f:.2f}".rjust(10) for k in CONTROLLERS for f in FREQS)
@@ -542,3 +548,177 @@ def hypotheses_table(results: Sequence[HypothesisResult]) -> str:
         lines.append(rows_line(f"{r.hypothesis.name}; {vals}", r.rows, w,
                                f"{r.degrees_of_freedom:6d}  {'yes' if r.survives else 'no'}"))
     return "\n".join(lines)
+
+
+def window_table(rows: dict[float, dict[str, float]]) -> str:
+    """:func:`window_rms` of the runs at both frequencies, one line per window [deg]."""
+    lines = [f"{'window':28s}" + "".join(f"{f:g} Hz".rjust(10) for f in FREQS)]
+    for k in rows[FREQS[0]]:
+        lines.append(f"{k:28s}" + "".join(f"{rows[f].get(k, math.nan):10.2f}" for f in FREQS))
+    return "\n".join(lines)
+
+
+def mismatch_table(identified: dict, fitted: dict, label: str) -> str:
+    """Both rows and the phase lags with the identified eq. (1) and with a mismatch (:func:`mismatch_rows`).
+
+    RMS to two decimals [deg], phase lags to one [s] (what holds on every machine).
+    """
+    w = 30
+    lines = [rows_header("RMS [deg]", w), rows_line("paper", PAPER, w)]
+    pairs = (("eq. (1) identified", identified), (label, fitted))
+    lines += [rows_line(name, res["rms"], w) for name, res in pairs]
+    lines += ["", rows_header("phase lag [s]", w)]
+    lines += [f"{name:{w}s}" + _lag_cells(res["lag_s"]) for name, res in pairs]
+    return "\n".join(lines)
+
+
+def camera_table(rows: Sequence[CameraGainRow]) -> str:
+    """:func:`camera_gain_study` as text: identified ``c/k_s`` and eq. (7)'s gain (ratios), both rows."""
+    w = 34
+    lines = [rows_header("camera gain  c/k_s  b3/(1-b1)", w), rows_line("paper", PAPER, w)]
+    for r in rows:
+        lines.append(rows_line(f"{r.camera_gain:11.2f}  {r.gain_ratio:5.2f}  {r.static_ratio:9.2f}", r.rows, w))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- figures
+def plot_windows(rows: dict[float, dict[str, float]], ax=None):
+    """Bars of :func:`window_rms` at both frequencies, the paper's proposed row dashed."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 3.2))
+    keys = list(rows[FREQS[0]])
+    x = np.arange(len(keys))
+    for i, f in enumerate(FREQS):
+        ax.bar(x + 0.38 * i, [rows[f].get(k, np.nan) for k in keys], 0.38, label=f"{f} Hz")
+        ax.axhline(PAPER_PROPOSED[f], color=f"C{i}", ls="--", lw=1)
+    ax.set_xticks(x + 0.19, keys, rotation=20, fontsize=8)
+    ax.set_ylabel("RMS [deg]")
+    ax.legend(fontsize=8)
+    ax.figure.tight_layout()
+    return ax.figure
+
+
+def angle_grids(thermal: ThermalModel, angle: AngleModel, gains: Sequence[float], lags: Sequence[float],
+                seed: int = SCORE_SEED) -> dict[str, dict[float, np.ndarray]]:
+    """:func:`angle_grid` for both controllers: ``{controller: {f: (n_gain, n_lag)}}``."""
+    return {k: angle_grid(thermal, angle, gains, lags, seed=seed, controller=k) for k in CONTROLLERS}
+
+
+def plot_mismatch_grid(grids: dict[str, dict[float, np.ndarray]], gains, lags, point=None):
+    """Proposed RMS over eq. (1)'s ``(g, l)``; where each controller meets the paper (contours)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    for ax, f in zip(axes, FREQS):
+        im = ax.pcolormesh(lags, gains, grids["proposed"][f], shading="nearest", vmin=0, vmax=3)
+        ax.contour(lags, gains, grids["proposed"][f], levels=[PAPER["proposed"][f]], colors="w")
+        ax.contour(lags, gains, grids["feedback"][f], levels=[PAPER["feedback"][f]], colors="r",
+                   linestyles="--")
+        if point is not None:
+            ax.plot(point[1], point[0], "w*", ms=12)
+        ax.set_title(f"{f} Hz", fontsize=10)
+        ax.set_xlabel("$b/k_s$ factor $l$")
+    axes[0].set_ylabel("$c/k_s$ factor $g$")
+    fig.colorbar(im, ax=axes, label="proposed RMS [deg]")
+    return fig
+
+
+def plot_mismatch_runs(thermal: ThermalModel, angle: AngleModel, gain: float, lag: float,
+                       frequency_Hz: float = 0.06, seed: int = SCORE_SEED):
+    """Both controllers' runs at ``frequency_Hz``, identified eq. (1) against the scaled one."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    for ax, kind in zip(axes, CONTROLLERS):
+        for i, (name, model) in enumerate((("identified", angle), (f"g={gain:.2f}, l={lag:.2f}",
+                                                                   scaled_angle(angle, gain, lag)))):
+            r = tracking_run(kind, frequency_Hz, thermal, model, seed=seed)
+            m = r.scored_mask()
+            if i == 0:
+                ax.plot(r.time_s[m], r.theta_d_deg[m], "k", lw=1, label="desired")
+            ax.plot(r.time_s[m], r.angle_deg[m], f"C{3 * i}", lw=1,
+                    label=f"{name}: RMS {r.rms():.2f} deg, lag {r.phase_lag_s():.1f} s")
+        ax.set_ylabel("angle [deg]")
+        ax.set_title(f"{kind}, {frequency_Hz} Hz (paper {PAPER[kind][frequency_Hz]} deg)", fontsize=9)
+        ax.legend(fontsize=8)
+    axes[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def plot_hypotheses(results: Sequence[HypothesisResult]):
+    """Each one-parameter hypothesis: the proposed RMS at both frequencies against its parameter."""
+    import matplotlib.pyplot as plt
+
+    one = [r for r in results if r.grid.size]
+    fig, axes = plt.subplots(1, len(one), figsize=(3.1 * len(one), 3.2), sharey=True)
+    for ax, r in zip(np.atleast_1d(axes), one):
+        for i, f in enumerate(FREQS):
+            ax.plot(r.grid, r.grid_rms[f], "-o", ms=2.5, color=f"C{i}", label=f"{f} Hz")
+            ax.axhline(PAPER_PROPOSED[f], color=f"C{i}", ls="--", lw=0.8)
+        ax.axvline(r.values[0], color="0.5", ls=":", lw=1)
+        ax.set_xlabel(r.hypothesis.parameters[0])
+        ax.set_title(r.hypothesis.name, fontsize=8)
+    np.atleast_1d(axes)[0].set_ylabel("proposed RMS [deg]")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_flexion(runs: dict[float, RunResult]):
+    """Eq. (7)'s estimate and the desired rise against the true fibre, by phase (0.5: the flexion point)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(runs), figsize=(11, 3.2), sharey=True)
+    for ax, (f, r) in zip(axes, runs.items()):
+        ph, et = fold(r, r.dT_est_K - r.dT_true_K)
+        ax.plot(ph, et, "k", label="eq. (7) estimate - true fibre")
+        ph, ed = fold(r, r.dT_d_K - r.dT_true_K)
+        ax.plot(ph, ed, "C3", label="desired - true fibre")
+        ax.axvline(0.5, color="0.6", ls=":", lw=1)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(f"proposed, {f} Hz", fontsize=9)
+        ax.set_xlabel("phase of the period (0.5: the peak)")
+    axes[0].set_ylabel("temperature [K]")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def surviving_range(result: HypothesisResult, tolerance_deg: float = TOLERANCE_DEG) -> tuple[float, float] | None:
+    """Smallest and largest grid value of a one-parameter feed-forward hypothesis whose
+    proposed row (on the fitting seed) is within ``tolerance_deg`` of the paper's at both
+    frequencies; ``None`` if there is none. Its feedback row cannot move (see :func:`survives`)."""
+    if not result.grid.size:
+        raise ParameterError("surviving_range needs a one-parameter hypothesis")
+    ok = np.all([np.abs(result.grid_rms[f] - PAPER_PROPOSED[f]) <= tolerance_deg for f in FREQS], axis=0)
+    return (float(result.grid[ok].min()), float(result.grid[ok].max())) if ok.any() else None
+
+
+def plot_ff_runs(thermal: ThermalModel, angle: AngleModel, result: HypothesisResult, seed: int = SCORE_SEED):
+    """The proposed controller with a one-parameter feed-forward error against the plain one, both frequencies.
+
+    Top: angles; bottom: the command ``V_in``.
+    """
+    import matplotlib.pyplot as plt
+
+    h = result.hypothesis
+    fig, axes = plt.subplots(2, len(FREQS), figsize=(12, 5.5), sharex="col")
+    for j, f in enumerate(FREQS):
+        plain = tracking_run("proposed", f, thermal, angle, seed=seed)
+        var = h.run(thermal, angle, "proposed", f, seed, result.values)
+        m = plain.scored_mask()
+        axes[0, j].plot(plain.time_s[m], plain.theta_d_deg[m], "k", lw=1, label="desired")
+        vals = ", ".join(f"{p} = {v:.2f}" for p, v in zip(h.parameters, result.values))
+        for i, (name, r) in enumerate((("as identified", plain), (vals, var))):
+            axes[0, j].plot(r.time_s[m], r.angle_deg[m], f"C{3 * i}", lw=1, label=f"{name}: {r.rms():.2f} deg")
+            axes[1, j].plot(r.time_s[m], r.v_in_V[m], f"C{3 * i}", lw=0.8)
+        axes[0, j].set_title(f"proposed, {f} Hz (paper {PAPER_PROPOSED[f]} deg)", fontsize=9)
+        axes[0, j].legend(fontsize=7)
+        axes[1, j].set_xlabel("time [s]")
+    axes[0, 0].set_ylabel("angle [deg]")
+    axes[1, 0].set_ylabel("$V_{in}$ [V]")
+    fig.tight_layout()
+    return fig

@@ -25,7 +25,7 @@ results (dataclasses and arrays) for it to print and plot.
   :func:`ideal_tracking_rms`), the error by phase and over one period
   (:func:`phase_split_rms`, :func:`fold_period`), the paper's ambiguous
   choices (:func:`ambiguity_study`), the spread over noise seeds
-  (:func:`seed_spread`), the effect of ``tau`` (:func:`tau_study`) and an error
+  (:func:`seed_spread`; Table III with it: :func:`table_iii_seeds`), the effect of ``tau`` (:func:`tau_study`) and an error
   budget with diagnostic variants (:func:`error_budget`,
   :class:`TrueTemperatureEstimator`).
 
@@ -55,6 +55,8 @@ from tpf.control.estimate import EstimatorOptions, ModelEstimator
 from tpf.experiments import desired_angle_deg, run_step_experiment
 from tpf.identify import (IdentificationResult, PreparedTrial, fit_thermal_equation_error,
                        fit_thermal_output_error, prepare_trial)
+from tpf.batch import RunSpec, tracking_batch
+from tpf.control.factory import ControllerSpec
 from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
 from tpf.models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
                      power_partials, simulate_angle, simulate_thermal, thermal_model_from_physics)
@@ -109,10 +111,19 @@ __all__ = [
     "AmbiguityRow",
     "ambiguity_study",
     "seed_spread",
+    "SeedTable",
+    "table_iii_seeds",
     "tau_study",
     "TrueTemperatureEstimator",
     "BudgetRow",
     "error_budget",
+    "phase_split_table",
+    "plot_folded",
+    "floor_table",
+    "budget_table",
+    "tau_table",
+    "plot_tau",
+    "ambiguity_table",
     # presentation
     "html_table",
 ]
@@ -1323,6 +1334,99 @@ def seed_spread(thermal: ThermalModel, angle: AngleModel, seeds: Sequence[int],
             for f in frequencies for k in controllers}
 
 
+@dataclass(frozen=True)
+class SeedTable:
+    """Table III over noise seeds: ``rms[(controller, f)]`` is an array over :attr:`seeds` [deg].
+
+    The first seed is the printed one (``python -m tpf reproduce`` uses seed
+    1); the others give the spread beside it.
+    """
+
+    seeds: tuple[int, ...]
+    rms: dict[tuple[str, float], np.ndarray]
+
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(k for k, _ in self.rms))
+
+    @property
+    def frequencies(self) -> tuple[float, ...]:
+        return tuple(dict.fromkeys(f for _, f in self.rms))
+
+    def printed(self, controller: str, f: float) -> float:
+        """The RMS of the first seed."""
+        return float(self.rms[(controller, float(f))][0])
+
+    def others(self, controller: str, f: float) -> np.ndarray:
+        """The RMS of every seed but the first."""
+        return self.rms[(controller, float(f))][1:]
+
+    def seed_label(self) -> str:
+        """``"seeds 2-11"`` (or a list when the other seeds are not a range)."""
+        o = self.seeds[1:]
+        if list(o) == list(range(o[0], o[0] + len(o))):
+            return f"seeds {o[0]}-{o[-1]}"
+        return "seeds " + ",".join(map(str, o))
+
+    def text(self, paper: dict[str, dict[str, float]] | None = None) -> str:
+        """Table III: the printed seed, mean +/- sd over the other seeds, and the paper's value.
+
+        Two decimals: what holds on every machine
+        (:data:`tpf.analysis.reproducibility.TOLERANCES`); an sd shown as
+        ``0.00`` is below 0.005 deg.
+        """
+        fs = self.frequencies
+        head1 = f"{'RMS error [deg]':16s}" + "".join(f"{f'f = {f:g} Hz':^33s}" for f in fs)
+        lab = self.seed_label()
+        head2 = f"{'':16s}" + "".join(f"{'seed ' + str(self.seeds[0]):>8s}{lab:>16s}{'paper':>9s}" for _ in fs)
+        lines = [head1, head2]
+        for k in self.controllers:
+            cells = []
+            for f in fs:
+                o = self.others(k, f)
+                ref = (paper or {}).get(f"{f:g}", {}).get(k)
+                cells.append(f"{self.printed(k, f):8.2f}{f'{o.mean():.2f} ± {o.std(ddof=1):.2f}':>16s}"
+                             + (f"{ref:9.3f}" if ref is not None else f"{'-':>9s}"))
+            lines.append(f"{k:16s}" + "".join(cells))
+        return "\n".join(lines)
+
+
+def table_iii_seeds(thermal: ThermalModel, angle: AngleModel, seeds: Sequence[int],
+                    frequencies: Sequence[float] = (0.03, 0.06),
+                    controllers: Sequence[str] = ("feedback", "proposed", "kalman"),
+                    kalman_design: Any = None) -> SeedTable:
+    """Table III's runs repeated over noise ``seeds`` (the first is the printed one).
+
+    The paper's two controllers run batched (:func:`tpf.batch.tracking_batch`,
+    which equals :func:`tpf.loop.tracking_run` run by run); ``"kalman"`` runs
+    one by one with ``kalman_design`` (:func:`tpf.control.kalman.design_kalman`,
+    required for it: designing it takes seconds, and which records it is
+    designed on is the caller's choice).
+    """
+    seeds = tuple(int(s) for s in seeds)
+    if len(seeds) < 2:
+        raise ParameterError("table_iii_seeds needs the printed seed and at least one other")
+    if "kalman" in controllers and kalman_design is None:
+        raise ParameterError("table_iii_seeds: pass kalman_design= (tpf.control.kalman.design_kalman) "
+                             "to run the Kalman controller")
+    paper = [k for k in controllers if k in CONTROLLERS]
+    rms: dict[tuple[str, float], np.ndarray] = {}
+    specs = [(k, float(f), s) for k in paper for f in frequencies for s in seeds]
+    if specs:
+        runs = [RunSpec(ControllerSpec.of(k, thermal, angle), f, seed=s) for k, f, s in specs]
+        values = tracking_batch(runs, record="score").rms()
+        for (k, f, _), v in zip(specs, values):
+            rms.setdefault((k, f), []).append(float(v))
+    for k in controllers:
+        if k in CONTROLLERS:
+            continue
+        extra = {"design": kalman_design} if k == "kalman" else {}
+        for f in frequencies:
+            rms[(k, float(f))] = [tracking_run(k, float(f), thermal, angle, seed=s, **extra).rms() for s in seeds]
+    order = [(k, float(f)) for k in controllers for f in frequencies]
+    return SeedTable(seeds, {key: np.array(rms[key]) for key in order})
+
+
 def tau_study(thermal: ThermalModel, angle: AngleModel, taus: Sequence[float], seed: int = 1,
               frequencies: Sequence[float] = (0.03, 0.06),
               controllers: Sequence[str] = CONTROLLERS) -> dict[tuple[str, float], np.ndarray]:
@@ -1334,6 +1438,119 @@ def tau_study(thermal: ThermalModel, angle: AngleModel, taus: Sequence[float], s
     return {(k, float(f)): np.array([tracking_run(k, float(f), thermal, angle, seed=seed,
                                                   config=ControllerConfig(tau_s=float(tau))).rms() for tau in taus])
             for f in frequencies for k in controllers}
+
+
+# --------------------------------------------------------------------------- chapter 6: tables and figures
+def phase_split_table(runs: dict[tuple[str, float], RunResult], frequencies: Sequence[float]) -> str:
+    """:func:`phase_split_rms` and the phase lag of each run, as text (RMS 2 decimals, lag 1)."""
+    lines = ["                     RMS [deg]            share of samples          phase lag",
+             "                 heating   cooling   heating at V_max  cooling at V_min     [s]"]
+    for f in frequencies:
+        for kind in CONTROLLERS:
+            r = runs[(kind, float(f))]
+            s = phase_split_rms(r)
+            lines.append(f"{kind:9s}{f:5.2f} Hz  {s['heating']:6.2f}    {s['cooling']:6.2f}       "
+                         f"{100 * s['heating_at_vmax']:5.0f} %          {100 * s['cooling_at_vmin']:5.0f} %"
+                         f"         {r.phase_lag_s():5.1f}")
+    return "\n".join(lines)
+
+
+def plot_folded(runs: dict[tuple[str, float], RunResult], frequencies: Sequence[float],
+                v_limits: tuple[float, float] = (0.1, 4.0)):
+    """Angle, error and command of each controller folded onto one period (:func:`fold_period`)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, len(frequencies), figsize=(11, 8), sharex=True, squeeze=False)
+    for j, f in enumerate(frequencies):
+        for kind, colour in zip(CONTROLLERS, ("C0", "C1")):
+            fe = fold_period(runs[(kind, float(f))])
+            ax[0, j].plot(fe.phase, fe.angle_deg, colour, label=kind)
+            ax[1, j].plot(fe.phase, fe.error_deg, colour)
+            ax[2, j].plot(fe.phase, fe.v_in_V, colour)
+        ax[0, j].plot(fe.phase, fe.theta_d_deg, "k", lw=1, label="desired")
+        ax[0, j].set_title(f"f = {f} Hz")
+        for a in ax[:, j]:
+            a.axvline(0.5, color="0.6", ls=":", lw=1)
+        ax[1, j].axhline(0, color="k", lw=0.5)
+        for v in v_limits:
+            ax[2, j].axhline(v, color="0.6", ls="--", lw=0.8)
+        ax[2, j].set_xlabel("phase in the period (0.5 = peak)")
+    ax[0, 0].set_ylabel("angle [deg]")
+    ax[1, 0].set_ylabel("error [deg]")
+    ax[2, 0].set_ylabel("$V_{in}$ [V]")
+    ax[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def floor_table(angle: AngleModel, proposed_rms: dict[float, float], paper_rms: dict[float, float],
+                tau_s: float = 0.7) -> str:
+    """The low-pass floor (formula and ideal plant) beside the proposed controller's RMS, ours and the paper's."""
+    lines = [f"{'':12s}{'low-pass floor':>16s}{'ideal plant':>14s}{'proposed':>11s}{'paper':>9s}",
+             f"{'':12s}{'(formula)':>16s}{'(eq. 4, eq. 1)':>14s}{'ours':>11s}{'':>9s}"]
+    for f, ours in proposed_rms.items():
+        floor = lowpass_floor_rms(f, tau_s)
+        ideal = ideal_tracking_rms(angle, f, tau_s=tau_s)
+        lines.append(f"f = {f} Hz  {floor:12.3f} deg{ideal:10.3f} deg{ours:7.2f} deg{paper_rms[f]:9.3f}")
+    return "\n".join(lines)
+
+
+def budget_table(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float], seed: int = 1,
+                 tau_s: float = 0.7) -> str:
+    """:func:`error_budget` of the proposed controller at each frequency, with the floor, as text."""
+    lines = []
+    for f in frequencies:
+        lines.append(f"f = {f} Hz, proposed controller")
+        for row in error_budget(thermal, angle, f, seed=seed):
+            lines.append(f"   {row.variant:52s} RMS {row.rms_deg:6.2f} deg   at V_max "
+                         f"{100 * row.saturated_fraction:3.0f} %   max fibre {row.max_fibre_C:5.1f} degC")
+        lines.append(f"   {'low-pass floor of eq. (3)':52s}     {lowpass_floor_rms(f, tau_s):6.3f} deg")
+    return "\n".join(lines)
+
+
+def tau_table(taus: Sequence[float], tau_rms: dict[tuple[str, float], np.ndarray]) -> str:
+    """:func:`tau_study`'s RMS errors as text, one line per ``tau`` (two decimals)."""
+    keys = list(tau_rms)
+    lines = ["tau [s]  " + "  ".join(f"{k} {f} Hz" for k, f in keys)]
+    for i, tau in enumerate(taus):
+        lines.append(f"{tau:5.2f}    " + "  ".join(f"{tau_rms[key][i]:{len(key[0]) + len(str(key[1])) + 4}.2f}"
+                                                  for key in keys))
+    return "\n".join(lines)
+
+
+def plot_tau(taus: Sequence[float], tau_rms: dict[tuple[str, float], np.ndarray],
+             paper_rms: dict[float, float] | None = None, ax=None):
+    """:func:`tau_study` against ``tau``, with the floor of each frequency and the paper's proposed RMS."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 4))
+    tt = np.linspace(0.05, max(taus) + 0.05, 100)
+    freqs = list(dict.fromkeys(f for _, f in tau_rms))
+    for j, f in enumerate(freqs):
+        c = f"C{j}"
+        if ("proposed", f) in tau_rms:
+            ax.plot(taus, tau_rms[("proposed", f)], "o-", color=c, label=f"proposed, {f} Hz")
+        if ("feedback", f) in tau_rms:
+            ax.plot(taus, tau_rms[("feedback", f)], "s:", color=c, label=f"feedback, {f} Hz")
+        ax.plot(tt, [lowpass_floor_rms(f, t) for t in tt], "--", color=c, lw=0.8, label=f"floor, {f} Hz")
+        if paper_rms is not None:
+            ax.plot([0.7], [paper_rms[f]], "*", color=c, ms=12, label=f"paper, proposed, {f} Hz")
+    ax.set_xlabel(r"filter constant $\tau$ [s]")
+    ax.set_ylabel("RMS error [deg]")
+    ax.legend(fontsize=7, ncol=2)
+    return ax.figure
+
+
+def ambiguity_table(rows: Sequence[AmbiguityRow], frequencies: Sequence[float]) -> str:
+    """:func:`ambiguity_study` as text, two decimals, ``-`` where a choice does not apply."""
+    lines = [f"{'choice':28s} {'option':32s}" + "".join(f"{k[:4]} {f:4.2f}".rjust(11)
+                                                      for k in CONTROLLERS for f in frequencies)]
+    for row in rows:
+        cells = "".join(("-" if math.isnan(row.rms[(k, float(f))]) else f"{row.rms[(k, float(f))]:.2f}").rjust(11)
+                        for k in CONTROLLERS for f in frequencies)
+        lines.append(f"{row.choice:28s} {row.option:32s}{cells}")
+    return "\n".join(lines)
 
 
 class TrueTemperatureEstimator:
