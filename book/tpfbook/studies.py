@@ -1486,12 +1486,12 @@ def plot_folded(runs: dict[tuple[str, float], RunResult], frequencies: Sequence[
 def floor_table(angle: AngleModel, proposed_rms: dict[float, float], paper_rms: dict[float, float],
                 tau_s: float = 0.7) -> str:
     """The low-pass floor (formula and ideal plant) beside the proposed controller's RMS, ours and the paper's."""
-    lines = [f"{'':12s}{'low-pass floor':>16s}{'ideal plant':>14s}{'proposed':>11s}{'paper':>9s}",
-             f"{'':12s}{'(formula)':>16s}{'(eq. 4, eq. 1)':>14s}{'ours':>11s}{'':>9s}"]
+    lines = [f"{'':12s}{'low-pass floor':>16s}{'ideal plant':>16s}{'proposed':>10s}{'paper':>10s}",
+             f"{'':12s}{'(formula)':>16s}{'(eq. 4, eq. 1)':>16s}{'ours':>10s}{'':>10s}"]
     for f, ours in proposed_rms.items():
         floor = lowpass_floor_rms(f, tau_s)
         ideal = ideal_tracking_rms(angle, f, tau_s=tau_s)
-        lines.append(f"f = {f} Hz  {floor:12.3f} deg{ideal:10.3f} deg{ours:7.2f} deg{paper_rms[f]:9.3f}")
+        lines.append(f"{f'f = {f} Hz':12s}{floor:12.3f} deg{ideal:12.3f} deg{ours:6.2f} deg{paper_rms[f]:10.3f}")
     return "\n".join(lines)
 
 
