@@ -107,3 +107,12 @@ def test_fit_hypothesis_takes_the_best_grid_point(models):
     assert r.rows["feedback"][0.03] == pytest.approx(tracking_run("feedback", 0.03, thermal, angle, seed=1).rms(),
                                                      abs=RMS_TOL)
     assert "survives" in F.hypotheses_table([r]).splitlines()[0]
+
+
+def test_verdict_table_reports_each_row_miss(models):
+    thermal, angle = models
+    h = dataclasses.replace(F.HYPOTHESES[1], bounds=((1.0, 1.0),))   # the identified feed-forward
+    r = F.fit_hypothesis(h, thermal, angle, points=1)
+    line = F.verdict_table([r]).splitlines()[-1]
+    assert line.split()[-1] == "no"
+    assert f"{F.largest_miss(r.rows, 'proposed'):.1f}" in line and f"{F.largest_miss(r.rows, 'feedback'):.1f}" in line

@@ -539,6 +539,23 @@ def rows_line(label: str, rows: dict[str, dict[float, float]], width: int, extra
     return f"{label:{width}s}" + _row_cells(rows) + extra
 
 
+def verdict_table(results: Sequence[HypothesisResult]) -> str:
+    """The verdict on each hypothesis: degrees of freedom, each row's largest miss, survives.
+
+    The misses print to one decimal: a fitted grid point of a hypothesis whose
+    objective is flat can move by a grid step on another machine (a few 1e-4 deg
+    in a run decide between two nearly equal points), and its row by about a
+    hundredth of a degree; the verdict and the tenths do not move.
+    """
+    w = 56
+    lines = [f"{'hypothesis':{w}s} dof  largest miss [deg]  survives",
+             f"{'':{w}s}      proposed  feedback"]
+    for r in results:
+        lines.append(f"{r.hypothesis.name:{w}s}{r.degrees_of_freedom:4d}  {largest_miss(r.rows, 'proposed'):8.1f}"
+                     f"{largest_miss(r.rows, 'feedback'):10.1f}  {'yes' if r.survives else 'no':>8s}")
+    return "\n".join(lines)
+
+
 def hypotheses_table(results: Sequence[HypothesisResult]) -> str:
     """One line per hypothesis: fitted values, degrees of freedom, both rows, verdict."""
     w = 58
@@ -573,11 +590,13 @@ def mismatch_table(identified: dict, fitted: dict, label: str) -> str:
 
 
 def camera_table(rows: Sequence[CameraGainRow]) -> str:
-    """:func:`camera_gain_study` as text: identified ``c/k_s`` and eq. (7)'s gain (ratios), both rows."""
-    w = 34
-    lines = [rows_header("camera gain  c/k_s  b3/(1-b1)", w), rows_line("paper", PAPER, w)]
+    """:func:`camera_gain_study` as text: the identified ``c/k_s`` and eq. (7)'s static gain (change
+    from the first row, in %, one decimal), and both rows (two decimals)."""
+    w = 36
+    lines = [rows_header("camera gain  c/k_s   b3/(1-b1)", w), rows_line("paper", PAPER, w)]
     for r in rows:
-        lines.append(rows_line(f"{r.camera_gain:11.2f}  {r.gain_ratio:5.2f}  {r.static_ratio:9.2f}", r.rows, w))
+        lab = f"{r.camera_gain:11.2f}  {100 * (r.gain_ratio - 1):+5.1f} %  {100 * (r.static_ratio - 1):+5.1f} %"
+        lines.append(rows_line(lab, r.rows, w))
     return "\n".join(lines)
 
 
