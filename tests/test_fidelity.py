@@ -116,3 +116,14 @@ def test_verdict_table_reports_each_row_miss(models):
     line = F.verdict_table([r]).splitlines()[-1]
     assert line.split()[-1] == "no"
     assert f"{F.largest_miss(r.rows, 'proposed'):.1f}" in line and f"{F.largest_miss(r.rows, 'feedback'):.1f}" in line
+
+
+def test_only_a_strong_feed_forward_survives_among_the_timing_and_gain_errors(models):
+    """The chapter's verdict: u_FF about three times too strong meets both rows; a lead alone cannot."""
+    thermal, angle = models
+    strong = F.fit_hypothesis(dataclasses.replace(F.HYPOTHESES[0], bounds=((3.0, 3.5),)), thermal, angle, points=3)
+    assert strong.survives and strong.degrees_of_freedom == 1
+    lead = next(h for h in F.HYPOTHESES if h.parameters == ("lead",))
+    timed = F.fit_hypothesis(lead, thermal, angle, points=9)
+    assert not timed.survives
+    assert F.largest_miss(timed.rows, "proposed") > 2 * F.TOLERANCE_DEG
