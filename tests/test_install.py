@@ -130,7 +130,7 @@ def with_book(installed, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("book")
     src = tmp / "src"
     shutil.copytree(REPO / "book" / "tpfbook", src / "tpfbook", ignore=shutil.ignore_patterns("__pycache__"))
-    for name in ("pyproject.toml", "calibration_surface.py", "fidelity.py"):
+    for name in ("pyproject.toml", "calibration_surface.py"):
         shutil.copy2(REPO / "book" / name, src / name)
     build = _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
                   "-q", "-w", str(tmp / "wheel")])
