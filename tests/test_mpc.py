@@ -12,7 +12,7 @@ from tpf.control.factory import (CONTROLLERS, PREDICTIVE_CONTROLLERS, angle_mode
 from tpf.control.interface import FAULT_READING
 from tpf.control.mpc import _block_lengths
 from tpf.control.preview import SinusoidReference
-from tpf.errors import ParameterError
+from tpf.errors import ParameterError, ProvenanceError
 from tpf.loop import tracking_run
 from tpf.models import simulate_angle
 from tpf.params import COPPER_TCR_PER_K, RigParams
@@ -151,12 +151,17 @@ def test_predictive_controllers_are_built_on_the_softening_model(identified):
     with pytest.raises(ParameterError, match=r"eq\. \(4\)"):
         build_controller("proposed", identified.thermal, soft, rig)
     assert build_controller("preview", identified.thermal, soft, rig).angle is soft
-    specs, factories = resolve_controllers(["proposed", "preview", "mpc"], identified.thermal, identified.angle)
+    with pytest.raises(ProvenanceError, match="records"):  # bare eq. (1): no records to fit the softening to
+        resolve_controllers(["proposed", "preview", "mpc"], identified.thermal, identified.angle)
+    specs, factories = resolve_controllers(["proposed", "preview", "mpc"], identified)
     assert specs["proposed"].angle is identified.angle
     for kind in PREDICTIVE_CONTROLLERS:
         built = factories[kind](identified.thermal, identified.angle, VirtualRig(seed=1, camera=False))
         assert built.angle == soft
     assert predictive_angle_model(soft) is soft
+    assert predictive_angle_model(identified) is identified.predictive_angle is soft
+    with pytest.raises(ProvenanceError):
+        predictive_angle_model(identified.angle)
 
 
 def test_identified_on_rig_reidentifies_the_rig_it_is_given(identified):

@@ -51,7 +51,7 @@ def test_silent_bar_does_nothing():
 
 def test_sweep_counts_every_job(identified):
     counter = Counter()
-    sweep(identified.thermal, identified.angle, frequencies=[0.05], controllers=("feedback", "kalman"),
+    sweep(identified, frequencies=[0.05], controllers=("feedback", "kalman"),
           progress=counter, bounds=False)
     assert counter.bars and counter.desc == "sweep"
     assert counter.total == 2 and counter.done == 2 and counter.closed   # one batch + one Kalman run

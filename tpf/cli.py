@@ -137,27 +137,19 @@ class _Runner:
         self._design = None
 
     def design(self):
-        if self._design is None:
-            from .control.kalman import design_kalman
+        """The Kalman design, from the records of this identification (made once)."""
+        from .control.kalman import design_kalman
 
-            self._design = design_kalman(self.ident.thermal, self.data, trials=self.ident.trials)
-        return self._design
+        return design_kalman(self.ident)
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
-        from .control.factory import PAPER_CONTROLLERS, angle_model_for, build_controller
         from .loop import SCORED_PERIODS, tracking_run
-        from .rig.virtual import VirtualRig
 
-        th, an = self.ident.thermal, self.ident.angle
         scored = min(SCORED_PERIODS, periods)  # a short run is scored over all of its periods
         if kind not in CLI_CONTROLLERS:
             raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
-        if kind in PAPER_CONTROLLERS:
-            return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
-        rig = VirtualRig(seed=seed, camera=False)
-        ctrl = build_controller(kind, th, angle_model_for(kind, self.ident), rig,
-                                **({"design": self.design()} if kind == "kalman" else {}))
-        return tracking_run(ctrl, frequency, rig=rig, seed=seed, periods=periods, scored_periods=scored)
+        # every model, and the Kalman design, from the identification of --data
+        return tracking_run(kind, frequency, self.ident, seed=seed, periods=periods, scored_periods=scored)
 
 
 def cmd_reproduce(args) -> int:
@@ -231,7 +223,7 @@ def cmd_faults(args) -> int:
     from .analysis.faults import run_suite
 
     ident = _identify(Path(args.data))
-    report = run_suite(ident.thermal, ident.angle)
+    report = run_suite(ident.thermal, ident.angle, predictive_angle=ident.predictive_angle)
     if args.json:
         print(_dump(report.to_json()))
         return 0

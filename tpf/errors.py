@@ -18,6 +18,8 @@ __all__ = [
     "OverwriteError",
     "FileAccessError",
     "BusyError",
+    "ProvenanceError",
+    "FitError",
     "one_line",
 ]
 
@@ -48,6 +50,19 @@ class DataError(TPFError, ValueError):
 
 class SchemaError(DataError):
     """A recorded data file does not follow the schema (columns, keys)."""
+
+
+class ProvenanceError(TPFError, ValueError):
+    """Something a controller needs from identification is missing: the message says what to pass.
+
+    Raised, for example, when a Kalman design is asked for from bare models
+    (no records to fit the two-node model to): nothing falls back to the
+    shipped data when a user gave models of their own.
+    """
+
+
+class FitError(DataError):
+    """An identification that cannot fit these records (the fit is singular or diverges)."""
 
 
 class MissingFileError(TPFError, FileNotFoundError):

@@ -34,7 +34,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from .data.schema import IdentificationData, Trial, read_directory
-from .errors import DataError, ParameterError
+from .errors import DataError, ParameterError, ProvenanceError
 from .models import bridge_resistance, r2_voltage, simulate_angle, simulate_thermal
 from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, ThermalModel
 
@@ -326,7 +326,36 @@ def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTria
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """Identified models and their fit on the data they came from."""
+    """Identified models, their fit, and the records they came from (provenance).
+
+    Everything a controller takes from identification comes from here: eq.
+    (7) (:attr:`thermal`), eq. (1) (:attr:`angle`), the predictive
+    controllers' angle model (:attr:`predictive_angle`) and, through
+    :attr:`data`, the records a Kalman design is fitted to
+    (:func:`tpf.control.kalman.design_kalman` accepts this object).
+
+    Attributes
+    ----------
+    thermal, angle
+        Eq. (7) and the paper's eq. (1).
+    fit
+        How well they reproduce the records.
+    method
+        The thermal fit (``"output_error"`` or ``"equation_error"``).
+    R_o_ohm
+        Mean rest resistance of the trials.
+    trials
+        The prepared trials the models were fitted to.
+    angle_softening, fit_softening
+        Eq. (1) with a softening spring, fitted to the same records, and its fit.
+    data
+        The records themselves (:class:`~tpf.data.schema.IdentificationData`:
+        the directory, its ``rig.json`` and the trials); ``None`` only for a
+        result built by hand, which then cannot give a Kalman design.
+    memo
+        Designs derived from :attr:`data` by the layers above (the Kalman
+        design), kept so that they are made once per identification.
+    """
 
     thermal: ThermalModel
     angle: AngleModel
@@ -336,6 +365,30 @@ class IdentificationResult:
     trials: tuple[PreparedTrial, ...] = field(repr=False)
     angle_softening: AngleModel | None = None
     fit_softening: FitQuality | None = None
+    data: IdentificationData | None = field(default=None, repr=False, compare=False)
+    memo: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def directory(self) -> Path | None:
+        """The directory the records were read from (``None`` if unknown)."""
+        return None if self.data is None else self.data.directory
+
+    @property
+    def predictive_angle(self) -> AngleModel:
+        """The angle model of the predictive controllers (preview, MPC): chosen here, and only here.
+
+        Eq. (1) with the softening spring (:attr:`angle_softening`) when it
+        was fitted, else the paper's eq. (1). The predictive controllers
+        invert or predict eq. (1) exactly, so their error is the model's.
+        """
+        return self.angle_softening if self.angle_softening is not None else self.angle
+
+    def require_data(self, purpose: str) -> IdentificationData:
+        """:attr:`data`, or a :class:`~tpf.errors.ProvenanceError` saying that ``purpose`` needs the records."""
+        if self.data is None:
+            raise ProvenanceError(f"{purpose} needs the records this identification came from, and this "
+                                  f"IdentificationResult has none: identify with tpf.identify(directory)")
+        return self.data
 
     def to_json(self) -> dict[str, Any]:
         """The ``identify --json`` contract (keys may be added, never renamed)."""
@@ -350,6 +403,8 @@ class IdentificationResult:
                                               "angle_from_camera_rmse_deg": f.angle_from_camera_rmse_deg}}
         out["method"] = self.method
         out["R_o_ohm"] = self.R_o_ohm
+        if self.directory is not None:
+            out["directory"] = str(self.directory)
         out["units"] = {"c": "N m/K", "b": "N m s/rad", "k_s": "N m/rad", "b1": "1", "b2": "K/ohm",
                         "b3": "K/V^2", "b4": "K/ohm^2", "b5": "K/(ohm V^2)", "softening_per_K": "1/K"}
         return out
@@ -402,7 +457,7 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
     R_o = float(np.mean([p.R_o for p in trials]))
     return IdentificationResult(thermal=thermal, angle=angle, fit=fit, method=method, R_o_ohm=R_o,
                                 trials=tuple(trials), angle_softening=softening,
-                                fit_softening=evaluate(thermal, softening, trials))
+                                fit_softening=evaluate(thermal, softening, trials), data=data)
 
 
 def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> AngleModel:

@@ -27,6 +27,7 @@ from .control.interface import TRACE_FIELDS, Controller
 from .control.pi import EstimatedTemperatureController
 from .control.preview import SinusoidReference
 from .errors import ParameterError
+from .identify import IdentificationResult
 from .control.estimate import EstimatorOptions
 from .record import save_rrd
 from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
@@ -292,7 +293,7 @@ def make_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig: Ri
     return build_controller(kind, thermal, angle, rig, config=config, estimator_options=estimator_options, **kwargs)
 
 
-def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalModel | None = None,
+def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: IdentificationResult | ThermalModel | None = None,
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
@@ -310,7 +311,11 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     frequency_Hz
         Trajectory frequency (0.03 and 0.06 Hz in the paper).
     thermal, angle
-        Identified models; required when ``kind`` is a name.
+        The identification: an :class:`~tpf.identify.IdentificationResult`
+        alone (``tracking_run(kind, f, ident, rig=...)``; every model the
+        controller uses comes from it, the Kalman design from its records), or
+        the identified eq. (7) and eq. (1) (then the Kalman controller needs
+        ``design=`` or ``data=``). Required when ``kind`` is a name.
     rig, rig_params, seed
         The rig, or the parameters and noise seed of a virtual one (camera off:
         controllers never use it).
@@ -328,11 +333,18 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: ThermalMo
     if rig is None:
         rig = VirtualRig(rig_params, seed=seed, camera=False)
     if isinstance(kind, str):
-        if thermal is None or angle is None:
-            raise ParameterError("tracking_run needs the identified thermal and angle models")
         if kind not in FACTORY_CONTROLLERS:
             raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(FACTORY_CONTROLLERS)}")
-        controller = build_controller(kind, thermal, angle, rig, config=config,
+        if isinstance(thermal, IdentificationResult):
+            if angle is not None:
+                raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
+            models: tuple = (thermal,)
+        elif thermal is None or angle is None:
+            raise ParameterError("tracking_run needs an IdentificationResult, or the identified thermal and "
+                                 "angle models")
+        else:
+            models = (thermal, angle)
+        controller = build_controller(kind, *models, rig, config=config,
                                       estimator_options=estimator_options, **controller_kwargs)
     else:
         controller = kind

@@ -17,9 +17,8 @@ from ..batch import ControllerSpec, RunSpec, tracking_batch
 from ..data.shipped import data_dir as shipped_data_dir
 from ..experiments import desired_angle_deg
 from ..identify import identify
-from ..control.factory import angle_model_for, build_controller
+from ..control.factory import build_controller
 from ..loop import run
-from ..control.kalman import design_kalman
 from ..control.preview import SinusoidReference
 from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
@@ -116,10 +115,7 @@ def controller_step_times(names=STEP_CONTROLLERS, frequency_Hz: float = 0.06, du
     out: dict[str, list[float]] = {}
     for name in names:
         rig = VirtualRig(seed=0, camera=False)
-        kwargs = {}
-        if name == "kalman":
-            kwargs["design"] = design_kalman(ident.thermal, data_dir, trials=ident.trials)
-        ctrl = _TimedController(build_controller(name, ident.thermal, angle_model_for(name, ident), rig, **kwargs))
+        ctrl = _TimedController(build_controller(name, ident, rig))  # every model from the identification
         run(rig, ctrl, SinusoidReference(frequency_Hz), duration_s)
         out[name] = ctrl.times
     return out

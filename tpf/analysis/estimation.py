@@ -16,8 +16,8 @@ from scipy import stats
 
 from .. import paper
 from ..control.estimate import EstimatorOptions, ModelEstimator
-from ..control.kalman import EstimatorTrace, KalmanDesign, design_kalman, make_estimator, make_kalman_controller, replay
-from ..errors import ParameterError
+from ..control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
+from ..errors import ParameterError, ProvenanceError
 from ..loop import RunResult, tracking_run
 from ..params import AngleModel, Bridge, RigParams, ThermalModel
 from ..rig.virtual import VirtualRig
@@ -147,12 +147,14 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
     Each estimator is scored in its own closed loop against the rig's true
     fibre rise, pooled over the scoring windows of the runs at
     ``frequencies``: ``"model"`` the proposed controller (eq. 7),
-    ``"kalman"`` :func:`make_kalman_controller`'s. Pass ``runs={"proposed":
-    [...], "kalman": [...]}`` to score runs already made (no new runs).
+    ``"kalman"`` :func:`make_kalman_controller`'s with ``design``. Pass
+    ``runs={"proposed": [...], "kalman": [...]}`` to score runs already made
+    (no new runs, no design needed).
     """
     if runs is None:
         if design is None:
-            design = design_kalman(thermal)
+            raise ProvenanceError("estimation_rms_K needs design= (the KalmanDesign of the identification, "
+                                  "tpf.control.kalman.design_kalman(ident)) or runs=")
         runs = {"proposed": [], "kalman": []}
         for f in frequencies:
             runs["proposed"].append(tracking_run("proposed", f, thermal, angle, rig_params=rig_params, seed=seed))

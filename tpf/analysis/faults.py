@@ -1001,7 +1001,8 @@ def run_suite(thermal: ThermalModel, angle: AngleModel, scenarios: Sequence[Scen
         The angle model of the predictive controllers (``"preview"``, ``"mpc"``):
         ``predictive_angle`` if given (e.g. ``identify(DIR).angle_softening``),
         else eq. (1) with the softening spring identified from ``data_dir``
-        (default the shipped data; :func:`tpf.control.factory.predictive_angle_model`).
+        (:func:`tpf.control.factory.predictive_angle_model`); one of the two
+        is required when a predictive controller runs.
     scenarios
         The scenarios (default :func:`default_scenarios`).
     controllers

@@ -46,10 +46,10 @@ from .. import paper
 from ..control.antagonistic import make_antagonistic_controller
 from ..control.kalman import design_kalman, make_kalman_controller
 from ..data.schema import atomic_write_text
-from ..data.shipped import data_dir as shipped_data_dir, shipped_path
-from ..errors import DataError, MissingFileError, ParameterError
+from ..data.shipped import shipped_path
+from ..errors import DataError, MissingFileError, ParameterError, ProvenanceError
 from ..control.estimate import EstimatorOptions
-from ..control.factory import angle_model_for, build_controller
+from ..control.factory import build_controller
 from ..experiments import generate_identification_data
 from ..identify import identify
 from ..params import AngleModel, RigParams, ThermalModel
@@ -713,9 +713,13 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
     The same rigs and noise seeds as :func:`monte_carlo` with
     ``np.random.default_rng(seed)`` and ``n_rigs`` (so the two studies merge);
     ``extras_n_rigs`` runs only the first rigs (for the test that recomputes
-    stored values). ``progress`` as in :func:`monte_carlo`.
+    stored values). ``progress`` as in :func:`monte_carlo`. ``data_dir``, the
+    records ``thermal`` and ``angle`` were identified from, is required: the
+    Kalman design is fitted to them.
     """
-    data_dir = data_dir if data_dir is not None else shipped_data_dir()
+    if data_dir is None:
+        raise ProvenanceError("extras_monte_carlo needs data_dir, the records the models were identified from "
+                              "(the Kalman design is fitted to them)")
     kalman = functools.partial(make_kalman_controller, design=design_kalman(thermal, data_dir))
     return monte_carlo(thermal, angle, n_rigs=n_rigs, rng=np.random.default_rng(seed),
                        controllers={"kalman": kalman, "antagonistic": make_antagonistic_controller},
@@ -746,7 +750,7 @@ def identified_on_rig(kind: str, thermal: ThermalModel, angle: AngleModel, rig, 
     with tempfile.TemporaryDirectory(prefix="tpf-identify-") as directory:
         generate_identification_data(directory, seed=0, params=rig.params)
         ident = identify(directory)
-    return build_controller(kind, ident.thermal, angle_model_for(kind, ident), rig, **kwargs)
+    return build_controller(kind, ident, rig, **kwargs)
 
 
 def predictive_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,

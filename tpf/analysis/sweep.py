@@ -38,13 +38,13 @@ import numpy as np
 from .bound import SWEEP_FREQUENCIES, load_bounds
 from ..batch import ControllerSpec, RunSpec, tracking_batch
 from ..control.antagonistic import make_antagonistic_controller
-from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, with_angle_model
+from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
 from ..control.kalman import design_kalman, make_kalman_controller
 from ..control.mpc import make_mpc_controller
 from ..control.preview import make_preview_controller
 from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError, TPFError
-from ..identify import identify
+from ..identify import IdentificationResult, identify
 from ..loop import DEFAULT_PERIODS, tracking_run
 from ..params import AngleModel, RigParams, ThermalModel
 from ..rig.virtual import VirtualRig
@@ -116,8 +116,9 @@ def available_extras(names: Sequence[str] = tuple(EXTRA_FACTORIES)) -> dict[str,
     return {name: EXTRA_FACTORIES[name] for name in names}
 
 
-def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, thermal: ThermalModel,
-                        angle: AngleModel, data_dir=None) -> tuple[dict[str, ControllerSpec], dict[str, Factory]]:
+def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None,
+                        thermal: ThermalModel | IdentificationResult, angle: AngleModel | None = None,
+                        data_dir=None) -> tuple[dict[str, ControllerSpec], dict[str, Factory]]:
     """Split a controller selection into batched specs and single-run factories.
 
     ``controllers`` is a list of names (:data:`BATCHED` and
@@ -125,13 +126,19 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
     ``{name: "feedback" | "proposed" | ControllerSpec | factory}``. Default:
     every batched controller and every importable extra.
 
-    The Kalman controller's design (:func:`tpf.control.kalman.design_kalman`, a few
-    seconds) is made once here, from ``data_dir`` (default the committed
-    identification data). So is the angle model of the predictive controllers
-    (``"preview"``, ``"mpc"``): eq. (1) with the softening spring, identified
-    from ``data_dir`` (:func:`tpf.control.factory.angle_model_for`), or
-    ``angle`` itself if it is already a softening model.
+    ``thermal`` is an :class:`~tpf.identify.IdentificationResult` (``angle``
+    then ``None``), or eq. (7) with ``angle``. The Kalman controller's design
+    (:func:`tpf.control.kalman.design_kalman`, a few seconds) is made once
+    here, from ``data_dir`` if given, else from the identification's own
+    records. So is the angle model of the predictive controllers
+    (``"preview"``, ``"mpc"``): the identification's
+    :attr:`~tpf.identify.IdentificationResult.predictive_angle`, or eq. (1) with
+    the softening spring identified from ``data_dir``
+    (:func:`tpf.control.factory.predictive_angle_model`), or ``angle`` itself
+    if it is already a softening model. Bare models without ``data_dir``
+    cannot give either: :class:`~tpf.errors.ProvenanceError`.
     """
+    thermal, angle, ident = split_models(thermal, angle)
     if controllers is None:
         controllers = list(BATCHED) + list(EXTRA_FACTORIES)
     if not isinstance(controllers, Mapping):
@@ -160,12 +167,13 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None, t
             raise ParameterError(f"controller {name!r}: expected a name, a ControllerSpec or a factory")
     if "kalman" in factories and factories["kalman"] is available_extras(["kalman"]).get("kalman"):
         # the design once for all runs; a partial, so that worker processes can receive it
-        factories["kalman"] = functools.partial(factories["kalman"], design=design_kalman(thermal, data_dir))
+        design = design_kalman(ident) if ident is not None and data_dir is None else design_kalman(thermal, data_dir)
+        factories["kalman"] = functools.partial(factories["kalman"], design=design)
     predictive = [n for n in PREDICTIVE_CONTROLLERS
                   if n in factories and factories[n] is available_extras([n]).get(n)]
     if predictive:
         # eq. (1) with the softening spring, identified once from the same records (angle_model_for)
-        softening = predictive_angle_model(angle, data_dir)
+        softening = predictive_angle_model(ident if ident is not None and data_dir is None else angle, data_dir)
         for n in predictive:
             factories[n] = functools.partial(with_angle_model, factories[n], softening)
     return specs, factories
@@ -378,7 +386,8 @@ def run_single_jobs(jobs: Sequence[tuple], workers: int = 1, bar=None) -> list[t
     return outs
 
 
-def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float] | None = None,
+def sweep(thermal: ThermalModel | IdentificationResult, angle: AngleModel | None = None,
+          frequencies: Sequence[float] | None = None,
           controllers: Sequence[str] | Mapping[str, Any] | None = None, seeds: Sequence[int] = (1,),
           rig_params: RigParams | None = None, progress: ProgressLike = True, workers: int = 1,
           data_dir=None, bounds: bool = True) -> SweepResult:
@@ -387,7 +396,8 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
     Parameters
     ----------
     thermal, angle
-        Identified models (eqs. 7 and 1), e.g. ``tpf.identify.identify(dir)``.
+        The identification, ``tpf.identify.identify(dir)`` (``angle`` then
+        ``None``), or its models (eqs. 7 and 1).
     frequencies
         Default :data:`SWEEP_FREQUENCIES`.
     controllers
@@ -405,7 +415,9 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
         with more than one, factories must be picklable (module-level
         functions or :func:`functools.partial` of them).
     data_dir
-        Identification data for the Kalman design (default the committed data).
+        Identification data for the Kalman design and the predictive angle
+        model (default the identification's own records; required with bare
+        models if those controllers run).
     bounds
         Attach :func:`stored_bounds` when available.
     """
@@ -417,6 +429,7 @@ def sweep(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence[float]
         raise ParameterError("need at least one seed")
     params = rig_params if rig_params is not None else RigParams()
     specs, factories = resolve_controllers(controllers, thermal, angle, data_dir)
+    thermal, angle, _ = split_models(thermal, angle)
     if not specs and not factories:
         raise ParameterError("no controller to run")
     shape = (len(freqs), len(seeds))
@@ -468,6 +481,6 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
         check_run_request(f, DEFAULT_PERIODS)  # every run's length, before anything is computed
     data_dir = data_dir if data_dir is not None else shipped_data_dir()
     ident = identify(data_dir)
-    res = sweep(ident.thermal, ident.angle, frequencies=frequencies, controllers=controllers, seeds=seeds,
-                progress=progress, workers=workers, data_dir=data_dir)
+    res = sweep(ident, frequencies=frequencies, controllers=controllers, seeds=seeds,
+                progress=progress, workers=workers)
     return res.to_json()

@@ -7,6 +7,15 @@ from it (:meth:`ControllerSpec.build`), the batch (:mod:`tpf.batch`) reads
 the same spec for every run, so the two cannot drift apart.
 :func:`build_controller` adds the two controllers that run one rig at a
 time, the Kalman-filter controller and the antagonistic drive, by name.
+
+Every controller is built from an :class:`~tpf.identify.IdentificationResult`
+(``build_controller(kind, ident, rig)``): its eq. (7), its eq. (1), its
+predictive angle model (:attr:`~tpf.identify.IdentificationResult.predictive_angle`)
+and, for the Kalman filter, a design fitted to its records. The explicit form
+``build_controller(kind, thermal, angle, rig)`` uses exactly the models given;
+where it lacks something (a Kalman design needs records), a
+:class:`~tpf.errors.ProvenanceError` says what to pass: nothing falls back to
+the shipped data.
 """
 
 from __future__ import annotations
@@ -14,20 +23,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..data.shipped import data_dir as shipped_data_dir
-from ..errors import ParameterError
-from ..identify import identify_angle_softening
+from ..errors import ParameterError, ProvenanceError
+from ..identify import IdentificationResult, identify_angle_softening
 from ..params import AngleModel, ControllerConfig, ThermalModel
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
-from .kalman import make_kalman_controller
+from .kalman import design_kalman, make_kalman_controller
 from .pi import EstimatedTemperatureController
 from .mpc import make_mpc_controller
 from .preview import make_preview_controller
 from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController
 
 __all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "CONTROLLERS", "build_controller",
-           "angle_model_for", "predictive_angle_model", "with_angle_model"]
+           "angle_model_for", "predictive_angle_model", "with_angle_model", "split_models"]
 
 #: The paper's two controllers (Table III).
 PAPER_CONTROLLERS = ("feedback", "proposed")
@@ -40,11 +48,11 @@ CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic") + PREDICTIVE_CONTRO
 def angle_model_for(kind: str, identified) -> AngleModel:
     """The identified angle model controller ``kind`` is built on.
 
-    The predictive controllers invert or predict eq. (1) exactly, so their
-    error is the model's error: they get eq. (1) with the softening spring
-    (``identified.angle_softening``, fitted to the same records) when the
-    identification has one. Every other controller gets the paper's eq. (1)
-    (``identified.angle``), the only form eq. (4) inverts.
+    The predictive controllers get ``identified.predictive_angle``, the one
+    place their angle model is chosen (eq. 1 with the softening spring,
+    fitted to the same records, when the identification has one). Every
+    other controller gets the paper's eq. (1) (``identified.angle``), the
+    only form eq. (4) inverts.
 
     Parameters
     ----------
@@ -53,21 +61,47 @@ def angle_model_for(kind: str, identified) -> AngleModel:
     identified
         A :class:`tpf.identify.IdentificationResult`.
     """
-    softening = getattr(identified, "angle_softening", None)
-    return softening if kind in PREDICTIVE_CONTROLLERS and softening is not None else identified.angle
+    return identified.predictive_angle if kind in PREDICTIVE_CONTROLLERS else identified.angle
 
 
-def predictive_angle_model(angle: AngleModel, data_dir=None) -> AngleModel:
-    """The angle model of the predictive controllers where only ``angle`` is given.
+def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=None) -> AngleModel:
+    """The angle model of the predictive controllers.
 
-    ``angle`` itself if it is already a softening model; otherwise eq. (1)
-    with the softening spring identified from ``data_dir`` (default the
-    committed identification data): the model :func:`angle_model_for` picks
-    from ``identify(data_dir)``, fitted without the thermal model.
+    From an :class:`~tpf.identify.IdentificationResult`: its
+    :attr:`~tpf.identify.IdentificationResult.predictive_angle`. From an
+    ``angle`` alone: ``angle`` itself if it is already a softening model,
+    otherwise eq. (1) with the softening spring identified from ``data_dir``
+    (:func:`tpf.identify.identify_angle_softening`). A linear ``angle``
+    without ``data_dir`` raises :class:`~tpf.errors.ProvenanceError`: there
+    are no records to fit the softening to, and the shipped ones are not
+    the user's.
     """
+    if isinstance(angle, IdentificationResult):
+        return angle.predictive_angle
     if not angle.is_linear:
         return angle
-    return identify_angle_softening(data_dir if data_dir is not None else shipped_data_dir())
+    if data_dir is None:
+        raise ProvenanceError("the predictive controllers' angle model needs the identification records: pass the "
+                              "IdentificationResult, data_dir=, or an AngleModel with softening_per_K > 0")
+    return identify_angle_softening(data_dir)
+
+
+def split_models(identified: IdentificationResult | ThermalModel, angle: AngleModel | None = None
+                 ) -> tuple[ThermalModel, AngleModel, IdentificationResult | None]:
+    """``(thermal, angle, ident)`` from an identification result, or from explicit models (``ident`` None).
+
+    The one place that reads the two forms the public functions accept:
+    ``f(ident, ...)`` and ``f(thermal, angle, ...)``. An identification
+    result with an ``angle`` too is ambiguous and refused.
+    """
+    if isinstance(identified, IdentificationResult):
+        if angle is not None:
+            raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
+        return identified.thermal, identified.angle, identified
+    if not isinstance(identified, ThermalModel) or not isinstance(angle, AngleModel):
+        raise ParameterError("need an IdentificationResult (tpf.identify(directory)) or a ThermalModel and an "
+                             f"AngleModel, got {type(identified).__name__} and {type(angle).__name__}")
+    return identified, angle, None
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
@@ -176,9 +210,17 @@ class ControllerSpec:
                                  ff_reference_C=self.ff_reference_C, name=self.label, **common)
 
 
-def build_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,
-                     estimator_options: EstimatorOptions | None = None, **kwargs: Any):
+def build_controller(kind: str, identified: IdentificationResult | ThermalModel, *args: Any,
+                     config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
+                     **kwargs: Any):
     """One of :data:`CONTROLLERS` for ``rig`` (its bridge and sampling period).
+
+    Called as ``build_controller(kind, ident, rig)`` with an
+    :class:`~tpf.identify.IdentificationResult`: every model comes from it
+    (:func:`angle_model_for`; the Kalman design from its records,
+    :func:`~tpf.control.kalman.design_kalman`, made once per identification),
+    or as ``build_controller(kind, thermal, angle, rig)`` with exactly the
+    models given (the Kalman controller then needs ``design=`` or ``data=``).
 
     ``"feedback"`` and ``"proposed"`` go through :class:`ControllerSpec`
     (``kwargs`` are its fields); ``"kalman"`` and ``"antagonistic"`` through
@@ -186,7 +228,37 @@ def build_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig, c
     :func:`~tpf.control.antagonistic.make_antagonistic_controller` (``kwargs``
     are theirs). ``config`` defaults to each one's own default (the
     antagonistic drive has its own filter constant).
+
+    Raises
+    ------
+    ProvenanceError
+        The Kalman controller from bare models without ``design=``/``data=``.
+    FitError
+        The Kalman controller from records the two-node model cannot fit: it
+        refuses (use the proposed controller).
     """
+    if isinstance(identified, IdentificationResult):
+        if len(args) not in (1, 2):
+            raise ParameterError("build_controller(kind, ident, rig[, config])")
+        rig = args[0]
+        if len(args) == 2:
+            config = args[1]
+        if kind not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        if kind == "kalman" and "design" not in kwargs:
+            if "data" in kwargs:
+                raise ParameterError("the Kalman design follows the IdentificationResult's records: "
+                                     "pass either the IdentificationResult or data=, not both")
+            kwargs["design"] = design_kalman(identified)
+        thermal, angle = identified.thermal, angle_model_for(kind, identified)
+    else:
+        if len(args) not in (2, 3):
+            raise ParameterError("build_controller(kind, thermal, angle, rig[, config]) or "
+                                 "build_controller(kind, ident, rig)")
+        angle, rig = args[0], args[1]
+        if len(args) == 3:
+            config = args[2]
+        thermal, angle, _ = split_models(identified, angle)
     if kind in PAPER_CONTROLLERS:
         config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
         options = estimator_options if estimator_options is not None else EstimatorOptions()

@@ -68,10 +68,9 @@ from scipy import linalg, optimize, signal
 
 from .pi import EstimatedTemperatureController
 from ..data.schema import IdentificationData, read_directory
-from ..data.shipped import data_dir
-from ..errors import DataError, ParameterError
+from ..errors import DataError, FitError, ParameterError, ProvenanceError
 from .estimate import EstimatorOptions, ModelEstimator
-from ..identify import PreparedTrial, _rest_rows, fit_angle, prepare_trial
+from ..identify import IdentificationResult, PreparedTrial, _rest_rows, fit_angle, prepare_trial
 from ..models import bridge_resistance, simulate_angle, simulate_thermal
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, Instruments, ThermalModel
 
@@ -232,15 +231,20 @@ class TwoNodeModel:
     def discrete(self) -> tuple[np.ndarray, np.ndarray]:
         """Zero-order-hold discretisation: ``x_k = A x_{k-1} + B P_k`` (``P_k`` held over ``[t_{k-1}, t_k]``).
 
-        ``A = exp(A_c dt)`` and ``B = A_c^{-1} (A - I) B_c``, exactly. ``A_c``
-        has two real negative eigenvalues (a passive thermal network), so
-        ``exp`` is taken through its eigendecomposition.
+        ``A = exp(A_c dt)`` and ``B = int_0^dt exp(A_c s) ds B_c``, exactly,
+        both from one matrix exponential of ``[[A_c, B_c], [0, 0]] dt``
+        (no inverse: it holds also where the two time constants nearly
+        coincide or one is far shorter than ``dt``).
         """
         a, b = self.continuous()
-        lam, vec = np.linalg.eig(a)
-        ad = (vec * np.exp(lam.real * self.dt_s)) @ np.linalg.inv(vec)
-        bd = np.linalg.solve(a, (ad - np.eye(2)) @ b)
-        return ad.real, bd.real
+        m = np.zeros((3, 3))
+        m[:2, :2] = a * self.dt_s
+        m[:2, 2] = b * self.dt_s
+        e = linalg.expm(m)
+        ad, bd = e[:2, :2], e[:2, 2]
+        if not (np.isfinite(ad).all() and np.isfinite(bd).all()):
+            raise FitError(f"the two-node model {self} has no finite discretisation")
+        return ad, bd
 
     def time_constants_s(self) -> tuple[float, float]:
         """The two time constants, slow first (cooling; winding-fibre exchange)."""
@@ -347,6 +351,12 @@ def _as_data(source: IdentificationData | str | Path) -> IdentificationData:
     return source if isinstance(source, IdentificationData) else read_directory(Path(source))
 
 
+def _cannot_fit(data: IdentificationData, reason: object) -> FitError:
+    return FitError(f"{data.directory}: the two-node model of the Kalman filter cannot be fitted to these records "
+                    f"({reason}); no Kalman design can be made from them: use the proposed controller (eq. 7), "
+                    f"or pass a KalmanDesign made elsewhere (design=)")
+
+
 def identify_two_node(source: IdentificationData | str | Path, instruments: Instruments | None = None,
                       initial: TwoNodeModel | None = None) -> TwoNodeFit:
     """Fit :class:`TwoNodeModel` and the amplifier offset to step trials (output error).
@@ -404,10 +414,17 @@ def identify_two_node(source: IdentificationData | str | Path, instruments: Inst
         return np.concatenate(out)
 
     x0 = np.r_[np.log([init.C_w_J_per_K, init.G_w_W_per_K, init.G_wf_W_per_K, init.C_f_J_per_K]), 0.0]
-    sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
-    if not sol.success:
-        raise DataError(f"the two-node fit did not converge: {sol.message}")
-    model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
+        if not sol.success:
+            raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
+        model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
+        model.discrete()
+    except (np.linalg.LinAlgError, FloatingPointError, ParameterError, ValueError) as exc:
+        if isinstance(exc, FitError):
+            raise
+        raise _cannot_fit(data, f"{type(exc).__name__}: {exc}") from None
     offset = float(sol.x[4] * scale)
     # final residuals with eq. (14) evaluated exactly at the identified offset, each trial's
     # reference error removed as in the fit
@@ -487,7 +504,7 @@ _MEDIAN_ABS_NORMAL = 0.6744897501960817
 
 def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str | Path,
                         trials: Sequence[PreparedTrial], voltages: Sequence[float] = (4.0, 3.6, 3.0, 2.4, 1.8),
-                        trial_number: int = 1, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
+                        trial_number: int | None = None, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
     """Process noise ``q_f`` [K^2 per step] on the fibre node, from the identification records' encoder.
 
     The bridge sees only the winding, so the innovations cannot size the
@@ -503,6 +520,15 @@ def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str
     (heavy tails); the mean-square rule sized on it gives a band about twice
     too wide.
 
+    Every trial at the given voltages is used (15 records with Table I). On
+    one trial per voltage the median is itself noisy: sized on five records,
+    the band covered the truth in 0.87 and 0.91 of the samples on average
+    over tracking runs at 0.04 and 0.08 Hz (seeds 101-110), down to 0.81 on
+    one seed; sized on all fifteen, 0.94 and 0.95, no seed below 0.88. Those
+    seeds and frequencies chose between the two rules and are not scored
+    (the book's chapter "A Kalman-filter estimator" scores seeds 2-11 at
+    0.03, 0.06 and 0.1 Hz).
+
     Parameters
     ----------
     design
@@ -512,13 +538,16 @@ def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str
     trials
         The prepared trials (for the encoder angle, zeroed at rest).
     voltages, trial_number
-        The records used (default one trial at each Table I voltage).
+        The records used: every trial at these voltages (default), or only
+        trial number ``trial_number`` of each.
     """
     data = _as_data(source)
     by_name = {p.name: p for p in trials}
-    records = [t for t in data.trials if t.trial == trial_number and t.v_ref in voltages and t.name in by_name]
+    records = [t for t in data.trials if (trial_number is None or t.trial == trial_number)
+               and t.v_ref in voltages and t.name in by_name]
     if not records:
-        raise DataError(f"no trial {trial_number} at {list(voltages)} V to size the fibre's process noise")
+        which = "any trial" if trial_number is None else f"trial {trial_number}"
+        raise DataError(f"{data.directory}: no {which} at {list(voltages)} V to size the fibre's process noise")
     gain = design.angle_fibre.gain_rad_per_K
     dt = design.thermal.dt_s
 
@@ -538,7 +567,7 @@ def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str
         return float(bounds_K2[1])
     if median_z(lo) < 0:
         return float(bounds_K2[0])
-    return float(np.exp(optimize.brentq(median_z, lo, hi, xtol=0.02)))
+    return float(np.exp(optimize.brentq(median_z, lo, hi, xtol=0.05)))
 
 
 # --------------------------------------------------------------------------- design
@@ -607,7 +636,8 @@ class KalmanDesign:
                 "angle_fibre_gain_deg_per_K": math.degrees(self.angle_fibre.gain_rad_per_K)}
 
 
-def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path | None = None,
+def design_kalman(thermal: ThermalModel | IdentificationResult,
+                  source: IdentificationData | str | Path | None = None,
                   instruments: Instruments | None = None, trials: Sequence[PreparedTrial] | None = None,
                   fit: TwoNodeFit | None = None, fibre_noise: bool = True) -> KalmanDesign:
     """Identify everything the filters need from the identification trials.
@@ -615,9 +645,14 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
     Parameters
     ----------
     thermal
-        Eq. (7) as identified (:func:`tpf.identify.identify`).
+        An :class:`~tpf.identify.IdentificationResult` (its eq. 7, its
+        records and its prepared trials: the design follows the records the
+        identification came from), or eq. (7) alone, then with ``source``.
     source
-        The identification directory (default :func:`tpf.data_dir`) or data read.
+        The identification directory or data read. Required with a bare
+        ``thermal``: there is no default (a :class:`~tpf.errors.ProvenanceError`
+        says so), nothing falls back to the shipped data. With an
+        identification result it defaults to its records.
     instruments
         The specification the filters assume (default the nominal one).
     trials
@@ -629,8 +664,34 @@ def design_kalman(thermal: ThermalModel, source: IdentificationData | str | Path
         Size the fibre's own process noise (:func:`fibre_process_noise`);
         ``False`` gives the earlier design, whose fibre band was far too
         narrow (12 % of samples inside +/- 2 sigma on the tracking runs).
+
+    Raises
+    ------
+    ProvenanceError
+        No records to design from.
+    FitError
+        The two-node model cannot be fitted to the records
+        (:func:`identify_two_node`): the Kalman controller then refuses.
     """
-    data = _as_data(source if source is not None else data_dir())
+    if isinstance(thermal, IdentificationResult):
+        ident = thermal
+        memo_ok = source is None and instruments is None and trials is None and fit is None and fibre_noise
+        if memo_ok and "kalman_design" in ident.memo:
+            return ident.memo["kalman_design"]
+        if source is None:
+            source = ident.require_data("a Kalman design")
+        if trials is None and source is ident.data:
+            trials = ident.trials
+        design = design_kalman(ident.thermal, source, instruments, trials, fit, fibre_noise)
+        if memo_ok:
+            ident.memo["kalman_design"] = design
+        return design
+    if not isinstance(thermal, ThermalModel):
+        raise ParameterError(f"design_kalman needs an IdentificationResult or a ThermalModel, got {thermal!r}")
+    if source is None:
+        raise ProvenanceError("a Kalman design needs the identification records: pass an IdentificationResult "
+                              "(tpf.identify(directory)) or source=directory")
+    data = _as_data(source)
     info = data.rig
     if fit is None:
         fit = identify_two_node(data, instruments)
@@ -1023,7 +1084,12 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
         A :class:`KalmanDesign`; default: :func:`design_kalman` on ``data``
         (takes a few seconds: pass a design to build several controllers).
     data
-        The identification directory for the design (default :func:`tpf.data_dir`).
+        The identification records for the design: a directory, data read,
+        or the :class:`~tpf.identify.IdentificationResult` the models came
+        from. One of ``design`` and ``data`` is required (a
+        :class:`~tpf.errors.ProvenanceError` otherwise); with an
+        identification result, :func:`tpf.build_controller` passes its
+        records for you.
     filter
         ``"ekf"`` (default, the two-node filter) or ``"kf"`` (one node).
     angle_model
@@ -1047,7 +1113,14 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
     """
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
     if design is None:
-        design = design_kalman(thermal, data, instruments)
+        if data is None:
+            raise ProvenanceError("the Kalman controller needs its design's records: pass design= (a KalmanDesign), "
+                                  "data= (the identification directory), or build it from the IdentificationResult "
+                                  "(tpf.build_controller('kalman', ident, rig))")
+        if isinstance(data, IdentificationResult):
+            design = design_kalman(data, instruments=instruments)
+        else:
+            design = design_kalman(thermal, data, instruments)
     elif instruments is not None:
         design = design.with_instruments(instruments)
     if design.thermal != thermal:
