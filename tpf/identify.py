@@ -354,7 +354,8 @@ class IdentificationResult:
         result built by hand, which then cannot give a Kalman design.
     memo
         Designs derived from :attr:`data` by the layers above (the Kalman
-        design), kept so that they are made once per identification.
+        design), kept so that they are made once per identification; a copy
+        made with :func:`dataclasses.replace` starts with an empty one.
     """
 
     thermal: ThermalModel
@@ -366,7 +367,7 @@ class IdentificationResult:
     angle_softening: AngleModel | None = None
     fit_softening: FitQuality | None = None
     data: IdentificationData | None = field(default=None, repr=False, compare=False)
-    memo: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    memo: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def directory(self) -> Path | None:

@@ -441,6 +441,19 @@ def identify_two_node(source: IdentificationData | str | Path, instruments: Inst
     res = tuple(res)
     sig = tuple(f[2] for f in final)
     chi2 = float(np.mean(np.concatenate([(r / s) ** 2 for r, s in zip(res, sig)])))
+    # a fit that explains nothing is no model: the residual where the bridge reads well (drive >= 1 V)
+    # must be well below the rise it measured there
+    strong = [f[3] >= 1.0 for f in final]
+    rise = np.concatenate([f[1][m] for f, m in zip(final, strong)])
+    miss = np.concatenate([r[m] for r, m in zip(res, strong)])
+    if rise.size == 0 or not np.sqrt(np.mean(miss * miss)) < 0.5 * np.sqrt(np.mean(rise * rise)):
+        raise _cannot_fit(data, "the fitted model does not explain the winding's rise the bridge measured "
+                                "(residual RMS at drives >= 1 V not below half the measured rise)")
+    longest = max(float(t.time_s[-1] - t.time_s[0]) for t in data.trials)
+    slow = model.time_constants_s()[0]
+    if not slow < 10.0 * longest:
+        raise _cannot_fit(data, f"its slow time constant, {slow:.3g} s, is not identified by records of at most "
+                                f"{longest:.0f} s")
     return TwoNodeFit(model=model, offset_V=offset, residual_K=res, sigma_K=sig,
                       fibre_K=tuple(f for _, f in sims), excitation_V=tuple(f[3] for f in final),
                       names=tuple(t.name for t in data.trials), chi2_per_sample=chi2,
