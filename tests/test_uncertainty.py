@@ -31,6 +31,33 @@ def test_standard_errors_cover_the_truth_on_synthetic_data(identified):
     assert 0.6 < np.sqrt(np.mean(z**2)) < 1.6
 
 
+def test_reported_standard_errors_cover_the_truth_on_synthetic_data(identified):
+    """The reported errors (jackknife over the five voltages): on eq. (7) and eq. (1) with known coefficients and
+    white noise, every true coefficient lies within 4 of them (for t with 4 degrees of freedom, 4 reported SE is
+    a 98 % interval), on each of three noise seeds."""
+    truth_T, truth_A = identified.thermal, identified.angle
+    truth = np.array([truth_T.b1, truth_T.b2, truth_T.b3, truth_T.b4, truth_T.b5,
+                      truth_A.gain_rad_per_K, truth_A.time_constant_s])
+    for seed in (11, 12, 13):
+        trials = U.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
+                                    encoder_noise_deg=0.02, seed=seed)
+        th = fit_thermal_output_error(trials)
+        an = fit_angle(trials, k_s=truth_A.k_s)
+        jack = U.voltage_jackknife(th, an, U.leave_one_voltage_out_fits(trials, truth_A.k_s, initial=th))
+        assert jack.n_clusters == 5 and jack.t_critical_95 == pytest.approx(2.776, abs=1e-3)
+        z = np.abs(jack.values - truth) / jack.std_error
+        assert np.all(z < 4.0), (seed, z)
+
+
+def test_voltage_clusters_give_larger_errors_than_trial_clusters(identified):
+    """The three trials of a voltage share one model error: clustered by voltage the errors grow (measured 1.6-1.9 x)."""
+    by_trial = U.identification_uncertainty(identified.thermal, identified.angle, identified.trials)
+    by_v = U.voltage_clustered(identified.thermal, identified.angle, identified.trials)
+    ratio = np.array([by_v[n] for n in U.THERMAL_NAMES + U.ANGLE_NAMES]) / np.r_[
+        by_trial["thermal"].robust_std_error, by_trial["angle"].robust_std_error]
+    assert np.all(ratio > 1.2)
+
+
 def test_white_standard_errors_are_too_small_for_the_angle_fit(identified):
     """Camera noise enters eq. (1) as an input: its residual is coloured, the white SE undercovers."""
     unc = U.angle_standard_errors(identified.angle, identified.trials)
@@ -61,7 +88,12 @@ def test_identify_json_has_std_error_and_leave_one_voltage_out(data_dir):
     assert set(js["std_error"]) == {"b1", "b2", "b3", "b4", "b5", "c_over_k_s", "b_over_k_s"}
     assert all(v > 0 for v in js["std_error"].values())
     assert set(js["leave_one_voltage_out"]) == {"4.0", "3.6", "3.0", "2.4", "1.8"}
+    assert set(js["std_error_trial_clustered"]) == set(js["std_error"]) == set(js["std_error_voltage_clustered"])
+    assert js["std_error_method"].startswith("jackknife over 5 voltages") and js["t_critical_95"] > 2.7
     for q in js["leave_one_voltage_out"].values():
+        c = q["coefficients"]
+        assert set(c) >= {"b1", "b2", "b3", "b4", "b5", "c_over_k_s", "b_over_k_s", "c", "b", "k_s"}
+        assert abs(c["b1"] - js["b1"]) < 6 * js["std_error"]["b1"]
         # measured: 0.107-0.141 K and 0.08-0.35 deg; a held-out voltage is predicted almost as well as fitted
         assert 0.05 < q["temperature_rmse_K"] < 0.25
         assert 0.02 < q["angle_rmse_deg"] < 0.6

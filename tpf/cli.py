@@ -116,7 +116,8 @@ def cmd_identify(args) -> int:
               f"b/k_s = {sa.time_constant_s:.3f} s; angle RMSE {result.fit_softening.angle_rmse_deg:.3f} deg")
     se = out["std_error"]
     print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
-          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
+          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s "
+          f"({out['std_error_method']}; 95 % interval +/- {out['t_critical_95']:.2f} std err)")
     print("leave one voltage out (fit on the others):  "
           + "  ".join(f"{v} V: {q['temperature_rmse_K']:.3f} K / {q['angle_rmse_deg']:.3f} deg"
                       for v, q in out["leave_one_voltage_out"].items()))

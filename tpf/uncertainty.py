@@ -10,11 +10,29 @@ fit of eq. (7) and the fit of eq. (1):
   white, equal-variance residuals: honest for white camera noise (see the
   coverage test in ``tests/test_uncertainty.py``), too small when the residual
   is mostly slow model error, as on the virtual rig. Hence also
-* a *trial-robust* (cluster sandwich) covariance that lets the residual of
-  each trial be correlated in any way, and :func:`bootstrap_over_trials`,
-  which resamples whole trials and refits;
+* cluster sandwich covariances that let the residual within a cluster be
+  correlated in any way: one cluster per trial (*trial-robust*), or one per
+  voltage (:func:`voltage_clustered`), and
+  :func:`bootstrap_over_trials`, which resamples whole trials and refits;
 * :func:`leave_one_voltage_out`: fit on four of the five Table I voltages,
-  test on the fifth, which tests generalisation rather than only new noise.
+  test on the fifth, which tests generalisation rather than only new noise;
+  and :func:`voltage_jackknife`, the spread of those five fits' coefficients.
+
+**Which standard errors are reported** (``identify --json`` ``std_error``,
+:func:`identify_report`): the jackknife over voltages. The three trials of a
+voltage share one model error (the same operating point, the same misfit of
+eq. 7 and eq. 1), so the independent units are the five voltages, not the 15
+trials: clustered by trial, the errors come out 1.6 to 1.9 times smaller
+than clustered by voltage. With only five clusters a sandwich estimate is
+itself uncertain and biased low (its ``G/(G-1)`` factor corrects the bias
+only for many clusters), and its linearisation misses how far a fit really
+moves when a voltage is taken away (the nonlinear eq. 1 fit, the trade-off of
+``b1`` against ``b2``). The delete-one-cluster jackknife (CR3's exact,
+refitted form) removes both problems: ``Var = (G-1)/G sum_g (x_(g) -
+x_bar)^2`` over the five leave-one-voltage-out fits, which are made anyway for
+the validation. It is conservative (the jackknife variance errs on the large
+side), and a 95 % interval is ``x +/- t_(0.975, G-1) se`` with ``G - 1 = 4``
+degrees of freedom (2.78, not 1.96), :data:`T_CRITICAL_95`.
 
 The angle model is identified only up to a common scale of ``c, b, k_s``
 (see :mod:`tpf.identify`), so its uncertainties are given for the two ratios
@@ -27,7 +45,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import signal
+from scipy import signal, stats
 
 from .errors import DataError, ParameterError
 from .identify import (IdentificationResult, PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate,
@@ -38,7 +56,8 @@ from .params import AngleModel, ThermalModel
 __all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors",
            "thermal_standard_errors_equation_error", "angle_standard_errors", "identification_uncertainty",
            "bootstrap_over_trials", "leave_one_voltage_out", "synthetic_trials", "combination_errors", "profile_b1",
-           "identify_report"]
+           "identify_report", "voltage_jackknife", "leave_one_voltage_out_fits", "JackknifeResult",
+           "voltage_clustered", "T_CRITICAL_95"]
 
 THERMAL_NAMES = ("b1", "b2", "b3", "b4", "b5")
 ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
@@ -57,9 +76,10 @@ class Uncertainty:
     covariance
         Linearised covariance ``s^2 (J^T J)^-1`` (white residuals).
     robust_covariance
-        Cluster sandwich covariance with one cluster per trial
-        ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g) (J^T J)^-1``, which allows any
-        correlation of the residual within a trial.
+        Cluster sandwich covariance ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g)
+        (J^T J)^-1`` with the usual ``G/(G-1)`` factor, which allows any
+        correlation of the residual within a cluster: one per trial unless
+        the function was given other ``clusters``.
     residual_std
         ``s``, the RMS residual corrected for the degrees of freedom.
     n_samples
@@ -95,7 +115,8 @@ class Uncertainty:
         return {n: float(s) for n, s in zip(self.names, se)}
 
 
-def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_params: int):
+def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_params: int,
+                 clusters: Sequence | None = None):
     J = np.vstack(jacobians)
     r = np.concatenate(residuals)
     n = r.size
@@ -105,35 +126,42 @@ def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_par
     u, sv, vt = np.linalg.svd(J, full_matrices=False)
     inv = (vt.T / sv**2) @ vt
     s2 = float(r @ r) / (n - n_params)
+    scores: dict[Any, np.ndarray] = {}
+    for i, (rg, Jg) in enumerate(zip(residuals, jacobians)):
+        key = i if clusters is None else clusters[i]
+        scores[key] = scores.get(key, 0.0) + Jg.T @ rg
     meat = np.zeros((n_params, n_params))
-    for rg, Jg in zip(residuals, jacobians):
-        g = Jg.T @ rg
+    for g in scores.values():
         meat += np.outer(g, g)
-    groups = len(residuals)
+    groups = len(scores)
     # the usual small-sample factor of the cluster sandwich (G/(G-1) and (n-1)/(n-p))
     small = groups / (groups - 1) * (n - 1) / (n - n_params) if groups > 1 else np.inf
     return s2 * inv, small * (inv @ meat @ inv), float(np.sqrt(s2)), n
 
 
-def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial], residual_and_jacobian
-                         ) -> Uncertainty:
+def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial], residual_and_jacobian,
+                         clusters: Sequence | None = None) -> Uncertainty:
     """Covariances of ``b1..b5`` from ``residual_and_jacobian(x, trial) -> (r, J)`` of each trial."""
     trials = list(trials)
     if not trials:
         raise DataError("no trials")
     x = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5])
     res, jac = zip(*(residual_and_jacobian(x, p) for p in trials))
-    cov, rob, s, n = _covariances(list(res), list(jac), 5)
+    cov, rob, s, n = _covariances(list(res), list(jac), 5, clusters)
     return Uncertainty(THERMAL_NAMES, x, cov, rob, s, n)
 
 
-def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial],
+                            clusters: Sequence | None = None) -> Uncertainty:
     """Uncertainty of ``b1..b5`` of an output-error fit of eq. (7) to ``trials``.
 
     Uses the exact Jacobian of the recursive simulation at ``thermal`` (the
     one :func:`tpf.identify.fit_thermal_output_error` iterates with).
+    ``clusters`` labels each trial's cluster for the sandwich (default one
+    cluster per trial; ``[p.v_ref for p in trials]`` clusters by voltage).
     """
-    return _thermal_uncertainty(thermal, trials, lambda x, p: _oe_residuals_and_jac(x, [p], [_regressors(p)]))
+    return _thermal_uncertainty(thermal, trials, lambda x, p: _oe_residuals_and_jac(x, [p], [_regressors(p)]),
+                                clusters)
 
 
 def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarray, np.ndarray]:
@@ -141,21 +169,23 @@ def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarra
     return A @ x - p.dT[1:], A
 
 
-def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequence[PreparedTrial],
+                                           clusters: Sequence | None = None) -> Uncertainty:
     """Uncertainty of ``b1..b5`` of an equation-error fit of eq. (7) (linear least squares).
 
     The Jacobian is the regressor matrix ``[dT_{k-1}, dR_k, dV2_k, dR_k^2,
     dR_k dV2_k]`` itself. (Both covariances describe the scatter of that
     estimate, not its bias from the camera's noise in ``dT_{k-1}``.)
     """
-    return _thermal_uncertainty(thermal, trials, _equation_error_residual)
+    return _thermal_uncertainty(thermal, trials, _equation_error_residual, clusters)
 
 
 def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
     return simulate_angle(AngleModel(c=gain, b=tau, k_s=1.0), p.dT, p.dt)
 
 
-def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial]) -> Uncertainty:
+def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
+                          clusters: Sequence | None = None) -> Uncertainty:
     """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1).
 
     Eq. (1) is driven by the camera's temperature rise, as in
@@ -182,7 +212,7 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial]) ->
             cols.append((_angle_sim(*args_hi, p) - _angle_sim(*args_lo, p)) / (2 * h))
         res.append(base - p.theta)
         jac.append(np.column_stack(cols))
-    cov, rob, s, n = _covariances(res, jac, 2)
+    cov, rob, s, n = _covariances(res, jac, 2, clusters)
     return Uncertainty(ANGLE_NAMES, np.array([gain, tau]), cov, rob, s, n)
 
 
@@ -229,10 +259,14 @@ def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> d
 
 
 def identification_uncertainty(thermal: ThermalModel, angle: AngleModel, trials: Sequence[PreparedTrial],
-                               method: str = "output_error") -> dict[str, Uncertainty]:
-    """Both uncertainties: ``{"thermal": ..., "angle": ...}``, for the fit ``method`` made."""
+                               method: str = "output_error", clusters: Sequence | None = None
+                               ) -> dict[str, Uncertainty]:
+    """Both uncertainties: ``{"thermal": ..., "angle": ...}``, for the fit ``method`` made.
+
+    ``clusters`` as for :func:`thermal_standard_errors` (default one per trial).
+    """
     th = (thermal_standard_errors_equation_error if method == "equation_error" else thermal_standard_errors)
-    return {"thermal": th(thermal, trials), "angle": angle_standard_errors(angle, trials)}
+    return {"thermal": th(thermal, trials, clusters), "angle": angle_standard_errors(angle, trials, clusters)}
 
 
 def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
@@ -269,27 +303,94 @@ def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel
     return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
 
 
-def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
-                          method: str = "output_error") -> dict[str, dict[str, float]]:
-    """Fit on all voltages but one, evaluate on that one, for each voltage.
-
-    Returns ``{"4.0": {"temperature_rmse_K": ..., "angle_rmse_deg": ...,
-    "angle_from_camera_rmse_deg": ...}, ...}``, keyed by the held-out voltage
-    formatted with one decimal (the ``identify --json`` contract).
-    """
+def leave_one_voltage_out_fits(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
+                               method: str = "output_error") -> dict[float, tuple[ThermalModel, AngleModel]]:
+    """The fits on all voltages but one, for each voltage: ``{held-out voltage: (thermal, angle)}``."""
     trials = list(trials)
     voltages = sorted({p.v_ref for p in trials}, reverse=True)
     if len(voltages) < 2:
         raise DataError("leave-one-voltage-out needs records at two or more voltages")
-    out: dict[str, dict[str, float]] = {}
-    for v in voltages:
-        train = [p for p in trials if p.v_ref != v]
-        test = [p for p in trials if p.v_ref == v]
-        th, an = _fit(train, k_s, initial=initial, method=method)
-        q = evaluate(th, an, test)
+    return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial=initial, method=method) for v in voltages}
+
+
+def _coefficients(thermal: ThermalModel, angle: AngleModel) -> dict[str, float]:
+    return {"b1": thermal.b1, "b2": thermal.b2, "b3": thermal.b3, "b4": thermal.b4, "b5": thermal.b5,
+            "c_over_k_s": angle.gain_rad_per_K, "b_over_k_s": angle.time_constant_s,
+            "c": angle.c, "b": angle.b, "k_s": angle.k_s}
+
+
+def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
+                          method: str = "output_error",
+                          fits: dict[float, tuple[ThermalModel, AngleModel]] | None = None
+                          ) -> dict[str, dict[str, Any]]:
+    """Fit on all voltages but one, evaluate on that one, for each voltage.
+
+    Returns ``{"4.0": {"temperature_rmse_K": ..., "angle_rmse_deg": ...,
+    "angle_from_camera_rmse_deg": ..., "coefficients": {"b1": ..., ...,
+    "c_over_k_s": ..., "b_over_k_s": ..., "c": ..., "b": ..., "k_s": ...}},
+    ...}``, keyed by the held-out voltage formatted with one decimal (the
+    ``identify --json`` contract); ``coefficients`` are that fit's.
+    ``fits`` reuses :func:`leave_one_voltage_out_fits` already made.
+    """
+    trials = list(trials)
+    fits = fits if fits is not None else leave_one_voltage_out_fits(trials, k_s, initial=initial, method=method)
+    out: dict[str, dict[str, Any]] = {}
+    for v, (th, an) in fits.items():
+        q = evaluate(th, an, [p for p in trials if p.v_ref == v])
         out[f"{v:.1f}"] = {"temperature_rmse_K": q.temperature_rmse_K, "angle_rmse_deg": q.angle_rmse_deg,
-                           "angle_from_camera_rmse_deg": q.angle_from_camera_rmse_deg}
+                           "angle_from_camera_rmse_deg": q.angle_from_camera_rmse_deg,
+                           "coefficients": _coefficients(th, an)}
     return out
+
+
+#: Two-sided 95 % critical value of Student's t with 4 degrees of freedom (five voltage clusters).
+T_CRITICAL_95 = float(stats.t.ppf(0.975, 4))
+
+
+@dataclass(frozen=True)
+class JackknifeResult:
+    """The delete-one-voltage jackknife of the identified coefficients.
+
+    Attributes
+    ----------
+    names
+        ``b1..b5``, ``c_over_k_s``, ``b_over_k_s``.
+    values
+        The full fit's coefficients.
+    std_error
+        ``sqrt((G-1)/G sum_g (x_(g) - x_bar)^2)`` over the ``G`` leave-one-voltage-out fits.
+    n_clusters
+        ``G``, the number of voltages.
+    t_critical_95
+        ``t_(0.975, G-1)``: a 95 % interval is ``values +/- t_critical_95 * std_error``.
+    shifts
+        ``{voltage: (x_(g) - x) / std_error}``: how far leaving each voltage out moves each coefficient.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    std_error: np.ndarray
+    n_clusters: int
+    t_critical_95: float
+    shifts: dict[float, np.ndarray]
+
+    def as_dict(self) -> dict[str, float]:
+        return {n: float(s) for n, s in zip(self.names, self.std_error)}
+
+
+def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
+                      fits: dict[float, tuple[ThermalModel, AngleModel]]) -> JackknifeResult:
+    """Jackknife standard errors over voltage clusters from the leave-one-voltage-out fits (see the module docstring)."""
+    if len(fits) < 3:
+        raise DataError("the jackknife over voltages needs records at three or more voltages")
+    names = THERMAL_NAMES + ANGLE_NAMES
+    full = np.array([_coefficients(thermal, angle)[n] for n in names])
+    rows = {v: np.array([_coefficients(th, an)[n] for n in names]) for v, (th, an) in fits.items()}
+    x = np.array(list(rows.values()))
+    g = len(x)
+    se = np.sqrt((g - 1) / g * np.sum((x - x.mean(axis=0)) ** 2, axis=0))
+    return JackknifeResult(names, full, se, g, float(stats.t.ppf(0.975, g - 1)),
+                           {v: (r - full) / se for v, r in rows.items()})
 
 
 def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
@@ -316,19 +417,44 @@ def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, a
 def identify_report(result: IdentificationResult) -> dict[str, Any]:
     """The ``identify --json`` object: :meth:`IdentificationResult.to_json` plus uncertainty.
 
-    Adds ``"std_error"`` (trial-robust standard errors of ``b1..b5``,
-    ``c_over_k_s`` [rad/K] and ``b_over_k_s`` [s]), ``"std_error_white"``
-    (the same assuming white residuals), ``"correlation"`` (of ``b1..b5``)
-    and ``"leave_one_voltage_out"`` (see :func:`leave_one_voltage_out`).
+    Adds ``"std_error"``: standard errors of ``b1..b5``, ``c_over_k_s``
+    [rad/K] and ``b_over_k_s`` [s], from the jackknife over the voltages
+    (:func:`voltage_jackknife`; why, in the module docstring), with
+    ``"std_error_method"`` naming it and ``"t_critical_95"`` the critical value
+    of its 95 % intervals; for comparison ``"std_error_voltage_clustered"``
+    (the linearised sandwich with one cluster per voltage),
+    ``"std_error_trial_clustered"`` (one per trial, what ``std_error`` held
+    before) and ``"std_error_white"`` (white residuals); ``"correlation"``
+    (of ``b1..b5``, trial-clustered: five voltage clusters give a covariance
+    of rank four at most) and ``"leave_one_voltage_out"`` (see
+    :func:`leave_one_voltage_out`, each entry with its fit's coefficients).
     """
     out = result.to_json()
     unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)
+    fits = leave_one_voltage_out_fits(result.trials, result.angle.k_s, initial=result.thermal, method=result.method)
+    jack = voltage_jackknife(result.thermal, result.angle, fits)
+    by_v = voltage_clustered(result.thermal, result.angle, result.trials, method=result.method)
     out["c_over_k_s"] = result.angle.gain_rad_per_K
     out["b_over_k_s"] = result.angle.time_constant_s
-    out["std_error"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
+    out["std_error"] = jack.as_dict()
+    out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages (leave one voltage out)"
+    out["t_critical_95"] = jack.t_critical_95
+    out["std_error_voltage_clustered"] = by_v
+    out["std_error_trial_clustered"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
     out["std_error_white"] = {**unc["thermal"].as_dict(robust=False), **unc["angle"].as_dict(robust=False)}
     out["correlation"] = {"names": list(THERMAL_NAMES), "matrix": unc["thermal"].correlation().tolist()}
-    out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, initial=result.thermal,
-                                                         method=result.method)
+    out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, fits=fits)
     out["units"] = {**out.get("units", {}), "c_over_k_s": "rad/K", "b_over_k_s": "s"}
     return out
+
+
+def voltage_clustered(thermal: ThermalModel, angle: AngleModel, trials: Sequence[PreparedTrial],
+                      method: str = "output_error") -> dict[str, float]:
+    """Standard errors from the cluster sandwich with one cluster per voltage (``G/(G-1)`` corrected).
+
+    The trials of a voltage are merged into one cluster (:func:`identification_uncertainty`
+    on the merged records: each record's own simulation is unchanged, only the
+    grouping of the sandwich's meat).
+    """
+    unc = identification_uncertainty(thermal, angle, trials, method=method, clusters=[p.v_ref for p in trials])
+    return {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
