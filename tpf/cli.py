@@ -153,12 +153,16 @@ class _Runner:
         return tracking_run(kind, frequency, self.ident, seed=seed, periods=periods, scored_periods=scored)
 
 
+#: How many noise seeds after ``--seed`` ``reproduce`` scores the Kalman filter's band on.
+COVERAGE_SEED_COUNT = 10
+
+
 def cmd_reproduce(args) -> int:
-    from .analysis.estimation import estimation_rms_K, two_sigma_coverage
+    from .analysis.estimation import coverage_across_seeds, estimation_rms_K, two_sigma_coverage
     from .data import read_directory
 
     kinds = ("feedback", "proposed", "kalman")
-    bar = open_bar(_progress(args), 1 + len(FREQUENCIES) * len(kinds), "reproduce", unit="step")
+    bar = open_bar(_progress(args), 2 + len(FREQUENCIES) * len(kinds), "reproduce", unit="step")
     bar.set_postfix_str("identification")
     runner = _Runner(Path(args.data))
     bar.update(1)
@@ -173,13 +177,21 @@ def cmd_reproduce(args) -> int:
             rms[f][kind] = res.rms()
             if kind in runs:
                 runs[kind].append(res)
-    bar.close()
     ident = runner.ident
     out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
            "estimation_rms_K": estimation_rms_K(ident.thermal, ident.angle, runs=runs)}
     rig_info = read_directory(Path(args.data)).rig
     out["kalman_2sigma_coverage"] = two_sigma_coverage(runner.design(), runs["kalman"], rig_info.bridge,
                                                        rig_info.v_min_V)["coverage"]
+    # the same band on the ten seeds after --seed, at the same frequencies: one seed, with its spread beside it
+    bar.set_postfix_str(f"Kalman band on {COVERAGE_SEED_COUNT} more seeds")
+    seeds = tuple(range(args.seed + 1, args.seed + 1 + COVERAGE_SEED_COUNT))
+    spread = coverage_across_seeds(runner.design(), ident.thermal, ident.angle,
+                                   frequencies=tuple(float(f) for f in FREQUENCIES), seeds=seeds)
+    bar.update(1)
+    bar.close()
+    out["kalman_2sigma_coverage_seeds"] = {"mean": spread["mean"], "min": spread["min"], "n": spread["n"],
+                                           "seeds": list(seeds)}
     if args.json:
         print(_dump(out))
         return 0
@@ -192,7 +204,9 @@ def cmd_reproduce(args) -> int:
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
     print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
-    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band")
+    sp = out["kalman_2sigma_coverage_seeds"]
+    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band "
+          f"(seeds {seeds[0]}-{seeds[-1]}: mean {100 * sp['mean']:.0f} %, lowest {100 * sp['min']:.0f} %)")
     return 0
 
 

@@ -31,7 +31,19 @@ __all__ = [
     "pooled_rms",
     "two_sigma_coverage",
     "estimation_rms_K",
+    "COVERAGE_SEEDS",
+    "COVERAGE_FREQUENCIES_HZ",
+    "TUNING_SEEDS",
+    "TUNING_FREQUENCIES_HZ",
+    "coverage_across_seeds",
 ]
+
+#: Seeds and frequencies on which the Kalman design's rules were chosen (never scored).
+TUNING_SEEDS = tuple(range(101, 111))
+TUNING_FREQUENCIES_HZ = (0.04, 0.08)
+#: Seeds and frequencies on which its consistency is scored (none of them was used to choose anything).
+COVERAGE_SEEDS = tuple(range(2, 12))
+COVERAGE_FREQUENCIES_HZ = (0.03, 0.06, 0.1)
 
 
 def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
@@ -162,3 +174,39 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
             ctrl = make_kalman_controller(thermal, angle, rig, design=design, **kalman_kwargs)
             runs["kalman"].append(tracking_run(ctrl, f, rig=rig, seed=seed))
     return {"model": pooled_rms(runs["proposed"]), "kalman": pooled_rms(runs["kalman"])}
+
+
+def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: AngleModel,
+                          frequencies: Sequence[float] = COVERAGE_FREQUENCIES_HZ,
+                          seeds: Sequence[int] = COVERAGE_SEEDS, rig_params: RigParams | None = None,
+                          runs: dict[tuple[float, int], RunResult] | None = None) -> dict[str, Any]:
+    """The two-node filter's 2-sigma coverage (:func:`two_sigma_coverage`) on one tracking run per seed and frequency.
+
+    Each run is the Kalman controller (:func:`make_kalman_controller` with
+    ``design``) on a fresh virtual rig with that noise seed. Returns
+    ``{"mean": ..., "min": ..., "n": ..., "per_frequency": {f: {"mean", "min",
+    "n"}}, "coverage": {f: [per seed]}, "rms_deg": {f: [per seed]}}``;
+    ``runs`` (``{(f, seed): RunResult}``) reuses Kalman runs already made.
+    """
+    if not seeds or not frequencies:
+        raise ParameterError("need at least one seed and one frequency")
+    params = rig_params if rig_params is not None else RigParams()
+    cov: dict[float, list[float]] = {}
+    rms: dict[float, list[float]] = {}
+    for f in frequencies:
+        cov[f], rms[f] = [], []
+        for s in seeds:
+            res = (runs or {}).get((f, s))
+            if res is None:
+                rig = VirtualRig(params, seed=s, camera=False)
+                res = tracking_run(make_kalman_controller(thermal, angle, rig, design=design), f, rig=rig, seed=s)
+            cov[f].append(two_sigma_coverage(design, [res], params.bridge, design.v_rest_V)["coverage"])
+            rms[f].append(res.rms())
+    every = np.concatenate([np.asarray(v) for v in cov.values()])
+
+    def stats_of(x) -> dict[str, float]:
+        x = np.asarray(x, dtype=float)
+        return {"mean": float(np.mean(x)), "min": float(np.min(x)), "n": int(x.size)}
+
+    return {**stats_of(every), "per_frequency": {f: stats_of(v) for f, v in cov.items()},
+            "coverage": cov, "rms_deg": rms}
