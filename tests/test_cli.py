@@ -38,6 +38,11 @@ def test_reproduce_json_shape():
     est = out["estimation_rms_K"]
     assert set(est) >= {"model", "kalman"} and all(v > 0 for v in est.values())
     assert set(out["parameters"]) >= {"b1", "b2", "b3", "b4", "b5", "c", "b", "k_s", "fit"}
+    # the seed's own coverage, and the ten seeds after it beside it (two Table III frequencies each)
+    assert 0.0 < out["kalman_2sigma_coverage"] <= 1.0
+    spread = out["kalman_2sigma_coverage_seeds"]
+    assert spread["n"] == 20 and spread["seeds"] == list(range(2, 12))
+    assert 0.0 < spread["min"] <= spread["mean"] <= 1.0
 
 
 def test_reproduce_prints_the_table():

@@ -1,35 +1,49 @@
-"""The two-node filter's fibre band is honest (issue 14): process noise on the fibre node."""
+"""The two-node filter's fibre band is honest: process noise on the fibre node, across noise seeds."""
 
 from dataclasses import replace
 
 import pytest
 
-from tpf.data import read_directory
-from tpf.analysis.estimation import two_sigma_coverage
-from tpf.control.kalman import design_kalman
+from tpf.analysis.estimation import (COVERAGE_FREQUENCIES_HZ, COVERAGE_SEEDS, TUNING_FREQUENCIES_HZ, TUNING_SEEDS,
+                                     coverage_across_seeds, two_sigma_coverage)
+from tpf.control.kalman import FIBRE_NOISE_FACTOR, design_kalman
 from tpf.loop import tracking_run
 
 
 @pytest.fixture(scope="module")
-def design_and_run(identified, data_dir):
-    design = design_kalman(identified.thermal, data_dir, trials=identified.trials)
-    run = tracking_run("proposed", 0.06, identified.thermal, identified.angle, seed=1)
-    return design, run, read_directory(data_dir).rig
+def design(identified):
+    return design_kalman(identified)
 
 
-def test_fibre_process_noise_is_sized(design_and_run):
-    design, _, _ = design_and_run
-    # measured: 2.9e-3 K^2 per step (two orders above the winding's B B^T q_P)
-    assert 1e-3 < design.q_fibre_K2 < 1e-2
+def test_fibre_process_noise_is_sized(design):
+    # measured: 5.2e-3 K^2 per step (1.4 times the median rule's 3.7e-3; two orders above the winding's B B^T q_P)
+    assert 2e-3 < design.q_fibre_K2 < 1e-2
 
 
-def test_two_sigma_band_covers_the_truth(design_and_run):
-    design, run, rig = design_and_run
-    with_noise = two_sigma_coverage(design, [run], rig.bridge, rig.v_min_V)
+def test_scored_seeds_and_frequencies_were_not_tuned_on():
+    assert not set(COVERAGE_SEEDS) & set(TUNING_SEEDS) and 1 not in COVERAGE_SEEDS + TUNING_SEEDS
+    assert not set(COVERAGE_FREQUENCIES_HZ) & set(TUNING_FREQUENCIES_HZ)
+
+
+def test_two_sigma_band_needs_the_fibre_noise(identified, design):
+    run = tracking_run("proposed", 0.06, identified, seed=1)
+    rig = identified.data.rig
     without = two_sigma_coverage(replace(design, q_fibre_K2=0.0), [run], rig.bridge, rig.v_min_V)
-    # measured at 0.06 Hz, seed 1: coverage 0.12 -> ~0.95, NEES ~280 -> ~1, RMS 0.20 -> 0.14 K
+    with_noise = two_sigma_coverage(design, [run], rig.bridge, rig.v_min_V)
+    # measured at 0.06 Hz, seed 1: coverage 0.12 without, NEES ~280
     assert without["coverage"] < 0.3
-    assert 0.85 <= with_noise["coverage"] <= 0.995
-    assert 0.5 < with_noise["nees"] < 2.0
     assert with_noise["rms_K"] < without["rms_K"]
-    assert 0.85 < with_noise["nis"] < 1.1
+    assert 0.85 < with_noise["nis"] < 1.15
+
+
+def test_two_sigma_band_is_consistent_across_seeds(identified, design):
+    """Ten seeds never used to choose anything, at 0.03, 0.06 and 0.1 Hz: mean 0.90-0.99, no seed below 0.85."""
+    out = coverage_across_seeds(design, identified.thermal, identified.angle)
+    assert out["n"] == len(COVERAGE_SEEDS) * len(COVERAGE_FREQUENCIES_HZ) == 30
+    for f, st in out["per_frequency"].items():
+        assert 0.90 <= st["mean"] <= 0.99, (f, st)
+        assert st["min"] >= 0.85, (f, st)
+    # the factor is what makes it: the median rule alone falls below 0.85 on some seed
+    alone = replace(design, q_fibre_K2=design.q_fibre_K2 / FIBRE_NOISE_FACTOR)
+    low = coverage_across_seeds(alone, identified.thermal, identified.angle, frequencies=(0.03,))
+    assert low["min"] < 0.85

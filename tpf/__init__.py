@@ -9,7 +9,7 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
 
     import tpf
     ident = tpf.identify(tpf.data_dir())
-    res = tpf.tracking_run("proposed", 0.06, ident.thermal, ident.angle, seed=1)
+    res = tpf.tracking_run("proposed", 0.06, ident, seed=1)   # every model from ident
     res.plot()
 """
 

@@ -87,6 +87,7 @@ __all__ = [
     "process_noise_from_residuals",
     "one_node_process_noise",
     "design_kalman",
+    "FIBRE_NOISE_FACTOR",
     "make_estimator",
     "make_kalman_controller",
     "EstimatorTrace",
@@ -514,6 +515,14 @@ def one_node_process_noise(thermal: ThermalModel, trials: Sequence[PreparedTrial
 #: Median of |N(0, 1)|: the median normalised error of a consistent estimate.
 _MEDIAN_ABS_NORMAL = 0.6744897501960817
 
+#: Factor on the fibre's process noise of the median rule (:func:`fibre_process_noise`), chosen on runs
+#: that are never scored: tracking runs of the Kalman controller at 0.04 and 0.08 Hz on noise seeds
+#: 101-110. Of the factors 1, 1.4 and 2 it is the smallest whose 2-sigma band covers the true fibre
+#: rise in at least 0.95 of the scored samples on average at both frequencies and in at least 0.90 on
+#: every run (measured: 1 gives 0.94 / 0.96, lowest run 0.88; 1.4 gives 0.98 / 0.99, lowest 0.95;
+#: 2 gives 0.99 / 1.00). See :func:`design_kalman` for why the rule alone is too narrow.
+FIBRE_NOISE_FACTOR = 1.4
+
 
 def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str | Path,
                         trials: Sequence[PreparedTrial], voltages: Sequence[float] = (4.0, 3.6, 3.0, 2.4, 1.8),
@@ -537,7 +546,7 @@ def fibre_process_noise(design: "KalmanDesign", source: IdentificationData | str
     one trial per voltage the median is itself noisy: sized on five records,
     the band covered the truth in 0.87 and 0.91 of the samples on average
     over tracking runs at 0.04 and 0.08 Hz (seeds 101-110), down to 0.81 on
-    one seed; sized on all fifteen, 0.94 and 0.95, no seed below 0.88. Those
+    one seed; sized on all fifteen, 0.94 and 0.96, no seed below 0.88. Those
     seeds and frequencies chose between the two rules and are not scored
     (the book's chapter "A Kalman-filter estimator" scores seeds 2-11 at
     0.03, 0.06 and 0.1 Hz).
@@ -652,8 +661,21 @@ class KalmanDesign:
 def design_kalman(thermal: ThermalModel | IdentificationResult,
                   source: IdentificationData | str | Path | None = None,
                   instruments: Instruments | None = None, trials: Sequence[PreparedTrial] | None = None,
-                  fit: TwoNodeFit | None = None, fibre_noise: bool = True) -> KalmanDesign:
+                  fit: TwoNodeFit | None = None, fibre_noise: bool = True,
+                  fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
     """Identify everything the filters need from the identification trials.
+
+    The fibre's process noise is the median rule's (:func:`fibre_process_noise`)
+    times ``fibre_noise_factor``. The rule alone sizes the band to the spread of
+    the fibre estimate's error on the identification records, but on tracking
+    runs that error is not centred: the two-node model's own error leaves the
+    fibre estimate about 0.1 K warm, and how much of that each run's
+    rest-mean reference error (the rest-mean ``R_o``, its own noise per run)
+    happens to cancel decides its coverage. With the rule alone the band held
+    0.95 of the samples on the noise seed the figures were first printed for
+    (whose reference error cancels much of the bias) and 0.78 to 0.90 on
+    others (seeds 2-11); the factor is chosen on other seeds and frequencies
+    (:data:`FIBRE_NOISE_FACTOR`).
 
     Parameters
     ----------
@@ -688,14 +710,15 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
     """
     if isinstance(thermal, IdentificationResult):
         ident = thermal
-        memo_ok = source is None and instruments is None and trials is None and fit is None and fibre_noise
+        memo_ok = (source is None and instruments is None and trials is None and fit is None and fibre_noise
+                   and fibre_noise_factor == FIBRE_NOISE_FACTOR)
         if memo_ok and "kalman_design" in ident.memo:
             return ident.memo["kalman_design"]
         if source is None:
             source = ident.require_data("a Kalman design")
         if trials is None and source is ident.data:
             trials = ident.trials
-        design = design_kalman(ident.thermal, source, instruments, trials, fit, fibre_noise)
+        design = design_kalman(ident.thermal, source, instruments, trials, fit, fibre_noise, fibre_noise_factor)
         if memo_ok:
             ident.memo["kalman_design"] = design
         return design
@@ -721,7 +744,9 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
                           chi2_per_sample=fit.chi2_per_sample)
     if not fibre_noise:
         return design
-    return replace(design, q_fibre_K2=fibre_process_noise(design, data, prepared))
+    if not (math.isfinite(fibre_noise_factor) and fibre_noise_factor > 0):
+        raise ParameterError(f"fibre_noise_factor must be finite and > 0, got {fibre_noise_factor!r}")
+    return replace(design, q_fibre_K2=fibre_noise_factor * fibre_process_noise(design, data, prepared))
 
 
 # --------------------------------------------------------------------------- estimators
