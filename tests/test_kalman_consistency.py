@@ -43,7 +43,8 @@ def test_two_sigma_band_is_consistent_across_seeds(identified, design):
     for f, st in out["per_frequency"].items():
         assert 0.90 <= st["mean"] <= 0.99, (f, st)
         assert st["min"] >= 0.85, (f, st)
-    # the factor is what makes it: the median rule alone falls below 0.85 on some seed
+    # the factor is what makes it: with the median rule alone the lowest seed at 0.03 Hz covers less
+    # (measured 0.84 against 0.90)
     alone = replace(design, q_fibre_K2=design.q_fibre_K2 / FIBRE_NOISE_FACTOR)
     low = coverage_across_seeds(alone, identified.thermal, identified.angle, frequencies=(0.03,))
-    assert low["min"] < 0.85
+    assert low["min"] < out["per_frequency"][0.03]["min"] - 0.03

@@ -134,8 +134,8 @@ def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridg
     consistent Gaussian filter); ``"nees"``, the mean normalised estimation
     error squared ``(e/sigma)^2`` (1 when consistent, only a simulation can
     compute it); ``"nis"``, the mean normalised innovation squared (1 when
-    consistent, computable on a real rig); ``"median_sigma_K"`` and
-    ``"rms_K"``.
+    consistent, computable on a real rig); ``"median_sigma_K"``, ``"rms_K"``
+    and ``"mean_error_K"`` (estimate minus truth: a consistent filter's is near 0).
     """
     err, sig, nis = [], [], []
     for r in results:
@@ -147,6 +147,7 @@ def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridg
         nis.append(tr.nis[w])
     e, s, n = np.concatenate(err), np.concatenate(sig), np.concatenate(nis)
     return {"coverage": float(np.mean(np.abs(e) <= 2.0 * s)), "nees": float(np.mean((e / s) ** 2)),
+            "mean_error_K": float(np.mean(e)),
             "nis": float(np.nanmean(n)), "median_sigma_K": float(np.median(s)), "rms_K": float(np.sqrt(np.mean(e * e)))}
 
 
@@ -185,7 +186,9 @@ def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: An
     Each run is the Kalman controller (:func:`make_kalman_controller` with
     ``design``) on a fresh virtual rig with that noise seed. Returns
     ``{"mean": ..., "min": ..., "n": ..., "per_frequency": {f: {"mean", "min",
-    "n"}}, "coverage": {f: [per seed]}, "rms_deg": {f: [per seed]}}``;
+    "n"}}, "coverage": {f: [per seed]}, "rms_deg": {f: [per seed]},
+    "mean_error_K": {f: [per seed]}}`` (the tracking RMS and the estimate's
+    mean error of each run);
     ``runs`` (``{(f, seed): RunResult}``) reuses Kalman runs already made.
     """
     if not seeds or not frequencies:
@@ -193,14 +196,17 @@ def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: An
     params = rig_params if rig_params is not None else RigParams()
     cov: dict[float, list[float]] = {}
     rms: dict[float, list[float]] = {}
+    bias: dict[float, list[float]] = {}
     for f in frequencies:
-        cov[f], rms[f] = [], []
+        cov[f], rms[f], bias[f] = [], [], []
         for s in seeds:
             res = (runs or {}).get((f, s))
             if res is None:
                 rig = VirtualRig(params, seed=s, camera=False)
                 res = tracking_run(make_kalman_controller(thermal, angle, rig, design=design), f, rig=rig, seed=s)
-            cov[f].append(two_sigma_coverage(design, [res], params.bridge, design.v_rest_V)["coverage"])
+            c = two_sigma_coverage(design, [res], params.bridge, design.v_rest_V)
+            cov[f].append(c["coverage"])
+            bias[f].append(c["mean_error_K"])
             rms[f].append(res.rms())
     every = np.concatenate([np.asarray(v) for v in cov.values()])
 
@@ -209,4 +215,4 @@ def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: An
         return {"mean": float(np.mean(x)), "min": float(np.min(x)), "n": int(x.size)}
 
     return {**stats_of(every), "per_frequency": {f: stats_of(v) for f, v in cov.items()},
-            "coverage": cov, "rms_deg": rms}
+            "coverage": cov, "rms_deg": rms, "mean_error_K": bias}
