@@ -416,8 +416,7 @@ def identify_two_node(source: IdentificationData | str | Path, instruments: Inst
 
     x0 = np.r_[np.log([init.C_w_J_per_K, init.G_w_W_per_K, init.G_wf_W_per_K, init.C_f_J_per_K]), 0.0]
     try:
-        with np.errstate(over="raise", invalid="raise", divide="raise"):
-            sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
+        sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
         if not sol.success:
             raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
         model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
