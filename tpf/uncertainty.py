@@ -437,7 +437,7 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     out["c_over_k_s"] = result.angle.gain_rad_per_K
     out["b_over_k_s"] = result.angle.time_constant_s
     out["std_error"] = jack.as_dict()
-    out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages (leave one voltage out)"
+    out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages, leaving one out at a time"
     out["t_critical_95"] = jack.t_critical_95
     out["std_error_voltage_clustered"] = by_v
     out["std_error_trial_clustered"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
