@@ -116,7 +116,8 @@ def cmd_identify(args) -> int:
               f"b/k_s = {sa.time_constant_s:.3f} s; angle RMSE {result.fit_softening.angle_rmse_deg:.3f} deg")
     se = out["std_error"]
     print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
-          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
+          + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s "
+          f"({out['std_error_method']}; 95 % interval +/- {out['t_critical_95']:.2f} std err)")
     print("leave one voltage out (fit on the others):  "
           + "  ".join(f"{v} V: {q['temperature_rmse_K']:.3f} K / {q['angle_rmse_deg']:.3f} deg"
                       for v, q in out["leave_one_voltage_out"].items()))
@@ -137,35 +138,31 @@ class _Runner:
         self._design = None
 
     def design(self):
-        if self._design is None:
-            from .control.kalman import design_kalman
+        """The Kalman design, from the records of this identification (made once)."""
+        from .control.kalman import design_kalman
 
-            self._design = design_kalman(self.ident.thermal, self.data, trials=self.ident.trials)
-        return self._design
+        return design_kalman(self.ident)
 
     def track(self, kind: str, frequency: float, seed: int, periods: int = 3):
-        from .control.factory import PAPER_CONTROLLERS, angle_model_for, build_controller
         from .loop import SCORED_PERIODS, tracking_run
-        from .rig.virtual import VirtualRig
 
-        th, an = self.ident.thermal, self.ident.angle
         scored = min(SCORED_PERIODS, periods)  # a short run is scored over all of its periods
         if kind not in CLI_CONTROLLERS:
             raise UsageError(f"tpf: unknown controller {kind!r} (choose from {', '.join(CLI_CONTROLLERS)})")
-        if kind in PAPER_CONTROLLERS:
-            return tracking_run(kind, frequency, th, an, seed=seed, periods=periods, scored_periods=scored)
-        rig = VirtualRig(seed=seed, camera=False)
-        ctrl = build_controller(kind, th, angle_model_for(kind, self.ident), rig,
-                                **({"design": self.design()} if kind == "kalman" else {}))
-        return tracking_run(ctrl, frequency, rig=rig, seed=seed, periods=periods, scored_periods=scored)
+        # every model, and the Kalman design, from the identification of --data
+        return tracking_run(kind, frequency, self.ident, seed=seed, periods=periods, scored_periods=scored)
+
+
+#: How many noise seeds after ``--seed`` ``reproduce`` scores the Kalman filter's band on.
+COVERAGE_SEED_COUNT = 10
 
 
 def cmd_reproduce(args) -> int:
-    from .analysis.estimation import estimation_rms_K, two_sigma_coverage
+    from .analysis.estimation import coverage_across_seeds, estimation_rms_K, two_sigma_coverage
     from .data import read_directory
 
     kinds = ("feedback", "proposed", "kalman")
-    bar = open_bar(_progress(args), 1 + len(FREQUENCIES) * len(kinds), "reproduce", unit="step")
+    bar = open_bar(_progress(args), 2 + len(FREQUENCIES) * len(kinds), "reproduce", unit="step")
     bar.set_postfix_str("identification")
     runner = _Runner(Path(args.data))
     bar.update(1)
@@ -180,13 +177,21 @@ def cmd_reproduce(args) -> int:
             rms[f][kind] = res.rms()
             if kind in runs:
                 runs[kind].append(res)
-    bar.close()
     ident = runner.ident
     out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
            "estimation_rms_K": estimation_rms_K(ident.thermal, ident.angle, runs=runs)}
     rig_info = read_directory(Path(args.data)).rig
     out["kalman_2sigma_coverage"] = two_sigma_coverage(runner.design(), runs["kalman"], rig_info.bridge,
                                                        rig_info.v_min_V)["coverage"]
+    # the same band on the ten seeds after --seed, at the same frequencies: one seed, with its spread beside it
+    bar.set_postfix_str(f"Kalman band on {COVERAGE_SEED_COUNT} more seeds")
+    seeds = tuple(range(args.seed + 1, args.seed + 1 + COVERAGE_SEED_COUNT))
+    spread = coverage_across_seeds(runner.design(), ident.thermal, ident.angle,
+                                   frequencies=tuple(float(f) for f in FREQUENCIES), seeds=seeds)
+    bar.update(1)
+    bar.close()
+    out["kalman_2sigma_coverage_seeds"] = {"mean": spread["mean"], "min": spread["min"], "n": spread["n"],
+                                           "seeds": list(seeds)}
     if args.json:
         print(_dump(out))
         return 0
@@ -199,7 +204,9 @@ def cmd_reproduce(args) -> int:
         print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
     print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
-    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band")
+    sp = out["kalman_2sigma_coverage_seeds"]
+    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band "
+          f"(seeds {seeds[0]}-{seeds[-1]}: mean {100 * sp['mean']:.0f} %, lowest {100 * sp['min']:.0f} %)")
     return 0
 
 
@@ -231,7 +238,7 @@ def cmd_faults(args) -> int:
     from .analysis.faults import run_suite
 
     ident = _identify(Path(args.data))
-    report = run_suite(ident.thermal, ident.angle)
+    report = run_suite(ident.thermal, ident.angle, predictive_angle=ident.predictive_angle)
     if args.json:
         print(_dump(report.to_json()))
         return 0

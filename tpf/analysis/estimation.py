@@ -16,8 +16,8 @@ from scipy import stats
 
 from .. import paper
 from ..control.estimate import EstimatorOptions, ModelEstimator
-from ..control.kalman import EstimatorTrace, KalmanDesign, design_kalman, make_estimator, make_kalman_controller, replay
-from ..errors import ParameterError
+from ..control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
+from ..errors import ParameterError, ProvenanceError
 from ..loop import RunResult, tracking_run
 from ..params import AngleModel, Bridge, RigParams, ThermalModel
 from ..rig.virtual import VirtualRig
@@ -31,7 +31,19 @@ __all__ = [
     "pooled_rms",
     "two_sigma_coverage",
     "estimation_rms_K",
+    "COVERAGE_SEEDS",
+    "COVERAGE_FREQUENCIES_HZ",
+    "TUNING_SEEDS",
+    "TUNING_FREQUENCIES_HZ",
+    "coverage_across_seeds",
 ]
+
+#: Seeds and frequencies on which the Kalman design's rules were chosen (never scored).
+TUNING_SEEDS = tuple(range(101, 111))
+TUNING_FREQUENCIES_HZ = (0.04, 0.08)
+#: Seeds and frequencies on which its consistency is scored (none of them was used to choose anything).
+COVERAGE_SEEDS = tuple(range(2, 12))
+COVERAGE_FREQUENCIES_HZ = (0.03, 0.06, 0.1)
 
 
 def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
@@ -122,8 +134,8 @@ def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridg
     consistent Gaussian filter); ``"nees"``, the mean normalised estimation
     error squared ``(e/sigma)^2`` (1 when consistent, only a simulation can
     compute it); ``"nis"``, the mean normalised innovation squared (1 when
-    consistent, computable on a real rig); ``"median_sigma_K"`` and
-    ``"rms_K"``.
+    consistent, computable on a real rig); ``"median_sigma_K"``, ``"rms_K"``
+    and ``"mean_error_K"`` (estimate minus truth: a consistent filter's is near 0).
     """
     err, sig, nis = [], [], []
     for r in results:
@@ -135,6 +147,7 @@ def two_sigma_coverage(design: KalmanDesign, results: Sequence[RunResult], bridg
         nis.append(tr.nis[w])
     e, s, n = np.concatenate(err), np.concatenate(sig), np.concatenate(nis)
     return {"coverage": float(np.mean(np.abs(e) <= 2.0 * s)), "nees": float(np.mean((e / s) ** 2)),
+            "mean_error_K": float(np.mean(e)),
             "nis": float(np.nanmean(n)), "median_sigma_K": float(np.median(s)), "rms_K": float(np.sqrt(np.mean(e * e)))}
 
 
@@ -147,12 +160,14 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
     Each estimator is scored in its own closed loop against the rig's true
     fibre rise, pooled over the scoring windows of the runs at
     ``frequencies``: ``"model"`` the proposed controller (eq. 7),
-    ``"kalman"`` :func:`make_kalman_controller`'s. Pass ``runs={"proposed":
-    [...], "kalman": [...]}`` to score runs already made (no new runs).
+    ``"kalman"`` :func:`make_kalman_controller`'s with ``design``. Pass
+    ``runs={"proposed": [...], "kalman": [...]}`` to score runs already made
+    (no new runs, no design needed).
     """
     if runs is None:
         if design is None:
-            design = design_kalman(thermal)
+            raise ProvenanceError("estimation_rms_K needs design= (the KalmanDesign of the identification, "
+                                  "tpf.control.kalman.design_kalman(ident)) or runs=")
         runs = {"proposed": [], "kalman": []}
         for f in frequencies:
             runs["proposed"].append(tracking_run("proposed", f, thermal, angle, rig_params=rig_params, seed=seed))
@@ -160,3 +175,44 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
             ctrl = make_kalman_controller(thermal, angle, rig, design=design, **kalman_kwargs)
             runs["kalman"].append(tracking_run(ctrl, f, rig=rig, seed=seed))
     return {"model": pooled_rms(runs["proposed"]), "kalman": pooled_rms(runs["kalman"])}
+
+
+def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: AngleModel,
+                          frequencies: Sequence[float] = COVERAGE_FREQUENCIES_HZ,
+                          seeds: Sequence[int] = COVERAGE_SEEDS, rig_params: RigParams | None = None,
+                          runs: dict[tuple[float, int], RunResult] | None = None) -> dict[str, Any]:
+    """The two-node filter's 2-sigma coverage (:func:`two_sigma_coverage`) on one tracking run per seed and frequency.
+
+    Each run is the Kalman controller (:func:`make_kalman_controller` with
+    ``design``) on a fresh virtual rig with that noise seed. Returns
+    ``{"mean": ..., "min": ..., "n": ..., "per_frequency": {f: {"mean", "min",
+    "n"}}, "coverage": {f: [per seed]}, "rms_deg": {f: [per seed]},
+    "mean_error_K": {f: [per seed]}}`` (the tracking RMS and the estimate's
+    mean error of each run);
+    ``runs`` (``{(f, seed): RunResult}``) reuses Kalman runs already made.
+    """
+    if not seeds or not frequencies:
+        raise ParameterError("need at least one seed and one frequency")
+    params = rig_params if rig_params is not None else RigParams()
+    cov: dict[float, list[float]] = {}
+    rms: dict[float, list[float]] = {}
+    bias: dict[float, list[float]] = {}
+    for f in frequencies:
+        cov[f], rms[f], bias[f] = [], [], []
+        for s in seeds:
+            res = (runs or {}).get((f, s))
+            if res is None:
+                rig = VirtualRig(params, seed=s, camera=False)
+                res = tracking_run(make_kalman_controller(thermal, angle, rig, design=design), f, rig=rig, seed=s)
+            c = two_sigma_coverage(design, [res], params.bridge, design.v_rest_V)
+            cov[f].append(c["coverage"])
+            bias[f].append(c["mean_error_K"])
+            rms[f].append(res.rms())
+    every = np.concatenate([np.asarray(v) for v in cov.values()])
+
+    def stats_of(x) -> dict[str, float]:
+        x = np.asarray(x, dtype=float)
+        return {"mean": float(np.mean(x)), "min": float(np.min(x)), "n": int(x.size)}
+
+    return {**stats_of(every), "per_frequency": {f: stats_of(v) for f, v in cov.items()},
+            "coverage": cov, "rms_deg": rms, "mean_error_K": bias}
