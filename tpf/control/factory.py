@@ -98,10 +98,13 @@ def split_models(identified: IdentificationResult | ThermalModel, angle: AngleMo
         if angle is not None:
             raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
         return identified.thermal, identified.angle, identified
-    if not isinstance(identified, ThermalModel) or not isinstance(angle, AngleModel):
+    if angle is None and not isinstance(identified, ThermalModel):
         raise ParameterError("need an IdentificationResult (tpf.identify(directory)) or a ThermalModel and an "
-                             f"AngleModel, got {type(identified).__name__} and {type(angle).__name__}")
-    return identified, angle, None
+                             f"AngleModel, got {type(identified).__name__}")
+    if angle is None:
+        raise ParameterError("a ThermalModel alone is not enough: pass the IdentificationResult "
+                             "(tpf.identify(directory)), or the thermal and the angle model")
+    return expect(identified, ThermalModel, "thermal (eq. 7)"), expect(angle, AngleModel, "angle (eq. 1)"), None
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):

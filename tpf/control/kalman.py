@@ -404,7 +404,9 @@ def identify_two_node(source: IdentificationData | str | Path, instruments: Inst
     w2 = [i * i for i in inv_sigma]
 
     def residuals(p):
-        model = TwoNodeModel(*np.exp(p[:4]), dt_s=dt)
+        with np.errstate(over="ignore"):   # a trial step far out: inf parameters, refused by the model's check
+            params = np.exp(p[:4])
+        model = TwoNodeModel(*params, dt_s=dt)
         b = p[4] * scale
         sims = model.simulate_many(power, fibre=False)
         out = []
