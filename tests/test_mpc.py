@@ -48,7 +48,7 @@ def test_prediction_is_the_model_simulated(identified, softening):
     ctrl = build_controller("mpc", identified.thermal, model, rig, horizon_s=1.0)
     ctrl.set_reference(SinusoidReference(0.06))
     ctrl.reset(rig.reset())
-    ctrl._theta = 1.5
+    ctrl._theta = (1.5, 0.0)  # the angle model's state: eq. (1)'s angle, no slow mode
     dT0, dR, R, u0 = 20.0, 0.06, 0.84, 2.0
     rng = np.random.default_rng(0)
     warm = rng.uniform(0.01, 9.0, ctrl.M)

@@ -247,6 +247,9 @@ class BatchedRig:
         if len(amb) != n:
             raise ParameterError(f"{n} parameter sets but {len(amb)} ambient temperatures")
         amb = [float(p.ambient_C if a is None else a) for p, a in zip(params, amb)]
+        if any(not p.structure.is_default for p in params):
+            raise ParameterError("the batch runs the calibrated rig's structure only; run a rig of another "
+                                 "structure (RigParams.structure, tpf.rig.structures) with tpf.tracking_run")
         dts = {p.sample_period_s for p in params}
         if len(dts) != 1:
             raise ParameterError(f"all runs of a batch need the same sample period, got {sorted(dts)}")

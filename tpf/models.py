@@ -36,6 +36,7 @@ __all__ = [
     "angle_inverse_coefficients",
     "AngleInverse",
     "simulate_angle",
+    "AngleDynamics",
     "first_order_recursion",
     "power_partials",
     "thermal_model_from_physics",
@@ -149,6 +150,16 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
     Returns the angle in radians, one value per sample of ``dT_K``.
     """
     dT = np.asarray(dT_K, dtype=float)
+    if model.quadratic_per_K != 0.0 or model.has_slow_mode:
+        # the added terms (AngleModel): torque c (dT + q dT^2); slow mode theta_2 added to the angle
+        den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
+        torque = dT + model.quadratic_per_K * dT * dT
+        out = first_order_recursion(model.b / den, (model.c * dt_s / den) * torque, float(theta0_rad))
+        if model.has_slow_mode:
+            tau = model.slow_time_s
+            out = out + first_order_recursion(np.full(len(dT), tau / (tau + dt_s)),
+                                              (model.slow_gain_rad_per_K * dt_s / (tau + dt_s)) * dT)
+        return out
     if not model.is_linear:
         den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
         return first_order_recursion(model.b / den, (model.c * dt_s / den) * dT, float(theta0_rad))
@@ -158,6 +169,94 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
     zi = np.array([pole * theta0_rad])
     out, _ = signal.lfilter([num_gain], [1.0, -pole], dT, zi=zi)
     return out
+
+
+class AngleDynamics:
+    """An :class:`~tpf.params.AngleModel` in discrete time, in degrees: what the predictive controllers use of it.
+
+    The one small interface through which :mod:`tpf.control.preview` and
+    :mod:`tpf.control.mpc` use any candidate structure of the angle model
+    (eq. 1, its softening spring, a quadratic torque, a slow second mode):
+
+    * :meth:`step`: one sample of the model (backward difference, as
+      :func:`simulate_angle`), state in, state out;
+    * :meth:`predict`: the angle along a planned rise and its derivative with
+      respect to the plan's inputs (the MPC's linearisation);
+    * :meth:`inverse_rise`: the rise that holds the angle on a known
+      trajectory (the preview's exact inverse, continuous time).
+
+    The state is ``(theta_1, theta_2)`` [deg], eq. (1)'s angle and the slow
+    mode's (0 without one); the angle is their sum.
+    """
+
+    def __init__(self, model: AngleModel, dt_s: float) -> None:
+        if not dt_s > 0:
+            raise ParameterError(f"dt_s must be > 0, got {dt_s}")
+        self.model = m = model
+        self.dt_s = float(dt_s)
+        # eq. (1) by backward difference in degrees: theta_k = (b theta_{k-1} + c' dt f(dT_k)) / (b + k_s dt s_k)
+        self._ang = (m.b, math.degrees(m.c) * dt_s, m.k_s * dt_s, m.softening_per_K, m.quadratic_per_K)
+        tau = m.slow_time_s
+        self._slow = (tau / (tau + dt_s), math.degrees(m.slow_gain_rad_per_K) * dt_s / (tau + dt_s))
+
+    def initial_state(self) -> tuple[float, float]:
+        """The state at rest: no rise, no angle."""
+        return (0.0, 0.0)
+
+    def step(self, state: tuple[float, float], dT: float) -> tuple[float, float]:
+        """The state one sample later under the rise ``dT`` [K]; the angle is ``sum(state)`` [deg]."""
+        b, cdt, kdt, beta, q = self._ang
+        th1 = (b * state[0] + cdt * (dT + q * dT * dT if q else dT)) / (b + kdt * (1.0 - beta * dT))
+        if not self.model.has_slow_mode:
+            return (th1, 0.0)
+        pole, gain = self._slow
+        return (th1, pole * state[1] + gain * dT)
+
+    def predict(self, state: tuple[float, float], dT_bar: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The angle along the planned rise ``dT_bar`` (n,) from ``state``, and its linearisation there.
+
+        ``S`` (n, M) is the rise per unit of each of the plan's M inputs; the
+        result is ``theta_bar`` (n,) [deg] and ``G = d theta / d u`` (n, M):
+        one Gauss-Newton step of the nonlinear model about the plan.
+        """
+        b, cdt, kdt, beta, q = self._ang
+        den = b + kdt * (1.0 - beta * dT_bar)
+        pole = b / den
+        torque, slope = (dT_bar + q * dT_bar * dT_bar, 1.0 + 2.0 * q * dT_bar) if q else (dT_bar, 1.0)
+        theta_bar = first_order_recursion(pole, cdt * torque / den, state[0])
+        G = first_order_recursion(pole, ((cdt * slope + kdt * beta * theta_bar) / den)[:, None] * S)
+        if self.model.has_slow_mode:
+            p2, g2 = self._slow
+            poles = np.full(len(dT_bar), p2)
+            theta_bar = theta_bar + first_order_recursion(poles, g2 * dT_bar, state[1])
+            G = G + first_order_recursion(poles, g2 * S)
+        return theta_bar, G
+
+    def inverse_rise(self, theta_d_rad, rate_rad_s, slow_rad=0.0):
+        """The rise [K] at which the model's angle follows ``theta_d`` [rad] at the rate ``rate`` [rad/s].
+
+        Eq. (1) solved for ``dT``, ``(b dtheta_d/dt + k_s theta_d) / (c + k_s beta theta_d)`` with the
+        softening spring; with the slow mode at ``slow_rad`` (its angle now) eq. (1) must carry
+        ``theta_d - theta_2`` at the rate ``dtheta_d/dt - (g_2 dT - theta_2)/tau_2``; with the quadratic
+        torque the result is the positive root of ``A dT^2 + B dT + C = 0``.
+        """
+        m = self.model
+        th, dth = theta_d_rad, rate_rad_s
+        if m.quadratic_per_K == 0.0 and not m.has_slow_mode:
+            return (m.b * dth + m.k_s * th) / (m.c + m.k_s * m.softening_per_K * th)
+        th1 = th - slow_rad
+        A = m.c * m.quadratic_per_K
+        B = m.c + m.b * m.slow_gain_rad_per_K / m.slow_time_s + m.k_s * m.softening_per_K * th1
+        C = -(m.b * dth + m.b * slow_rad / m.slow_time_s + m.k_s * th1)
+        if A == 0.0:
+            return -C / B
+        disc = np.maximum(B * B - 4.0 * A * C, 0.0)
+        return 2.0 * (-C) / (B + np.sqrt(disc))  # the root near -C/B, written without cancellation
+
+    def slow_next(self, slow_rad: float, dT: float) -> float:
+        """The slow mode's angle [rad] one sample later under the rise ``dT`` [K] (backward difference)."""
+        pole, _ = self._slow
+        return pole * slow_rad + (1.0 - pole) * self.model.slow_gain_rad_per_K * dT
 
 
 def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.ndarray:

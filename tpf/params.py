@@ -31,11 +31,14 @@ __all__ = [
     "FibreParams",
     "Instruments",
     "RigParams",
+    "RigStructure",
+    "CONVECTION_LAWS",
     "ControllerConfig",
     "AngleModel",
     "ThermalModel",
     "COPPER_TCR_PER_K",
     "MAX_SOFTENING_PER_K",
+    "QUADRATIC_RANGE_PER_K",
 ]
 
 #: Temperature coefficient of resistance of annealed copper at 20 degC [1/K] (handbook value; the
@@ -47,6 +50,11 @@ COPPER_TCR_PER_K = 0.00393
 #: stiffness is left at a rise of 125 K, beyond the controllers' 115 K interlock, so the softened
 #: eq. (1) stays a stable first-order lag over every rise a run can reach.
 MAX_SOFTENING_PER_K = 0.004
+
+#: Range of the quadratic torque term of an :class:`AngleModel` [1/K]: from the most negative value that
+#: keeps the torque rising with the temperature up to a 125 K rise (``1 + 2 q dT > 0``) to a growth of
+#: 5 % per kelvin (a torque six times the linear one at 100 K, beyond any fibre we know of).
+QUADRATIC_RANGE_PER_K = (-0.004, 0.05)
 
 
 def _check_finite(obj: Any) -> None:
@@ -374,6 +382,68 @@ class Instruments(_Validated):
 
 
 # --------------------------------------------------------------------------- rig
+#: The convection laws the virtual rig knows (:class:`RigStructure`).
+CONVECTION_LAWS = ("mixed", "power")
+
+
+@dataclass(frozen=True)
+class RigStructure(_Validated):
+    """Structural options of the virtual rig's physics: terms the calibrated rig does not have.
+
+    The default is the calibrated rig, whose structure is described in
+    :mod:`tpf.rig.virtual`. Each field switches on one term of the same
+    physics (:mod:`tpf.rig.physics`); the named variants, with the reasons
+    for their numbers, are in :mod:`tpf.rig.structures`.
+
+    Attributes
+    ----------
+    torque_growth_per_K
+        Relative growth of each fibre's torque coefficient per kelvin above
+        the torque-free temperature, ``c (1 + gamma (T_f - T_0))`` [1/K];
+        0: the torque is linear in the temperature.
+    convection
+        ``"mixed"`` (the calibrated rig: :func:`tpf.rig.physics.mixed_convection_h`)
+        or ``"power"``: ``h = h_ref (|T_w - T_a| / dT_ref)^n``
+        (:func:`tpf.rig.physics.power_law_h`).
+    power_h_ref_W_per_m2K, power_dT_ref_K, power_exponent
+        The power law's coefficient at the reference rise, the rise, and the exponent.
+    creep_fraction
+        Stiffness of a relaxing (Maxwell) arm in parallel with the joint's
+        springs, as a fraction of the pair's passive stiffness; 0: no creep.
+    creep_time_s
+        Relaxation time of that arm (its damping over its stiffness) [s].
+    """
+
+    torque_growth_per_K: float = 0.0
+    convection: str = "mixed"
+    power_h_ref_W_per_m2K: float = 106.7
+    power_dT_ref_K: float = 50.0
+    power_exponent: float = 0.25
+    creep_fraction: float = 0.0
+    creep_time_s: float = 20.0
+
+    def _validate(self) -> None:
+        if self.convection not in CONVECTION_LAWS:
+            raise ParameterError(f"RigStructure.convection must be one of {CONVECTION_LAWS}, got {self.convection!r}")
+        _check_positive(self, "power_h_ref_W_per_m2K", "power_dT_ref_K", "creep_time_s")
+        if not 0.0 <= self.power_exponent <= 1.0:
+            raise ParameterError(f"RigStructure.power_exponent must be in [0, 1], got {self.power_exponent!r}")
+        if not 0.0 <= self.torque_growth_per_K <= 0.05:
+            raise ParameterError(f"RigStructure.torque_growth_per_K must be in [0, 0.05] 1/K, "
+                                 f"got {self.torque_growth_per_K!r}")
+        if not 0.0 <= self.creep_fraction <= 10.0:
+            raise ParameterError(f"RigStructure.creep_fraction must be in [0, 10], got {self.creep_fraction!r}")
+
+    @property
+    def is_default(self) -> bool:
+        """Whether this is the calibrated rig's structure (no extra term)."""
+        return self == RigStructure()
+
+    @property
+    def has_creep(self) -> bool:
+        return self.creep_fraction > 0.0
+
+
 @dataclass(frozen=True)
 class RigParams(_Validated):
     """Everything the virtual rig is built from.
@@ -404,6 +474,9 @@ class RigParams(_Validated):
         Fibre temperature that must never be exceeded: well below the 180 degC
         at which twisted nylon actuators are heat-set (annealed into their
         coiled shape; Haines et al. 2014), so that the fibre never relaxes.
+    structure
+        Terms of the physics the calibrated rig does not have (default none):
+        :class:`RigStructure`, the variants of :mod:`tpf.rig.structures`.
     """
 
     active: FibreParams = field(default_factory=FibreParams)
@@ -415,6 +488,7 @@ class RigParams(_Validated):
     sample_period_s: float = 0.01
     rest_voltage_V: float = 0.1
     safe_ceiling_C: float = 150.0
+    structure: RigStructure = field(default_factory=RigStructure)
 
     def _validate(self) -> None:
         _check_positive(self, "sample_period_s")
@@ -490,23 +564,51 @@ class AngleModel(_Validated):
         Relative loss of stiffness per kelvin of rise [1/K]; 0 is the paper's
         eq. (1). At most :data:`MAX_SOFTENING_PER_K`, so that the spring stays
         stiff over every rise the rig can reach.
+    quadratic_per_K
+        A static nonlinearity of the torque: ``c (dT + q dT^2)`` in place of
+        ``c dT`` [1/K]; 0 is eq. (1). In :data:`QUADRATIC_RANGE_PER_K`.
+    slow_gain_rad_per_K, slow_time_s
+        A second, slow mode added to the angle, ``theta = theta_1 + theta_2``
+        with ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``
+        (a second time constant); gain 0 is eq. (1).
+
+    The candidate structures of :func:`tpf.selection.select_angle_model` are
+    these terms, alone or combined.
     """
 
     c: float
     b: float
     k_s: float
     softening_per_K: float = 0.0
+    quadratic_per_K: float = 0.0
+    slow_gain_rad_per_K: float = 0.0
+    slow_time_s: float = 30.0
 
     def _validate(self) -> None:
-        _check_positive(self, "c", "b", "k_s")
+        _check_positive(self, "c", "b", "k_s", "slow_time_s")
         if not 0.0 <= self.softening_per_K <= MAX_SOFTENING_PER_K:
             raise ParameterError(f"AngleModel.softening_per_K must be in [0, {MAX_SOFTENING_PER_K:g}] 1/K, "
                                  f"got {self.softening_per_K!r}")
+        lo, hi = QUADRATIC_RANGE_PER_K
+        if not lo <= self.quadratic_per_K <= hi:
+            raise ParameterError(f"AngleModel.quadratic_per_K must be in [{lo:g}, {hi:g}] 1/K, "
+                                 f"got {self.quadratic_per_K!r}")
+        if not self.slow_gain_rad_per_K >= 0.0:
+            raise ParameterError(f"AngleModel.slow_gain_rad_per_K must be >= 0, got {self.slow_gain_rad_per_K!r}")
 
     @property
     def is_linear(self) -> bool:
-        """Whether this is the paper's eq. (1) (no softening)."""
-        return self.softening_per_K == 0.0
+        """Whether this is the paper's eq. (1) (no softening, no quadratic torque, no slow mode)."""
+        return self.softening_per_K == 0.0 and self.quadratic_per_K == 0.0 and self.slow_gain_rad_per_K == 0.0
+
+    @property
+    def has_slow_mode(self) -> bool:
+        """Whether the angle has a second, slow mode (``slow_gain_rad_per_K > 0``)."""
+        return self.slow_gain_rad_per_K > 0.0
+
+    def eq1_part(self) -> AngleModel:
+        """The paper's eq. (1) with this model's ``c``, ``b``, ``k_s`` (every added term off)."""
+        return AngleModel(c=self.c, b=self.b, k_s=self.k_s)
 
     def stiffness_factor(self, dT_K):
         """``1 - softening_per_K dT``: the spring's stiffness relative to ``k_s`` at a rise ``dT`` [K]."""

@@ -84,7 +84,7 @@ from .. import paper
 from ..data.shipped import shipped_path
 from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
-from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, node_rates
+from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, creep_stiffness, node_rates
 from ..rig.interface import Reading
 from ..rig.virtual import VirtualRig
 from ..progress import ProgressLike, open_bar
@@ -97,6 +97,7 @@ __all__ = [
     "RigValidation",
     "InputSequence",
     "rig_rates_function",
+    "state_size",
     "solve_bound",
     "compute_bounds",
     "validate_on_rig",
@@ -184,8 +185,11 @@ class BoundSettings:
 
 
 # --------------------------------------------------------------------------- the physics, in CasADi
-def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
-    """Mixed convection coefficient, mirroring :func:`tpf.rig.core.h_conv`."""
+def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float, structure=None):
+    """Mixed convection coefficient, mirroring :func:`tpf.rig.core.h_conv` (or the structure's power law)."""
+    if structure is not None and structure.convection == "power":
+        d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
+        return structure.power_h_ref_W_per_m2K * (d / structure.power_dT_ref_K) ** structure.power_exponent
     film = 0.5 * (tw + ta) + KELVIN
     x = film / KELVIN
     d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
@@ -197,11 +201,11 @@ def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float):
     return nu * kd * x**0.81
 
 
-def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float):
+def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float, structure=None):
     """Rates [K/s] of one fibre's two nodes: the definition's :func:`~tpf.rig.physics.node_rates` on CasADi symbols (``v2 = V_in^2``)."""
     r20a = f.r20 * f.alpha
     r0 = f.r20 - 20.0 * r20a
-    hc = _h_conv(ca, tw, ta, _RA_CONST * f.d_out**3, 0.0241 / f.d_out, air_speed * f.d_out / _NU0, smooth)
+    hc = _h_conv(ca, tw, ta, _RA_CONST * f.d_out**3, 0.0241 / f.d_out, air_speed * f.d_out / _NU0, smooth, structure)
     gw = hc * f.aw + f.g_lead  # conductances(hc)
     gf = hc * f.af + f.g_end
     tak = ta + KELVIN
@@ -211,12 +215,16 @@ def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2,
                       1.0 / f.cw, 1.0 / f.cf)
 
 
-def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th):
-    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig.core.advance`."""
+def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th, structure=None, phi=None):
+    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig.core.advance` (with the structure's terms)."""
     sa = 1.0 - a.beta_k * (tf_a - t0)
     sb = 1.0 - b.beta_k * (tf_b - t0)
     kk = a.k0 * ca.fmax(sa, 0.2) + b.k0 * ca.fmax(sb, 0.2)
-    return (a.c * (tf_a - t0) - b.c * (tf_b - t0) - kk * th) * (1.0 / (a.b + b.b))
+    g = 0.0 if structure is None else structure.torque_growth_per_K
+    torque = a.c * (tf_a - t0) * (1.0 + g * (tf_a - t0)) - b.c * (tf_b - t0) * (1.0 + g * (tf_b - t0)) - kk * th
+    if phi is not None:
+        torque = torque - creep_stiffness(a, b, structure) * (th - phi)
+    return torque * (1.0 / (a.b + b.b))
 
 
 def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
@@ -237,20 +245,32 @@ def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
         (degC and rad, as :func:`tpf.rig.core.advance`), ``u = [V_A^2, V_B^2]``
         the squared drives [V^2] and ``ta`` the ambient temperature [degC];
         ``dx`` in K/s and rad/s. The torque-free temperature is
-        ``params.ambient_C``, as on the rig.
+        ``params.ambient_C``, as on the rig. A rig whose structure has a creep
+        arm (:class:`~tpf.params.RigStructure`) has a sixth state, the arm's
+        dashpot position ``phi`` [rad].
     """
     ca = _casadi()
     params = params if params is not None else RigParams()
     a, b = FibreConstants(params.active), FibreConstants(params.opposing)
     r2, air, t0 = params.bridge.R2_ohm, params.chamber_air_speed_m_per_s, params.ambient_C
-    x = ca.SX.sym("x", 5)
+    st = params.structure
+    x = ca.SX.sym("x", state_size(params))
     u = ca.SX.sym("u", 2)
     ta = ca.SX.sym("ta")
-    dwa, dfa = _fibre_rates(ca, a, r2, air, x[0], x[1], u[0], ta, smooth_K)
-    dwb, dfb = _fibre_rates(ca, b, r2, air, x[2], x[3], u[1], ta, smooth_K)
-    dth = _joint_rate(ca, a, b, t0, x[1], x[3], x[4])
-    return ca.Function("rig_rates", [x, u, ta], [ca.vertcat(dwa, dfa, dwb, dfb, dth)],
-                       ["x", "u", "ta"], ["dx"])
+    dwa, dfa = _fibre_rates(ca, a, r2, air, x[0], x[1], u[0], ta, smooth_K, st)
+    dwb, dfb = _fibre_rates(ca, b, r2, air, x[2], x[3], u[1], ta, smooth_K, st)
+    if st.has_creep:  # the creep arm's dashpot, dphi/dt = (theta - phi) / tau_c (tpf.rig.physics.creep_rate)
+        dth = _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st, x[5])
+        rates = ca.vertcat(dwa, dfa, dwb, dfb, dth, (x[4] - x[5]) / st.creep_time_s)
+    else:
+        rates = ca.vertcat(dwa, dfa, dwb, dfb, _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st))
+    return ca.Function("rig_rates", [x, u, ta], [rates], ["x", "u", "ta"], ["dx"])
+
+
+def state_size(params: RigParams | None = None) -> int:
+    """Number of states of the rig's physics: 5, or 6 with a creep arm (``phi``)."""
+    params = params if params is not None else RigParams()
+    return 6 if params.structure.has_creep else 5
 
 
 def noise_free_params(params: RigParams | None = None) -> RigParams:
@@ -268,7 +288,10 @@ def noise_free_params(params: RigParams | None = None) -> RigParams:
 def params_digest(params: RigParams | None = None) -> str:
     """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored bounds to a rig."""
     params = params if params is not None else RigParams()
-    text = json.dumps(asdict(params), sort_keys=True, default=float)
+    fields_ = asdict(params)
+    if params.structure.is_default:  # the calibrated structure: the digest of the rig before structures existed
+        del fields_["structure"]
+    text = json.dumps(fields_, sort_keys=True, default=float)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -276,6 +299,8 @@ def _rest_state(params: RigParams) -> tuple[np.ndarray, float]:
     """The rig's state after ``reset()`` (degC, rad) and its rest angle [deg] (the encoder's zero)."""
     rig = VirtualRig(params, camera=False)
     x = np.array(rig._x, dtype=float)
+    if params.structure.has_creep:  # the creep arm relaxed at rest: phi = theta
+        x = np.append(x, x[4])
     return x, float(rig._theta_zero_deg)
 
 
@@ -440,20 +465,22 @@ class BoundSolver:
         self.rest_state, self.rest_angle_deg = _rest_state(self.params)
         rates = rig_rates_function(self.params, s.smooth_K)
         ta = self.ambient_C
-        # scaled dynamics and squared error, z = [rises (K), angle from rest (deg)]
-        z = ca.SX.sym("z", 5)
+        self.nx = nx = state_size(self.params)
+        # scaled dynamics and squared error, z = [rises (K), angle from rest (deg)] (and phi from rest, deg)
+        z = ca.SX.sym("z", nx)
         u = ca.SX.sym("u", 2)
         t = ca.SX.sym("t")
         omega = ca.SX.sym("omega")
-        x = ca.vertcat(z[0] + ta, z[1] + ta, z[2] + ta, z[3] + ta, (z[4] + self.rest_angle_deg) / _DEG)
+        angles = [(z[j] + self.rest_angle_deg) / _DEG for j in range(4, nx)]
+        x = ca.vertcat(z[0] + ta, z[1] + ta, z[2] + ta, z[3] + ta, *angles)
         dx = rates(x, u, ta)
-        dz = ca.vertcat(dx[0], dx[1], dx[2], dx[3], dx[4] * _DEG)
+        dz = ca.vertcat(dx[0], dx[1], dx[2], dx[3], *[dx[j] * _DEG for j in range(4, nx)])
         amp = s.amplitude_deg
         err = z[4] - (amp - amp * ca.cos(omega * t))
         dyn = ca.Function("dyn", [z, u, t, omega], [dz, err * err])
         # one interval: M RK4 steps of the state and the quadrature
         m = s.steps_per_interval
-        z0 = ca.SX.sym("z0", 5)
+        z0 = ca.SX.sym("z0", nx)
         t0 = ca.SX.sym("t0")
         length = ca.SX.sym("length")
         h = length / m
@@ -501,7 +528,7 @@ class BoundSolver:
         """Boundary states after running the periodic input from rest until it repeats."""
         z0 = self.rest_state.copy()
         z0[:4] -= self.ambient_C
-        z0[4] = 0.0
+        z0[4:] = 0.0
         period = time_s[-1]
         periods = periods if periods is not None else max(3, math.ceil(40.0 / period))
         for _ in range(periods):
@@ -517,8 +544,9 @@ class BoundSolver:
         mid_new = 0.5 * (ph_new[:-1] + ph_new[1:])
         idx = np.clip(np.searchsorted(ph_old, mid_new, side="right") - 1, 0, len(prev.v2) - 1)
         v2, v2b = prev.v2[idx], prev.v2_opposing[idx]
-        z = np.empty((len(time_s), 5))
-        for j in range(5):
+        nx = prev.states.shape[1]
+        z = np.empty((len(time_s), nx))
+        for j in range(nx):
             z[:, j] = np.interp(ph_new, ph_old, prev.states[:, j])
         z[:, :4] -= ambient_C
         return z, v2, v2b
@@ -559,13 +587,14 @@ class BoundSolver:
             z_init, v2_init, v2b_init = self._initial_guess(frequency_Hz, tgrid, antagonistic)
         # decision variables: the states at the interval starts and V^2 on each interval; without
         # antagonism the opposing fibre is undriven and stays exactly at ambient (no variables)
-        zrows = [0, 1, 2, 3, 4] if antagonistic else [0, 1, 4]
+        nx = self.nx
+        zrows = ([0, 1, 2, 3, 4] if antagonistic else [0, 1, 4]) + ([5] if nx == 6 else [])
         urows = [0, 1] if antagonistic else [0]
         nz, nu = len(zrows), len(urows)
         Zf = ca.MX.sym("Z", nz, n)
         Uf = ca.MX.sym("U", nu, n)
         zero = ca.MX.zeros(1, n)
-        Z = Zf if antagonistic else ca.vertcat(Zf[0, :], Zf[1, :], zero, zero, Zf[2, :])
+        Z = Zf if antagonistic else ca.vertcat(Zf[0, :], Zf[1, :], zero, zero, *[Zf[j, :] for j in range(2, nz)])
         U = Uf if antagonistic else ca.vertcat(Uf, zero)
         zend, q = self._interval.map(n)(Z, U, ca.DM(tgrid[:-1]).T, ca.DM(np.diff(tgrid)).T, omega)
         zend = ca.vertcat(*[zend[r, :] for r in zrows])
@@ -574,8 +603,8 @@ class BoundSolver:
         w = ca.veccat(Zf, Uf)
         lo, hi = s.v_min_V**2, s.v_max_V**2
         ceiling = self.params.safe_ceiling_C - self.ambient_C
-        lbz = np.array([-1.0, -1.0, -1.0, -1.0, -90.0])[zrows]
-        ubz = np.array([ceiling, ceiling, ceiling, ceiling, 90.0])[zrows]
+        lbz = np.array([-1.0, -1.0, -1.0, -1.0, -90.0, -90.0])[zrows]
+        ubz = np.array([ceiling, ceiling, ceiling, ceiling, 90.0, 90.0])[zrows]
         lbw = np.concatenate([np.tile(lbz, n), np.full(nu * n, lo)])
         ubw = np.concatenate([np.tile(ubz, n), np.full(nu * n, hi)])
         w0 = np.concatenate([z_init[:n][:, zrows].ravel(), np.vstack([v2_init, v2b_init])[urows].T.ravel()])
@@ -589,7 +618,7 @@ class BoundSolver:
         sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0.0, ubg=0.0)
         stats = solver.stats()
         wopt = sol["x"].full().ravel()
-        zopt = np.zeros((n, 5))
+        zopt = np.zeros((n, nx))
         zopt[:, zrows] = wopt[: nz * n].reshape((n, nz))
         uopt = np.zeros((n, 2))
         uopt[:, urows] = np.clip(wopt[nz * n:].reshape((n, nu)), lo, hi)

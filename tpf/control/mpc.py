@@ -10,7 +10,9 @@ solution of a convex quadratic programme:
   identified (:func:`tpf.models.simulate_angle`). With a softening spring
   (``AngleModel.softening_per_K > 0``) eq. (1) is linearised about the rise
   the previous plan predicts (one Gauss-Newton step of the nonlinear
-  problem per solve). The input enters as ``u = V_in^2`` (eq. 11 turns the
+  problem per solve); any other structure of the angle model (a quadratic
+  torque, a slow second mode) the same way, through
+  :class:`tpf.models.AngleDynamics`. The input enters as ``u = V_in^2`` (eq. 11 turns the
   drive across ``R2`` into it at the measured ``R``), so the model is
   affine in ``u``;
 * **state**: the eq. (7) estimate of the temperature rise (the estimator of
@@ -48,7 +50,7 @@ import numpy as np
 
 from ..arrays import rows_array
 from ..errors import ParameterError
-from ..models import first_order_recursion
+from ..models import AngleDynamics
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
 from .estimate import EstimatorOptions, ModelEstimator
@@ -135,8 +137,8 @@ class MPCController:
         self.max_rise_K = float(max_rise_K)
         self.name = "mpc"
         self._inverse = PreviewInverse(angle, c.dt_s, 0.0)
-        # eq. (1) by backward difference in degrees: theta_k = (b theta_{k-1} + c' dt dT_k) / (b + k_s dt s_k)
-        self._ang = (angle.b, math.degrees(angle.c) * c.dt_s, angle.k_s * c.dt_s, angle.softening_per_K)
+        # the angle model in discrete time (eq. 1 and whatever structure was selected), in degrees
+        self._dynamics = AngleDynamics(angle, c.dt_s)
         self._rows = np.arange(self.L - 1, n, self.L)  # fine samples scored: every resolve_every-th
         self._start = np.concatenate(([0], np.cumsum(self._lengths)[:-1]))
         j = np.arange(1, n + 1)[:, None]
@@ -160,7 +162,7 @@ class MPCController:
         c = self.config
         self._v_last = c.v_min_V
         self._k = 0
-        self._theta = 0.0  # eq. (1)'s angle from the estimate at the latest sample [deg]
+        self._theta = self._dynamics.initial_state()  # the model's angle state from the estimate [deg]
         self._plan = np.full(self.M, c.v_min_V ** 2)
         self._plan_pos = self.L  # no plan yet: solve at the first ready sample
         self._inverse.reset()
@@ -170,10 +172,9 @@ class MPCController:
         self.solve_failures = 0
         self.fault = FAULT_NONE
 
-    def _theta_next(self, theta: float, dT: float) -> float:
-        """One sample of eq. (1) [deg], by backward difference (softened spring if the model has one)."""
-        b, cdt, kdt, beta = self._ang
-        return (b * theta + cdt * dT) / (b + kdt * (1.0 - beta * dT))
+    def _theta_next(self, theta: tuple[float, float], dT: float) -> tuple[float, float]:
+        """One sample of the angle model's state [deg] (:meth:`tpf.models.AngleDynamics.step`)."""
+        return self._dynamics.step(theta, dT)
 
     def _predict_matrices(self, dT0: float, dR: float, R: float, u0: float, warm: np.ndarray):
         """The affine prediction ``theta[rows] = free + G u`` about the present estimate and the plan ``warm``."""
@@ -195,12 +196,9 @@ class MPCController:
         step = np.concatenate(([0.0], h * (1.0 - aj) / (1.0 - a)))  # rise m samples after a unit step of u
         S = step[self._step_from] - step[self._step_to]  # (n, M): rise per unit u of each block
         dT_bar = dT_free + S @ warm
-        # eq. (1) along the planned rise, and its linearisation there
-        b, cdt, kdt, beta = self._ang
-        den = b + kdt * (1.0 - beta * dT_bar)
-        pole = b / den
-        theta_bar = first_order_recursion(pole, cdt * dT_bar / den, self._theta)
-        G = first_order_recursion(pole, ((cdt + kdt * beta * theta_bar) / den)[:, None] * S)[self._rows]
+        # the angle model along the planned rise, and its linearisation there
+        theta_bar, G = self._dynamics.predict(self._theta, dT_bar, S)
+        G = G[self._rows]
         return theta_bar[self._rows] - G @ warm, G
 
     def _solve(self, dT0: float, dR: float, R: float) -> None:

@@ -8,7 +8,8 @@ inverse can be exact:
 ``dT_d(t) = (b dtheta_d/dt + k_s theta_d) / c``    (eq. 1 solved for dT)
 
 (with a softening spring, :class:`~tpf.params.AngleModel`, the denominator is
-``c + k_s beta theta_d``), with the trajectory's analytic derivative, evaluated ``lead_s`` ahead of
+``c + k_s beta theta_d``; any other structure of the angle model through
+:meth:`tpf.models.AngleDynamics.inverse_rise`), with the trajectory's analytic derivative, evaluated ``lead_s`` ahead of
 the sample to make up for the thermal lag between the command and the
 fibre's temperature. Everything else is the proposed controller: the same
 PI (eqs. 9, 10), the same eq. (7) estimator, the same eq. (8)/(11)
@@ -34,6 +35,7 @@ import numpy as np
 from .. import paper
 from ..errors import ParameterError
 from ..experiments import desired_angle_deg
+from ..models import AngleDynamics
 from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel
 from ..rig.interface import Reading
 from .estimate import EstimatorOptions, ModelEstimator
@@ -158,7 +160,9 @@ class PreviewInverse:
         self.dt_s = float(dt_s)
         self.lead_s = float(lead_s)
         self.reference: Reference | None = None
+        self._dynamics = AngleDynamics(model, self.dt_s)
         self._k = 0
+        self._slow = 0.0  # the slow mode's angle [rad] (models with a second time constant)
         self._table: np.ndarray | None = None
 
     def set_reference(self, reference: Reference) -> None:
@@ -166,23 +170,44 @@ class PreviewInverse:
         self._table = None
 
     def desired_rise_K(self, t_s) -> np.ndarray:
-        """``dT_d`` [K] of eq. (1) at times ``t_s`` (no lead)."""
+        """``dT_d`` [K] of eq. (1) at times ``t_s`` (no lead).
+
+        The inverse of the angle model (:meth:`tpf.models.AngleDynamics.inverse_rise`). A model with a
+        slow mode has a state: ``t_s`` are then taken as consecutive samples from rest.
+        """
         if self.reference is None:
             raise ParameterError("the preview controller needs the trajectory in advance: call set_reference "
                                  "(tpf.loop.run does)")
-        m = self.model
         th = np.radians(self.reference.angle_deg(t_s))
         dth = np.radians(self.reference.rate_deg_s(t_s))
-        # b dtheta/dt + k_s (1 - beta dT) theta = c dT, solved for dT (beta = 0: the paper's eq. 1)
-        return (m.b * dth + m.k_s * th) / (m.c + m.k_s * m.softening_per_K * th)
+        dyn = self._dynamics
+        if not self.model.has_slow_mode:
+            # b dtheta/dt + k_s (1 - beta dT) theta = c dT, solved for dT (beta = 0: the paper's eq. 1)
+            return dyn.inverse_rise(th, dth)
+        out, slow = np.empty(np.shape(th)), 0.0
+        for i, (a, r) in enumerate(zip(np.ravel(th), np.ravel(dth))):
+            out.flat[i] = d = dyn.inverse_rise(a, r, slow)
+            slow = dyn.slow_next(slow, d)
+        return float(out) if out.ndim == 0 else out
 
     def reset(self) -> None:
         self._k = 0
+        self._slow = 0.0
 
     def step(self, theta_rad: float) -> float:  # noqa: ARG002 - the trajectory is known in advance
         k = self._k
         self._k = k + 1
-        return float(self.desired_rise_K(k * self.dt_s + self.lead_s))
+        t = k * self.dt_s + self.lead_s
+        if not self.model.has_slow_mode:
+            return float(self.desired_rise_K(t))
+        if self.reference is None:
+            raise ParameterError("the preview controller needs the trajectory in advance: call set_reference "
+                                 "(tpf.loop.run does)")
+        dyn = self._dynamics
+        d = float(dyn.inverse_rise(math.radians(float(self.reference.angle_deg(t))),
+                                   math.radians(float(self.reference.rate_deg_s(t))), self._slow))
+        self._slow = dyn.slow_next(self._slow, d)
+        return d
 
 
 class PreviewController(EstimatedTemperatureController):
@@ -199,7 +224,7 @@ class PreviewController(EstimatedTemperatureController):
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, lead_s: float = DEFAULT_LEAD_S, **kwargs) -> None:
         # the parent's eq. (4) is replaced below, so it is built on the linear part of the angle model
-        super().__init__(thermal, angle.replace(softening_per_K=0.0), bridge, config=config, feedforward=True,
+        super().__init__(thermal, angle.eq1_part(), bridge, config=config, feedforward=True,
                          **kwargs)
         self.angle = angle
         self._inverse = PreviewInverse(angle, self.config.dt_s, lead_s)

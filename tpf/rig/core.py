@@ -32,15 +32,16 @@ from numba import njit
 
 from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
 
-__all__ = ["node_rates", "pack", "h_conv", "conductances", "drive", "advance", "read", "step",
+__all__ = ["node_rates", "pack", "PHI", "h_conv", "conductances", "drive", "advance", "read", "step",
            "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
 
 # ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
 # state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
-# snapshot, in this order), then the absolute angle theta [rad] and the angle at rest [rad]
-(TW_A, TF_A, TW_B, TF_B, ANGLE, V_A, V_B, TH, TH_REST) = range(9)
+# snapshot, in this order), then the absolute angle theta [rad], the angle at rest [rad] and the position
+# of the creep arm's dashpot phi [rad] (absolute, as theta; it follows theta when the rig has no creep arm)
+(TW_A, TF_A, TW_B, TF_B, ANGLE, V_A, V_B, TH, TH_REST, PHI) = range(10)
 SNAPSHOT = 7
-_C = 9
+_C = 10
 (R0, R20A, GWF, AW, AF, GLEAD, GEND, ESW, ESF, ICW, ICF, RA, KD, RE, R20, ALPHA, K0, BETA, CT) = range(19)
 _NF = 19
 FIBRE_A = _C
@@ -48,8 +49,11 @@ FIBRE_B = _C + _NF
 _S = _C + 2 * _NF
 (R2, T0, IBSUM, DA_LSB, V_MAX, I_MAX, G_REF, GAIN, AD_LSB, LIM, TOP, OFFSET, SIGMA, RES, ZERO,
  E35, E16, E175, E05, E13, E081, TA, DT) = range(_S, _S + 23)
+# the structure's terms (tpf.params.RigStructure): torque growth, convection law (0 mixed, 1 power) with its
+# coefficient, 1/reference rise and exponent, the creep arm's stiffness and 1/relaxation time
+(GAMMA, LAW, HREF, IDTREF, NEXP, KC, ITC) = range(_S + 23, _S + 30)
 ENCODER_ZERO = ZERO
-NOISE = _S + 23
+NOISE = _S + 30
 NOISE_CHUNK = 4096
 _N = NOISE + NOISE_CHUNK
 K_C = KELVIN
@@ -62,12 +66,13 @@ _node_rates = njit(cache=True)(node_rates)
 
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
-         dt_s: float) -> np.ndarray:
+         dt_s: float, structure=None) -> np.ndarray:
     """A rig's array, its constants filled in: fibres ``a`` (active) and ``b`` (opposing), bridge, instruments.
 
     ``a`` and ``b`` are :class:`tpf.rig.physics.FibreConstants`; every value is computed by
     the same expression as the plain-Python rig used, so the floats are equal.
     ``ambient_C`` and ``dt_s`` are those of :func:`step` (constant ambient).
+    ``structure`` (a :class:`tpf.params.RigStructure`, default none) switches on its terms.
     The state and the noise are set by the rig's ``reset``.
     """
     c = np.zeros(_N)
@@ -110,6 +115,15 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
     c[E35], c[E16], c[E175], c[E05], c[E13], c[E081] = 3.5, 0.16666666666666666, 1.75, 0.5, 0.3333333333333333, 0.81
     c[TA] = ambient_C
     c[DT] = dt_s
+    if structure is not None:
+        c[GAMMA] = structure.torque_growth_per_K
+        if structure.convection == "power":
+            c[LAW] = 1.0
+            c[HREF] = structure.power_h_ref_W_per_m2K
+            c[IDTREF] = 1.0 / structure.power_dT_ref_K
+            c[NEXP] = structure.power_exponent
+        c[KC] = structure.creep_fraction * (a.k0 + b.k0)
+        c[ITC] = 1.0 / structure.creep_time_s
     return c
 
 
@@ -120,9 +134,11 @@ def h_conv(c, f, tw, ta):
     Churchill-Chu natural and Churchill-Bernstein forced convection, combined
     as ``Nu^3 = Nu_N^3 + Nu_F^3``, air properties at the film temperature.
     """
+    d = tw - ta if tw > ta else ta - tw
+    if c[LAW] != 0.0:  # the power law (tpf.rig.physics.power_law_h)
+        return c[HREF] * (d * c[IDTREF]) ** c[NEXP]
     film = 0.5 * (tw + ta) + K_C
     x = film / K_C
-    d = tw - ta if tw > ta else ta - tw
     root = 0.60 + CC_NUM * (c[f + RA] * d / (film * x ** c[E35])) ** c[E16]
     nu = root * root
     re_k = c[f + RE]
@@ -198,15 +214,29 @@ def advance(c, va, vb, ta, h):
     bka, bkb = c[FIBRE_A + BETA], c[FIBRE_B + BETA]
     ca, cb = c[FIBRE_A + CT], c[FIBRE_B + CT]
     inv_bsum = c[IBSUM]
+    gam, kc = c[GAMMA], c[KC]
+    if gam != 0.0:  # torque growing with temperature (tpf.rig.physics.joint_rate)
+        ca_a, cb_b = ca * (1.0 + gam * (tf_a - t0)), cb * (1.0 + gam * (tf_b - t0))
+        pca, pcb = ca * (1.0 + gam * (pf_a - t0)), cb * (1.0 + gam * (pf_b - t0))
+    else:
+        ca_a, cb_b, pca, pcb = ca, cb, ca, cb
     sa = 1.0 - bka * (tf_a - t0)
     sb = 1.0 - bkb * (tf_b - t0)
     kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
-    k1 = (ca * (tf_a - t0) - cb * (tf_b - t0) - kk * th) * inv_bsum
+    k1 = (ca_a * (tf_a - t0) - cb_b * (tf_b - t0) - kk * th) * inv_bsum
+    if kc != 0.0:  # the creep arm, -k_c (theta - phi), and its dashpot dphi/dt = (theta - phi) / tau_c
+        phi = c[PHI]
+        k1 -= kc * (th - phi) * inv_bsum
+        m1 = (th - phi) * c[ITC]
     pth = th + h * k1
     sa = 1.0 - bka * (pf_a - t0)
     sb = 1.0 - bkb * (pf_b - t0)
     kk = ka0 * (sa if sa > 0.2 else 0.2) + kb0 * (sb if sb > 0.2 else 0.2)
-    k2 = (ca * (pf_a - t0) - cb * (pf_b - t0) - kk * pth) * inv_bsum
+    k2 = (pca * (pf_a - t0) - pcb * (pf_b - t0) - kk * pth) * inv_bsum
+    if kc != 0.0:
+        pphi = phi + h * m1
+        k2 -= kc * (pth - pphi) * inv_bsum
+        c[PHI] = phi + hh * (m1 + (pth - pphi) * c[ITC])
     th = c[TH] = th + hh * (k1 + k2)
     c[ANGLE] = th - c[TH_REST]
 

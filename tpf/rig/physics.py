@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-from ..params import FibreParams
+from ..params import FibreParams, RigStructure
 
 __all__ = [
     "STEFAN_BOLTZMANN",
@@ -35,12 +35,16 @@ __all__ = [
     "churchill_chu_h",
     "churchill_bernstein_nu",
     "mixed_convection_h",
+    "power_law_h",
+    "convection_h",
     "radiative_flux",
     "copper_resistance",
     "FibreConstants",
     "node_rates",
     "fibre_rates",
     "joint_rate",
+    "creep_rate",
+    "creep_stiffness",
     "heun_step",
     "applied_voltage",
     "bridge_reading",
@@ -138,6 +142,26 @@ def mixed_convection_h(surface_C: float, ambient_C: float, diameter_m: float, ai
     return (nu_n**3 + nu_f**3) ** (1.0 / 3.0) * k_over_d
 
 
+def power_law_h(surface_C: float, ambient_C: float, structure: RigStructure) -> float:
+    """Convection coefficient [W/(m^2 K)] of the power law ``h = h_ref (|T_s - T_a| / dT_ref)^n``.
+
+    The form of laminar natural convection from a body whose boundary layer
+    is thin beside its size (``Nu ~ Ra^(1/4)``, so ``h ~ dT^(1/4)``): the
+    alternative law of the ``"power"`` structure (:class:`~tpf.params.RigStructure`,
+    :mod:`tpf.rig.structures`). It vanishes at ambient, where the calibrated
+    rig's mixed law keeps its forced part.
+    """
+    return structure.power_h_ref_W_per_m2K * (abs(surface_C - ambient_C) / structure.power_dT_ref_K) ** structure.power_exponent
+
+
+def convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float,
+                 structure: RigStructure | None = None) -> float:
+    """The rig's convection coefficient [W/(m^2 K)]: :func:`mixed_convection_h`, or the structure's law."""
+    if structure is not None and structure.convection == "power":
+        return power_law_h(surface_C, ambient_C, structure)
+    return mixed_convection_h(surface_C, ambient_C, diameter_m, air_speed_m_per_s)
+
+
 def radiative_flux(surface_C: float, ambient_C: float, emissivity: float) -> float:
     """Net grey-body radiation per unit area [W/m^2] to surroundings at ambient."""
     ts = surface_C + KELVIN
@@ -228,19 +252,20 @@ def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw
 
 
 def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: float, tf: float, v: float,
-                ta: float, h: float | None = None) -> tuple[float, float]:
+                ta: float, h: float | None = None, structure: RigStructure | None = None) -> tuple[float, float]:
     """The readable definition of one fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``.
 
     Joule heating through the bridge arm ``R2``, the copper law, mixed
     convection (:func:`mixed_convection_h`, at the winding's temperature, for
     both nodes, unless the coefficient ``h`` [W/(m^2 K)] is given),
     conduction to the leads and ends, grey-body radiation
-    (:func:`radiative_flux`).
+    (:func:`radiative_flux`). ``structure`` may replace the convection law
+    (:func:`convection_h`).
     """
     R = f.resistance(tw)
     power = v * v * R / (R + r2_ohm) ** 2
     if h is None:
-        h = mixed_convection_h(tw, ta, f.d_out, air_speed_m_per_s)
+        h = convection_h(tw, ta, f.d_out, air_speed_m_per_s, structure)
     q_wf = f.gwf * (tw - tf)
     rad_w = radiative_flux(tw, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_w
     rad_f = radiative_flux(tf, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_f
@@ -249,32 +274,59 @@ def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: 
     return dw, df
 
 
-def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float) -> float:
+def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructure | None) -> float:
+    """Stiffness [N m/rad] of the joint's relaxing arm: ``creep_fraction (k0_A + k0_B)`` (0 without creep)."""
+    return 0.0 if structure is None else structure.creep_fraction * (a.k0 + b.k0)
+
+
+def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float,
+               structure: RigStructure | None = None, creep_angle: float = 0.0) -> float:
     """Angle rate [rad/s] of the light, overdamped centre joint both fibres act on.
 
     ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``.
+
+    A :class:`~tpf.params.RigStructure` adds two terms: each fibre's torque
+    grows with its temperature, ``c (T_f - T_0) (1 + gamma (T_f - T_0))``;
+    and a relaxing (Maxwell) arm of stiffness ``k_c`` (:func:`creep_stiffness`)
+    pulls with ``-k_c (theta - phi)``, where ``phi`` (``creep_angle``) is its
+    dashpot's position (:func:`creep_rate`).
     """
-    torque = a.c * (tf_a - t0) - b.c * (tf_b - t0) - (a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0)) * theta
+    g = 0.0 if structure is None else structure.torque_growth_per_K
+    da, db = tf_a - t0, tf_b - t0
+    torque = a.c * da * (1.0 + g * da) - b.c * db * (1.0 + g * db)
+    torque -= (a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0)) * theta
+    torque -= creep_stiffness(a, b, structure) * (theta - creep_angle)
     return torque / (a.b + b.b)
 
 
+def creep_rate(structure: RigStructure | None, theta: float, creep_angle: float) -> float:
+    """Rate [rad/s] of the relaxing arm's dashpot: ``dphi/dt = (theta - phi) / creep_time_s`` (0 without creep)."""
+    if structure is None or not structure.has_creep:
+        return 0.0
+    return (theta - creep_angle) / structure.creep_time_s
+
+
 def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, t0: float,
-              x: tuple[float, float, float, float, float], va: float, vb: float, ta: float,
-              dt: float) -> tuple[float, float, float, float, float]:
+              x: tuple[float, ...], va: float, vb: float, ta: float,
+              dt: float, structure: RigStructure | None = None) -> tuple[float, ...]:
     """One step of the rig's integrator: Heun's method over ``dt`` with the drives held (zero-order hold).
 
-    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta)``. Each fibre's convection
+    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta)``, and the creep arm's ``phi``
+    sixth when ``structure`` has creep. Each fibre's convection
     coefficient is taken at the start of the step (it varies weakly with
     temperature and barely changes in 10 ms); everything else is evaluated at
     both stages. ``t0`` is the torque-free temperature.
     """
-    ha = mixed_convection_h(x[0], ta, a.d_out, air_speed_m_per_s)
-    hb = mixed_convection_h(x[2], ta, b.d_out, air_speed_m_per_s)
+    ha = convection_h(x[0], ta, a.d_out, air_speed_m_per_s, structure)
+    hb = convection_h(x[2], ta, b.d_out, air_speed_m_per_s, structure)
+    creep = structure is not None and structure.has_creep
 
     def rates(s):
         dwa, dfa = fibre_rates(a, r2_ohm, air_speed_m_per_s, s[0], s[1], va, ta, ha)
         dwb, dfb = fibre_rates(b, r2_ohm, air_speed_m_per_s, s[2], s[3], vb, ta, hb)
-        return (dwa, dfa, dwb, dfb, joint_rate(a, b, t0, s[1], s[3], s[4]))
+        phi = s[5] if creep else 0.0
+        out = (dwa, dfa, dwb, dfb, joint_rate(a, b, t0, s[1], s[3], s[4], structure, phi))
+        return out + (creep_rate(structure, s[4], phi),) if creep else out
 
     k1 = rates(x)
     k2 = rates(tuple(xi + dt * ki for xi, ki in zip(x, k1)))

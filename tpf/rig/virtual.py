@@ -31,6 +31,11 @@ temperature. Within one 10 ms sample the drive is held (the DA board is a
 zero-order hold) and the state advances by Heun's method, with the convection
 coefficients taken at the start of the (sub)step; ``substeps`` refines that.
 
+A :class:`~tpf.params.RigStructure` (``params.structure``) adds terms the
+calibrated rig does not have: a torque that grows with temperature, another
+convection law, a relaxing (creep) arm in the joint
+(:mod:`tpf.rig.structures`, :func:`tpf.rig.physics.joint_rate`).
+
 Instruments: DA board (16 bit) and power amplifier (0..35 V, 3 A), bridge
 amplifier with noise, offset and the AD board's 16-bit quantisation, a
 quantised encoder zeroed at reset, and a thermographic camera with noise,
@@ -54,7 +59,7 @@ from ..errors import ParameterError
 from ..params import RigParams
 from . import core as rigcore
 from .interface import Reading, TrueState
-from .physics import KELVIN, FibreConstants, mixed_convection_h, node_rates
+from .physics import KELVIN, FibreConstants, convection_h, node_rates
 
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
@@ -141,7 +146,8 @@ class VirtualRig:
         self._t0 = self.params.ambient_C  # temperature at which the fibres are torque-free
         # the compiled core's array: state, constants (the encoder zero among them, set by reset), noise chunk
         self._c = rigcore.pack(self._a, self._b, self._r2, self._t0, self.params.chamber_air_speed_m_per_s,
-                               self.params.instruments, self.bridge, self._ambient_const, self.sample_period_s)
+                               self.params.instruments, self.bridge, self._ambient_const, self.sample_period_s,
+                               self.params.structure)
         self._state = self._c[:rigcore.SNAPSHOT]  # a view: the snapshot's values
         self._clock = [0]            # samples since reset
         self._amb = [self._ambient_const]  # ambient at the latest reading [degC]
@@ -203,7 +209,7 @@ class VirtualRig:
         """Steady temperatures of one fibre under a constant drive (fixed point)."""
         tw = tf = ta
         for _ in range(50):
-            hw = hf = mixed_convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s)
+            hw = hf = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
             R = f.resistance(tw)
             s = R + self._r2
             p = v * v * R / (s * s)
@@ -238,13 +244,15 @@ class VirtualRig:
         tw_b = tf_b = ta
         # torque balance at rest (tiny, from the rest drive's heating)
         t0 = self._t0
-        th = (a.c * (tf_a - t0) - b.c * (tf_b - t0)) / (a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0))
+        g = self.params.structure.torque_growth_per_K  # (the creep arm is relaxed at rest: no torque)
+        th = ((a.c * (tf_a - t0) * (1.0 + g * (tf_a - t0)) if g else a.c * (tf_a - t0)) - b.c * (tf_b - t0)) / (
+            a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0))
         res = self._enc_res
         theta_deg = th * _DEG
         c[rigcore.ENCODER_ZERO] = ((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg
         self._theta_zero_deg = theta_deg
         th_rest = theta_deg / _DEG
-        c[:rigcore.SNAPSHOT + 2] = [tw_a, tf_a, tw_b, tf_b, th - th_rest, v_a, 0.0, th, th_rest]
+        c[:rigcore.SNAPSHOT + 3] = [tw_a, tf_a, tw_b, tf_b, th - th_rest, v_a, 0.0, th, th_rest, th]
         return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
