@@ -24,8 +24,10 @@ from .errors import TPFError
 from .experiments import desired_angle_deg, generate_identification_data
 from .identify import IdentificationResult, identify
 from .loop import RunResult, run, tracking_run
-from .params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from .params import AngleModel, ControllerConfig, RigParams, RigStructure, ThermalModel
 from .rig import Reading, Rig, VirtualRig
+from .rig.structures import variant_params
+from .selection import ModelSelection, select_angle_model
 
 _compat.install()
 
@@ -33,8 +35,9 @@ _compat.install()
 __all__ = [
     # data and identification
     "data_dir", "read_directory", "generate_identification_data", "identify", "IdentificationResult",
+    "select_angle_model", "ModelSelection",
     # parameters and the paper's numbers
-    "ThermalModel", "AngleModel", "RigParams", "ControllerConfig", "paper",
+    "ThermalModel", "AngleModel", "RigParams", "RigStructure", "variant_params", "ControllerConfig", "paper",
     # rigs and controllers
     "Rig", "Reading", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
     "ControllerSpec", "build_controller",

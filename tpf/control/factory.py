@@ -12,11 +12,13 @@ time, the Kalman-filter controller and the antagonistic drive, by name.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 from ..data.shipped import data_dir as shipped_data_dir
 from ..errors import ParameterError
-from ..identify import identify_angle_softening
+from ..selection import select_angle_model
 from ..params import AngleModel, ControllerConfig, ThermalModel
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
@@ -60,14 +62,29 @@ def angle_model_for(kind: str, identified) -> AngleModel:
 def predictive_angle_model(angle: AngleModel, data_dir=None) -> AngleModel:
     """The angle model of the predictive controllers where only ``angle`` is given.
 
-    ``angle`` itself if it is already a softening model; otherwise eq. (1)
-    with the softening spring identified from ``data_dir`` (default the
-    committed identification data): the model :func:`angle_model_for` picks
-    from ``identify(data_dir)``, fitted without the thermal model.
+    ``angle`` itself if it already has a structure beyond eq. (1); otherwise
+    the structure chosen from the records of ``data_dir`` (default the
+    committed identification data) by leave-one-voltage-out validation,
+    :func:`tpf.selection.select_angle_model`, fitted on every record. On the
+    committed data it is eq. (1) with the softening spring.
     """
     if not angle.is_linear:
         return angle
-    return identify_angle_softening(data_dir if data_dir is not None else shipped_data_dir())
+    return _selected_model(*_records_key(data_dir if data_dir is not None else shipped_data_dir()))
+
+
+def _records_key(directory) -> tuple[str, tuple]:
+    """A directory of records and the names, sizes and times of its files: the selection's cache key."""
+    d = Path(directory).resolve()
+    files = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in d.iterdir() if p.is_file())) \
+        if d.is_dir() else ()
+    return str(d), files
+
+
+@lru_cache(maxsize=16)
+def _selected_model(directory: str, files: tuple) -> AngleModel:  # noqa: ARG001 - files: part of the key
+    """The selection for one set of records (it takes seconds: kept while the files are unchanged)."""
+    return select_angle_model(directory).model
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):

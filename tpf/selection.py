@@ -1,0 +1,260 @@
+"""The structure of the angle model chosen from the records: leave-one-voltage-out validation.
+
+The predictive controllers (:mod:`tpf.control.preview`, :mod:`tpf.control.mpc`)
+invert or predict the angle model exactly, so its error is theirs. Which
+structure that model should have is a question for the records, not for the
+rig: eq. (1) with a softening spring happens to be the calibrated virtual
+rig's own joint law, and a rig of another structure (:mod:`tpf.rig.structures`)
+needs another. :func:`select_angle_model` fits every candidate of
+:data:`CANDIDATES` (terms of :class:`~tpf.params.AngleModel`, alone or
+combined) from the camera's temperature rise to the encoder angle, by output
+error as :func:`tpf.identify.fit_angle`, on the records of all voltages but
+one, and scores it on the voltage left out. Among the candidates whose pooled
+validation error is within :data:`SELECTION_TOLERANCE` (2 %) of the lowest,
+the one with the fewest parameters is chosen (the first of :data:`CANDIDATES`
+on a tie) and fitted again on every record: a slow mode whose fit runs to the
+end of its range, or a softening of a few parts in ten thousand, reproduces
+its simpler parent to a fraction of a percent, and the simpler model is the
+one to keep.
+
+Its only input is the records. The scale of ``c, b, k_s`` is fixed as in
+:func:`tpf.identify.fit_angle` (the nominal pair stiffness) and changes no
+prediction.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import optimize
+
+from .data.schema import IdentificationData, read_directory
+from .errors import DataError, ParameterError
+from .identify import PreparedTrial, _prepare_all, fit_angle, fit_angle_softening, nominal_pair_stiffness
+from .models import simulate_angle
+from .params import MAX_SOFTENING_PER_K, QUADRATIC_RANGE_PER_K, AngleModel
+
+__all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model", "fit_candidate"]
+
+#: The terms each candidate adds to eq. (1): ``softening`` (a spring that softens with the rise),
+#: ``quadratic`` (a static nonlinearity of the torque, ``c (dT + q dT^2)``), ``slow`` (a second, slow
+#: time constant added to the angle). See :class:`~tpf.params.AngleModel`.
+CANDIDATE_TERMS: dict[str, tuple[str, ...]] = {
+    "eq1": (),
+    "softening": ("softening",),
+    "quadratic": ("quadratic",),
+    "slow": ("slow",),
+    "softening+slow": ("softening", "slow"),
+    "quadratic+slow": ("quadratic", "slow"),
+}
+#: The candidate structures, simplest first (the order of the table; ties go to the simpler).
+CANDIDATES: tuple[str, ...] = tuple(CANDIDATE_TERMS)
+#: Relative margin of the validation error within which the simpler candidate is preferred.
+SELECTION_TOLERANCE = 0.02
+#: Range of the slow mode's time constant a fit may take [s]: from ten times eq. (1)'s lag (below, the two
+#: modes are not told apart by step records) to about four times the 70 s record.
+SLOW_TIME_RANGE_S = (3.0, 300.0)
+
+
+def _model(x: np.ndarray, terms: tuple[str, ...], k_s: float) -> AngleModel:
+    gain, tau = math.exp(x[0]), math.exp(x[1])
+    kw: dict[str, float] = {}
+    i = 2
+    if "softening" in terms:
+        kw["softening_per_K"] = min(max(float(x[i]), 0.0), MAX_SOFTENING_PER_K)
+        i += 1
+    if "quadratic" in terms:
+        kw["quadratic_per_K"] = min(max(float(x[i]), QUADRATIC_RANGE_PER_K[0]), QUADRATIC_RANGE_PER_K[1])
+        i += 1
+    if "slow" in terms:
+        kw["slow_gain_rad_per_K"] = max(float(x[i]), 0.0)
+        kw["slow_time_s"] = math.exp(x[i + 1])
+    return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s, **kw)
+
+
+def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
+    """Output-error fit of candidate ``name`` (:data:`CANDIDATES`), camera rise to encoder angle.
+
+    Started from eq. (1)'s fit (:func:`tpf.identify.fit_angle`) with every
+    added term at zero (the slow mode at a tenth of the gain and 20 s).
+    """
+    if name not in CANDIDATE_TERMS:
+        raise ParameterError(f"unknown angle-model candidate {name!r}: choose one of {', '.join(CANDIDATES)}")
+    if not trials:
+        raise DataError("no trials to fit")
+    k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
+    terms = CANDIDATE_TERMS[name]
+    linear = fit_angle(trials, k_s=k_s)
+    if not terms:
+        return linear
+    if terms == ("softening",):  # the one fit of eq. (1) with the softening spring
+        return fit_angle_softening(trials, k_s=k_s, start=linear)
+    dt = trials[0].dt
+    x0 = [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s)]
+    lo, hi = [-np.inf, -np.inf], [np.inf, np.inf]
+    if "softening" in terms:
+        x0.append(0.0), lo.append(0.0), hi.append(MAX_SOFTENING_PER_K)
+    if "quadratic" in terms:
+        x0.append(0.0), lo.append(QUADRATIC_RANGE_PER_K[0]), hi.append(QUADRATIC_RANGE_PER_K[1])
+    if "slow" in terms:
+        x0 += [0.1 * linear.gain_rad_per_K, math.log(20.0)]
+        lo += [0.0, math.log(SLOW_TIME_RANGE_S[0])]
+        hi += [np.inf, math.log(SLOW_TIME_RANGE_S[1])]
+    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    theta = np.concatenate([p.theta for p in trials])
+
+    def fun(x):
+        model = _model(x, terms, 1.0)
+        return np.concatenate([simulate_angle(model, p.dT, dt) for p in trials]) - theta
+
+    sol = optimize.least_squares(fun, x0, bounds=(lo, hi), xtol=1e-10, ftol=1e-10)
+    return _model(sol.x, terms, k_s)
+
+
+def _n_parameters(name: str) -> int:
+    return 2 + sum(2 if t == "slow" else 1 for t in CANDIDATE_TERMS[name])
+
+
+def _rms_deg(model: AngleModel, trials: list[PreparedTrial]) -> float:
+    res = np.concatenate([simulate_angle(model, p.dT, p.dt) - p.theta for p in trials])
+    return float(np.degrees(np.sqrt(np.mean(res * res))))
+
+
+@dataclass(frozen=True)
+class ModelSelection:
+    """The candidates, their leave-one-voltage-out errors and the choice.
+
+    Attributes
+    ----------
+    candidates
+        Names, simplest first (:data:`CANDIDATES`).
+    validation_rmse_deg
+        Per candidate: the angle error [deg] on the voltages left out, pooled
+        over every fold (eq. 1's angle from the camera's rise against the encoder).
+    per_voltage_rmse_deg
+        Per candidate: the error on each voltage when it was left out.
+    fit_rmse_deg
+        Per candidate: the error of the fit to every record (in sample).
+    choice
+        The candidate with the fewest parameters among those within
+        :data:`SELECTION_TOLERANCE` of the lowest validation error.
+    model
+        The chosen candidate fitted on every record.
+    models
+        Every candidate fitted on every record.
+    voltages
+        The voltages of the records (one fold each).
+    """
+
+    candidates: tuple[str, ...]
+    validation_rmse_deg: dict[str, float]
+    per_voltage_rmse_deg: dict[str, dict[float, float]]
+    fit_rmse_deg: dict[str, float]
+    choice: str
+    model: AngleModel
+    models: dict[str, AngleModel] = field(repr=False)
+    voltages: tuple[float, ...] = ()
+
+    def n_parameters(self, name: str) -> int:
+        """Free parameters of candidate ``name`` (eq. 1 has two: ``c/b`` and ``k_s/b``)."""
+        return _n_parameters(name)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per candidate: name, parameters, validation and fit errors, chosen or not."""
+        return [{"candidate": n, "parameters": self.n_parameters(n), "validation_rmse_deg": self.validation_rmse_deg[n],
+                 "fit_rmse_deg": self.fit_rmse_deg[n], "chosen": n == self.choice} for n in self.candidates]
+
+    def table(self, digits: int = 4) -> str:
+        """The rows as a plain-text table (validation error first)."""
+        lines = [f"{'candidate':<16}{'params':>7}{'LOVO RMS [deg]':>16}{'fit RMS [deg]':>15}  chosen"]
+        for r in self.rows():
+            lines.append(f"{r['candidate']:<16}{r['parameters']:>7}{r['validation_rmse_deg']:>16.{digits}f}"
+                         f"{r['fit_rmse_deg']:>15.{digits}f}  {'*' if r['chosen'] else ''}")
+        return "\n".join(lines)
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.model
+        return {"choice": self.choice, "candidates": list(self.candidates),
+                "validation_rmse_deg": dict(self.validation_rmse_deg), "fit_rmse_deg": dict(self.fit_rmse_deg),
+                "per_voltage_rmse_deg": {n: {f"{v:g}": e for v, e in d.items()}
+                                         for n, d in self.per_voltage_rmse_deg.items()},
+                "model": {"c": m.c, "b": m.b, "k_s": m.k_s, "softening_per_K": m.softening_per_K,
+                          "quadratic_per_K": m.quadratic_per_K, "slow_gain_rad_per_K": m.slow_gain_rad_per_K,
+                          "slow_time_s": m.slow_time_s}}
+
+    def plot(self, ax=None, title: str | None = None):
+        """Validation error per candidate and voltage left out (bars: pooled)."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            fig, ax = plt.subplots(figsize=(7.5, 3.6))
+        else:
+            fig = ax.figure
+        x = np.arange(len(self.candidates))
+        vals = [self.validation_rmse_deg[n] for n in self.candidates]
+        colors = ["C3" if n == self.choice else "C0" for n in self.candidates]
+        ax.bar(x, vals, color=colors, alpha=0.7, label="pooled")
+        for j, v in enumerate(self.voltages):
+            ax.plot(x, [self.per_voltage_rmse_deg[n][v] for n in self.candidates], "o", ms=3,
+                    color=f"C{(j + 4) % 10}", label=f"{v:g} V left out")
+        ax.set_xticks(x, self.candidates, rotation=20, fontsize=8)
+        ax.set_ylabel("angle error on the\nvoltage left out [deg]")
+        ax.legend(fontsize=7, ncol=2)
+        if title:
+            ax.set_title(title)
+        fig.tight_layout()
+        return fig
+
+
+def select_angle_model(source: IdentificationData | str | os.PathLike,
+                       candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
+    """Choose the angle model's structure by leave-one-voltage-out validation on identification records.
+
+    Parameters
+    ----------
+    source
+        A directory in the data schema (see :mod:`tpf.data`) or data already read: the records only.
+    candidates
+        Names from :data:`CANDIDATES` (default all).
+
+    Returns
+    -------
+    ModelSelection
+        The errors, the choice and the chosen model fitted on every record.
+    """
+    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
+    if unknown or not candidates:
+        raise ParameterError(f"unknown angle-model candidates {unknown}: choose from {', '.join(CANDIDATES)}")
+    trials = _prepare_all(data)
+    voltages = tuple(sorted({p.v_ref for p in trials}))
+    if len(voltages) < 3:
+        raise DataError(f"{data.directory}: leave-one-voltage-out validation needs records at three voltages or "
+                        f"more, found {len(voltages)}")
+    k_s = nominal_pair_stiffness()
+    per: dict[str, dict[float, float]] = {}
+    pooled: dict[str, float] = {}
+    for name in candidates:
+        sq, count, per[name] = 0.0, 0, {}
+        for v in voltages:
+            train = [p for p in trials if p.v_ref != v]
+            test = [p for p in trials if p.v_ref == v]
+            model = fit_candidate(name, train, k_s)
+            e = _rms_deg(model, test)
+            per[name][v] = e
+            n = sum(len(p.theta) for p in test)
+            sq += e * e * n
+            count += n
+        pooled[name] = math.sqrt(sq / count)
+    models = {n: fit_candidate(n, trials, k_s) for n in candidates}
+    fit = {n: _rms_deg(m, trials) for n, m in models.items()}
+    best = min(pooled.values())
+    near = [n for n in candidates if pooled[n] <= best * (1.0 + SELECTION_TOLERANCE)]
+    choice = min(near, key=lambda n: (_n_parameters(n), candidates.index(n)))
+    return ModelSelection(candidates=tuple(candidates), validation_rmse_deg=pooled, per_voltage_rmse_deg=per,
+                          fit_rmse_deg=fit, choice=choice, model=models[choice], models=models, voltages=voltages)
