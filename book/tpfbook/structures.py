@@ -25,8 +25,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -114,12 +116,18 @@ def rig_study(name: str, seeds: Sequence[int] = SCORED_SEEDS, frequencies: Seque
 
 
 def run_study(rigs: Sequence[str] = RIGS, seeds: Sequence[int] = SCORED_SEEDS,
-              frequencies: Sequence[float] = FREQUENCIES, kinds: Sequence[str] = CONTROLLER_KINDS) -> dict[str, Any]:
-    """:func:`rig_study` on every rig, with the settings that made it."""
+              frequencies: Sequence[float] = FREQUENCIES, kinds: Sequence[str] = CONTROLLER_KINDS,
+              workers: int = 1) -> dict[str, Any]:
+    """:func:`rig_study` on every rig, with the settings that made it (``workers`` processes, one rig each)."""
+    if workers > 1:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            done = list(pool.map(rig_study, rigs, *([x] * len(rigs) for x in (seeds, frequencies, kinds))))
+    else:
+        done = [rig_study(r, seeds, frequencies, kinds) for r in rigs]
     return {"schema": "tpfbook.other_rigs/1", "command": RECOMPUTE_COMMAND, "seeds": list(seeds),
             "periods": PERIODS, "scored_periods": SCORED_PERIODS,
             "frequencies_Hz": list(frequencies), "record_seed": RECORD_SEED,
-            "rigs": {r: rig_study(r, seeds, frequencies, kinds) for r in rigs}}
+            "rigs": {r: d for r, d in zip(rigs, done)}}
 
 
 def load_study(path: str | Path = STORED_PATH) -> dict[str, Any]:
@@ -176,12 +184,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tpfbook.structures", description=__doc__.splitlines()[0])
     ap.add_argument("--output", default=str(STORED_PATH))
     ap.add_argument("--force", action="store_true", help="replace an existing result")
+    ap.add_argument("--workers", type=int, default=1, help="processes, one rig each (the result is the same)")
     args = ap.parse_args(argv)
     out = Path(args.output)
     if out.exists() and not args.force:
         print(f"{out} exists: pass --force to replace it", file=sys.stderr)
         return 2
-    study = run_study()
+    study = run_study(workers=args.workers)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.part")
     tmp.write_text(json.dumps(study, indent=1, sort_keys=True))
