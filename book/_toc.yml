@@ -13,5 +13,6 @@ chapters:
   - file: 08_beyond
   - file: 09_limits_antagonistic
   - file: 10_predictive
+  - file: 11_other_rigs
   - file: appendix_faults
   - file: api
