@@ -3,7 +3,9 @@
 The full study (every rig, controller, frequency and ten seeds) takes minutes;
 this recomputes one rig at one frequency for one seed and two controllers and
 holds the stored numbers to the measured tolerances of
-:data:`tpf.analysis.reproducibility.TOLERANCES` (closed-loop RMS, bound).
+:data:`tpf.analysis.reproducibility.TOLERANCES`: closed-loop RMS and bound as
+they are; the validation errors to ten times the identification's (they are
+computed from fitted coefficients, each within it).
 """
 
 from __future__ import annotations
