@@ -21,6 +21,7 @@ from tpf.control.factory import build_controller
 from tpf.control.kalman import TwoNodeModel, design_kalman, identify_two_node, make_kalman_controller
 from tpf.errors import FitError, ProvenanceError
 from tpf.experiments import generate_identification_data
+from tpf.control.factory import predictive_angle_model
 from tpf.params import RigParams
 from tpf.rig.virtual import VirtualRig
 
@@ -40,7 +41,10 @@ def test_identification_knows_its_records(other, identified, data_dir):
     assert ident.directory == directory and ident.data.rig == tpf.read_directory(directory).rig
     assert identified.directory == data_dir
     assert ident.to_json()["directory"] == str(directory)
-    assert ident.predictive_angle is ident.angle_softening
+    # the predictive controllers' angle model is chosen from these records, and kept with them
+    model = predictive_angle_model(ident)
+    assert model is ident.memo["angle_selection"].model and model == ident.memo["angle_selection"].models[
+        ident.memo["angle_selection"].choice]
     assert replace(ident).memo == {}  # a copy never inherits designs made for another
 
 

@@ -34,8 +34,10 @@ from .experiments import desired_angle_deg, generate_identification_data
 from .identify import IdentificationResult, identify
 from .loop import RunResult, plot_runs, run, tracking_run
 from .models import AngleInverse, feedforward_input, saturate
-from .params import AngleModel, Bridge, ControllerConfig, RigParams, ThermalModel
+from .params import AngleModel, Bridge, ControllerConfig, RigParams, RigStructure, ThermalModel
 from .rig import Reading, Rig, VirtualRig
+from .rig.structures import variant_params
+from .selection import ModelSelection, select_angle_model
 
 _compat.install()
 
@@ -43,8 +45,9 @@ _compat.install()
 __all__ = [
     # data and identification
     "data_dir", "read_directory", "generate_identification_data", "identify", "IdentificationResult",
+    "select_angle_model", "ModelSelection",
     # parameters and the paper's numbers
-    "ThermalModel", "AngleModel", "RigParams", "ControllerConfig", "paper",
+    "ThermalModel", "AngleModel", "RigParams", "RigStructure", "variant_params", "ControllerConfig", "paper",
     # rigs and controllers
     "Rig", "Reading", "Bridge", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
     "ControllerSpec", "build_controller",

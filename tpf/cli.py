@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from . import paper
-from .control.factory import CONTROLLERS
+from .control.factory import CONTROLLERS, predictive_angle_model
 from .data import data_dir
 from .errors import TPFError, one_line
 from .safeio import Terminated, check_writable_target, describe_os_error
@@ -238,7 +238,7 @@ def cmd_faults(args) -> int:
     from .analysis.faults import run_suite
 
     ident = _identify(Path(args.data))
-    report = run_suite(ident.thermal, ident.angle, predictive_angle=ident.predictive_angle)
+    report = run_suite(ident.thermal, ident.angle, predictive_angle=predictive_angle_model(ident))
     if args.json:
         print(_dump(report.to_json()))
         return 0

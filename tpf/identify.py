@@ -330,7 +330,8 @@ class IdentificationResult:
 
     Everything a controller takes from identification comes from here: eq.
     (7) (:attr:`thermal`), eq. (1) (:attr:`angle`), the predictive
-    controllers' angle model (:attr:`predictive_angle`) and, through
+    controllers' angle model (chosen from :attr:`data` by
+    :func:`tpf.control.factory.predictive_angle_model`) and, through
     :attr:`data`, the records a Kalman design is fitted to
     (:func:`tpf.control.kalman.design_kalman` accepts this object).
 
@@ -373,16 +374,6 @@ class IdentificationResult:
     def directory(self) -> Path | None:
         """The directory the records were read from (``None`` if unknown)."""
         return None if self.data is None else self.data.directory
-
-    @property
-    def predictive_angle(self) -> AngleModel:
-        """The angle model of the predictive controllers (preview, MPC): chosen here, and only here.
-
-        Eq. (1) with the softening spring (:attr:`angle_softening`) when it
-        was fitted, else the paper's eq. (1). The predictive controllers
-        invert or predict eq. (1) exactly, so their error is the model's.
-        """
-        return self.angle_softening if self.angle_softening is not None else self.angle
 
     def require_data(self, purpose: str) -> IdentificationData:
         """:attr:`data`, or a :class:`~tpf.errors.ProvenanceError` saying that ``purpose`` needs the records."""

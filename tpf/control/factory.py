@@ -10,7 +10,7 @@ time, the Kalman-filter controller and the antagonistic drive, by name.
 
 Every controller is built from an :class:`~tpf.identify.IdentificationResult`
 (``build_controller(kind, ident, rig)``): its eq. (7), its eq. (1), its
-predictive angle model (:attr:`~tpf.identify.IdentificationResult.predictive_angle`)
+predictive angle model (:func:`predictive_angle_model`, chosen from its records)
 and, for the Kalman filter, a design fitted to its records. The explicit form
 ``build_controller(kind, thermal, angle, rig)`` uses exactly the models given;
 where it lacks something (a Kalman design needs records), a
@@ -21,11 +21,14 @@ the shipped data.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 from ..errors import ParameterError, ProvenanceError
-from ..identify import IdentificationResult, identify_angle_softening
+from ..identify import IdentificationResult
 from ..params import AngleModel, ControllerConfig, ThermalModel, expect
+from ..selection import select_angle_model
 from .antagonistic import make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
 from .kalman import design_kalman, make_kalman_controller
@@ -48,9 +51,9 @@ CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic") + PREDICTIVE_CONTRO
 def angle_model_for(kind: str, identified) -> AngleModel:
     """The identified angle model controller ``kind`` is built on.
 
-    The predictive controllers get ``identified.predictive_angle``, the one
-    place their angle model is chosen (eq. 1 with the softening spring,
-    fitted to the same records, when the identification has one). Every
+    The predictive controllers get :func:`predictive_angle_model`, the one
+    place their angle model is chosen (the structure selected from the
+    identification's own records). Every
     other controller gets the paper's eq. (1) (``identified.angle``), the
     only form eq. (4) inverts.
 
@@ -61,29 +64,48 @@ def angle_model_for(kind: str, identified) -> AngleModel:
     identified
         A :class:`tpf.identify.IdentificationResult`.
     """
-    return identified.predictive_angle if kind in PREDICTIVE_CONTROLLERS else identified.angle
+    return predictive_angle_model(identified) if kind in PREDICTIVE_CONTROLLERS else identified.angle
 
 
 def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=None) -> AngleModel:
     """The angle model of the predictive controllers.
 
-    From an :class:`~tpf.identify.IdentificationResult`: its
-    :attr:`~tpf.identify.IdentificationResult.predictive_angle`. From an
-    ``angle`` alone: ``angle`` itself if it is already a softening model,
-    otherwise eq. (1) with the softening spring identified from ``data_dir``
-    (:func:`tpf.identify.identify_angle_softening`). A linear ``angle``
-    without ``data_dir`` raises :class:`~tpf.errors.ProvenanceError`: there
-    are no records to fit the softening to, and the shipped ones are not
-    the user's.
+    From an :class:`~tpf.identify.IdentificationResult`: the structure
+    chosen from its own records by leave-one-voltage-out validation
+    (:func:`tpf.selection.select_angle_model`), fitted on every record, and
+    kept in the result's ``memo`` (a selection takes seconds). From an
+    ``angle`` alone: ``angle`` itself if it already has a structure beyond
+    eq. (1); otherwise the structure chosen from the records of
+    ``data_dir``. A linear ``angle`` without ``data_dir`` raises
+    :class:`~tpf.errors.ProvenanceError`: there are no records to choose
+    from, and the shipped ones are not the user's. On the shipped records
+    the choice is eq. (1) with the softening spring.
     """
     if isinstance(angle, IdentificationResult):
-        return angle.predictive_angle
+        if "angle_selection" not in angle.memo:
+            data = angle.require_data("the predictive controllers' angle model")
+            angle.memo["angle_selection"] = select_angle_model(data)
+        return angle.memo["angle_selection"].model
     if not angle.is_linear:
         return angle
     if data_dir is None:
         raise ProvenanceError("the predictive controllers' angle model needs the identification records: pass the "
-                              "IdentificationResult, data_dir=, or an AngleModel with softening_per_K > 0")
-    return identify_angle_softening(data_dir)
+                              "IdentificationResult, data_dir=, or an AngleModel with a structure beyond eq. (1)")
+    return _selected_model(*_records_key(data_dir))
+
+
+def _records_key(directory) -> tuple[str, tuple]:
+    """A directory of records and the names, sizes and times of its files: the selection's cache key."""
+    d = Path(directory).resolve()
+    files = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in d.iterdir() if p.is_file())) \
+        if d.is_dir() else ()
+    return str(d), files
+
+
+@lru_cache(maxsize=16)
+def _selected_model(directory: str, files: tuple) -> AngleModel:  # noqa: ARG001 - files: part of the key
+    """The selection for one set of records, kept while its files are unchanged (a pure function's memo)."""
+    return select_angle_model(directory).model
 
 
 def split_models(identified: IdentificationResult | ThermalModel, angle: AngleModel | None = None
