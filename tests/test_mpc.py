@@ -143,8 +143,8 @@ def test_predictive_controllers_are_built_on_the_softening_model(identified):
     """angle_model_for gives preview and MPC eq. (1) with the softening spring, every other controller the paper's
     eq. (1); the sweep's factories and the fault suite do the same; eq. (4)'s controllers refuse a softening model."""
     soft = identified.angle_softening
-    for kind in PREDICTIVE_CONTROLLERS:
-        assert angle_model_for(kind, identified) is soft
+    for kind in PREDICTIVE_CONTROLLERS:   # chosen from the records: on the shipped ones, the softening fit
+        assert angle_model_for(kind, identified) == soft
     for kind in ("feedback", "proposed", "kalman", "antagonistic"):
         assert angle_model_for(kind, identified) is identified.angle
     rig = VirtualRig(seed=1, camera=False)
@@ -159,7 +159,7 @@ def test_predictive_controllers_are_built_on_the_softening_model(identified):
         built = factories[kind](identified.thermal, identified.angle, VirtualRig(seed=1, camera=False))
         assert built.angle == soft
     assert predictive_angle_model(soft) is soft
-    assert predictive_angle_model(identified) is identified.predictive_angle is soft
+    assert predictive_angle_model(identified) is identified.memo["angle_selection"].model
     with pytest.raises(ProvenanceError):
         predictive_angle_model(identified.angle)
 
