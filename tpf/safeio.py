@@ -19,13 +19,26 @@ instead of killing the process.
 
 ``--force`` replaces only regular files: never a directory, a device node, a
 FIFO or a symbolic link (nor what it points to).
+
+Temporary files and staging directories carry the writer's process id
+(``.NAME.PID.XXXXXXXX.tmp``, ``.NAME.tpf-new-PID-XXXXXXXX``); a later write of
+the same target removes those whose writer is gone (a run killed by
+SIGKILL cannot clean up after itself). Names too long for the file system
+are refused before any work; a target too long to take a prefix gets a
+shortened one (with a hash of the full name) for its temporary files and its
+lock.
+
+Locks use ``fcntl.flock`` where the platform has it (Linux, macOS, the BSDs);
+elsewhere (Windows) a lock is a file created exclusively, which a crashed run
+can leave behind (the message then names it).
 """
 
 from __future__ import annotations
 
 import errno
-import fcntl
+import hashlib
 import os
+import re
 import shutil
 import signal
 import stat
@@ -36,6 +49,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import BusyError, FileAccessError, MissingFileError, OverwriteError
+
+try:  # POSIX only; without it, locks are exclusively created files (see the module's docstring)
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 __all__ = [
     "Terminated",
@@ -49,6 +67,8 @@ __all__ = [
     "AtomicDirectory",
     "read_regular_file",
     "file_kind",
+    "name_max",
+    "remove_stale_temporaries",
     "FREE_SPACE_MARGIN_BYTES",
 ]
 
@@ -115,18 +135,20 @@ def write_guard() -> Iterator[None]:
         raise Terminated()
 
     old_term = signal.signal(signal.SIGTERM, on_term)
-    old_xfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    xfsz = getattr(signal, "SIGXFSZ", None)   # POSIX only
+    old_xfsz = signal.signal(xfsz, signal.SIG_IGN) if xfsz is not None else None
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, old_term)
-        signal.signal(signal.SIGXFSZ, old_xfsz)
+        if xfsz is not None:
+            signal.signal(xfsz, old_xfsz)
 
 
 @contextmanager
 def _signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back for a few renames, so a set is installed whole or not at all."""
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
         return
     held = {signal.SIGINT, signal.SIGTERM}
@@ -137,7 +159,131 @@ def _signals_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+# --------------------------------------------------------------------------- names
+_O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_O_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
+#: Room left for a target's name inside the names of its temporary files and lock [bytes].
+_NAME_ROOM = 180
+
+
+def name_max(directory: str | os.PathLike) -> int:
+    """The longest file name ``directory``'s file system allows [bytes] (255 where it cannot be asked)."""
+    try:
+        return int(os.pathconf(directory, "PC_NAME_MAX"))
+    except (AttributeError, OSError, ValueError):
+        return 255
+
+
+def _nbytes(name: str) -> int:
+    return len(os.fsencode(name))
+
+
+def _short(name: str, room: int = _NAME_ROOM) -> str:
+    """``name`` if it fits in ``room`` bytes, else its start, ``~`` and a hash of the whole name."""
+    if _nbytes(name) <= room:
+        return name
+    digest = hashlib.sha256(os.fsencode(name)).hexdigest()[:12]
+    keep = name
+    while _nbytes(keep) + 1 + len(digest) > room:
+        keep = keep[:-1]
+    return f"{keep}~{digest}"
+
+
+def _temp_prefix(name: str) -> str:
+    return f".{_short(name)}.{os.getpid()}."
+
+
+def _staging_prefix(name: str | None) -> str:
+    return f".{_short(name)}.tpf-new-{os.getpid()}-" if name is not None else f".tpf-new-{os.getpid()}-"
+
+
+def _lock_name(name: str) -> str:
+    return f".{_short(name)}.tpf-lock"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid() or os.name == "nt":  # on Windows os.kill would end the process: never guess there
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True   # it exists (another user's)
+    return True
+
+
+def remove_stale_temporaries(directory: str | os.PathLike, name: str | None, staging: bool = False) -> list[str]:
+    """Remove the temporary files (or, with ``staging``, directories) of ``name`` left by dead writers.
+
+    A run killed by SIGKILL (or a power cut) cannot remove its temporary
+    file ``.NAME.PID.XXXXXXXX.tmp`` or staging directory
+    ``.NAME.tpf-new-PID-XXXXXXXX`` (``.tpf-new-PID-XXXXXXXX`` inside an
+    existing data set, ``name=None``). The next write of the same target
+    calls this: an entry whose process ``PID`` no longer runs, that is ours
+    (owned by this user) and of the expected kind is removed. Returns the
+    names removed; nothing else is touched.
+    """
+    directory = Path(directory)
+    if staging:
+        pattern = re.compile(re.escape(_staging_prefix(name).rsplit("-", 2)[0]) + r"-([0-9]+)-[a-z0-9_]{8}")
+    else:
+        pattern = re.compile(re.escape(f".{_short(name)}.") + r"([0-9]+)\.[a-z0-9_]{8}\.tmp")
+    euid = os.geteuid() if hasattr(os, "geteuid") else None
+    removed = []
+    try:
+        entries = os.listdir(directory)
+    except OSError:
+        return removed
+    for entry in entries:
+        m = pattern.fullmatch(entry)
+        if m is None or _pid_alive(int(m.group(1))):
+            continue
+        where = directory / entry
+        try:
+            st = os.lstat(where)
+            if euid is not None and st.st_uid != euid:
+                continue
+            if staging and stat.S_ISDIR(st.st_mode):
+                shutil.rmtree(where)
+            elif not staging and stat.S_ISREG(st.st_mode):
+                os.unlink(where)
+            else:
+                continue
+        except OSError:
+            continue
+        removed.append(entry)
+    return removed
+
+
 # --------------------------------------------------------------------------- checks
+def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
+    """Whether this process may rename over a file ``st`` in the directory ``pst`` (the sticky bit's rule)."""
+    if not pst.st_mode & stat.S_ISVTX or not hasattr(os, "geteuid"):
+        return True
+    euid = os.geteuid()
+    if euid in (st.st_uid, pst.st_uid):
+        return True
+    try:  # CAP_FOWNER (bit 3 of the effective capabilities) lifts the rule; root without it does not
+        with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> 3 & 1)
+    except (OSError, ValueError):
+        pass
+    return euid == 0
+
+
+def _probe(directory: Path, name: str, shown: Path) -> None:
+    """Create and remove a temporary file as the write will: a read-only or full file system fails here."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise FileAccessError(f"{shown}: cannot write: {describe_os_error(exc)}") from None
+    os.close(fd)
+    _unlink_quietly(Path(tmp))
+
+
 def _lstat(path: Path) -> os.stat_result | None:
     try:
         return os.lstat(path)
@@ -147,12 +293,16 @@ def _lstat(path: Path) -> os.stat_result | None:
         raise FileAccessError(f"{path}: cannot inspect: {describe_os_error(exc)}") from None
 
 
-def check_writable_target(path: str | os.PathLike, force: bool = False, make_parents: bool = False) -> Path:
+def check_writable_target(path: str | os.PathLike, force: bool = False, make_parents: bool = False,
+                          probe: bool = True) -> Path:
     """Check, before any work, that ``path`` can be written.
 
-    The target must not exist (or, with ``force``, be a regular file, which
-    will be replaced), and its directory must exist (unless ``make_parents``),
-    be a directory and be writable.
+    The target must not exist (or, with ``force``, be a regular file that
+    this process may replace: in a sticky directory such as ``/tmp``, one
+    of its own), its name must fit the file system and must not end with
+    ``/`` (that names a directory), and its directory must exist (unless
+    ``make_parents``), be a directory and be writable: with ``probe``, a
+    temporary file is created there and removed again, as the write will.
 
     Raises
     ------
@@ -163,9 +313,19 @@ def check_writable_target(path: str | os.PathLike, force: bool = False, make_par
     MissingFileError
         The directory does not exist.
     """
+    raw = os.fspath(path)
+    if isinstance(raw, str) and raw.endswith(("/", os.sep)) and raw.strip("/" + os.sep):
+        raise FileAccessError(f"{raw}: ends with '/', so it names a directory: give a file name "
+                              f"(e.g. {raw}run.rrd)")
     path = Path(path)
     if str(path) in ("", "."):
         raise FileAccessError(f"{str(path)!r}: not a file name")
+    parent = path.parent
+    pst = _stat_dir(parent)
+    limit = name_max(parent) if pst is not None else 255
+    if _nbytes(path.name) > limit:
+        raise FileAccessError(f"{path}: the name is {_nbytes(path.name)} bytes long, more than the {limit} the "
+                              "file system allows")
     st = _lstat(path)
     if st is not None:
         if not stat.S_ISREG(st.st_mode):
@@ -173,8 +333,9 @@ def check_writable_target(path: str | os.PathLike, force: bool = False, make_par
                                   "its own regular files, even with --force")
         if not force:
             raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
-    parent = path.parent
-    pst = _stat_dir(parent)
+        if pst is not None and not _may_replace(st, pst):
+            raise FileAccessError(f"{path}: cannot replace it: it belongs to another user and the directory "
+                                  f"{parent} is sticky (only the file's owner may replace it)")
     if pst is None:
         if make_parents:
             return path
@@ -183,6 +344,8 @@ def check_writable_target(path: str | os.PathLike, force: bool = False, make_par
         raise FileAccessError(f"{path}: cannot write: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise FileAccessError(f"{path}: cannot write: the directory {parent} is not writable")
+    if probe:
+        _probe(parent, path.name, path)
     return path
 
 
@@ -199,10 +362,9 @@ def check_free_space(path: str | os.PathLike, nbytes: int) -> None:
     """Refuse (before writing) if ``path``'s file system lacks ``nbytes`` plus a margin of free space."""
     path = Path(path)
     try:
-        vfs = os.statvfs(path.parent)
+        free = shutil.disk_usage(path.parent).free   # statvfs's f_bavail * f_frsize on POSIX
     except OSError as exc:
         raise FileAccessError(f"{path}: cannot write: {describe_os_error(exc)}") from None
-    free = vfs.f_bavail * vfs.f_frsize
     if free < nbytes + FREE_SPACE_MARGIN_BYTES:
         raise FileAccessError(f"{path}: cannot write: {nbytes:,} bytes needed but only {free:,} free "
                               f"on the device (the disk is full)")
@@ -217,9 +379,15 @@ def _umask() -> int:
 
 def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:
     """Write ``data`` to a new temporary file in ``directory`` (mode 0666 less the umask, fsynced)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise FileAccessError(f"{shown}: cannot write: {describe_os_error(exc)}") from None
+    try:
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
+        else:  # pragma: no cover - Windows
+            os.chmod(tmp, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -264,6 +432,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False
             path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise FileAccessError(f"{path}: cannot create its directory: {describe_os_error(exc)}") from None
+    remove_stale_temporaries(path.parent, path.name)   # left by a writer killed on the spot
     with write_guard():
         tmp = _write_temp(path.parent, path.name, data, path)
         try:
@@ -278,18 +447,72 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False
 
 
 # --------------------------------------------------------------------------- locks and data sets
+def _busy(what: str, lock: Path | None = None) -> BusyError:
+    crashed = f" (or one crashed: if no tpf run is writing it, remove {lock})" if lock is not None else ""
+    return BusyError(f"{what}: another tpf run is writing it now{crashed}; wait for it to finish")
+
+
+def _open_own_lock(path: Path, what: str, exclusive: bool) -> int:
+    """Open (creating) the lock file ``path``: never through a symbolic link, only our own regular file."""
+    def refuse(reason: str) -> FileAccessError:
+        return FileAccessError(f"{what}: the lock file {path} {reason}: not tpf's lock file; "
+                               "remove it if no tpf run is using it")
+
+    st = _lstat(path)
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise refuse(f"is {file_kind(st.st_mode)}")
+    flags = os.O_RDWR | os.O_CREAT | _O_NOFOLLOW | _O_NONBLOCK | (os.O_EXCL if exclusive else 0)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except FileExistsError:
+        raise _busy(what, path) from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise refuse("is a symbolic link") from None
+        raise FileAccessError(f"{what}: cannot create the lock file {path.name}: {describe_os_error(exc)}") from None
+    fst = os.fstat(fd)
+    problem = None
+    if not stat.S_ISREG(fst.st_mode):
+        problem = f"is {file_kind(fst.st_mode)}"
+    elif fst.st_nlink != 1:
+        problem = f"has {fst.st_nlink} hard links"
+    elif hasattr(os, "geteuid") and fst.st_uid != os.geteuid():
+        problem = f"belongs to another user (uid {fst.st_uid})"
+    if problem is not None:
+        os.close(fd)
+        raise refuse(problem)
+    return fd
+
+
+def _release_lock_file(path: Path, fd: int) -> None:
+    """Remove the lock file ``path`` if it is still the file ``fd`` holds, then close ``fd``."""
+    try:
+        if os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino:
+            _unlink_quietly(path)
+    except OSError:
+        pass
+    os.close(fd)
+
+
 @contextmanager
 def directory_lock(directory: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on ``directory`` (which must exist); refuse at once if another holds it."""
+    """Hold an exclusive ``flock`` on ``directory`` (which must exist); refuse at once if another holds it.
+
+    Without ``fcntl`` (Windows), the lock is a file ``.tpf-lock`` created exclusively inside ``directory``.
+    """
+    if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
+        with lock_file(directory / ".tpf-lock", what):
+            yield
+        return
     try:
-        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+        fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     except OSError as exc:
         raise FileAccessError(f"{directory}: cannot open: {describe_os_error(exc)}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise BusyError(f"{what}: another tpf run is writing it now; wait for it to finish") from None
+            raise _busy(what) from None
         yield
     finally:
         os.close(fd)  # closing releases the lock
@@ -299,22 +522,30 @@ def directory_lock(directory: Path, what: str) -> Iterator[None]:
 def lock_file(path: Path, what: str) -> Iterator[None]:
     """Hold an exclusive ``flock`` on the lock file ``path`` (created, and removed again when released).
 
+    The lock file is opened with ``O_NOFOLLOW``: a symbolic link, a FIFO, a
+    device, a file with other hard links or one owned by another user is
+    refused (:class:`~tpf.errors.FileAccessError`), never opened through.
     A run that opened the file just before its holder removed it finds,
     once it has the lock, that the name now means another file (or none),
-    and starts again; so two runs never both hold "the" lock.
+    and starts again; so two runs never both hold "the" lock. Without
+    ``fcntl`` (Windows), the lock is the exclusive creation of the file.
     """
-    for _ in range(100):
+    if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
+        fd = _open_own_lock(path, what, exclusive=True)
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError as exc:
-            raise FileAccessError(f"{what}: cannot create the lock file {path.name}: {describe_os_error(exc)}") from None
+            yield
+        finally:
+            _release_lock_file(path, fd)
+        return
+    for _ in range(100):
+        fd = _open_own_lock(path, what, exclusive=False)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            raise BusyError(f"{what}: another tpf run is writing it now; wait for it to finish") from None
+            raise _busy(what) from None
         try:
-            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            same = os.fstat(fd).st_ino == os.stat(path, follow_symlinks=False).st_ino
         except FileNotFoundError:
             same = False
         if same:
@@ -325,8 +556,7 @@ def lock_file(path: Path, what: str) -> Iterator[None]:
     try:
         yield
     finally:
-        _unlink_quietly(path)  # while still holding it
-        os.close(fd)
+        _release_lock_file(path, fd)  # removed while still holding it
 
 
 class AtomicDirectory:
@@ -355,6 +585,8 @@ class AtomicDirectory:
         if str(directory) == "":
             raise FileAccessError("'': an empty directory name (give a directory, e.g. data/identification)")
         self.directory = Path(directory)
+        if self.directory.name in ("", ".", ".."):
+            self.directory = Path(os.path.abspath(self.directory))
         self.names = list(names)
         self.force = force
         self.last = last
@@ -370,6 +602,10 @@ class AtomicDirectory:
             pst = _stat_dir(d.parent)
             if pst is None or not stat.S_ISDIR(pst.st_mode):
                 raise MissingFileError(f"{d}: cannot create: the directory {d.parent} does not exist")
+            limit = name_max(d.parent)
+            if _nbytes(d.name) > limit:
+                raise FileAccessError(f"{d}: the name is {_nbytes(d.name)} bytes long, more than the {limit} the "
+                                      "file system allows")
             if not os.access(d.parent, os.W_OK | os.X_OK):
                 raise FileAccessError(f"{d}: cannot create: the directory {d.parent} is not writable")
             self._new = True
@@ -388,7 +624,7 @@ class AtomicDirectory:
         for _ in range(3):
             self._check()
             was_new = self._new
-            lock = (lock_file(self.directory.parent / f".{self.directory.name}.tpf-lock", str(self.directory))
+            lock = (lock_file(self.directory.parent / _lock_name(self.directory.name), str(self.directory))
                     if was_new else directory_lock(self.directory, str(self.directory)))
             lock.__enter__()
             try:
@@ -406,8 +642,9 @@ class AtomicDirectory:
         self._guard.__enter__()
         try:
             where = self.directory.parent if self._new else self.directory
-            prefix = f".{self.directory.name}.tpf-new-" if self._new else ".tpf-new-"
-            self.staging = Path(tempfile.mkdtemp(prefix=prefix, dir=where))
+            own = self.directory.name if self._new else None
+            remove_stale_temporaries(where, own, staging=True)   # of runs killed on the spot (SIGKILL)
+            self.staging = Path(tempfile.mkdtemp(prefix=_staging_prefix(own), dir=where))
             os.chmod(self.staging, 0o777 & ~_umask())  # mkdtemp makes 0700; a new directory gets the usual mode
         except BaseException as exc:
             self._release()
@@ -451,7 +688,7 @@ class AtomicDirectory:
                 os.rename(self.staging, self.directory)
                 return
             for name in self.names:   # again, just before replacing: only our own regular files
-                check_writable_target(self.directory / name, force=self.force)
+                check_writable_target(self.directory / name, force=self.force, probe=False)
             order = [n for n in self.names if n != self.last] + ([self.last] if self.last else [])
             if self.last is not None and _lstat(self.directory / self.last) is not None:
                 os.unlink(self.directory / self.last)  # the set is described again only when whole
