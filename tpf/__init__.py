@@ -13,7 +13,12 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
     res.plot()
 """
 
-from . import _compat, paper
+from . import _startup
+
+if _startup.started_as_command():  # python -m tpf: Ctrl-C while loading ends in one line, not a traceback
+    _startup.quiet_interrupts()
+
+from . import _compat, paper  # noqa: E402
 from ._version import __version__
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController

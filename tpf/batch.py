@@ -79,6 +79,8 @@ from .rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN
 from .rig.physics import FibreConstants
 from .rig.virtual import _NOISE_CHUNK, VirtualRig, _make_rates
 from .progress import ProgressLike, open_bar
+from .validate import check_workers
+from .workers import process_pool
 
 __all__ = [
     "RunSpec",
@@ -986,15 +988,12 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
     runs = tuple(runs)
     if not runs:
         raise ParameterError("no runs")
+    workers = check_workers(workers)
     if workers > 1 and len(runs) >= 2 * workers:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
         t_start = time.perf_counter()
         bounds = np.linspace(0, len(runs), workers + 1).round().astype(int)
         groups = [(runs[a:b], record) for a, b in zip(bounds[:-1], bounds[1:])]
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method)) as pool:
+        with process_pool(workers) as pool:   # its workers end with this process (SIGTERM, Ctrl-C)
             parts = list(pool.map(_batch_worker, groups))
         return _concat(parts, time.perf_counter() - t_start)
     default = RigParams()

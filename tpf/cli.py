@@ -12,7 +12,11 @@ write each file atomically (``generate-data`` the whole set at once, under a
 lock) and refuse to replace an existing one without ``--force``; ``--force``
 replaces only regular files (:mod:`tpf.safeio`). Requests are bounded before
 any work (:mod:`tpf.validate`). Ctrl-C exits with status 130, SIGTERM with
-143, leaving nothing half-written.
+143 (worker processes end too), leaving nothing half-written. A closed pipe
+(``tpf ... | head``) ends the command quietly with status 141, as SIGPIPE
+would; a closed or failing standard output is an error (status 2), never a
+silent loss. Warnings raised on the way to an error are not shown (the
+error explains them).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 import sys
 import warnings
 from collections.abc import Callable
@@ -29,9 +35,11 @@ from typing import Any
 from . import paper
 from .control.factory import CONTROLLERS
 from .data import data_dir
-from .errors import TPFError, one_line
+from ._startup import restore_interrupts
+from .errors import FileAccessError, TPFError, cut, one_line
 from .safeio import Terminated, check_writable_target, describe_os_error
-from .validate import check_run_request, check_seed
+from .validate import (MAX_REPEATS, MAX_SEED, check_frequencies, check_run_request, check_seed, check_workers,
+                       cpu_count)
 from ._version import __version__
 from .progress import open_bar, terminal_bar
 
@@ -46,8 +54,8 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, status 2
-        raise UsageError(f"{self.prog}: {message}")
+    def error(self, message: str) -> None:  # one line, status 2; quoted arguments cut (argparse quotes them whole)
+        raise UsageError(f"{self.prog}: {cut(message, 200)}")
 
 
 def default_data_dir() -> Path:
@@ -69,6 +77,16 @@ def _dump(obj: Any) -> str:
     return json.dumps(clean(obj), indent=2)
 
 
+def _print(*values: Any) -> None:
+    """``print`` to stdout; a failure there (a full disk, a failing device) names standard output."""
+    try:
+        print(*values)
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        raise FileAccessError(f"standard output: cannot write: {describe_os_error(exc)}") from None
+
+
 def _progress(args):
     """A progress-bar factory for a long command: on a terminal only, and never with ``--json``."""
     return terminal_bar(enabled=not args.json)
@@ -80,9 +98,9 @@ def cmd_generate_data(args) -> int:
 
     files = generate_identification_data(args.directory, seed=args.seed, force=args.force)
     if args.json:
-        print(_dump({"directory": str(args.directory), "seed": args.seed, "files": [p.name for p in files]}))
+        _print(_dump({"directory": str(args.directory), "seed": args.seed, "files": [p.name for p in files]}))
     else:
-        print(f"wrote {len(files)} files to {args.directory} (seed {args.seed}; simulated data from the virtual rig)")
+        _print(f"wrote {len(files)} files to {args.directory} (seed {args.seed}; simulated data from the virtual rig)")
     return 0
 
 
@@ -101,23 +119,23 @@ def cmd_identify(args) -> int:
     result = _identify(Path(args.directory), args.method)
     out = identify_report(result)
     if args.json:
-        print(_dump(out))
+        _print(_dump(out))
         return 0
     th, an, fit = result.thermal, result.angle, result.fit
-    print(f"identified from {args.directory} ({len(result.trials)} trials, {result.method} fit)")
-    print("eq. (7):  " + "  ".join(f"b{i}={getattr(th, f'b{i}'):.6g}" for i in range(1, 6)))
-    print(f"eq. (1):  c={an.c:.4g} N m/K  b={an.b:.4g} N m s/rad  k_s={an.k_s:.4g} N m/rad (scale fixed by k_s)")
-    print(f"          c/k_s = {math.degrees(an.gain_rad_per_K):.4f} deg/K, b/k_s = {an.time_constant_s:.3f} s")
-    print(f"fit:      temperature RMSE {fit.temperature_rmse_K:.3f} K, angle RMSE {fit.angle_rmse_deg:.3f} deg")
+    _print(f"identified from {args.directory} ({len(result.trials)} trials, {result.method} fit)")
+    _print("eq. (7):  " + "  ".join(f"b{i}={getattr(th, f'b{i}'):.6g}" for i in range(1, 6)))
+    _print(f"eq. (1):  c={an.c:.4g} N m/K  b={an.b:.4g} N m s/rad  k_s={an.k_s:.4g} N m/rad (scale fixed by k_s)")
+    _print(f"          c/k_s = {math.degrees(an.gain_rad_per_K):.4f} deg/K, b/k_s = {an.time_constant_s:.3f} s")
+    _print(f"fit:      temperature RMSE {fit.temperature_rmse_K:.3f} K, angle RMSE {fit.angle_rmse_deg:.3f} deg")
     if result.angle_softening is not None and result.fit_softening is not None:
         sa = result.angle_softening
-        print(f"eq. (1) with a softening spring (the predictive controllers' model): softening "
+        _print(f"eq. (1) with a softening spring (the predictive controllers' model): softening "
               f"{sa.softening_per_K:.4g} 1/K, c/k_s = {math.degrees(sa.gain_rad_per_K):.4f} deg/K at rest, "
               f"b/k_s = {sa.time_constant_s:.3f} s; angle RMSE {result.fit_softening.angle_rmse_deg:.3f} deg")
     se = out["std_error"]
-    print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
+    _print("std err:  " + "  ".join(f"b{i}={se[f'b{i}']:.2g}" for i in range(1, 6))
           + f"  c/k_s={math.degrees(se['c_over_k_s']):.2g} deg/K  b/k_s={se['b_over_k_s']:.2g} s (trial-robust)")
-    print("leave one voltage out (fit on the others):  "
+    _print("leave one voltage out (fit on the others):  "
           + "  ".join(f"{v} V: {q['temperature_rmse_K']:.3f} K / {q['angle_rmse_deg']:.3f} deg"
                       for v, q in out["leave_one_voltage_out"].items()))
     return 0
@@ -188,18 +206,18 @@ def cmd_reproduce(args) -> int:
     out["kalman_2sigma_coverage"] = two_sigma_coverage(runner.design(), runs["kalman"], rig_info.bridge,
                                                        rig_info.v_min_V)["coverage"]
     if args.json:
-        print(_dump(out))
+        _print(_dump(out))
         return 0
-    print("Table III, RMS error [deg] (virtual rig, simulated; paper in brackets)")
-    print(f"{'':18s}{'f = 0.03 Hz':>20s}{'f = 0.06 Hz':>20s}")
+    _print("Table III, RMS error [deg] (virtual rig, simulated; paper in brackets)")
+    _print(f"{'':18s}{'f = 0.03 Hz':>20s}{'f = 0.06 Hz':>20s}")
     for kind in kinds:
         # two decimals: what is reproducible on every machine (tpf.analysis.reproducibility); the paper printed three
         cells = [f"{rms[f][kind]:.2f}" + (f" ({PAPER_TABLE_III[f][kind]:.3f})" if kind in PAPER_TABLE_III[f] else "")
                  for f in FREQUENCIES]
-        print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
+        _print(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
-    print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
-    print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band")
+    _print(f"temperature estimation RMS over these runs: eq. (7) {e['model']:.2f} K, Kalman filter {e['kalman']:.2f} K")
+    _print(f"Kalman filter: {100 * out['kalman_2sigma_coverage']:.0f} % of scored samples inside its +/- 2 sigma band")
     return 0
 
 
@@ -219,9 +237,9 @@ def cmd_track(args) -> int:
         save_rrd(res, args.rrd, force=args.force)
     out = res.summary()
     if args.json:
-        print(_dump(out))
+        _print(_dump(out))
         return 0
-    print(f"{args.controller} at {args.frequency:g} Hz: RMS {out['rms_deg']:.3f} deg, "
+    _print(f"{args.controller} at {args.frequency:g} Hz: RMS {out['rms_deg']:.3f} deg, "
           f"max fibre {out['max_fibre_temperature_C']:.1f} degC, at V_max {100 * out['saturated_fraction']:.1f} % of the time"
           + (f"; recording in {args.rrd}" if args.rrd else ""))
     return 0
@@ -233,11 +251,11 @@ def cmd_faults(args) -> int:
     ident = _identify(Path(args.data))
     report = run_suite(ident.thermal, ident.angle)
     if args.json:
-        print(_dump(report.to_json()))
+        _print(_dump(report.to_json()))
         return 0
-    print("Fault-injection suite (virtual rig, simulated; interlock fitted)")
-    print(report.table())
-    print("all scenarios passed" if report.passed else "SOME SCENARIOS FAILED")
+    _print("Fault-injection suite (virtual rig, simulated; interlock fitted)")
+    _print(report.table())
+    _print("all scenarios passed" if report.passed else "SOME SCENARIOS FAILED")
     return 0
 
 
@@ -246,15 +264,15 @@ def cmd_bench(args) -> int:
 
     out = bench(repeats=args.repeats, batched=not args.no_batched, batched_repeats=args.batched_repeats)
     if args.json:
-        print(_dump(out))
+        _print(_dump(out))
         return 0
     for key, value in out.items():
         if key == "controller_step_s":
             for name, st in value.items():
-                print(f"controller_step_s[{name}]: median {1e3 * st['median']:.3f} ms, p99 {1e3 * st['p99']:.3f} ms"
+                _print(f"controller_step_s[{name}]: median {1e3 * st['median']:.3f} ms, p99 {1e3 * st['p99']:.3f} ms"
                       + ("" if st["real_time"] else " (NOT real time: p99 over half the sample)"))
             continue
-        print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
+        _print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     return 0
 
 
@@ -263,20 +281,23 @@ def cmd_sweep(args) -> int:
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError("tpf sweep: --frequencies must all be > 0 Hz")
+    if args.frequencies is not None:
+        check_frequencies(args.frequencies, name="--frequencies")
+    check_workers(args.workers, name="--workers")
     out = sweep_report(frequencies=args.frequencies, data_dir=args.data, workers=args.workers,
                        progress=_progress(args))
     if args.json:
-        print(_dump(out))
+        _print(_dump(out))
         return 0
     names = list(out["rms_deg"])
-    print("Frequency sweep, RMS error [deg] (virtual rig, simulated)")
-    print(f"{'f [Hz]':>8s}" + "".join(f"{n:>20s}" for n in names))
+    _print("Frequency sweep, RMS error [deg] (virtual rig, simulated)")
+    _print(f"{'f [Hz]':>8s}" + "".join(f"{n:>20s}" for n in names))
     for i, f in enumerate(out["frequency_Hz"]):
         cells = "".join(f"{out['rms_deg'][n][i]:20.3f}" for n in names)
-        print(f"{f:8.3f}{cells}")
+        _print(f"{f:8.3f}{cells}")
     cross = out.get("crossing_2deg_Hz", {})
     if cross:
-        print("passes 2 deg RMS at: " + ", ".join(f"{k} {v:.4f} Hz" if v == v and v is not None else f"{k} -"
+        _print("passes 2 deg RMS at: " + ", ".join(f"{k} {v:.4f} Hz" if v == v and v is not None else f"{k} -"
                                                   for k, v in cross.items()))
     return 0
 
@@ -285,17 +306,17 @@ def cmd_bounds(args) -> int:
     from .analysis.bound import EXTRA_FREQUENCIES, SWEEP_FREQUENCIES, BoundSettings, compute_bounds, default_bounds_path
 
     output = Path(args.output) if args.output is not None else default_bounds_path()
-    if output.exists() and not args.force:
-        raise UsageError(f"tpf bounds: {output} already exists (use --force to overwrite)")
+    check_writable_target(output, force=args.force, make_parents=True)   # before minutes of solving
     freqs = args.frequencies if args.frequencies is not None else list(SWEEP_FREQUENCIES + EXTRA_FREQUENCIES)
     if not all(f > 0 for f in freqs):
         raise UsageError("tpf bounds: --frequencies must all be > 0 Hz")
+    freqs = check_frequencies(freqs, name="--frequencies")
     settings = BoundSettings() if args.control_interval is None else BoundSettings(control_interval_s=args.control_interval)
     bar = terminal_bar(not args.quiet)   # a bar on a terminal, else one line per solve (unless --quiet)
     lines = None if args.quiet or bar is not None else (lambda line: print(line, file=sys.stderr, flush=True))
     table = compute_bounds(freqs, settings=settings, antagonistic=not args.no_antagonistic, progress=lines, bar=bar)
-    path = table.save(output)
-    print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
+    path = table.save(output, force=args.force)
+    _print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
     return 0
 
 
@@ -303,17 +324,19 @@ def cmd_monte_carlo(args) -> int:
     from .analysis.robustness import (MC_EXTRAS_PATH, MC_PREDICTIVE_COMMAND, MC_PREDICTIVE_PATH, extras_monte_carlo,
                                       predictive_monte_carlo, save_monte_carlo)
 
+    output = args.output if args.output is not None else (MC_PREDICTIVE_PATH if args.predictive else MC_EXTRAS_PATH)
+    check_writable_target(output, force=args.force, make_parents=True)   # before minutes of runs
+    check_workers(args.workers, name="--workers")
     ident = _identify(Path(args.data))
     if args.predictive:
         study = predictive_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers,
                                        progress=terminal_bar())
-        path = save_monte_carlo(study, args.output if args.output is not None else MC_PREDICTIVE_PATH,
-                                force=args.force, command=MC_PREDICTIVE_COMMAND)
+        path = save_monte_carlo(study, output, force=args.force, command=MC_PREDICTIVE_COMMAND)
     else:
         study = extras_monte_carlo(ident.thermal, ident.angle, data_dir=Path(args.data), workers=args.workers,
                                    progress=terminal_bar())
-        path = save_monte_carlo(study, args.output if args.output is not None else MC_EXTRAS_PATH, force=args.force)
-    print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
+        path = save_monte_carlo(study, output, force=args.force)
+    _print(f"wrote {path} ({study.n_rigs} rigs, {study.wall_s:.0f} s)")
     return 0
 
 
@@ -356,15 +379,16 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
     t.add_argument("--seed", type=_seed, default=1, help="noise seed of the run (default 1)")
     t.add_argument("--periods", type=_positive_int, default=3, help="periods of the trajectory to run (default 3)")
-    t.add_argument("--rrd", type=Path, default=None, help="write a rerun recording of the run")
+    t.add_argument("--rrd", type=_file_name, default=None, help="write a rerun recording of the run")
     t.add_argument("--force", action="store_true", help="overwrite an existing --rrd file")
     t.add_argument("--json", action="store_true", help=_JSON_HELP)
     t.set_defaults(func=cmd_track)
 
     b = sub.add_parser("bench", help="median wall time of a 100 s closed-loop run")
-    b.add_argument("--repeats", type=_positive_int, default=9, help="timed repeats of the single run (default 9)")
-    b.add_argument("--batched-repeats", type=_positive_int, default=3,
-                   help="repeats of the batched benchmark (1,000 runs of 100 s each)")
+    b.add_argument("--repeats", type=_repeats, default=9,
+                   help=f"timed repeats of the single run (default 9, at most {MAX_REPEATS})")
+    b.add_argument("--batched-repeats", type=_repeats, default=3,
+                   help=f"repeats of the batched benchmark (1,000 runs of 100 s each; default 3, at most {MAX_REPEATS})")
     b.add_argument("--no-batched", action="store_true", help="skip the batched benchmark")
     b.add_argument("--json", action="store_true", help=_JSON_HELP)
     b.set_defaults(func=cmd_bench)
@@ -372,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("sweep", help="frequency sweep: RMS, phase lag and bound for every controller")
     w.add_argument("--data", type=Path, default=None, help=_DATA_HELP)
     w.add_argument("--frequencies", type=float, nargs="+", default=None, help="frequencies [Hz] (default 15, 0.01..0.15)")
-    w.add_argument("--workers", type=_positive_int, default=2, help="processes to share the runs (default 2)")
+    w.add_argument("--workers", type=_workers, default=_DEFAULT_WORKERS,
+                   help=f"processes to share the runs (default {_DEFAULT_WORKERS}, at most the {cpu_count()} CPUs)")
     w.add_argument("--json", action="store_true", help=_JSON_HELP)
     w.set_defaults(func=cmd_sweep)
 
@@ -382,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=cmd_faults)
 
     o = sub.add_parser("bounds", help="recompute the achievable limit of the sweep (CasADi + IPOPT, minutes)")
-    o.add_argument("--output", type=Path, default=None, help="where to write the table (default: the shipped one)")
+    o.add_argument("--output", type=_file_name, default=None, help="where to write the table (default: the shipped one)")
     o.add_argument("--frequencies", type=float, nargs="+", default=None,
                    help="frequencies [Hz] to solve (default: the sweep's and the extra ones)")
     o.add_argument("--no-antagonistic", action="store_true", help="skip the antagonistic bound")
@@ -393,30 +418,48 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("monte-carlo", help="recompute the stored Monte Carlo of the single-run controllers (minutes)")
     m.add_argument("--data", type=Path, default=None, help="identification directory (default: the shipped data, or $TPF_DATA_DIR)")
-    m.add_argument("--output", type=Path, default=None, help="where to write it (default: the shipped file)")
-    m.add_argument("--workers", type=_positive_int, default=2, help="processes for the single runs (default 2)")
+    m.add_argument("--output", type=_file_name, default=None, help="where to write it (default: the shipped file)")
+    m.add_argument("--workers", type=_workers, default=_DEFAULT_WORKERS,
+                   help=f"processes for the single runs (default {_DEFAULT_WORKERS}, at most the {cpu_count()} CPUs)")
     m.add_argument("--force", action="store_true", help="overwrite the stored file")
     m.add_argument("--predictive", action="store_true", help="the preview and MPC controllers (issue 13) instead")
     m.set_defaults(func=cmd_monte_carlo)
     return p
 
 
-def _int_at_least(minimum: int, label: str = "") -> Callable[[str], int]:
-    """An argparse type: an integer >= ``minimum`` (``label`` names it in the message)."""
+def _int_at_least(minimum: int, label: str = "", maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum`` (and <= ``maximum``; ``label`` names it in the message)."""
+    span = f"from {minimum} to {maximum:,}" if maximum is not None else f">= {minimum}"
+
     def parse(text: str) -> int:
         try:
-            value = int(text)
+            value = int(text) if len(text) <= 40 else None
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{label}must be an integer >= {minimum}, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{label}must be an integer >= {minimum}, got {value}")
+            value = None
+        if value is None:
+            raise argparse.ArgumentTypeError(f"{label}must be an integer {span}, got {cut(repr(text))}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"{label}must be an integer {span}, got {cut(value)}")
         return value
 
     return parse
 
 
-_seed = _int_at_least(0, "seed ")            # a noise seed
+_seed = _int_at_least(0, "seed ", MAX_SEED)            # a noise seed: the same limit everywhere (tpf.validate)
 _positive_int = _int_at_least(1)
+_repeats = _int_at_least(1, "repeats ", MAX_REPEATS)
+_workers = _int_at_least(1, "workers ", cpu_count())    # at most the CPUs this process may use
+_DEFAULT_WORKERS = min(2, cpu_count())
+
+
+def _file_name(text: str) -> Path:
+    """An argparse type: a file to write; a name ending in ``/`` names a directory and is refused."""
+    if not text:
+        raise argparse.ArgumentTypeError("'': not a file name")
+    if text.endswith(("/", os.sep)):
+        raise argparse.ArgumentTypeError(f"{cut(repr(text))} ends with '/', so it names a directory: "
+                                         "give a file name")
+    return Path(text)
 
 
 def _directory(text: str) -> Path:
@@ -426,26 +469,98 @@ def _directory(text: str) -> Path:
     return Path(text)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def _on_term(signum, frame) -> None:
+    raise Terminated()
+
+
+def _say(text: str) -> None:
+    """One line on stderr (if there is one)."""
+    if sys.stderr is not None:
+        try:
+            print(one_line(text), file=sys.stderr, flush=True)
+        except (OSError, ValueError):
+            pass
+
+
+def _quiet_stdout() -> None:
+    """Point the closed stdout at /dev/null, so that the interpreter's final flush does not complain."""
     try:
-        args = parser.parse_args(argv)
-        if getattr(args, "data", "unset") is None:
-            args.data = data_dir()
-        return int(args.func(args) or 0)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0, 2 for bad input, 130/143 for signals, 141 EPIPE)."""
+    restore_interrupts()   # Ctrl-C is KeyboardInterrupt again from here (see tpf._startup)
+    for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError
+        if stream is not None and hasattr(stream, "reconfigure"):
+            try:
+                stream.reconfigure(errors="backslashreplace")
+            except (OSError, ValueError):
+                pass
+    old_term = signal.getsignal(signal.SIGTERM)
+    main_thread = True
+    try:
+        signal.signal(signal.SIGTERM, _on_term)   # SIGTERM unwinds like Ctrl-C: clean-up runs, workers end
+    except ValueError:   # not the main thread: signals stay as they are
+        main_thread = False
+    try:
+        return _main(argv)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _main(argv: list[str] | None) -> int:
+    parser = build_parser()
+    caught: list = []
+    try:
+        if sys.stdout is None:
+            raise UsageError("tpf: error: standard output is closed (>&-): the output would be lost; "
+                             "nothing was done")
+        with warnings.catch_warnings(record=True) as caught:   # the filters stay; what passes them is held
+            args = parser.parse_args(argv)
+            if getattr(args, "data", "unset") is None:
+                args.data = data_dir()
+            status = int(args.func(args) or 0)
+            _flush_stdout()
+        for w in caught:   # the command succeeded: show its warnings after all
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return status
     except UsageError as exc:
-        print(one_line(str(exc)), file=sys.stderr)
+        _say(str(exc))
         return 2
     except TPFError as exc:
-        print(f"tpf: error: {exc}", file=sys.stderr)
+        _say(f"tpf: error: {exc}")
         return 2
+    except BrokenPipeError:   # the reader went away (tpf ... | head): stop quietly, as SIGPIPE would
+        _quiet_stdout()
+        return 141
     except OSError as exc:  # unreadable or unwritable paths
         where = f"{exc.filename}: " if exc.filename is not None else ""
-        print(one_line(f"tpf: error: {where}{describe_os_error(exc)}"), file=sys.stderr)
+        _say(f"tpf: error: {where}{describe_os_error(exc)}")
+        _quiet_stdout()
+        return 2
+    except MemoryError:
+        _say("tpf: error: out of memory (a smaller request, or more memory, is needed)")
         return 2
     except Terminated:
-        print("tpf: terminated; nothing half-written was left", file=sys.stderr)
+        _say("tpf: terminated; nothing half-written was left")
         return 143
     except KeyboardInterrupt:
-        print("tpf: interrupted", file=sys.stderr)
+        _say("tpf: interrupted")
         return 130
+
+
+def _flush_stdout() -> None:
+    """Flush stdout now: a full disk or a failing device there is an error, not a silent loss at exit."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        _quiet_stdout()
+        raise FileAccessError(f"standard output: cannot write: {describe_os_error(exc)}") from None

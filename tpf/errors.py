@@ -19,12 +19,39 @@ __all__ = [
     "FileAccessError",
     "BusyError",
     "one_line",
+    "quoted",
+    "cut",
+    "QUOTE_LIMIT",
 ]
+
+#: Longest piece of a user's input quoted in a message [characters]; the rest is cut (its length is given).
+QUOTE_LIMIT = 40
 
 
 def one_line(text: str) -> str:
     """``text`` with control characters escaped (a newline in a path becomes ``\\n``): one printable line."""
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def quoted(text: object, limit: int = QUOTE_LIMIT) -> str:
+    """``repr(text)`` of a piece of input, cut to ``limit`` characters (a header line, a cell, an argument).
+
+    A message quotes what it refuses, but never more than a few dozen
+    characters of it: the first line of some other file, or a 32 MB header,
+    would otherwise be echoed whole.
+    """
+    text = str(text)
+    if len(text) <= limit:
+        return repr(text)
+    return f"{text[:limit]!r}... ({len(text):,} characters)"
+
+
+def cut(text: object, limit: int = QUOTE_LIMIT) -> str:
+    """``str(text)`` cut to ``limit`` characters, the length of the whole given when cut (see :func:`quoted`)."""
+    if isinstance(text, int) and not isinstance(text, bool) and abs(text) > 10 ** limit:
+        return f"an integer of {len(str(abs(text))) if abs(text) < 10 ** 4000 else 'over 4,000'} digits"
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,} characters)"
 
 
 class TPFError(Exception):

@@ -20,6 +20,7 @@ from .params import RigParams
 from .rig.interface import Rig
 from .rig.virtual import VirtualRig
 from .safeio import AtomicDirectory
+from .validate import check_seed
 
 __all__ = [
     "TABLE_I_VOLTAGES",
@@ -136,6 +137,9 @@ def generate_identification_data(directory: str | os.PathLike, seed: int = 0, pa
     """
     if str(directory) == "":
         raise ParameterError("generate_identification_data: an empty directory name ('') is not a directory")
+    seed = check_seed(seed)   # the limit every command uses (a longer seed would not be read back)
+    if seed is None:
+        raise ParameterError("generate_identification_data: seed must be an integer, got None")
     params = params if params is not None else RigParams()
     directory = Path(directory)
     names = [trial_filename(v, n) for v in voltages for n in range(1, trials + 1)]

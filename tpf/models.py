@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from ._jit import njit_cached
 from scipy import signal
 
 from .errors import ParameterError
@@ -178,7 +178,7 @@ def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.nda
     return out.reshape(x.shape)
 
 
-@njit(cache=True)
+@njit_cached
 def _recursion(a, x, y):  # pragma: no cover - compiled
     out = np.empty_like(x)
     for k in range(x.shape[0]):

@@ -269,6 +269,14 @@ def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel
     return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
 
 
+def _voltages(trials: Sequence[PreparedTrial]) -> list[float]:
+    """The trials' voltages, highest first; at least two are needed to hold one out."""
+    voltages = sorted({p.v_ref for p in trials}, reverse=True)
+    if len(voltages) < 2:
+        raise DataError("leave-one-voltage-out needs records at two or more voltages")
+    return voltages
+
+
 def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
                           method: str = "output_error") -> dict[str, dict[str, float]]:
     """Fit on all voltages but one, evaluate on that one, for each voltage.
@@ -278,9 +286,7 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
     formatted with one decimal (the ``identify --json`` contract).
     """
     trials = list(trials)
-    voltages = sorted({p.v_ref for p in trials}, reverse=True)
-    if len(voltages) < 2:
-        raise DataError("leave-one-voltage-out needs records at two or more voltages")
+    voltages = _voltages(trials)
     out: dict[str, dict[str, float]] = {}
     for v in voltages:
         train = [p for p in trials if p.v_ref != v]
@@ -321,6 +327,7 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     (the same assuming white residuals), ``"correlation"`` (of ``b1..b5``)
     and ``"leave_one_voltage_out"`` (see :func:`leave_one_voltage_out`).
     """
+    _voltages(result.trials)   # before any computation (one voltage leaves the correlations undefined)
     out = result.to_json()
     unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)
     out["c_over_k_s"] = result.angle.gain_rad_per_K

@@ -2,7 +2,9 @@
 
 Two kinds of input are bounded here:
 
-* **requests** (a tracking run's frequency, number of periods and seed): a
+* **requests** (a tracking run's frequency, number of periods and seed; the
+  number of frequencies of a sweep, of benchmark repeats and of worker
+  processes): a
   frequency must be a finite number above zero and below the Nyquist limit
   ``1 / (2 dt)`` of the sampling period, and the run it asks for (the 5 s
   rest plus ``periods / f``) must not exceed :data:`MAX_RUN_S`, so that
@@ -22,10 +24,11 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import os
 import re
 from typing import Any
 
-from .errors import ParameterError, SchemaError
+from .errors import ParameterError, SchemaError, cut
 
 __all__ = [
     "MAX_RUN_S",
@@ -42,6 +45,13 @@ __all__ = [
     "check_periods",
     "check_seed",
     "check_run_request",
+    "check_frequencies",
+    "check_repeats",
+    "check_workers",
+    "cpu_count",
+    "MAX_FREQUENCIES",
+    "MAX_REPEATS",
+    "MAX_TOTAL_TRIAL_BYTES",
     "strict_json_loads",
 ]
 
@@ -63,6 +73,13 @@ MAX_TRIAL_FILE_BYTES = 32 * 1024 * 1024
 MAX_RIG_JSON_BYTES = 1024 * 1024
 #: Most trial files in one directory (Table I has 15).
 MAX_TRIAL_FILES = 200
+#: Largest total size of a directory's trial files [bytes], checked before any is read: the Table I set
+#: (15 files) holds about 4.5 MB; 64 MiB is two two-hour records (200 files of 30 MB would take 13 GB).
+MAX_TOTAL_TRIAL_BYTES = 64 * 1024 * 1024
+#: Most frequencies in one sweep or bounds request (the default sweep has 15, the bounds 17).
+MAX_FREQUENCIES = 200
+#: Most repeats of a benchmark (each single repeat is a 100 s run; each batched one 1,000 of them).
+MAX_REPEATS = 100
 #: Deepest nesting of JSON arrays and objects in ``rig.json``.
 MAX_JSON_DEPTH = 32
 #: Most digits of a JSON integer (a float holds about 17 significant digits).
@@ -73,11 +90,11 @@ MAX_JSON_INTEGER_DIGITS = 30
 def check_number(value: Any, name: str) -> float:
     """``value`` as a finite float; refuse strings, booleans, ``None`` and non-finite values."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"{name} must be a number, got {value!r}")
+        raise ParameterError(f"{name} must be a number, got {cut(repr(value))}")
     try:
         out = float(value)
     except (OverflowError, ValueError):
-        raise ParameterError(f"{name} must be a finite number, got {value!r}") from None
+        raise ParameterError(f"{name} must be a finite number, got {cut(value)}") from None
     if not math.isfinite(out):
         raise ParameterError(f"{name} must be finite, got {value!r}")
     return out
@@ -101,9 +118,9 @@ def check_frequency(frequency_Hz: Any, dt_s: float = 0.01, name: str = "frequenc
 def check_periods(periods: Any, name: str = "periods") -> int:
     """A number of trajectory periods: an integer from 1 to :data:`MAX_PERIODS`."""
     if isinstance(periods, bool) or not isinstance(periods, numbers.Integral):
-        raise ParameterError(f"{name} must be a whole number of periods, got {periods!r}")
+        raise ParameterError(f"{name} must be a whole number of periods, got {cut(repr(periods))}")
     if not 1 <= periods <= MAX_PERIODS:
-        raise ParameterError(f"{name} must be from 1 to {MAX_PERIODS}, got {periods}")
+        raise ParameterError(f"{name} must be from 1 to {MAX_PERIODS}, got {cut(periods)}")
     return int(periods)
 
 
@@ -112,9 +129,9 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
     if seed is None:
         return None
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise ParameterError(f"{name} must be a non-negative integer, got {seed!r}")
+        raise ParameterError(f"{name} must be a non-negative integer, got {cut(repr(seed))}")
     if not 0 <= seed <= MAX_SEED:
-        raise ParameterError(f"{name} must be from 0 to {MAX_SEED}, got {seed}")
+        raise ParameterError(f"{name} must be from 0 to {MAX_SEED}, got {cut(seed)}")
     return int(seed)
 
 
@@ -130,6 +147,41 @@ def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_
         raise ParameterError(f"a run of {n} period(s) at {f:g} Hz lasts {duration:.4g} s, more than the limit of "
                              f"{MAX_RUN_S:g} s (raise the frequency or lower the periods)")
     return duration
+
+
+def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequencies") -> list[float]:
+    """A list of trajectory frequencies: 1 to :data:`MAX_FREQUENCIES` values, each as :func:`check_frequency`."""
+    values = list(frequencies)
+    if not 1 <= len(values) <= MAX_FREQUENCIES:
+        raise ParameterError(f"{name}: {len(values):,} values, expected 1 to {MAX_FREQUENCIES}")
+    return [check_frequency(f, dt_s, name=name[:-1] if name.endswith("s") else name) for f in values]
+
+
+def check_repeats(repeats: Any, name: str = "repeats") -> int:
+    """A number of benchmark repeats: an integer from 1 to :data:`MAX_REPEATS`."""
+    if isinstance(repeats, bool) or not isinstance(repeats, numbers.Integral):
+        raise ParameterError(f"{name} must be a whole number, got {cut(repr(repeats))}")
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise ParameterError(f"{name} must be from 1 to {MAX_REPEATS}, got {cut(repeats)}")
+    return int(repeats)
+
+
+def cpu_count() -> int:
+    """The CPUs this process may run on (its affinity, where the platform tells it), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def check_workers(workers: Any, name: str = "workers") -> int:
+    """A number of worker processes: an integer from 1 to the CPU count (:func:`cpu_count`)."""
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral):
+        raise ParameterError(f"{name} must be a whole number of processes, got {cut(repr(workers))}")
+    n = cpu_count()
+    if not 1 <= workers <= n:
+        raise ParameterError(f"{name} must be from 1 to {n} (the CPUs available here), got {cut(workers)}")
+    return int(workers)
 
 
 # --------------------------------------------------------------------------- JSON

@@ -23,6 +23,7 @@ from ..control.kalman import design_kalman
 from ..control.preview import SinusoidReference
 from ..params import AngleModel, ThermalModel
 from ..rig.virtual import VirtualRig
+from ..validate import check_repeats
 
 __all__ = ["bench", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
            "REAL_TIME_BUDGET_S"]
@@ -145,8 +146,8 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
     ``load_average_1min``: the machine's load when measured (other work
     slows every figure).
     """
-    if repeats < 1 or batched_repeats < 1:
-        raise ValueError("repeats must be >= 1")
+    check_repeats(repeats)
+    check_repeats(batched_repeats, "batched_repeats")
     times = closed_loop_times(repeats)
     med = statistics.median(times)
     out: dict[str, float] = {

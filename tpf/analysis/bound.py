@@ -88,6 +88,7 @@ from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreCon
 from ..rig.interface import Reading
 from ..rig.virtual import VirtualRig
 from ..progress import ProgressLike, open_bar
+from ..safeio import atomic_write_bytes
 
 __all__ = [
     "BoundSettings",
@@ -662,14 +663,11 @@ class BoundTable:
                 "solutions": {"bound": [r.to_dict() for r in self.single],
                               "antagonistic_bound": [r.to_dict() for r in self.antagonistic]}}
 
-    def save(self, path: str | Path) -> Path:
-        """Write the table as JSON (atomically)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.to_json(), separators=(",", ":")) + "\n")
-        tmp.replace(path)
-        return path
+    def save(self, path: str | Path, force: bool = False) -> Path:
+        """Write the table as JSON with :func:`tpf.safeio.atomic_write_bytes` (atomic; an existing file is
+        replaced only with ``force``, and only if it is a regular file)."""
+        data = (json.dumps(self.to_json(), separators=(",", ":")) + "\n").encode("utf-8")
+        return atomic_write_bytes(path, data, force=force, make_parents=True)
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> BoundTable:

@@ -48,7 +48,8 @@ from ..identify import identify
 from ..loop import DEFAULT_PERIODS, tracking_run
 from ..params import AngleModel, RigParams, ThermalModel
 from ..rig.virtual import VirtualRig
-from ..validate import check_run_request
+from ..validate import check_frequencies, check_run_request, check_workers
+from ..workers import process_pool
 from ..progress import ProgressLike, open_bar
 
 __all__ = [
@@ -360,12 +361,9 @@ def _single_job(job: tuple) -> tuple:
 def run_single_jobs(jobs: Sequence[tuple], workers: int = 1, bar=None) -> list[tuple]:
     """Run ``_single_job`` tuples, in ``workers`` processes if more than one; returns ``(key, scores)`` in order."""
     outs = []
+    workers = check_workers(workers)
     if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method)) as pool:
+        with process_pool(workers) as pool:   # its workers end with this process (SIGTERM, Ctrl-C)
             for out in pool.map(_single_job, jobs):
                 outs.append(out)
                 if bar is not None:
@@ -464,8 +462,11 @@ def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequen
     only when stored for this rig). ``workers`` processes share the runs
     (the one-at-a-time controllers dominate the time and split evenly).
     """
+    if frequencies is not None:
+        frequencies = check_frequencies(frequencies)   # at most MAX_FREQUENCIES of them, each finite and > 0
     for f in frequencies if frequencies is not None else ():
         check_run_request(f, DEFAULT_PERIODS)  # every run's length, before anything is computed
+    check_workers(workers)
     data_dir = data_dir if data_dir is not None else shipped_data_dir()
     ident = identify(data_dir)
     res = sweep(ident.thermal, ident.angle, frequencies=frequencies, controllers=controllers, seeds=seeds,

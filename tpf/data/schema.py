@@ -18,7 +18,9 @@ Every problem found raises a :class:`~tpf.errors.TPFError` subclass whose
 message names the file and the problem.
 
 Limits (:mod:`tpf.validate`): a trial file holds at most 32 MiB, ``rig.json``
-at most 1 MiB, a directory at most 200 trial files; ``rig.json`` nests at most
+at most 1 MiB, a directory at most 200 trial files of at most 64 MiB together
+(checked before any is read); a row holds no more fields than the header (a
+decimal comma would otherwise split a value silently); ``rig.json`` nests at most
 32 levels, its integers have at most 30 digits and it holds no ``NaN`` or
 ``Infinity``; its resistors lie in 0.01 ohm .. 100 Mohm. A trial file's name
 must be exactly the canonical ASCII ``step_{V:.1f}V_trial{n}.csv`` (no
@@ -35,16 +37,18 @@ import json
 import math
 import os
 import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import DataError, MissingFileError, ParameterError, SchemaError
+from ..errors import DataError, FileAccessError, MissingFileError, ParameterError, SchemaError, TPFError, cut, quoted
 from ..params import Bridge
-from ..safeio import atomic_write_bytes, read_regular_file
-from ..validate import MAX_RIG_JSON_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES, strict_json_loads
+from ..safeio import atomic_write_bytes, describe_os_error, read_regular_file
+from ..validate import (MAX_RIG_JSON_BYTES, MAX_TOTAL_TRIAL_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES,
+                        strict_json_loads)
 
 __all__ = [
     "COLUMNS",
@@ -160,8 +164,12 @@ class IdentificationData:
 def read_rig_json(path: str | os.PathLike) -> RigInfo:
     """Read and validate ``rig.json``."""
     path = Path(path)
-    if not os.path.lexists(path):
-        raise MissingFileError(f"{path}: rig.json is missing (it must hold {', '.join(RIG_KEYS)})")
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
+        raise MissingFileError(f"{path}: rig.json is missing (it must hold {', '.join(RIG_KEYS)})") from None
+    except OSError as exc:
+        raise FileAccessError(f"{path}: cannot read: {describe_os_error(exc)}") from None
     data = read_regular_file(path, MAX_RIG_JSON_BYTES, "rig.json file")
     try:
         text = data.decode("utf-8-sig")
@@ -177,7 +185,7 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
     for key in RIG_KEYS:
         v = raw[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise SchemaError(f"{path}: {key} must be a finite number, got {v!r}")
+            raise SchemaError(f"{path}: {key} must be a finite number, got {cut(repr(v))}")
         values[key] = float(v)
     for key in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm", "sample_period_s"):
         if values[key] <= 0:
@@ -236,14 +244,17 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
         hint = ""
         if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
             hint = "; the header is one field: columns must be separated by commas"
-        raise SchemaError(f"{path}: missing column(s) {', '.join(missing)} (found {', '.join(header)}){hint}")
+        raise SchemaError(f"{path}: missing column(s) {', '.join(missing)} (found {quoted(', '.join(header))})"
+                          f"{hint}")
     idx = [header.index(c) for c in COLUMNS]
     rows = []
     for lineno, row in enumerate(reader, start=2):
         if not row or all(not cell.strip() for cell in row):
             continue
-        if len(row) < len(header):
-            raise DataError(f"{path}: line {lineno} has {len(row)} values, expected {len(header)}")
+        if len(row) != len(header):
+            hint = "; a decimal comma (12,345) splits a value in two: use a point" if len(row) > len(header) else ""
+            raise DataError(f"{path}: line {lineno} has {len(row)} values, expected {len(header)} (one per "
+                            f"column of the header){hint}")
         try:
             cells = [row[i] for i in idx]
             vals = [float(c) for c in cells]
@@ -251,13 +262,13 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
             if "_" in joined or not joined.isascii():  # float() also reads "1_0" as 10 and non-ASCII digits
                 bad = next(c for c in cells if "_" in c or not c.isascii())
                 raise DataError(f"{path}: line {lineno}: {COLUMNS[cells.index(bad)]} is not a plain decimal "
-                                f"number ({bad!r})")
+                                f"number ({quoted(bad)})")
         except ValueError as exc:
             if isinstance(exc, DataError):
                 raise
             bad = next(COLUMNS[j] for j, i in enumerate(idx) if not _is_float(row[i]))
             cell = row[idx[COLUMNS.index(bad)]]
-            what = "is empty" if not cell.strip() else f"is not a number ({cell!r})"
+            what = "is empty" if not cell.strip() else f"is not a number ({quoted(cell)})"
             raise DataError(f"{path}: line {lineno}: {bad} {what}") from None
         rows.append(vals)
     if len(rows) < 2:
@@ -297,14 +308,38 @@ def _is_float(text: str) -> bool:
 
 
 def read_directory(directory: str | os.PathLike) -> IdentificationData:
-    """Read every trial of a directory and its ``rig.json``, validating all of it."""
+    """Read every trial of a directory and its ``rig.json``, validating all of it.
+
+    Every failure, including an unreadable directory or one removed while
+    it is read, raises a :class:`~tpf.errors.TPFError` naming the path.
+    """
     directory = Path(directory)
-    if not directory.is_dir():
+    try:
+        return _read_directory(directory)
+    except OSError as exc:
+        if isinstance(exc, TPFError):
+            raise
+        where = exc.filename if exc.filename is not None else directory
+        if isinstance(exc, FileNotFoundError):
+            raise MissingFileError(f"{where}: vanished while it was read: {describe_os_error(exc)}") from None
+        raise FileAccessError(f"{where}: cannot read: {describe_os_error(exc)}") from None
+
+
+def _read_directory(directory: Path) -> IdentificationData:
+    try:
+        st = os.stat(directory)
+    except (FileNotFoundError, NotADirectoryError):
+        raise MissingFileError(f"{directory}: not a directory") from None
+    if not stat.S_ISDIR(st.st_mode):
         raise MissingFileError(f"{directory}: not a directory")
     rig = read_rig_json(directory / "rig.json")
     files = _trial_files(directory)
     if not files:
         raise MissingFileError(f"{directory}: no trial files named step_{{V:.1f}}V_trial{{n}}.csv")
+    total = sum(os.stat(p).st_size for p in files)   # bound the whole read before any file is parsed
+    if total > MAX_TOTAL_TRIAL_BYTES:
+        raise DataError(f"{directory}: its {len(files)} trial files hold {total:,} bytes together, more than the "
+                        f"limit of {MAX_TOTAL_TRIAL_BYTES:,} bytes (the Table I set holds about 4.5 MB)")
     trials = tuple(read_trial(p, rig.sample_period_s) for p in files)
     for tr in trials:
         _check_ambient(directory / tr.name, tr, rig)

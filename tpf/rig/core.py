@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .._jit import njit_cached
 
 from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
 
@@ -58,7 +58,7 @@ CB_FACTOR = _CB_FACTOR
 _DEG = 180.0 / math.pi
 
 
-_node_rates = njit(cache=True)(node_rates)
+_node_rates = njit_cached(node_rates)
 
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
@@ -113,7 +113,7 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
     return c
 
 
-@njit(cache=True)
+@njit_cached
 def h_conv(c, f, tw, ta):
     """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.rig.physics.mixed_convection_h`).
 
@@ -132,19 +132,19 @@ def h_conv(c, f, tw, ta):
     return nu * c[f + KD] * x ** c[E081]
 
 
-@njit(cache=True)
+@njit_cached
 def conductances(c, f, hc):
     """Loss conductances [W/K] of fibre ``f``'s winding and fibre for a convection coefficient."""
     return hc * c[f + AW] + c[f + GLEAD], hc * c[f + AF] + c[f + GEND]
 
 
-@njit(cache=True)
+@njit_cached
 def _rates(c, f, tw, tf, v, gw, gf, ta, tak4):
     return _node_rates(tw, tf, v * v, gw, gf, ta, tak4, c[f + R0], c[f + R20A], c[R2], c[f + GWF],
                        c[f + ESW], c[f + ESF], c[f + ICW], c[f + ICF])
 
 
-@njit(cache=True)
+@njit_cached
 def drive(c, f, v_cmd, tw):
     """DA quantisation and power-amplifier limits for fibre ``f``: the applied voltage [V]."""
     if not v_cmd > 0.0:  # also catches nan: the amplifier is unipolar
@@ -159,7 +159,7 @@ def drive(c, f, v_cmd, tw):
     return v
 
 
-@njit(cache=True)
+@njit_cached
 def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
     """One Heun step of fibre ``f``'s two nodes: the new ``(T_w, T_f)`` and the predictor's ``T_f``."""
     gw, gf = conductances(c, f, h_conv(c, f, tw, ta))
@@ -171,7 +171,7 @@ def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
     return tw + hh * (k1w + k2w), tf + hh * (k1f + k2f), pf
 
 
-@njit(cache=True)
+@njit_cached
 def advance(c, va, vb, ta, h):
     """One Heun step of both fibres and the joint over ``h`` seconds, in place.
 
@@ -211,7 +211,7 @@ def advance(c, va, vb, ta, h):
     c[ANGLE] = th - c[TH_REST]
 
 
-@njit(cache=True)
+@njit_cached
 def _bridge(c, f, v_e, tw, normal):
     """One bridge: ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2)`` + offset + noise, clipped and quantised by the AD board."""
     v = c[SIGMA] * normal
@@ -224,7 +224,7 @@ def _bridge(c, f, v_e, tw, normal):
     return ((v / lsb + 0.5) // 1.0) * lsb
 
 
-@njit(cache=True)
+@njit_cached
 def read(c, i, v_a, v_b):
     """The bridges' AD readings and the encoder angle: ``(v_out, v_out_opposing, angle_deg)``.
 
@@ -239,7 +239,7 @@ def read(c, i, v_a, v_b):
     return va, vb, angle
 
 
-@njit(cache=True)
+@njit_cached
 def step(c, i, v_in, v_in_opposing):
     """One sample at the constant ambient ``c[TA]``: drives (the applied ones stored), one Heun step, readings."""
     va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])

@@ -1,0 +1,93 @@
+"""Worker processes that end with their parent.
+
+:func:`process_pool` is the one place :mod:`tpf` starts processes (the batched
+runs, the sweep's and the Monte Carlo's single runs). Its workers
+
+* ignore SIGINT: Ctrl-C reaches the whole process group, and the parent,
+  not each worker, reports it;
+* end when the parent does: if the parent leaves the ``with`` block by an
+  exception (Ctrl-C, or SIGTERM, which the command line turns into one), the
+  workers are terminated before it goes on; on Linux each worker also asks
+  the kernel for SIGTERM when its parent dies by any means, even SIGKILL, so
+  none is left behind blocked on a pipe nobody reads.
+
+The number of workers is bounded by the CPUs available
+(:func:`tpf.validate.check_workers`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import multiprocessing as mp
+import os
+import signal
+import sys
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+
+from .validate import check_workers
+
+__all__ = ["process_pool"]
+
+_PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    """Linux: have the kernel send this process SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no libc to ask
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(143)
+
+
+def _worker_start(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the parent reports Ctrl-C and ends its workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # a fork inherits the command line's handler
+    _die_with_parent(parent)
+
+
+def _end(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's workers at once (pending work is cancelled), then reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        try:
+            p.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=5)
+        except (OSError, ValueError, AttributeError, AssertionError):
+            pass
+
+
+@contextmanager
+def process_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes that end with the caller.
+
+    Leaving the block normally waits for the work; leaving it by an
+    exception (an interrupt, a terminate signal turned into one, an error)
+    terminates the workers first. Workers fork where the platform can
+    (the models and controllers need not be importable by name), else spawn.
+    """
+    workers = check_workers(workers)
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
+                               initializer=_worker_start, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        _end(pool)
+        raise
+    pool.shutdown(wait=True)
