@@ -182,9 +182,19 @@ def _staging(parent: Path) -> list[Path]:
     return [p for p in parent.rglob(".*tpf-new-*")]
 
 
+def _default_sigint() -> None:
+    """In the child, before exec: SIGINT to its default action, as a terminal's foreground job has it.
+
+    A background job of a non-interactive shell (``pytest ... &`` in a script)
+    inherits SIGINT ignored, and Python then keeps ignoring it: the interrupt
+    tests would send a signal nobody receives.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(argv) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "tpf", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=ENV)
+                            stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_default_sigint)
 
 
 def test_concurrent_generate_data_is_refused(tmp_path):
@@ -243,6 +253,22 @@ def test_interrupted_generate_data_leaves_nothing(tmp_path, sig, status):
     assert proc.returncode == status, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert os.listdir(tmp_path) == []                       # no partial set, no staging directory
+
+
+def test_interrupt_case_with_sigint_ignored_in_the_parent(tmp_path):
+    """The interrupt tests hold when the test run itself ignores SIGINT (a background job of a script)."""
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        target = tmp_path / "d"
+        proc = _start(["generate-data", target])
+        _wait_for(lambda: any(len(list(s.iterdir())) >= 3 for s in _staging(tmp_path)), proc)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert proc.returncode == 130, err
+    assert err.strip() == "tpf: interrupted"
+    assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -77,9 +77,18 @@ def blueprint(entities=SERIES):
     """
     import rerun.blueprint as rrb
 
-    views = [rrb.TimeSeriesView(origin=g, name=GROUPS.get(g, g)) for g in groups_of(entities)]
-    return rrb.Blueprint(rrb.Vertical(*views), rrb.BlueprintPanel(state="collapsed"),
-                         rrb.SelectionPanel(state="collapsed"))
+    views = []
+    for g in groups_of(entities):
+        view = rrb.TimeSeriesView(origin=g, name=GROUPS.get(g, g))
+        view.id = _stable_id(f"view/{g}")   # rerun draws random ids; a recording's layout is the same every time
+        views.append(view)
+    stack = rrb.Vertical(*views)
+    stack.id = _stable_id("vertical")
+    return rrb.Blueprint(stack, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+
+
+def _stable_id(name: str) -> uuid.UUID:
+    return uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/blueprint/{name}")
 
 
 def series_of(result: "RunResult") -> dict[str, np.ndarray]:
