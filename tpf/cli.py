@@ -312,12 +312,33 @@ def cmd_bounds(args) -> int:
         raise UsageError("tpf bounds: --frequencies must all be > 0 Hz")
     freqs = check_frequencies(freqs, name="--frequencies")
     settings = BoundSettings() if args.control_interval is None else BoundSettings(control_interval_s=args.control_interval)
+    _check_bound_size(freqs, settings)
     bar = terminal_bar(not args.quiet)   # a bar on a terminal, else one line per solve (unless --quiet)
     lines = None if args.quiet or bar is not None else (lambda line: print(line, file=sys.stderr, flush=True))
     table = compute_bounds(freqs, settings=settings, antagonistic=not args.no_antagonistic, progress=lines, bar=bar)
     path = table.save(output, force=args.force)
     _print(f"wrote {path}: {len(table.frequency_Hz)} frequencies in {table.meta['total_time_s']} s")
     return 0
+
+
+#: Largest optimal-control problem ``bounds`` sets up: input intervals per period, RK4 steps per period.
+MAX_BOUND_INTERVALS = 20_000
+MAX_BOUND_STEPS = 200_000
+
+
+def _check_bound_size(freqs: list[float], settings) -> None:
+    """Refuse, before CasADi builds it, a problem too large to solve (a tiny frequency or control interval)."""
+    ci, h = settings.control_interval_s, settings.integration_step_s
+    if not math.isfinite(ci):
+        raise UsageError(f"tpf bounds: --control-interval must be finite, got {ci}")
+    for f in freqs:
+        intervals = max(1.0, (1.0 / f) / ci)
+        steps = intervals * max(1.0, ci / h)
+        if not (intervals <= MAX_BOUND_INTERVALS and steps <= MAX_BOUND_STEPS):
+            raise UsageError(f"tpf bounds: at {f:g} Hz with --control-interval {ci:g} s the problem has "
+                             f"{intervals:.3g} input intervals and {steps:.3g} integration steps per period, more "
+                             f"than the limits of {MAX_BOUND_INTERVALS:,} and {MAX_BOUND_STEPS:,} (raise the "
+                             "frequency or the control interval)")
 
 
 def cmd_monte_carlo(args) -> int:

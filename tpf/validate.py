@@ -154,7 +154,7 @@ def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequen
     values = list(frequencies)
     if not 1 <= len(values) <= MAX_FREQUENCIES:
         raise ParameterError(f"{name}: {len(values):,} values, expected 1 to {MAX_FREQUENCIES}")
-    return [check_frequency(f, dt_s, name=name[:-1] if name.endswith("s") else name) for f in values]
+    return [check_frequency(f, dt_s, name=f"a frequency of {name}") for f in values]
 
 
 def check_repeats(repeats: Any, name: str = "repeats") -> int:
