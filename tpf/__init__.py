@@ -15,8 +15,8 @@ the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
 
 from . import _startup
 
-if _startup.started_as_command():  # python -m tpf: Ctrl-C while loading ends in one line, not a traceback
-    _startup.quiet_interrupts()
+if _startup.started_as_command():  # python -m tpf: Ctrl-C or a failure while loading ends in one line
+    _startup.loading()
 
 from . import _compat, paper  # noqa: E402
 from ._version import __version__

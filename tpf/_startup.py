@@ -1,12 +1,19 @@
-"""Quiet Ctrl-C while the command line is still loading.
+"""The command line's first second: quiet Ctrl-C, and one line for a failure while loading.
 
 ``python -m tpf`` first imports the package (NumPy, SciPy, Numba: about a
-second) and only then reaches :func:`tpf.cli.main`, which reports an interrupt
-in one line. :func:`quiet_interrupts` (called first thing by ``tpf/__init__.py``
-when it is imported to run the command line, and only then) makes a Ctrl-C in
-that second print the same line and exit 130 instead of a traceback;
-:func:`restore_interrupts` (called by ``main``) hands SIGINT back to Python.
-A library import never changes any signal.
+second) and only then reaches :func:`tpf.cli.main`, which reports every
+failure in one line. :func:`loading` (called first thing by ``tpf/__init__.py``
+when it is imported to run the command line, and only then) covers that
+second:
+
+* Ctrl-C prints ``tpf: interrupted`` and exits 130, instead of a traceback;
+* an exception while importing (a dependency refusing its environment
+  variable, such as ``NUMBA_NUM_THREADS=0``) prints one line and exits 2;
+* a working directory that was removed is refused at once (a dependency
+  would fail on it with a traceback).
+
+:func:`loaded` (called by ``main``) hands SIGINT and ``sys.excepthook`` back.
+A library import never changes any of this.
 """
 
 from __future__ import annotations
@@ -15,7 +22,9 @@ import os
 import signal
 import sys
 
-__all__ = ["started_as_command", "quiet_interrupts", "restore_interrupts"]
+__all__ = ["started_as_command", "loading", "loaded"]
+
+_saved_hook = None
 
 
 def started_as_command() -> bool:
@@ -23,20 +32,44 @@ def started_as_command() -> bool:
     return sys.argv[:1] == ["-m"]
 
 
-def _interrupted(signum, frame) -> None:  # pragma: no cover - runs in a subprocess
+def _say_and_exit(text: str, status: int) -> None:  # pragma: no cover - runs in a subprocess
     try:
-        os.write(2, b"tpf: interrupted\n")
+        os.write(2, text.encode("utf-8", "backslashreplace") + b"\n")
     finally:
-        os._exit(130)
+        os._exit(status)
 
 
-def quiet_interrupts() -> None:
-    """Until :func:`restore_interrupts`: SIGINT prints ``tpf: interrupted`` and exits 130 (if not ignored)."""
+def _interrupted(signum, frame) -> None:  # pragma: no cover - runs in a subprocess
+    _say_and_exit("tpf: interrupted", 130)
+
+
+def _failed(exc_type, exc, tb) -> None:  # pragma: no cover - runs in a subprocess
+    if issubclass(exc_type, KeyboardInterrupt):
+        _say_and_exit("tpf: interrupted", 130)
+    text = " ".join(str(exc).split())
+    text = text if len(text) <= 200 else text[:200] + "..."
+    _say_and_exit(f"tpf: error: cannot start: {exc_type.__name__}: {text} (python -c 'import tpf' shows where)", 2)
+
+
+def loading() -> None:
+    """Until :func:`loaded`: Ctrl-C and failures while importing end in one line (see the module docstring)."""
+    global _saved_hook
+    try:
+        os.getcwd()
+    except OSError:
+        _say_and_exit("tpf: error: the working directory no longer exists (it was removed): change to an "
+                      "existing directory", 2)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _interrupted)
+    _saved_hook = sys.excepthook
+    sys.excepthook = _failed
 
 
-def restore_interrupts() -> None:
-    """Python's own SIGINT handler again (``KeyboardInterrupt``), if :func:`quiet_interrupts` replaced it."""
+def loaded() -> None:
+    """Python's own SIGINT handler (``KeyboardInterrupt``) and excepthook again, if :func:`loading` replaced them."""
+    global _saved_hook
     if signal.getsignal(signal.SIGINT) is _interrupted:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    if sys.excepthook is _failed and _saved_hook is not None:
+        sys.excepthook = _saved_hook
+    _saved_hook = None

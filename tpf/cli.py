@@ -35,7 +35,7 @@ from typing import Any
 from . import paper
 from .control.factory import CONTROLLERS
 from .data import data_dir
-from ._startup import restore_interrupts
+from ._startup import loaded
 from .errors import FileAccessError, TPFError, cut, one_line
 from .safeio import Terminated, check_writable_target, describe_os_error
 from .validate import (MAX_REPEATS, MAX_SEED, check_frequencies, check_run_request, check_seed, check_workers,
@@ -478,7 +478,7 @@ def _file_name(text: str) -> Path:
     if not text:
         raise argparse.ArgumentTypeError("'': not a file name")
     if text.endswith(("/", os.sep)):
-        raise argparse.ArgumentTypeError(f"{cut(repr(text))} ends with '/', so it names a directory: "
+        raise argparse.ArgumentTypeError(f"{text} ends with '/', so it names a directory: "
                                          "give a file name")
     return Path(text)
 
@@ -515,7 +515,7 @@ def _quiet_stdout() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0, 2 for bad input, 130/143 for signals, 141 EPIPE)."""
-    restore_interrupts()   # Ctrl-C is KeyboardInterrupt again from here (see tpf._startup)
+    loaded()   # Ctrl-C is KeyboardInterrupt again from here, tracebacks Python's (see tpf._startup)
     for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError
         if stream is not None and hasattr(stream, "reconfigure"):
             try:

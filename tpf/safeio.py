@@ -597,15 +597,15 @@ class AtomicDirectory:
 
     def _check(self) -> None:
         d = self.directory
+        pst = _stat_dir(d.parent)
+        limit = name_max(d.parent) if pst is not None else 255
+        if _nbytes(d.name) > limit:
+            raise FileAccessError(f"{d}: the name is {_nbytes(d.name)} bytes long, more than the {limit} the "
+                                  "file system allows")
         st = _lstat(d)
         if st is None:
-            pst = _stat_dir(d.parent)
             if pst is None or not stat.S_ISDIR(pst.st_mode):
                 raise MissingFileError(f"{d}: cannot create: the directory {d.parent} does not exist")
-            limit = name_max(d.parent)
-            if _nbytes(d.name) > limit:
-                raise FileAccessError(f"{d}: the name is {_nbytes(d.name)} bytes long, more than the {limit} the "
-                                      "file system allows")
             if not os.access(d.parent, os.W_OK | os.X_OK):
                 raise FileAccessError(f"{d}: cannot create: the directory {d.parent} is not writable")
             self._new = True

@@ -13,7 +13,7 @@ import os
 from importlib import resources
 from pathlib import Path
 
-from ..errors import MissingFileError
+from ..errors import MissingFileError, ParameterError
 
 __all__ = ["DATA_DIR_ENV", "data_dir", "shipped_path"]
 
@@ -30,8 +30,15 @@ def shipped_path(*parts: str) -> Path:
 
 
 def data_dir() -> Path:
-    """The identification data: ``$TPF_DATA_DIR`` if set, else the shipped ``identification`` directory."""
+    """The identification data: ``$TPF_DATA_DIR`` if set, else the shipped ``identification`` directory.
+
+    ``TPF_DATA_DIR`` set but empty (``TPF_DATA_DIR=$DIR`` with ``DIR`` unset) is refused
+    (:class:`~tpf.errors.ParameterError`), never read as "use the shipped data".
+    """
     override = os.environ.get(DATA_DIR_ENV)
-    if override:
+    if override is not None:
+        if not override.strip():
+            raise ParameterError(f"{DATA_DIR_ENV} is set but empty: give a directory, or unset it to use the "
+                                 "shipped data")
         return Path(override)
     return shipped_path("identification")
