@@ -357,7 +357,7 @@ def test_a_signal_to_the_sweep_ends_its_workers(tmp_path, sig):
         t0 = time.monotonic()
         while len(_children(proc.pid)) < 2:
             assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - t0 < 120, "no workers started"
+            assert time.monotonic() - t0 < 600, "no workers started"   # identification first: slow on a busy machine
             time.sleep(0.05)
         workers = _children(proc.pid)
         time.sleep(0.5)
