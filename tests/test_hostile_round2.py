@@ -25,15 +25,13 @@ import textwrap
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import bad_input_catalogue as faults
 from tpf.cli import main
 from tpf.data.schema import read_directory, read_trial
-from tpf.errors import (BusyError, DataError, FileAccessError, MissingFileError, OverwriteError, ParameterError,
-                        TPFError)
-from tpf.safeio import AtomicDirectory, atomic_write_bytes, lock_file, remove_stale_temporaries
+from tpf.errors import BusyError, DataError, FileAccessError, MissingFileError, ParameterError, TPFError
+from tpf.safeio import AtomicDirectory, atomic_write_bytes, remove_stale_temporaries
 from tpf.validate import MAX_FREQUENCIES, MAX_REPEATS, MAX_SEED, cpu_count
 
 REPO = Path(__file__).absolute().parent.parent
