@@ -20,7 +20,12 @@ controller of one's own: :class:`ModelEstimator` (eqs. 14 and 7),
 ``FAULT_*``); :class:`Controller` says what a controller may read.
 """
 
-from . import _compat, paper
+from . import _startup
+
+if _startup.started_as_command():  # python -m tpf: Ctrl-C or a failure while loading ends in one line
+    _startup.loading()
+
+from . import _compat, paper  # noqa: E402
 from ._version import __version__
 from .batch import RunSpec, tracking_batch
 from .control import Controller, EstimatedTemperatureController

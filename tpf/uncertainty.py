@@ -303,13 +303,19 @@ def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel
     return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
 
 
+def _voltages(trials: Sequence[PreparedTrial]) -> list[float]:
+    """The trials' voltages, highest first; at least two are needed to hold one out."""
+    voltages = sorted({p.v_ref for p in trials}, reverse=True)
+    if len(voltages) < 2:
+        raise DataError("leave-one-voltage-out needs records at two or more voltages")
+    return voltages
+
+
 def leave_one_voltage_out_fits(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
                                method: str = "output_error") -> dict[float, tuple[ThermalModel, AngleModel]]:
     """The fits on all voltages but one, for each voltage: ``{held-out voltage: (thermal, angle)}``."""
     trials = list(trials)
-    voltages = sorted({p.v_ref for p in trials}, reverse=True)
-    if len(voltages) < 2:
-        raise DataError("leave-one-voltage-out needs records at two or more voltages")
+    voltages = _voltages(trials)
     return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial=initial, method=method) for v in voltages}
 
 
@@ -429,6 +435,7 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     of rank four at most) and ``"leave_one_voltage_out"`` (see
     :func:`leave_one_voltage_out`, each entry with its fit's coefficients).
     """
+    _voltages(result.trials)   # before any computation (one voltage leaves the correlations undefined)
     out = result.to_json()
     unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)
     fits = leave_one_voltage_out_fits(result.trials, result.angle.k_s, initial=result.thermal, method=result.method)

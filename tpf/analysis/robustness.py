@@ -706,7 +706,7 @@ def load_monte_carlo(path: str | Path = MC_EXTRAS_PATH) -> MonteCarloStudy:
 
 
 def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,
-                       extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2,
+                       extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int | None = None,
                        progress: ProgressLike = None) -> MonteCarloStudy:
     """The Kalman (chapter 7) and antagonistic controllers on the Monte Carlo's rigs, at 0.06 Hz.
 
@@ -754,7 +754,7 @@ def identified_on_rig(kind: str, thermal: ThermalModel, angle: AngleModel, rig, 
 
 
 def predictive_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, n_rigs: int = 200,
-                           extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int = 2,
+                           extras_n_rigs: int | None = None, seed: int = MC_SEED, workers: int | None = None,
                            progress: ProgressLike = None) -> MonteCarloStudy:
     """The preview and MPC controllers on the Monte Carlo's rigs at 0.06 Hz (the rigs of :func:`extras_monte_carlo`).
 
