@@ -89,7 +89,7 @@ SUBPROCESS_CASES = ("missing_column", "v_out_in_mV", "nan_value", "empty_file", 
 def test_file_cases_in_a_real_process(tmp_path):
     cases = [c for c in FILE_CASES if c.name in SUBPROCESS_CASES]
     assert len(cases) == len(SUBPROCESS_CASES)
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
 
     def one(case):
         d = tmp_path / case.name

@@ -39,7 +39,7 @@ from tpf.params import Bridge, Instruments, ThermalModel
 from tpf.safeio import AtomicDirectory, Terminated, atomic_write_bytes
 
 REPO = Path(__file__).absolute().parent.parent
-ENV = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
 TRIAL = "step_4.0V_trial1.csv"
 
 

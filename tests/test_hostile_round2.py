@@ -35,7 +35,8 @@ from tpf.safeio import AtomicDirectory, atomic_write_bytes, remove_stale_tempora
 from tpf.validate import MAX_FREQUENCIES, MAX_REPEATS, MAX_SEED, cpu_count
 
 REPO = Path(__file__).absolute().parent.parent
-ENV = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+# no empty entry: an empty PYTHONPATH entry is the working directory, which one test removes
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
 ENV.pop("TPF_DATA_DIR", None)
 ROOT = os.geteuid() == 0
 NOBODY = 65534

@@ -1,12 +1,15 @@
 """Uncertainty of the identified coefficients (tpf.uncertainty)."""
 
 import json
+import math
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
+import tpf
+from bad_input_catalogue import make_valid_directory   # the catalogue's small two-voltage directory
 from tpf.identify import fit_angle, fit_thermal_output_error
 from tpf import uncertainty as U
 
@@ -98,3 +101,14 @@ def test_identify_json_has_std_error_and_leave_one_voltage_out(data_dir):
         assert 0.05 < q["temperature_rmse_K"] < 0.25
         assert 0.02 < q["angle_rmse_deg"] < 0.6
     assert js["b1"] == pytest.approx(0.9955, abs=5e-4)
+
+
+def test_two_voltages_report_trial_clustered_errors_and_say_so(tmp_path):
+    """Records at two voltages admit no jackknife over voltages: ``std_error`` keeps its keys, holds the
+    trial-clustered errors, and ``std_error_method`` says why (identification itself still works)."""
+    directory = make_valid_directory(tmp_path / "two")
+    js = U.identify_report(tpf.identify(directory))
+    assert set(js["std_error"]) == {"b1", "b2", "b3", "b4", "b5", "c_over_k_s", "b_over_k_s"}
+    assert js["std_error"] == js["std_error_trial_clustered"]
+    assert js["std_error_method"].startswith("trial-clustered sandwich: records at 2 voltages")
+    assert math.isfinite(js["t_critical_95"]) and js["t_critical_95"] > 1.96

@@ -439,15 +439,24 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     out = result.to_json()
     unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)
     fits = leave_one_voltage_out_fits(result.trials, result.angle.k_s, initial=result.thermal, method=result.method)
-    jack = voltage_jackknife(result.thermal, result.angle, fits)
     by_v = voltage_clustered(result.thermal, result.angle, result.trials, method=result.method)
+    by_trial = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
     out["c_over_k_s"] = result.angle.gain_rad_per_K
     out["b_over_k_s"] = result.angle.time_constant_s
-    out["std_error"] = jack.as_dict()
-    out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages, leaving one out at a time"
-    out["t_critical_95"] = jack.t_critical_95
+    if len(fits) >= 3:
+        jack = voltage_jackknife(result.thermal, result.angle, fits)
+        out["std_error"] = jack.as_dict()
+        out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages, leaving one out at a time"
+        out["t_critical_95"] = jack.t_critical_95
+    else:   # two voltages: no jackknife; the trial clusters, said to be too small
+        out["std_error"] = by_trial
+        out["std_error_method"] = (f"trial-clustered sandwich: records at {len(fits)} voltages, the jackknife over "
+                                   "voltages needs three or more; too small where a voltage's trials share a model "
+                                   "error")
+        n_trials = len(result.trials)
+        out["t_critical_95"] = float(stats.t.ppf(0.975, n_trials - 1))
     out["std_error_voltage_clustered"] = by_v
-    out["std_error_trial_clustered"] = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
+    out["std_error_trial_clustered"] = by_trial
     out["std_error_white"] = {**unc["thermal"].as_dict(robust=False), **unc["angle"].as_dict(robust=False)}
     out["correlation"] = {"names": list(THERMAL_NAMES), "matrix": unc["thermal"].correlation().tolist()}
     out["leave_one_voltage_out"] = leave_one_voltage_out(result.trials, result.angle.k_s, fits=fits)
