@@ -28,6 +28,7 @@ from pathlib import Path
 import pytest
 
 import bad_input_catalogue as faults
+from test_hostile import _one_line, cli   # exit 2 and one clean line on stderr: the first round's check
 from tpf.cli import main
 from tpf.data.schema import read_directory, read_trial
 from tpf.errors import BusyError, DataError, FileAccessError, MissingFileError, ParameterError, TPFError
@@ -43,25 +44,6 @@ NOBODY = 65534
 
 
 # --------------------------------------------------------------------------- helpers
-def _one_line(status: int, out: str, err: str, *fragments: str) -> str:
-    assert status == 2, (status, err)
-    assert out == ""
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    line = lines[0]
-    assert line.startswith("tpf"), line
-    assert "Traceback" not in err and "[Errno" not in err, err
-    for frag in fragments:
-        assert frag in line, (frag, line)
-    return line
-
-
-def cli(capsys, *argv, fragments=()):
-    status = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return _one_line(status, out, err, *fragments)
-
-
 def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
