@@ -16,4 +16,5 @@ chapters:
   - file: 11_other_rigs
   - file: appendix_faults
   - file: appendix_reproducibility
+  - file: appendix_virtual_rig
   - file: api
