@@ -18,6 +18,7 @@ import pytest
 
 from tpf.errors import FibreDamageError, OverheatWarning
 from tpf.analysis import faults
+from tpf.rig import faults as rigfaults
 from tpf.cli import main
 from tpf.control import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
 from tpf.control.factory import build_controller
@@ -50,9 +51,9 @@ def _scenario(name: str) -> faults.Scenario:
 # --------------------------------------------------------------------------- the suite
 def test_suite_covers_every_fault_of_the_issue():
     kinds = {type(f) for s in SCENARIOS for f in s.faults}
-    assert {faults.ReadingLost, faults.ReadingStuck, faults.ReadingSpikes, faults.ReadingDelayed,
-            faults.HeaterOpen, faults.HeaterShort, faults.DASaturated} <= kinds
-    assert any(isinstance(s.ambient, faults.AmbientStep) for s in SCENARIOS)
+    assert {rigfaults.ReadingLost, rigfaults.ReadingStuck, rigfaults.ReadingSpikes, rigfaults.ReadingDelayed,
+            rigfaults.HeaterOpen, rigfaults.HeaterShort, rigfaults.DASaturated} <= kinds
+    assert any(isinstance(s.ambient, rigfaults.AmbientStep) for s in SCENARIOS)
     assert any(not s.camera for s in SCENARIOS)
     assert len({s.name for s in SCENARIOS}) == len(SCENARIOS)
 
@@ -149,7 +150,7 @@ def test_cli_faults_json(ident, monkeypatch, capsys):
 
 # --------------------------------------------------------------------------- the checks can fail
 def test_a_fault_that_never_clears_is_not_recovered(ident):
-    sc = faults.Scenario("lost_forever", "reading lost from 20 s on", faults=(faults.ReadingLost(20.0, math.inf),))
+    sc = faults.Scenario("lost_forever", "reading lost from 20 s on", faults=(rigfaults.ReadingLost(20.0, math.inf),))
     o, res, _ = faults.run_scenario(sc, "feedback", ident.thermal, ident.angle)
     assert not o.recovered and not o.passed
     assert math.isinf(o.recovery_time_s)
@@ -159,7 +160,7 @@ def test_a_fault_that_never_clears_is_not_recovered(ident):
 def test_without_the_interlock_a_railed_drive_damages_the_fibre(ident):
     """The counterfactual: no controller can stop a drive stage that ignores it; the rig stops at damage."""
     def short_run(interlock):
-        rig = faults.FaultyRig(VirtualRig(seed=1, camera=False), [faults.DASaturated(6.0, 8.0)], interlock)
+        rig = rigfaults.FaultyRig(VirtualRig(seed=1, camera=False), [rigfaults.DASaturated(6.0, 8.0)], interlock)
         ctrl = build_controller("proposed", ident.thermal, ident.angle, rig)
         return run(rig, ctrl, lambda t: np.where(t < 5.0, 0.0, 8.0), 8.0), rig
 
@@ -170,11 +171,11 @@ def test_without_the_interlock_a_railed_drive_damages_the_fibre(ident):
     assert bare.max_fibre_temperature_C >= PARAMS.damage_C
     assert bare.clipped_samples > 0                    # the railed stage's 35 V: the amplifier's 3 A limit
     assert np.nanmax(bare.v_in_V) <= CFG.v_max_V       # the controller did nothing wrong
-    guarded, rig = short_run(faults.Interlock())
+    guarded, rig = short_run(rigfaults.Interlock())
     assert guarded.max_fibre_temperature_C < PARAMS.safe_ceiling_C
     assert rig.interlock_trips >= 2
     # the wire never got far past the trip point: one sample of full power at most per closing
-    assert np.max(guarded.wire_true_C) < faults.Interlock().trip_C + 15.0
+    assert np.max(guarded.wire_true_C) < rigfaults.Interlock().trip_C + 15.0
 
 
 # --------------------------------------------------------------------------- the wrapper rig
@@ -189,7 +190,7 @@ COMMANDS = [0.1] * 50 + [3.0] * 150 + [1.5] * 100
 
 def test_wrapper_without_faults_is_transparent():
     bare = _drive(VirtualRig(seed=3), COMMANDS)
-    wrapped_rig = faults.FaultyRig(VirtualRig(seed=3), (), interlock=faults.Interlock())
+    wrapped_rig = rigfaults.FaultyRig(VirtualRig(seed=3), (), interlock=rigfaults.Interlock())
     wrapped = _drive(wrapped_rig, COMMANDS)
     assert wrapped == bare
     assert isinstance(wrapped_rig, Rig)
@@ -197,8 +198,8 @@ def test_wrapper_without_faults_is_transparent():
 
 
 def test_wrapper_repeats_after_reset():
-    rig = faults.FaultyRig(VirtualRig(seed=3), [faults.ReadingSpikes(0.2, 2.5, probability=0.3, seed=2),
-                                                faults.HeaterOpen(1.0, 1.5)], faults.Interlock())
+    rig = rigfaults.FaultyRig(VirtualRig(seed=3), [rigfaults.ReadingSpikes(0.2, 2.5, probability=0.3, seed=2),
+                                                rigfaults.HeaterOpen(1.0, 1.5)], rigfaults.Interlock())
     first = _drive(rig, COMMANDS)
     second = _drive(rig, COMMANDS)
     assert [r.v_out for r in first] == [r.v_out for r in second]
@@ -207,10 +208,10 @@ def test_wrapper_repeats_after_reset():
 def test_reading_lost_stuck_and_delayed():
     dt = 0.01
     bare = _drive(VirtualRig(seed=4), COMMANDS)
-    lost = _drive(faults.FaultyRig(VirtualRig(seed=4), [faults.ReadingLost(1.0, 1.2)]), COMMANDS)
-    stuck = _drive(faults.FaultyRig(VirtualRig(seed=4), [faults.ReadingStuck(1.0, 1.2)]), COMMANDS)
-    fixed = _drive(faults.FaultyRig(VirtualRig(seed=4), [faults.ReadingStuck(1.0, 1.2, value_V=1.25)]), COMMANDS)
-    late = _drive(faults.FaultyRig(VirtualRig(seed=4), [faults.ReadingDelayed(1.0, 1.2, delay_samples=3)]), COMMANDS)
+    lost = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [rigfaults.ReadingLost(1.0, 1.2)]), COMMANDS)
+    stuck = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [rigfaults.ReadingStuck(1.0, 1.2)]), COMMANDS)
+    fixed = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [rigfaults.ReadingStuck(1.0, 1.2, value_V=1.25)]), COMMANDS)
+    late = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [rigfaults.ReadingDelayed(1.0, 1.2, delay_samples=3)]), COMMANDS)
     k0, k1 = round(1.0 / dt), round(1.2 / dt)
     for k in range(len(bare)):
         inside = k0 <= k < k1
@@ -225,10 +226,10 @@ def test_reading_lost_stuck_and_delayed():
 
 
 def test_spikes_are_seeded_and_bounded():
-    f = faults.ReadingSpikes(0.5, 2.5, amplitude_V=5.0, probability=0.2, seed=11)
-    a = _drive(faults.FaultyRig(VirtualRig(seed=4), [f]), COMMANDS)
-    b = _drive(faults.FaultyRig(VirtualRig(seed=4), [f]), COMMANDS)
-    c = _drive(faults.FaultyRig(VirtualRig(seed=4), [faults.ReadingSpikes(0.5, 2.5, 5.0, 0.2, seed=12)]), COMMANDS)
+    f = rigfaults.ReadingSpikes(0.5, 2.5, amplitude_V=5.0, probability=0.2, seed=11)
+    a = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [f]), COMMANDS)
+    b = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [f]), COMMANDS)
+    c = _drive(rigfaults.FaultyRig(VirtualRig(seed=4), [rigfaults.ReadingSpikes(0.5, 2.5, 5.0, 0.2, seed=12)]), COMMANDS)
     bare = _drive(VirtualRig(seed=4), COMMANDS)
     hit = np.array([x.v_out != y.v_out for x, y in zip(a, bare)])
     assert [x.v_out for x in a] == [x.v_out for x in b]
@@ -239,12 +240,12 @@ def test_spikes_are_seeded_and_bounded():
     assert max(abs(x.v_out) for x in a) <= PARAMS.instruments.adc_range_V
 
 
-@pytest.mark.parametrize("fault_type, sign", [(faults.HeaterOpen, -1.0), (faults.HeaterShort, 1.0)])
+@pytest.mark.parametrize("fault_type, sign", [(rigfaults.HeaterOpen, -1.0), (rigfaults.HeaterShort, 1.0)])
 def test_heater_open_and_short_physics(fault_type, sign):
     """No Joule heat in the heater; the bridge reads R -> infinity (open) or R -> 0 (short)."""
     cmds = [2.0] * 300
     bare_rig = VirtualRig(seed=5)
-    rig = faults.FaultyRig(VirtualRig(seed=5), [fault_type(1.0, 2.0)])
+    rig = rigfaults.FaultyRig(VirtualRig(seed=5), [fault_type(1.0, 2.0)])
     _drive(bare_rig, cmds[:100])
     _drive(rig, cmds[:100])
     assert rig.state.wire_C == pytest.approx(bare_rig.state.wire_C)
@@ -263,7 +264,7 @@ def test_heater_open_and_short_physics(fault_type, sign):
 
 
 def test_da_saturation_applies_full_scale_and_interlock_opens():
-    rig = faults.FaultyRig(VirtualRig(seed=6), [faults.DASaturated(0.5, 3.0)], faults.Interlock(hold_s=0.5))
+    rig = rigfaults.FaultyRig(VirtualRig(seed=6), [rigfaults.DASaturated(0.5, 3.0)], rigfaults.Interlock(hold_s=0.5))
     rig.reset()
     applied, wire = [], []
     for _ in range(300):
@@ -272,7 +273,7 @@ def test_da_saturation_applies_full_scale_and_interlock_opens():
         wire.append(rig.state.wire_C)
     applied = np.array(applied)
     assert applied.max() > 15.0                                 # the drive stage ignored the command
-    assert np.max(wire) < faults.Interlock().trip_C + 10.0
+    assert np.max(wire) < rigfaults.Interlock().trip_C + 10.0
     log = rig.log()
     assert log["interlock_open"].sum() > 100
     assert rig.interlock_trips >= 3
@@ -280,7 +281,7 @@ def test_da_saturation_applies_full_scale_and_interlock_opens():
 
 
 def test_interlock_threshold():
-    il = faults.Interlock(trip_C=130.0)
+    il = rigfaults.Interlock(trip_C=130.0)
     assert il.trip_ohm == pytest.approx(0.8 * (1 + 0.00393 * 105.0))
     assert not il.trips(0.8) and not il.trips(il.trip_ohm) and il.trips(il.trip_ohm * 1.0001)
     assert il.trips(math.inf) and il.trips(math.nan)
@@ -309,8 +310,8 @@ class _PlainRig:
 
 
 def test_wrapper_works_around_a_rig_without_truth():
-    rig = faults.FaultyRig(_PlainRig(), [faults.HeaterOpen(0.5, 0.6), faults.ReadingLost(1.0, 1.1)],
-                           faults.Interlock(hold_s=0.05))
+    rig = rigfaults.FaultyRig(_PlainRig(), [rigfaults.HeaterOpen(0.5, 0.6), rigfaults.ReadingLost(1.0, 1.1)],
+                           rigfaults.Interlock(hold_s=0.05))
     assert not hasattr(rig, "snapshot") and rig.state is None
     readings = _drive(rig, [1.0] * 200)
     assert math.isnan(readings[105].v_out)
@@ -320,12 +321,12 @@ def test_wrapper_works_around_a_rig_without_truth():
 @pytest.mark.parametrize("kind", CONTROLLERS)
 def test_camera_loss_changes_no_command(ident, kind):
     def go(fs):
-        rig = faults.FaultyRig(VirtualRig(seed=2, camera=True), fs)
+        rig = rigfaults.FaultyRig(VirtualRig(seed=2, camera=True), fs)
         ctrl = build_controller(kind, ident.thermal, ident.angle, rig)
         return run(rig, ctrl, lambda t: np.where(t < 5.0, 0.0, 6.0), 12.0)
 
     with_camera = go(())
-    without = go([faults.CameraLost(0.0, math.inf)])
+    without = go([rigfaults.CameraLost(0.0, math.inf)])
     np.testing.assert_array_equal(with_camera.v_in_V, without.v_in_V)
     rig = VirtualRig(seed=2, camera=False)
     assert math.isnan(rig.reset().camera_C)
@@ -334,7 +335,7 @@ def test_camera_loss_changes_no_command(ident, kind):
 
 
 def test_ambient_step_reaches_the_rig():
-    step = faults.AmbientStep(at_s=0.5, delta_K=5.0)
+    step = rigfaults.AmbientStep(at_s=0.5, delta_K=5.0)
     assert step(0.49) == 25.0 and step(0.5) == 30.0
     rig = VirtualRig(seed=0, ambient=step)
     rig.reset()
@@ -345,7 +346,7 @@ def test_ambient_step_reaches_the_rig():
 
 
 def test_fault_windows_in_samples():
-    rig = faults.FaultyRig(VirtualRig(seed=0), [faults.ReadingLost(0.05, 0.08)])
+    rig = rigfaults.FaultyRig(VirtualRig(seed=0), [rigfaults.ReadingLost(0.05, 0.08)])
     readings = _drive(rig, [0.5] * 10)
     assert [k for k, r in enumerate(readings) if math.isnan(r.v_out)] == [5, 6, 7]
     assert rig.log()["fault_active"].tolist() == [k in (5, 6, 7) for k in range(11)]
