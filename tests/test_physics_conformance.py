@@ -4,7 +4,7 @@ The node rates are one plain-arithmetic function used by all backends. The
 convection law, the joint and the instruments have hand-written kernels, one
 per backend: Numba scalars (:mod:`tpf.rig.core`, the single-run rig), NumPy
 arrays (:class:`tpf.batch.BatchedRig`) and CasADi symbols
-(:mod:`tpf.analysis.bound`). This test holds each of them to the readable
+(:mod:`tpf.rig.casadi`). This test holds each of them to the readable
 definition: rates to 1e-12 relative, one integrator step to 1e-12 of its
 increment (plus the rounding of the state itself), quantised instruments to
 the step of their converter.
@@ -18,11 +18,10 @@ import numpy as np
 import pytest
 
 from tpf import ControllerSpec, desired_angle_deg, run
-from tpf.analysis import bound
 from tpf.batch import BatchedController
 from tpf.batch import BatchedRig
 from tpf.params import RigParams
-from tpf.rig import core, physics
+from tpf.rig import casadi as rigcasadi, core, physics
 from tpf.rig.physics import FibreConstants
 from tpf.rig.virtual import VirtualRig
 
@@ -67,8 +66,7 @@ def test_convection_every_backend_equals_the_definition(setup):
     c = rig._c
     numba = [core.h_conv(c, core.FIBRE_A, w, t) for w, t in zip(tw, ta)]
     numpy = batch._h_conv(tw, ta, batch._ra_a, batch._kd_a, batch._re_a)
-    f = c[core.FIBRE_A:]
-    cas = [float(bound._h_conv(casadi, w, t, f[core.RA], f[core.KD], f[core.RE], 0.0)) for w, t in zip(tw, ta)]
+    cas = [float(rigcasadi._h_conv(casadi, w, t, a, air, 0.0)) for w, t in zip(tw, ta)]
     for name, got in (("numba", numba), ("numpy", numpy), ("casadi", cas)):
         _close(got, ref, what=name)
 
@@ -87,7 +85,7 @@ def test_node_rates_every_backend_equals_the_definition(setup):
         numba.append(core._rates(c, core.FIBRE_A, w, f, v, gw, gf, t, t4))
     gw, gf = batch._cond_a(batch._h_conv(tw_a, ta, batch._ra_a, batch._kd_a, batch._re_a))
     numpy = np.array(batch._rates_a(tw_a, tf_a, va, gw, gf, ta, tak4)).T
-    rates = bound.rig_rates_function(p, smooth_K=0.0)
+    rates = rigcasadi.rig_rates_function(p, smooth_K=0.0)
     cas = np.array([np.array(rates([w, f, wb, fb, th], [v * v, u * u], t)).ravel()
                     for w, f, wb, fb, th, v, u, t in zip(tw_a, tf_a, tw_b, tf_b, theta, va, vb, ta)])
     for name, got in (("numba", numba), ("numpy", numpy), ("casadi", cas[:, :2])):

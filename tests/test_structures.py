@@ -16,6 +16,7 @@ import pytest
 
 from tpf import RigParams, RigStructure, VirtualRig
 from tpf.analysis import bound
+from tpf.rig import casadi as rigcasadi
 from tpf.batch import BatchedRig
 from tpf.errors import ParameterError
 from tpf.rig import core, physics
@@ -84,8 +85,8 @@ def test_casadi_rates_equal_the_definition(variant):
     name, p, rig, a, b = variant
     ta, tw_a, tf_a, tw_b, tf_b, theta, phi, va, vb = _states()
     st = p.structure
-    rates = bound.rig_rates_function(p, smooth_K=0.0)
-    assert bound.state_size(p) == (6 if st.has_creep else 5)
+    rates = rigcasadi.rig_rates_function(p, smooth_K=0.0)
+    assert rigcasadi.state_size(p) == (6 if st.has_creep else 5)
     air, r2, t0 = p.chamber_air_speed_m_per_s, p.bridge.R2_ohm, p.ambient_C
     for i in range(0, N, 5):
         x = [tw_a[i], tf_a[i], tw_b[i], tf_b[i], theta[i]] + ([phi[i]] if st.has_creep else [])
@@ -123,7 +124,7 @@ def test_each_variant_bound_holds_on_its_rig(name):
     p = variant_params(name)
     res = bound.BoundSolver(p).solve(0.06)
     assert res.success
-    assert res.states.shape[1] == bound.state_size(p)
+    assert res.states.shape[1] == rigcasadi.state_size(p)
     val = bound.validate_on_rig(res, p)
     # the same tolerance the calibrated rig's bound meets (the rig's 10 ms Heun against the bound's RK4 grid)
     assert abs(val.relative_difference) < 0.01, (name, val.bound_rms_deg, val.rig_rms_deg)
@@ -131,8 +132,8 @@ def test_each_variant_bound_holds_on_its_rig(name):
 
 def test_stored_bounds_still_belong_to_the_calibrated_rig():
     """The default structure leaves the rig's digest as it was (the stored bounds stay valid)."""
-    assert bound.params_digest(RigParams()) == bound.params_digest(RigParams(structure=RigStructure()))
-    assert bound.params_digest(variant_params("creep")) != bound.params_digest(RigParams())
+    assert rigcasadi.params_digest(RigParams()) == rigcasadi.params_digest(RigParams(structure=RigStructure()))
+    assert rigcasadi.params_digest(variant_params("creep")) != rigcasadi.params_digest(RigParams())
     bound.load_bounds()  # checks the digest
 
 

@@ -1,0 +1,146 @@
+"""The rig's physics as CasADi expressions: the continuous-time rates the optimal-control bound uses.
+
+The same laws as :mod:`tpf.rig.physics`, on CasADi symbols: the convection law is
+:func:`tpf.rig.physics.convection_h` itself, given a smoothed ``|T_w - T_a|``;
+the node rates are :func:`tpf.rig.physics.node_rates`; only the joint's
+stiffness floor is written with ``fmax``. The rig's step freezes the
+convection coefficient over a 10 ms step; these rates evaluate it at the
+current winding temperature, which is what the step converges to. CasADi is
+imported when a function first needs it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, replace
+
+import numpy as np
+
+from ..params import RigParams, RigStructure
+from .physics import KELVIN, FibreConstants, convection_h, creep_rate, creep_stiffness, joint_rate, node_rates
+from .virtual import VirtualRig
+
+__all__ = ["import_casadi", "rig_rates_function", "state_size", "noise_free_params", "params_digest", "rest_state"]
+
+
+def import_casadi():
+    """The ``casadi`` module, imported on first use (:class:`ImportError` with the install line if absent)."""
+    try:
+        import casadi
+    except ImportError as exc:  # pragma: no cover - exercised only without casadi
+        raise ImportError("tpf.rig.casadi needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
+    return casadi
+
+
+def _h_conv(ca, tw, ta, f: FibreConstants, air_speed: float, smooth: float, structure: RigStructure | None = None):
+    """The convection coefficient [W/(m^2 K)] of :func:`~tpf.rig.physics.convection_h` on symbols.
+
+    ``|T_w - T_a|`` is replaced by ``sqrt((T_w - T_a)^2 + smooth^2)`` (finite derivative at ambient):
+    the law is given the surface and air temperatures with that difference and the same film mean.
+    """
+    mean = 0.5 * (tw + ta)
+    half = 0.5 * ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)
+    return convection_h(mean + half, mean - half, f.d_out, air_speed, structure)
+
+
+def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float,
+                 structure: RigStructure | None = None):
+    """Rates [K/s] of one fibre's two nodes (:func:`~tpf.rig.physics.node_rates`; ``v2 = V_in^2``)."""
+    hc = _h_conv(ca, tw, ta, f, air_speed, smooth, structure)
+    r20a = f.r20 * f.alpha
+    tak = (ta + KELVIN) * (ta + KELVIN)
+    return node_rates(tw, tf, v2, hc * f.aw + f.g_lead, hc * f.af + f.g_end, ta, tak * tak, f.r20 - 20.0 * r20a,
+                      r20a, r2, f.gwf, f.eps_sigma_w, f.eps_sigma_f, 1.0 / f.cw, 1.0 / f.cf)
+
+
+def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th,
+                structure: RigStructure | None = None, phi=None):
+    """Joint angle rate [rad/s]: :func:`~tpf.rig.physics.joint_rate` with its stiffness floor as ``fmax``."""
+    kk = a.k0 * ca.fmax(1.0 - a.beta_k * (tf_a - t0), 0.2) + b.k0 * ca.fmax(1.0 - b.beta_k * (tf_b - t0), 0.2)
+    g = 0.0 if structure is None else structure.torque_growth_per_K
+    torque = a.c * (tf_a - t0) * (1.0 + g * (tf_a - t0)) - b.c * (tf_b - t0) * (1.0 + g * (tf_b - t0)) - kk * th
+    if phi is not None:
+        torque = torque - creep_stiffness(a, b, structure) * (th - phi)
+    return torque * (1.0 / (a.b + b.b))
+
+
+def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
+    """The virtual rig's continuous-time physics as a CasADi function.
+
+    Parameters
+    ----------
+    params
+        The rig (default: the calibrated :class:`~tpf.params.RigParams`).
+    smooth_K
+        Smoothing of ``|T_w - T_a|`` in the convection law [K] (0 is the rig exactly, with an infinite
+        derivative at ambient).
+
+    Returns
+    -------
+    casadi.Function
+        ``rates(x, u, ta) -> dx``: ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` [degC, rad] (and the creep
+        arm's ``phi`` [rad] sixth when the structure has one), ``u = [V_A^2, V_B^2]`` [V^2], ``ta`` the
+        ambient [degC]; ``dx`` in K/s and rad/s. The torque-free temperature is ``params.ambient_C``.
+    """
+    ca = import_casadi()
+    params = params if params is not None else RigParams()
+    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
+    r2, air, t0, st = params.bridge.R2_ohm, params.chamber_air_speed_m_per_s, params.ambient_C, params.structure
+    x = ca.SX.sym("x", state_size(params))
+    u = ca.SX.sym("u", 2)
+    ta = ca.SX.sym("ta")
+    dwa, dfa = _fibre_rates(ca, a, r2, air, x[0], x[1], u[0], ta, smooth_K, st)
+    dwb, dfb = _fibre_rates(ca, b, r2, air, x[2], x[3], u[1], ta, smooth_K, st)
+    if st.has_creep:
+        rates = ca.vertcat(dwa, dfa, dwb, dfb, _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st, x[5]),
+                           creep_rate(st, x[4], x[5]))
+    else:
+        rates = ca.vertcat(dwa, dfa, dwb, dfb, _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st))
+    return ca.Function("rig_rates", [x, u, ta], [rates], ["x", "u", "ta"], ["dx"])
+
+
+def state_size(params: RigParams | None = None) -> int:
+    """Number of states of the rig's physics: 5, or 6 with a creep arm (``phi``)."""
+    params = params if params is not None else RigParams()
+    return 6 if params.structure.has_creep else 5
+
+
+def noise_free_params(params: RigParams | None = None) -> RigParams:
+    """The rig with ideal instruments: no noise or offset, no encoder quantisation, a 48-bit DA board."""
+    params = params if params is not None else RigParams()
+    ins = replace(params.instruments, bridge_noise_V=0.0, bridge_offset_V=0.0, camera_noise_K=0.0,
+                  camera_resolution_K=0.0, encoder_resolution_deg=0.0, dac_bits=48)
+    return replace(params, instruments=ins)
+
+
+def params_digest(params: RigParams | None = None) -> str:
+    """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored results to a rig.
+
+    The damage temperature is left out (a bound held below the safe ceiling never reaches it), and so
+    is the structure when it is the calibrated one (the digest of the rig before structures existed).
+    """
+    params = params if params is not None else RigParams()
+    values = asdict(params)
+    values.pop("damage_C")
+    if params.structure.is_default:
+        del values["structure"]
+    return hashlib.sha256(json.dumps(values, sort_keys=True, default=float).encode()).hexdigest()[:16]
+
+
+def rest_state(params: RigParams | None = None) -> tuple[np.ndarray, float]:
+    """The rig's state after ``reset()`` (:func:`rig_rates_function`'s ``x``) and its rest angle [deg].
+
+    The temperatures are the virtual rig's; the absolute angle is where the joint's rate vanishes (the
+    creep arm relaxed, ``phi = theta``). The rest angle is the encoder's zero.
+    """
+    params = params if params is not None else RigParams()
+    rig = VirtualRig(params, camera=False)
+    rig.reset()
+    s = rig.state
+    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
+    t0 = params.ambient_C
+    th = (joint_rate(a, b, t0, s.fibre_C, s.fibre_opposing_C, 0.0, params.structure) * (a.b + b.b)
+          / (a.stiffness(s.fibre_C, t0) + b.stiffness(s.fibre_opposing_C, t0)))
+    x = [s.wire_C, s.fibre_C, s.wire_opposing_C, s.fibre_opposing_C, th] + [th] * params.structure.has_creep
+    return np.array(x, dtype=float), float(np.degrees(th))
