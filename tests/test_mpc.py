@@ -176,3 +176,13 @@ def test_identified_on_rig_reidentifies_the_rig_it_is_given(identified):
         torque_coefficient_Nm_per_K=1.15 * RigParams().active.torque_coefficient_Nm_per_K))
     drifted = identified_on_rig("mpc", None, None, VirtualRig(stiff, seed=1, camera=False))
     assert drifted.angle.gain_rad_per_K / soft.gain_rad_per_K == pytest.approx(1.15, rel=0.02)
+
+
+def test_importing_the_mpc_does_not_import_casadi():
+    """CasADi is imported when an MPC is built, not by ``import tpf.control.mpc`` (light import)."""
+    import subprocess
+    import sys
+
+    code = "import sys, tpf.control.mpc, tpf.rig.casadi; print('casadi' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr

@@ -153,10 +153,9 @@ class Interlock:
 
     Attributes
     ----------
-    trip_C
-        Winding temperature that trips it [degC]: 20 K under the 150 degC ceiling, above normal use.
-    hold_s
-        How long the relay stays open after a trip [s].
+    trip_C, hold_s
+        Winding temperature that trips it [degC] (20 K under the 150 degC ceiling, above normal use);
+        how long the relay stays open after a trip [s].
     heater_resistance_ohm, reference_C, tcr_per_K
         The heater's nominal data that set the threshold [ohm, degC, 1/K].
     """
@@ -202,10 +201,9 @@ class FaultyRig:
     ----------
     rig
         The inner rig; its ``snapshot()`` (if any) is passed on, so :func:`tpf.loop.run` records the truth.
-    faults
-        The faults to inject (:class:`Fault`; anything else raises :class:`~tpf.errors.ParameterError`).
-    interlock
-        The cut-out, or ``None`` for a rig without one.
+    faults, interlock
+        The :class:`Fault` s to inject (anything else raises :class:`~tpf.errors.ParameterError`); the
+        cut-out, or ``None``.
 
     Examples
     --------
@@ -227,11 +225,10 @@ class FaultyRig:
         self.bridge: Bridge = rig.bridge
         if getattr(rig, "snapshot", None) is not None:
             self.snapshot = rig.snapshot  # the truth, for evaluation only
-        ins = getattr(getattr(rig, "params", None), "instruments", None)
-        self._adc_range = float(ins.adc_range_V) if ins is not None else math.inf
-        self._adc_lsb = float(ins.adc_lsb_V) if ins is not None else 0.0
-        self._offset_V = float(ins.bridge_offset_V) if ins is not None else 0.0
-        self._amp_max_V = float(ins.amplifier_max_V) if ins is not None else math.inf
+        ins = getattr(getattr(rig, "params", None), "instruments", None)  # none known: ideal instruments
+        self._adc_range, self._adc_lsb, self._offset_V, self._amp_max_V = (
+            (math.inf, 0.0, 0.0, math.inf) if ins is None
+            else (ins.adc_range_V, ins.adc_lsb_V, ins.bridge_offset_V, ins.amplifier_max_V))
         self._windows = [(f, int(round(f.start_s / dt)), int(round(f.end_s / dt)) if math.isfinite(f.end_s)
                           else 2**62) for f in faults]
         self._hold = interlock.hold_samples(dt) if interlock is not None else 0
@@ -279,14 +276,11 @@ class FaultyRig:
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
         """Apply the (possibly faulted) drive for one sample; return the (possibly faulted) reading."""
         k = self._k
-        v = float(v_in)
         sat = self._active((DASaturated,), k)
         touched = bool(sat)
-        if sat:
-            v = max(f.full_scale_V for f in sat)
+        v = max(f.full_scale_V for f in sat) if sat else float(v_in)
         relay_open = self.interlock is not None and k < self._open_until
-        if relay_open:
-            v = 0.0
+        v = 0.0 if relay_open else v
         heater = self._active((HeaterOpen, HeaterShort), k)
         v_arm = min(v, self._amp_max_V) if v > 0 else 0.0
         reading = self.inner.step(0.0 if heater else v, v_in_opposing)
