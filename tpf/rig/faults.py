@@ -27,9 +27,8 @@ __all__ = ["ABSURD_BAND", "NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "Reading
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
-#: A reading is *absurd* when eq. (14) gives ``nan`` or a resistance outside this band, in multiples of
-#: the nominal one (copper colder than liquid nitrogen, or hotter than about 280 degC). The estimator's
-#: plausibility band ``R_o (1 +/- 0.6)`` lies inside, so it must catch every absurd reading.
+#: A reading is *absurd* when eq. (14) gives ``nan`` or ``R`` outside this band x the nominal (copper below
+#: -200 or above about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside, so catches them all.
 ABSURD_BAND = (0.25, 2.0)
 
 
@@ -50,11 +49,9 @@ class Fault:
     end_s: float
 
     def __post_init__(self) -> None:
-        name = type(self).__name__
-        if not (math.isfinite(self.start_s) and self.start_s >= 0):
-            raise ParameterError(f"{name}.start_s must be finite and >= 0, got {self.start_s!r}")
-        if not self.end_s > self.start_s:
-            raise ParameterError(f"{name}: end_s ({self.end_s!r}) must be after start_s ({self.start_s!r})")
+        if not (math.isfinite(self.start_s) and 0 <= self.start_s < self.end_s):
+            raise ParameterError(f"{type(self).__name__}: need a finite start_s >= 0 and end_s after it, got "
+                                 f"start_s={self.start_s!r}, end_s={self.end_s!r}")
 
 
 @dataclass(frozen=True)
@@ -209,17 +206,15 @@ class FaultyRig:
     --------
     >>> from tpf.rig import VirtualRig
     >>> rig = FaultyRig(VirtualRig(seed=0), [ReadingLost(0.5, 1.0)])
-    >>> first = rig.reset()
-    >>> readings = [rig.step(1.0) for _ in range(100)]
-    >>> math.isnan(readings[60].v_out), math.isnan(readings[20].v_out)
+    >>> readings = [rig.reset()] + [rig.step(1.0) for _ in range(100)]
+    >>> math.isnan(readings[61].v_out), math.isnan(readings[21].v_out)
     (True, False)
     """
 
     def __init__(self, rig: Rig, faults: Sequence[Fault] = (), interlock: Interlock | None = None) -> None:
         faults = tuple(faults)
-        for f in faults:
-            if not isinstance(f, Fault):
-                raise ParameterError(f"FaultyRig: {f!r} is not a Fault")
+        if bad := [f for f in faults if not isinstance(f, Fault)]:
+            raise ParameterError(f"FaultyRig: {bad[0]!r} is not a Fault")
         self.inner, self.faults, self.interlock = rig, faults, interlock
         self.sample_period_s = dt = float(rig.sample_period_s)
         self.bridge: Bridge = rig.bridge
