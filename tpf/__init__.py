@@ -1,65 +1,96 @@
 """tpf: models, controllers and a virtual rig for a twisted polymeric fibre actuator.
 
-An executable reproduction of Hayashi et al., "Rotational Angle Trajectory
-Tracking of a Twisted Polymeric Fiber Actuator by the Combination of a
-Model-Based Feed-Forward and Estimated Temperature Feedback" (IEEE RA-L 2019).
-The names below are the public API; everything else is reachable through
-the subpackages (:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data`,
-:mod:`tpf.analysis`)::
+An executable reproduction of Hayashi et al., IEEE RA-L 2019. The names in
+:data:`__all__` are the public API; the subpackages :mod:`tpf.models`,
+:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data` and :mod:`tpf.paper` hold the rest::
 
     import tpf
     ident = tpf.identify(tpf.data_dir())
-    res = tpf.tracking_run("proposed", 0.06, ident, seed=1)   # every model from ident
+    res = tpf.tracking_run("proposed", 0.06, ident, seed=1)
     res.plot()
 
-The building blocks of the paper's controller are public too, for a
-controller of one's own: :class:`ModelEstimator` (eqs. 14 and 7),
-:class:`AngleInverse` (eq. 4 with the filter of eq. 3; ``step_deg`` or
-``step`` in radians), :func:`feedforward_input` (eqs. 8 and 11),
-:func:`saturate` (eq. 13) and :func:`interlock_fault` (the fault codes
-``FAULT_*``); :class:`Controller` says what a controller may read.
+The names load on first use (PEP 562), so ``import tpf`` stays light.
 """
 
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
 from . import _startup
+from ._version import __version__
 
 if _startup.started_as_command():  # python -m tpf: Ctrl-C or a failure while loading ends in one line
     _startup.loading()
 
-from . import _compat, paper  # noqa: E402
-from ._version import __version__
-from .batch import RunSpec, tracking_batch
-from .control import Controller, EstimatedTemperatureController
-from .control.estimate import EstimatorOptions, ModelEstimator
-from .control.interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
-                                TemperatureEstimator, interlock_fault)
-from .control.factory import ControllerSpec, build_controller
-from .data import data_dir, read_directory
-from .errors import FibreDamageError, OverheatWarning, ParameterError, TPFError
-from .experiments import desired_angle_deg, generate_identification_data
-from .identify import IdentificationResult, identify
-from .loop import RunResult, plot_runs, run, tracking_run
-from .models import AngleInverse, feedforward_input, saturate
-from .params import AngleModel, Bridge, ControllerConfig, RigParams, RigStructure, ThermalModel
-from .rig import Reading, Rig, VirtualRig
-from .rig.structures import variant_params
-from .selection import ModelSelection, select_angle_model
+#: submodule -> the public names it gives the package
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    ".batch": ("RunSpec", "tracking_batch"),
+    ".control": ("Controller", "EstimatedTemperatureController"),
+    ".control.estimate": ("EstimatorOptions", "ModelEstimator"),
+    ".control.interface": ("FAULT_CALIBRATING", "FAULT_NONE", "FAULT_OVERTEMPERATURE", "FAULT_READING", "TRACE_KEYS",
+                           "TemperatureEstimator", "interlock_fault"),
+    ".control.factory": ("ControllerSpec", "build_controller"),
+    ".data": ("data_dir", "read_directory"),
+    ".errors": ("FibreDamageError", "OverheatWarning", "ParameterError", "TPFError"),
+    ".experiments": ("desired_angle_deg", "generate_identification_data"),
+    ".identify": ("IdentificationResult", "identify"),
+    ".loop": ("RunResult", "plot_runs", "run", "tracking_run"),
+    ".models": ("AngleInverse", "feedforward_input", "saturate"),
+    ".params": ("AngleModel", "Bridge", "ControllerConfig", "RigParams", "RigStructure", "ThermalModel"),
+    ".rig": ("Reading", "Rig", "VirtualRig"),
+    ".rig.structures": ("variant_params",),
+    ".selection": ("ModelSelection", "select_angle_model"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+#: the public subpackages, loaded on first use too
+_SUBPACKAGES = ("models", "rig", "control", "data", "paper")
 
-_compat.install()
+if TYPE_CHECKING:  # the same names for static type checkers
+    from . import control, data, models, paper, rig
+    from .batch import RunSpec, tracking_batch
+    from .control import Controller, EstimatedTemperatureController
+    from .control.estimate import EstimatorOptions, ModelEstimator
+    from .control.factory import ControllerSpec, build_controller
+    from .control.interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
+                                    TemperatureEstimator, interlock_fault)
+    from .data import data_dir, read_directory
+    from .errors import FibreDamageError, OverheatWarning, ParameterError, TPFError
+    from .experiments import desired_angle_deg, generate_identification_data
+    from .identify import IdentificationResult, identify
+    from .loop import RunResult, plot_runs, run, tracking_run
+    from .models import AngleInverse, feedforward_input, saturate
+    from .params import AngleModel, Bridge, ControllerConfig, RigParams, RigStructure, ThermalModel
+    from .rig import Reading, Rig, VirtualRig
+    from .rig.structures import variant_params
+    from .selection import ModelSelection, select_angle_model
+
+__all__ = [*_WHERE, "paper", "__version__"]
 
 
-__all__ = [
-    # data and identification
-    "data_dir", "read_directory", "generate_identification_data", "identify", "IdentificationResult",
-    "select_angle_model", "ModelSelection",
-    # parameters and the paper's numbers
-    "ThermalModel", "AngleModel", "RigParams", "RigStructure", "variant_params", "ControllerConfig", "paper",
-    # rigs and controllers
-    "Rig", "Reading", "Bridge", "VirtualRig", "Controller", "TemperatureEstimator", "EstimatedTemperatureController",
-    "ControllerSpec", "build_controller",
-    # the building blocks of the paper's controller
-    "ModelEstimator", "EstimatorOptions", "AngleInverse", "feedforward_input", "saturate", "interlock_fault",
-    "FAULT_NONE", "FAULT_CALIBRATING", "FAULT_READING", "FAULT_OVERTEMPERATURE", "TRACE_KEYS",
-    # running
-    "desired_angle_deg", "run", "tracking_run", "RunResult", "plot_runs", "RunSpec", "tracking_batch",
-    "TPFError", "ParameterError", "FibreDamageError", "OverheatWarning", "__version__",
-]
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+    elif name in _SUBPACKAGES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module 'tpf' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__) | set(_SUBPACKAGES))
+
+
+class _Package(types.ModuleType):
+    """``tpf.identify`` stays the function when the submodule of that name is imported (it is in ``sys.modules``)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if not (name in _WHERE and isinstance(value, types.ModuleType)):
+            super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
