@@ -1,14 +1,5 @@
-"""The closed-loop runner and its result object.
-
-:func:`run` drives any :class:`~tpf.control.Controller` against any
-:class:`~tpf.rig.Rig`. The controller sees only readings; when the rig can
-report its true state (the virtual rig's ``snapshot``), the runner records it
-beside the controller's view, for evaluation only.
-
-:func:`tracking_run` sets up the paper's tracking experiment (section IV):
-rest, then ``theta_d = -8 cos(2 pi f (t - 5)) + 8`` deg, for a number of
-periods, and :meth:`RunResult.rms` scores it over the periodic response.
-"""
+"""The closed-loop runner :func:`run`, the paper's tracking experiment :func:`tracking_run` (section IV) and
+:class:`RunResult`. The controller sees only readings; a rig's true state (``snapshot``) is recorded beside it."""
 
 from __future__ import annotations
 
@@ -16,7 +7,6 @@ import math
 import numbers
 import sys
 from collections.abc import Callable, Mapping, Sequence
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,9 +14,8 @@ import numpy as np
 
 from . import paper
 from .arrays import rows_array
-from .control.factory import CONTROLLERS as FACTORY_CONTROLLERS, PAPER_CONTROLLERS, build_controller
+from .control.factory import CONTROLLERS, build_controller
 from .control.interface import TRACE_FIELDS, Controller
-from .control.pi import EstimatedTemperatureController
 from .control.preview import SinusoidReference
 from .errors import FibreDamageError, ParameterError
 from .identify import IdentificationResult
@@ -37,10 +26,8 @@ from .rig.interface import Rig, command_error
 from .rig.virtual import VirtualRig
 from .validate import check_run_request, check_seed
 
-__all__ = ["RunResult", "run", "tracking_run", "plot_runs", "make_controller", "CONTROLLERS", "TRAJECTORY_START_S",
-           "DEFAULT_PERIODS", "SCORED_PERIODS"]
+__all__ = ["RunResult", "run", "tracking_run", "plot_runs", "TRAJECTORY_START_S", "DEFAULT_PERIODS", "SCORED_PERIODS"]
 
-CONTROLLERS = PAPER_CONTROLLERS
 TRAJECTORY_START_S = paper.TRAJECTORY_START_S
 #: A tracking run lasts the 5 s rest plus this many periods ...
 DEFAULT_PERIODS = 3
@@ -52,41 +39,14 @@ SCORED_PERIODS = 2
 class RunResult:
     """One closed-loop run: the controller's view, the rig's truth, and scores.
 
-    Row ``k`` is the sample at ``time_s[k]``: readings and truth at that
-    instant, and the command chosen then (held until the next row).
-
-    Attributes
-    ----------
-    theta_d_deg, angle_deg, angle_true_deg
-        Desired, measured (encoder) and true angle.
-    dT_d_K, dT_est_K, dT_true_K
-        Desired temperature rise (eq. 4), the controller's estimate, and the
-        true rise of the fibre above its value at ``t_0``.
-    fibre_true_C, wire_true_C
-        True node temperatures of the active fibre.
-    v_in_V, u_ff, u_fb
-        Command (eq. 13) and its two parts [V^2].
-    v_applied_V
-        Drive the amplifier really applied over ``[t_k, t_{k+1}]``.
-    R_ohm
-        Heater resistance from eq. (14), as the controller measured it.
-    fault
-        Controller fault code per sample (0 none; see :mod:`tpf.control`).
-    v_max_V
-        The controller's ``V_max`` (its :class:`~tpf.params.ControllerConfig`, or
-        ``run(..., v_max_V=)``), which :attr:`saturated_fraction` refers to;
-        ``nan`` when neither says (never guessed from the commands).
-    rms_window_s
-        The scoring window ``(start, end)`` [s].
-    clipped_samples, max_clip_V
-        Commands the rig's amplifier clipped (outside its supply range,
-        :class:`tpf.params.Instruments`), and the largest difference between
-        such a command and the drive applied [V]; ``None`` for a rig that
-        does not report it (:attr:`tpf.rig.VirtualRig.protection`).
-    over_ceiling_s
-        Time [s] at which a fibre first crossed the rig's safe ceiling,
-        ``None`` if none did (or the rig does not report it); see
-        :attr:`over_ceiling`.
+    Row ``k`` is the sample at ``time_s[k]``: readings and truth then, and the command chosen then (held
+    until the next row). ``theta_d_deg``, ``angle_deg``, ``angle_true_deg``: desired, measured (encoder)
+    and true angle; ``dT_d_K``, ``dT_est_K``, ``dT_true_K``: desired rise (eq. 4), estimate and true rise;
+    ``fibre_true_C``, ``wire_true_C``: true node temperatures; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb``
+    [V^2]; ``v_applied_V``: the amplifier's drive; ``R_ohm``: eq. (14); ``fault``: fault codes;
+    ``v_max_V``: the controller's V_max (``nan`` if unknown); ``rms_window_s``: the scoring window [s];
+    ``clipped_samples``, ``max_clip_V``: what the amplifier clipped (``None`` if the rig does not say);
+    ``over_ceiling_s``: when a fibre first crossed the safe ceiling (``None`` if never).
     """
 
     controller: str
@@ -124,14 +84,8 @@ class RunResult:
         return mask
 
     def rms(self, window: tuple[float, float] | None = None, true_angle: bool = False) -> float:
-        """RMS tracking error [deg] over the scoring window.
-
-        The paper scores "the periodic response"; here the default window is
-        the last :data:`SCORED_PERIODS` periods of the run, after the first
-        period's transient. The error is measured angle (encoder) minus the
-        desired angle, as on the paper's rig; ``true_angle=True`` uses the
-        rig's true angle instead.
-        """
+        """RMS of measured (or, ``true_angle``, true) minus desired angle [deg] over the window (default: the
+        last :data:`SCORED_PERIODS` periods, the paper's "periodic response")."""
         m = self.scored_mask(window)
         ang = self.angle_true_deg if true_angle else self.angle_deg
         return float(np.sqrt(np.mean((ang[m] - self.theta_d_deg[m]) ** 2)))
@@ -159,13 +113,7 @@ class RunResult:
         return self.over_ceiling_s is not None
 
     def phase_lag_s(self) -> float:
-        """Delay [s] that best aligns the measured angle with the desired one in the window.
-
-        Found by cross-correlation of the two (means removed). It measures a
-        *delay*: an error that is lopsided over the period (late on the
-        rise, on time on the fall) can leave it near zero, so read it with
-        the error plot, not instead of it.
-        """
+        """Delay [s] that best aligns the measured angle with the desired one (cross-correlation) in the window."""
         m = self.scored_mask(None)
         dt = float(self.time_s[1] - self.time_s[0])
         d = self.theta_d_deg[m] - self.theta_d_deg[m].mean()
@@ -189,19 +137,16 @@ class RunResult:
         return f"{self.controller}{f}: RMS {self.rms():.2f} deg"
 
     def plot(self, axes=None, title: str | None = None, label: str | None = None, color=None):
-        """The paper's Figs. 5-8 style: angle, temperature and input panels.
+        """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure.
 
-        Alone (``label`` and ``color`` not given) the figure shows this run in
-        full. With ``label`` or ``color`` the run is drawn as one of several
-        on the same ``axes`` (three, as this returns or :func:`plot_runs`
-        makes): measured angle, estimated rise and command in one colour,
-        the desired angle and rise once, one legend with each run's label
-        (default :attr:`label`, with its score). Returns the figure.
+        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (as
+        :func:`plot_runs` draws them): one colour per run, the references once, one legend.
+        Legends sit outside the panels, so they never cover data.
         """
         import matplotlib.pyplot as plt
 
         if axes is None:
-            fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True,
+            fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True,
                                      gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
         else:
             if len(axes) != 3:
@@ -215,10 +160,8 @@ class RunResult:
         ax = axes[0]
         ax.plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired")
         ax.plot(t, self.angle_deg, color="C0", lw=1.0, label="measured (encoder)")
-        w0, w1 = self.rms_window_s
-        ax.axvspan(w0, w1, color="0.92", zorder=0, label="scored window")
+        ax.axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
         ax.set_ylabel("angle [deg]")
-        ax.legend(loc="upper right", fontsize=8)
         ax.set_title(title or f"{self.controller}" + (f", f = {self.frequency_Hz:g} Hz" if self.frequency_Hz else "")
                      + f": RMS {self.rms():.3f} deg")
         ax = axes[1]
@@ -226,64 +169,65 @@ class RunResult:
         ax.plot(t, self.dT_est_K, color="C1", lw=0.8, label="estimated")
         ax.plot(t, self.dT_true_K, color="C3", lw=0.8, ls="--", label="true (fibre)")
         ax.set_ylabel("temperature rise [K]")
-        ax.legend(loc="upper right", fontsize=8)
         ax = axes[2]
-        ax.plot(t, self.v_in_V**2, color="C2", lw=0.8, label="$V_{in}^2$")
+        ax.plot(t, self.v_in_V**2, color="C2", lw=0.8, label="$u = V_{in}^2$")
         ax.plot(t, self.u_fb, color="C4", lw=0.8, label="$u_{FB}$")
         if np.any(self.u_ff):
             ax.plot(t, self.u_ff, color="C5", lw=0.8, label="$u_{FF}$")
-        vmax = self.v_max_V if np.isfinite(self.v_max_V) else float(np.nanmax(np.abs(self.v_in_V), initial=1.0))
-        ax.axhline(vmax**2, color="0.5", lw=0.6, ls=":")
+        vmax = self._input_panel(ax)
         ax.set_ylim(-vmax**2, 2.0 * vmax**2)
-        ax.set_ylabel("[V$^2$]")
-        ax.set_xlabel("time [s]")
-        ax.legend(loc="upper right", fontsize=8, ncol=3)
+        for ax in axes:
+            _legend_outside(ax)
         fig.tight_layout()
         return fig
+
+    def _input_panel(self, ax, in_legend: bool = True) -> float:
+        """Label the input panel and draw its labelled ``V_max^2`` line (in the legend, or beside the panel if it
+        has none); returns the ``V_max`` drawn."""
+        vmax = self.v_max_V if np.isfinite(self.v_max_V) else float(np.nanmax(np.abs(self.v_in_V), initial=1.0))
+        if not any(line.get_gid() == "tpf-vmax" for line in ax.lines):
+            text = f"$V_{{max}}^2$ = {vmax**2:g} V$^2$"
+            ax.axhline(vmax**2, color="0.5", lw=0.6, ls=":", gid="tpf-vmax", label=text)
+            if not in_legend:
+                ax.text(1.005, vmax**2, text, transform=ax.get_yaxis_transform(), va="center", ha="left",
+                        fontsize=8, color="0.35")
+            ax.set_ylabel("commanded input\n$u = V_{in}^2$ [V$^2$]")
+            ax.set_xlabel("time [s]")
+        return vmax
 
     def _plot_overlay(self, axes, label: str, color) -> None:
         """This run as one of several on ``axes``: its own colour, the references once, one legend."""
         t = self.time_s
         if color is None:  # the next colour of the angle panel's cycle
             color = axes[0]._get_lines.get_next_color()
-        first = not any(line.get_gid() == "tpf-desired" for line in axes[0].lines)
-        if first:
+        if not any(line.get_gid() == "tpf-desired" for line in axes[0].lines):
             axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
             axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
-            w0, w1 = self.rms_window_s
-            axes[0].axvspan(w0, w1, color="0.92", zorder=0, label="scored window")
+            axes[0].axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
             axes[0].set_ylabel("angle [deg]")
             axes[1].set_ylabel("estimated rise [K]")
-            axes[2].set_ylabel("$V_{in}$ [V]")
-            axes[2].set_xlabel("time [s]")
         axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label)
         axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
-        axes[2].plot(t, self.v_in_V, color=color, lw=0.8)
+        axes[2].plot(t, self.v_in_V**2, color=color, lw=0.8)
+        self._input_panel(axes[2], in_legend=False)
         for ax in axes[1:]:
-            legend = ax.get_legend()
-            if legend is not None:
-                legend.remove()
-        axes[0].legend(loc="upper left", fontsize=8)
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+        _legend_outside(axes[0])
 
     def to_rerun(self, path, force: bool = False, recording_id: str | None = None):
-        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`); returns its path.
-
-        An existing file is replaced only with ``force=True`` (and only a
-        regular file; see :func:`tpf.record.save_rrd`).
-        """
+        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`; ``force`` to replace); returns its path."""
         return save_rrd(self, path, recording_id=recording_id, force=force)
 
 
+def _legend_outside(ax) -> None:
+    """The panel's legend to the right of it, where it covers no data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
+
+
 def plot_runs(runs: Sequence[RunResult], labels: Sequence[str] | None = None, axes=None, title: str | None = None):
-    """Several runs in one figure (:meth:`RunResult.plot`'s three panels), one colour each, one legend.
-
-    Each run's label is ``labels[i]`` or its :attr:`RunResult.label` (controller,
-    frequency, RMS score). Returns the figure.
-
-    Examples
-    --------
-    >>> fig = tpf.plot_runs([mine, proposed])                     # doctest: +SKIP
-    """
+    """Several runs on :meth:`RunResult.plot`'s three panels, one colour and one legend entry (``labels[i]`` or
+    :attr:`RunResult.label`) each; returns the figure."""
     import matplotlib.pyplot as plt
 
     runs = list(runs)
@@ -292,7 +236,7 @@ def plot_runs(runs: Sequence[RunResult], labels: Sequence[str] | None = None, ax
     if labels is not None and len(labels) != len(runs):
         raise ParameterError(f"plot_runs: {len(labels)} labels for {len(runs)} runs")
     if axes is None:
-        fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
     for i, r in enumerate(runs):
         r.plot(axes=axes, label=labels[i] if labels is not None else r.label, color=f"C{i % 10}")
     fig = axes[0].figure
@@ -335,38 +279,26 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         duration_s: float, rms_window_s: tuple[float, float] | None = None,
         frequency_Hz: float | None = None, v_max_V: float | None = None,
         meta: dict[str, Any] | None = None) -> RunResult:
-    """Run ``controller`` against ``rig`` for ``duration_s`` and return the result.
+    """Run ``controller`` against ``rig`` for ``duration_s`` (``round(duration_s / dt)`` commands).
 
     Parameters
     ----------
     rig
-        Any :class:`~tpf.rig.Rig`. If it has ``snapshot()`` (the virtual rig),
-        its true state is recorded too; otherwise those arrays are ``nan``.
-        If it has ``protection`` (the virtual rig), the result reports the
-        commands its amplifier clipped and whether a fibre crossed the safe
-        ceiling.
+        Any :class:`~tpf.rig.Rig`; with ``snapshot()`` its true state is recorded (else ``nan``), with
+        ``protection`` the clipped commands and the safe-ceiling crossing.
     controller
-        Any :class:`~tpf.control.Controller`. Its commands must be finite
-        numbers of volts: a NaN or infinite one stops the run with a
-        :class:`~tpf.errors.ParameterError` naming the sample.
+        Any :class:`~tpf.control.Controller`; a NaN or infinite command is a :class:`ParameterError`.
     trajectory
-        Desired angle [deg]: a function of time (vectorised) or an array with
-        one value per sample.
-    duration_s
-        Length of the run; ``round(duration_s / dt)`` commands are issued.
+        Desired angle [deg]: a vectorised function of time or one value per sample.
     rms_window_s
-        Scoring window; default the whole run.
+        Scoring window (default the whole run).
     v_max_V
-        The ``V_max`` the result's :attr:`~RunResult.saturated_fraction` refers
-        to (default: the controller's ``config.v_max_V``). It does not limit
-        the drive: the rig's amplifier does, and the result counts what it
-        clipped.
+        The V_max of :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``).
 
     Raises
     ------
     FibreDamageError
-        When a fibre reached its damage temperature; the error's ``result``
-        is the run up to that sample.
+        A fibre reached its damage temperature; its ``result`` is the run up to then.
     """
     _check_run_parts(rig, controller)
     dt = rig.sample_period_s
@@ -499,43 +431,24 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
     )
 
 
-def make_controller(kind: str, thermal: ThermalModel, angle: AngleModel, rig: Rig,
-                    config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
-                    **kwargs) -> EstimatedTemperatureController:
-    """Deprecated: use :class:`tpf.ControllerSpec` (or :func:`tpf.control.factory.build_controller`)."""
-    warnings.warn("tpf.loop.make_controller is deprecated; use tpf.ControllerSpec.of(kind, ...).build(rig.bridge)",
-                  DeprecationWarning, stacklevel=2)
-    if kind not in CONTROLLERS:
-        raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
-    return build_controller(kind, thermal, angle, rig, config=config, estimator_options=estimator_options, **kwargs)
-
-
 def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: IdentificationResult | ThermalModel | None = None,
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                  amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
-    """The paper's tracking experiment (section IV) on a rig (default: a fresh virtual rig).
-
-    The run is the 5 s rest and ``periods`` periods of the trajectory; it is
-    scored over the last ``scored_periods`` periods.
+    """The paper's tracking experiment (section IV): 5 s rest, then ``periods`` periods of
+    ``8 - 8 cos(2 pi f (t - 5))`` deg, scored over the last ``scored_periods``.
 
     Parameters
     ----------
     kind
-        A name of :data:`tpf.control.factory.CONTROLLERS` (``"feedback"``, ``"proposed"``, ``"preview"``,
-        ``"mpc"``, ...), or a controller object.
+        A name of :data:`tpf.control.factory.CONTROLLERS`, or a controller object.
     frequency_Hz
         Trajectory frequency (0.03 and 0.06 Hz in the paper).
     thermal, angle
-        The identification: an :class:`~tpf.identify.IdentificationResult`
-        alone (``tracking_run(kind, f, ident, rig=...)``; every model the
-        controller uses comes from it, the Kalman design from its records), or
-        the identified eq. (7) and eq. (1) (then the Kalman controller needs
-        ``design=`` or ``data=``). Required when ``kind`` is a name.
+        An :class:`~tpf.identify.IdentificationResult` alone, or eq. (7) and eq. (1) models.
     rig, rig_params, seed
-        The rig, or the parameters and noise seed of a virtual one (camera off:
-        controllers never use it).
+        The rig, or the parameters and noise seed of a virtual one (camera off).
     """
     dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
     check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated
@@ -550,8 +463,8 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: Identific
     if rig is None:
         rig = VirtualRig(rig_params, seed=seed, camera=False)
     if isinstance(kind, str):
-        if kind not in FACTORY_CONTROLLERS:
-            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(FACTORY_CONTROLLERS)}")
+        if kind not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
         if isinstance(thermal, IdentificationResult):
             if angle is not None:
                 raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")

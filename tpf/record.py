@@ -1,22 +1,8 @@
-"""Rerun recordings of closed-loop runs.
+"""Rerun recordings of closed-loop runs: one ``send_columns`` per signal on the duration timeline ``time`` [s].
 
-A finished :class:`~tpf.loop.RunResult` is logged column-wise, one
-``send_columns`` call per signal, on a single duration timeline ``time``
-(seconds). Signals are grouped under parents that share a plot in the viewer:
-
-=================  ==============================================================
-``angle/*``        ``desired``, ``measured`` (encoder), ``true`` [deg]
-``temperature/*``  ``desired``, ``estimated``, ``true`` rise [K]
-``input/*``        ``v_in`` [V], ``u_ff``, ``u_fb`` [V^2]
-``sensor/*``       ``r_tpf``, the heater resistance from eq. (14) [ohm]
-=================  ==============================================================
-
-Each series' name and colour are logged once, as static data. A run can carry
-further series (:func:`save_rrd`'s ``extra``), such as a Kalman filter's
-uncertainty band. Every recording carries a blueprint (:func:`blueprint`): one
-time-series plot per group, stacked, so that the viewer opens with the series
-of a group in one plot rather than one plot per series. Open a recording with
-``rerun FILE.rrd``.
+Series are grouped (one plot each in the viewer, by :func:`blueprint`): ``angle/*`` (desired, measured, true
+[deg]), ``temperature/*`` (desired, estimated, true rise [K]), ``input/*`` (``v_in`` [V], ``u_ff``, ``u_fb``
+[V^2]) and ``sensor/r_tpf`` (eq. 14 [ohm]). Open a recording with ``rerun FILE.rrd``.
 """
 
 from __future__ import annotations
@@ -24,17 +10,14 @@ from __future__ import annotations
 import os
 import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from .errors import ParameterError
 from .safeio import atomic_write_bytes, check_free_space, check_writable_target
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .loop import RunResult
-
-__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
+__all__ = ["Recordable", "SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
            "read_rrd_counts", "read_rrd_views"]
 
 APPLICATION_ID = "tpf"
@@ -52,6 +35,16 @@ SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
     "input/u_fb": ("u_fb", "u_FB [V^2]", (148, 103, 189)),
     "sensor/r_tpf": ("R_ohm", "R_TPF [ohm]", (23, 190, 207)),
 }
+
+
+class Recordable(Protocol):
+    """What a recording reads of a run (a :class:`tpf.RunResult` is one): its name, times and the
+    arrays named in :data:`SERIES`."""
+
+    controller: str
+    frequency_Hz: float | None
+    time_s: np.ndarray
+    meta: dict[str, Any]
 
 
 #: The groups, in the order the viewer stacks their plots, with the plots' titles.
@@ -91,12 +84,12 @@ def _stable_id(name: str) -> uuid.UUID:
     return uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/blueprint/{name}")
 
 
-def series_of(result: "RunResult") -> dict[str, np.ndarray]:
+def series_of(result: Recordable) -> dict[str, np.ndarray]:
     """The arrays a recording holds, keyed by entity path."""
     return {path: np.asarray(getattr(result, attr), dtype=float) for path, (attr, _, _) in SERIES.items()}
 
 
-def recording_of(result: "RunResult", recording_id: str | None = None,
+def recording_of(result: Recordable, recording_id: str | None = None,
                  extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
     """``result`` logged into a new, unconnected rerun recording stream (held in memory).
 
@@ -123,7 +116,7 @@ def recording_of(result: "RunResult", recording_id: str | None = None,
     return rec, series
 
 
-def notebook_viewer(result: "RunResult", width: int | str = "auto", height: int = 640,
+def notebook_viewer(result: Recordable, width: int | str = "auto", height: int = 640,
                     extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
     """The rerun viewer for ``result`` inside a Jupyter notebook (needs the ``rerun-notebook`` package).
 
@@ -137,7 +130,7 @@ def notebook_viewer(result: "RunResult", width: int | str = "auto", height: int 
     return Viewer(width=width, height=height, recording=rec, blueprint=blueprint(series))
 
 
-def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | None = None,
+def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
     """Write ``result`` to a rerun ``.rrd`` file.

@@ -57,7 +57,8 @@ from tpf.identify import (IdentificationResult, PreparedTrial, fit_thermal_equat
                        fit_thermal_output_error, prepare_trial)
 from tpf.batch import RunSpec, tracking_batch
 from tpf.control.factory import ControllerSpec
-from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
+from tpf.control.factory import PAPER_CONTROLLERS as CONTROLLERS
+from tpf.loop import DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
 from tpf.models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
                      power_partials, simulate_angle, simulate_thermal, thermal_model_from_physics)
 from tpf.rig.physics import FibreConstants, mixed_convection_h, radiative_flux
