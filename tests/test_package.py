@@ -1,18 +1,52 @@
-"""Packaging and feedback: the version, help for every option, and progress bars (silent unless asked; the
-command line shows them on a terminal only)."""
+"""Packaging and feedback: a light ``import tpf`` whose public names load on first use, the version, help for
+every option, and progress bars (silent unless asked; the command line shows them on a terminal only)."""
 
 from __future__ import annotations
 
 import io
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import tpf
 from tpf import cli
+from tpf.batch import RunSpec, tracking_batch
+from tpf.control.factory import ControllerSpec
 from tpf.progress import open_bar, terminal_bar
-from tpf.analysis.sweep import sweep
+
+REPO = Path(__file__).resolve().parent.parent
+#: what ``import tpf`` must not load (each is loaded by the function that needs it)
+HEAVY = ("casadi", "rerun", "tqdm", "scipy.signal", "filterpy", "matplotlib", "sympy")
+
+
+def _fresh_python(code: str) -> subprocess.CompletedProcess:
+    path = os.pathsep.join([str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO,
+                          env=dict(os.environ, PYTHONPATH=path))
+
+
+def test_import_tpf_loads_no_heavy_library():
+    proc = _fresh_python("import sys, tpf; print(' '.join(sorted(sys.modules)))")
+    assert proc.returncode == 0, proc.stderr
+    loaded = set(proc.stdout.split())
+    found = [m for m in HEAVY if m in loaded]
+    assert not found, f"import tpf loads {found}"
+
+
+def test_public_names_load_on_first_use():
+    proc = _fresh_python("import tpf, tpf.identify\n"
+                         "from tpf import tracking_run, VirtualRig\n"
+                         "assert callable(tpf.identify) and tpf.identify.__module__ == 'tpf.identify'\n"
+                         "assert set(tpf.__all__) <= set(dir(tpf)) and {'rig', 'control', 'models'} <= set(dir(tpf))\n"
+                         "assert all(getattr(tpf, n) is not None for n in tpf.__all__)\n"
+                         "assert tpf.rig.VirtualRig is VirtualRig and tpf.paper.KP == 1.4\n"
+                         "ns = {}; exec('from tpf import *', ns); assert set(tpf.__all__) <= set(ns)\n"
+                         "try:\n    tpf.no_such_name\nexcept AttributeError as exc:\n    print(exc)\n")
+    assert proc.returncode == 0, proc.stderr
+    assert "no attribute 'no_such_name'" in proc.stdout
 
 
 class Counter:
@@ -49,12 +83,11 @@ def test_silent_bar_does_nothing():
         bar.close()
 
 
-def test_sweep_counts_every_job(identified):
+def test_a_batch_reports_its_progress(identified):
     counter = Counter()
-    sweep(identified, frequencies=[0.05], controllers=("feedback", "kalman"),
-          progress=counter, bounds=False)
-    assert counter.bars and counter.desc == "sweep"
-    assert counter.total == 2 and counter.done == 2 and counter.closed   # one batch + one Kalman run
+    spec = ControllerSpec.of("proposed", identified.thermal, identified.angle)
+    tracking_batch([RunSpec(spec, 0.5, seed=1, periods=1, scored_periods=1)], progress=counter)
+    assert counter.bars and counter.total > 0 and counter.done == counter.total and counter.closed
 
 
 def test_terminal_bar_only_on_a_terminal():
