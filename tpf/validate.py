@@ -1,22 +1,10 @@
 """Limits on what :mod:`tpf` accepts, checked before any work or allocation starts.
 
-Two kinds of input are bounded here:
-
-* **requests** (a tracking run's frequency, number of periods and seed; the
-  number of frequencies of a sweep, of benchmark repeats and of worker
-  processes): a
-  frequency must be a finite number above zero and below the Nyquist limit
-  ``1 / (2 dt)`` of the sampling period, and the run it asks for (the 5 s
-  rest plus ``periods / f``) must not exceed :data:`MAX_RUN_S`, so that
-  ``--frequency 1e-6`` is refused at once instead of running for minutes and
-  then running out of memory;
-* **files** (:mod:`tpf.data`): their size, the number of trial files in a
-  directory, and JSON, whose integers, nesting and non-finite constants are
-  bounded before Python's parser sees them (a 5,000-digit integer or 100,000
-  nested lists would otherwise raise ``ValueError`` or ``RecursionError``).
-
-Every refusal is a :class:`~tpf.errors.TPFError` subclass with a one-line
-message naming the value (and, for files, the file).
+Requests: a trajectory frequency is finite, above zero, below the Nyquist limit ``1 / (2 dt)`` and
+:data:`MAX_FREQUENCY_HZ`, and a run (5 s rest plus ``periods / f``) lasts at most :data:`MAX_RUN_S`; seeds,
+periods, repeats and workers are bounded integers. Files (:mod:`tpf.data`): sizes, the number of trial files,
+and JSON whose integers, nesting and non-finite constants are bounded before Python's parser sees them.
+Every refusal is a :class:`~tpf.errors.TPFError` with a one-line message naming the value (and the file).
 """
 
 from __future__ import annotations
@@ -30,30 +18,10 @@ from typing import Any
 
 from .errors import ParameterError, SchemaError, cut
 
-__all__ = [
-    "MAX_RUN_S",
-    "MAX_PERIODS",
-    "MAX_FREQUENCY_HZ",
-    "MAX_SEED",
-    "MAX_TRIAL_FILE_BYTES",
-    "MAX_RIG_JSON_BYTES",
-    "MAX_TRIAL_FILES",
-    "MAX_JSON_DEPTH",
-    "MAX_JSON_INTEGER_DIGITS",
-    "check_number",
-    "check_frequency",
-    "check_periods",
-    "check_seed",
-    "check_run_request",
-    "check_frequencies",
-    "check_repeats",
-    "check_workers",
-    "cpu_count",
-    "MAX_FREQUENCIES",
-    "MAX_REPEATS",
-    "MAX_TOTAL_TRIAL_BYTES",
-    "strict_json_loads",
-]
+__all__ = ["MAX_RUN_S", "MAX_PERIODS", "MAX_FREQUENCY_HZ", "MAX_SEED", "MAX_TRIAL_FILE_BYTES", "MAX_RIG_JSON_BYTES",
+           "MAX_TRIAL_FILES", "MAX_JSON_DEPTH", "MAX_JSON_INTEGER_DIGITS", "check_number", "check_frequency",
+           "check_periods", "check_seed", "check_run_request", "check_frequencies", "check_repeats", "check_workers",
+           "cpu_count", "MAX_FREQUENCIES", "MAX_REPEATS", "MAX_TOTAL_TRIAL_BYTES", "strict_json_loads"]
 
 #: Longest tracking run accepted [s]: an hour, 360,000 samples at 100 Hz (the default sweep's longest run, at
 #: 0.01 Hz, lasts 305 s; Table III's runs last 55 s and 105 s).
@@ -115,24 +83,25 @@ def check_frequency(frequency_Hz: Any, dt_s: float = 0.01, name: str = "frequenc
     return f
 
 
+def _whole(value: Any, name: str, lo: int, hi: int, what: str = "") -> int:
+    """``value`` as an int from ``lo`` to ``hi``; refuse booleans and non-integers (``what``: the unit)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(f"{name} must be a whole number{what}, got {cut(repr(value))}")
+    if not lo <= value <= hi:
+        raise ParameterError(f"{name} must be from {lo} to {hi}, got {cut(value)}")
+    return int(value)
+
+
 def check_periods(periods: Any, name: str = "periods") -> int:
     """A number of trajectory periods: an integer from 1 to :data:`MAX_PERIODS`."""
-    if isinstance(periods, bool) or not isinstance(periods, numbers.Integral):
-        raise ParameterError(f"{name} must be a whole number of periods, got {cut(repr(periods))}")
-    if not 1 <= periods <= MAX_PERIODS:
-        raise ParameterError(f"{name} must be from 1 to {MAX_PERIODS}, got {cut(periods)}")
-    return int(periods)
+    return _whole(periods, name, 1, MAX_PERIODS, " of periods")
 
 
 def check_seed(seed: Any, name: str = "seed") -> int | None:
     """A noise seed: ``None`` or an integer from 0 to :data:`MAX_SEED`."""
     if seed is None:
         return None
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise ParameterError(f"{name} must be a non-negative integer, got {cut(repr(seed))}")
-    if not 0 <= seed <= MAX_SEED:
-        raise ParameterError(f"{name} must be from 0 to {MAX_SEED}, got {cut(seed)}")
-    return int(seed)
+    return _whole(seed, name, 0, MAX_SEED)
 
 
 def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_s: float = 5.0) -> float:
@@ -159,11 +128,7 @@ def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequen
 
 def check_repeats(repeats: Any, name: str = "repeats") -> int:
     """A number of benchmark repeats: an integer from 1 to :data:`MAX_REPEATS`."""
-    if isinstance(repeats, bool) or not isinstance(repeats, numbers.Integral):
-        raise ParameterError(f"{name} must be a whole number, got {cut(repr(repeats))}")
-    if not 1 <= repeats <= MAX_REPEATS:
-        raise ParameterError(f"{name} must be from 1 to {MAX_REPEATS}, got {cut(repeats)}")
-    return int(repeats)
+    return _whole(repeats, name, 1, MAX_REPEATS)
 
 
 def cpu_count() -> int:
