@@ -1,36 +1,12 @@
 """Safe file input and output: atomic writes, whole data sets, locks, bounded reads.
 
-Every file :mod:`tpf` writes goes through :func:`atomic_write_bytes`: the data
-go to a temporary file beside the target, are flushed to disk, get the usual
-mode (``0666`` less the umask, as any new file) and are then renamed over the
-target. A failed write (full disk, file-size limit, missing or unwritable
-directory) raises :class:`~tpf.errors.FileAccessError` naming the file and
-leaves neither the target changed nor a temporary file behind.
-
-A data set of several files (``generate-data``) is written by
-:class:`AtomicDirectory`: into a staging directory first, installed only when
-every file is whole, under a lock (:func:`directory_lock`) that refuses a
-second concurrent run.
-
-While either runs, :func:`write_guard` turns SIGTERM into an exception (so the
-clean-up runs; a plain SIGTERM would kill the process on the spot) and ignores
-SIGXFSZ, so exceeding ``ulimit -f`` makes the write fail with ``EFBIG``
-instead of killing the process.
-
-``--force`` replaces only regular files: never a directory, a device node, a
-FIFO or a symbolic link (nor what it points to).
-
-Temporary files and staging directories carry the writer's process id
-(``.NAME.PID.XXXXXXXX.tmp``, ``.NAME.tpf-new-PID-XXXXXXXX``); a later write of
-the same target removes those whose writer is gone (a run killed by
-SIGKILL cannot clean up after itself). Names too long for the file system
-are refused before any work; a target too long to take a prefix gets a
-shortened one (with a hash of the full name) for its temporary files and its
-lock.
-
-Locks use ``fcntl.flock`` where the platform has it (Linux, macOS, the BSDs);
-elsewhere (Windows) a lock is a file created exclusively, which a crashed run
-can leave behind (the message then names it).
+:func:`atomic_write_bytes` writes a temporary file beside the target (fsynced, mode 0666 less the umask) and
+renames it over the target; :class:`AtomicDirectory` stages a set of files and installs it whole, under a lock.
+A failure raises :class:`~tpf.errors.FileAccessError` naming the file and leaves nothing half-written.
+:func:`write_guard` turns SIGTERM into an exception and ignores SIGXFSZ while writing. ``force`` replaces only
+regular files. Temporaries carry the writer's pid (``.NAME.PID.XXXXXXXX.tmp``) and are removed by a later write
+once that writer is gone. Locks use ``fcntl.flock`` where the platform has it (POSIX); elsewhere (Windows) a
+lock is an exclusively created file, which a crashed run can leave behind (the message names it).
 """
 
 from __future__ import annotations
@@ -50,50 +26,27 @@ from pathlib import Path
 
 from .errors import BusyError, FileAccessError, MissingFileError, OverwriteError
 
-try:  # POSIX only; without it, locks are exclusively created files (see the module's docstring)
+try:  # POSIX only; without it, locks are exclusively created files
     import fcntl
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = [
-    "Terminated",
-    "describe_os_error",
-    "write_guard",
-    "check_writable_target",
-    "check_free_space",
-    "atomic_write_bytes",
-    "directory_lock",
-    "lock_file",
-    "AtomicDirectory",
-    "read_regular_file",
-    "file_kind",
-    "name_max",
-    "remove_stale_temporaries",
-    "FREE_SPACE_MARGIN_BYTES",
-]
+__all__ = ["Terminated", "describe_os_error", "write_guard", "check_writable_target", "check_free_space",
+           "atomic_write_bytes", "directory_lock", "lock_file", "AtomicDirectory", "read_regular_file", "file_kind",
+           "name_max", "remove_stale_temporaries", "FREE_SPACE_MARGIN_BYTES"]
 
 #: Free space that must remain beyond a file written after a free-space check [bytes].
 FREE_SPACE_MARGIN_BYTES = 64 * 1024
 
 _ERRNO_TEXT = {
-    errno.ENOSPC: "no space left on the device (the disk is full)",
-    errno.EDQUOT: "disk quota exceeded",
-    errno.EFBIG: "file too large (the file-size limit, ulimit -f, is exceeded)",
-    errno.EACCES: "permission denied",
-    errno.EPERM: "operation not permitted",
-    errno.EROFS: "the file system is read-only",
-    errno.ENOENT: "no such file or directory",
-    errno.ENOTDIR: "a part of the path is not a directory",
-    errno.EISDIR: "is a directory",
-    errno.EEXIST: "already exists",
-    errno.ENOTEMPTY: "the directory is not empty",
-    errno.EXDEV: "on another file system",
-    errno.EIO: "input/output error",
-    errno.ENAMETOOLONG: "the name is too long",
-    errno.ELOOP: "too many levels of symbolic links",
-    errno.EBUSY: "the device or resource is busy",
-    errno.EMFILE: "too many open files",
-    errno.ENOMEM: "out of memory",
+    errno.ENOSPC: "no space left on the device (the disk is full)", errno.EDQUOT: "disk quota exceeded",
+    errno.EFBIG: "file too large (the file-size limit, ulimit -f, is exceeded)", errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted", errno.EROFS: "the file system is read-only",
+    errno.ENOENT: "no such file or directory", errno.ENOTDIR: "a part of the path is not a directory",
+    errno.EISDIR: "is a directory", errno.EEXIST: "already exists", errno.ENOTEMPTY: "the directory is not empty",
+    errno.EXDEV: "on another file system", errno.EIO: "input/output error", errno.ENAMETOOLONG: "the name is too long",
+    errno.ELOOP: "too many levels of symbolic links", errno.EBUSY: "the device or resource is busy",
+    errno.EMFILE: "too many open files", errno.ENOMEM: "out of memory",
 }
 
 
@@ -123,10 +76,7 @@ def file_kind(mode: int) -> str:
 # --------------------------------------------------------------------------- signals
 @contextmanager
 def write_guard() -> Iterator[None]:
-    """While writing: SIGTERM raises :class:`Terminated`, SIGXFSZ is ignored.
-
-    Only the main thread can set signal handlers; elsewhere this does nothing.
-    """
+    """While writing: SIGTERM raises :class:`Terminated`, SIGXFSZ is ignored (in the main thread only)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -214,16 +164,8 @@ def _pid_alive(pid: int) -> bool:
 
 
 def remove_stale_temporaries(directory: str | os.PathLike, name: str | None, staging: bool = False) -> list[str]:
-    """Remove the temporary files (or, with ``staging``, directories) of ``name`` left by dead writers.
-
-    A run killed by SIGKILL (or a power cut) cannot remove its temporary
-    file ``.NAME.PID.XXXXXXXX.tmp`` or staging directory
-    ``.NAME.tpf-new-PID-XXXXXXXX`` (``.tpf-new-PID-XXXXXXXX`` inside an
-    existing data set, ``name=None``). The next write of the same target
-    calls this: an entry whose process ``PID`` no longer runs, that is ours
-    (owned by this user) and of the expected kind is removed. Returns the
-    names removed; nothing else is touched.
-    """
+    """Remove the temporary files (``staging``: directories) of ``name`` whose writer no longer runs (killed by
+    SIGKILL) and that are this user's and of the expected kind; returns the names removed."""
     directory = Path(directory)
     if staging:
         pattern = re.compile(re.escape(_staging_prefix(name).rsplit("-", 2)[0]) + r"-([0-9]+)-[a-z0-9_]{8}")
@@ -295,14 +237,9 @@ def _lstat(path: Path) -> os.stat_result | None:
 
 def check_writable_target(path: str | os.PathLike, force: bool = False, make_parents: bool = False,
                           probe: bool = True) -> Path:
-    """Check, before any work, that ``path`` can be written.
-
-    The target must not exist (or, with ``force``, be a regular file that
-    this process may replace: in a sticky directory such as ``/tmp``, one
-    of its own), its name must fit the file system and must not end with
-    ``/`` (that names a directory), and its directory must exist (unless
-    ``make_parents``), be a directory and be writable: with ``probe``, a
-    temporary file is created there and removed again, as the write will.
+    """``path`` as a Path, checked before any work: absent (or, with ``force``, a regular file this process may
+    replace, the sticky bit's rule included), a name that fits and does not end in ``/``, in an existing
+    (unless ``make_parents``) writable directory (``probe``: a temporary file is made and removed there).
 
     Raises
     ------
@@ -419,13 +356,8 @@ def _replace_regular(tmp: Path, path: Path, force: bool) -> None:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False,
                        make_parents: bool = False) -> Path:
-    """Write ``data`` to ``path`` atomically; refuse to replace a file unless ``force``.
-
-    The data go to a temporary file in the same directory, which is flushed
-    and renamed over the target, so an interrupted or failed write leaves
-    the target as it was and no temporary file. A failure raises
-    :class:`~tpf.errors.FileAccessError` naming ``path``.
-    """
+    """Write ``data`` to ``path`` atomically (a temporary file renamed over it); refuse to replace a file unless
+    ``force``. A failure raises :class:`~tpf.errors.FileAccessError` naming ``path`` and changes nothing."""
     path = check_writable_target(path, force=force, make_parents=make_parents)
     if make_parents:
         try:
@@ -496,10 +428,8 @@ def _release_lock_file(path: Path, fd: int) -> None:
 
 @contextmanager
 def directory_lock(directory: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on ``directory`` (which must exist); refuse at once if another holds it.
-
-    Without ``fcntl`` (Windows), the lock is a file ``.tpf-lock`` created exclusively inside ``directory``.
-    """
+    """Hold an exclusive ``flock`` on the existing ``directory``, refusing at once if another holds it (without
+    ``fcntl``: the file ``.tpf-lock`` in it, created exclusively)."""
     if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
         with lock_file(directory / ".tpf-lock", what):
             yield
@@ -520,15 +450,11 @@ def directory_lock(directory: Path, what: str) -> Iterator[None]:
 
 @contextmanager
 def lock_file(path: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on the lock file ``path`` (created, and removed again when released).
+    """Hold an exclusive ``flock`` on the lock file ``path`` (created, and removed when released).
 
-    The lock file is opened with ``O_NOFOLLOW``: a symbolic link, a FIFO, a
-    device, a file with other hard links or one owned by another user is
-    refused (:class:`~tpf.errors.FileAccessError`), never opened through.
-    A run that opened the file just before its holder removed it finds,
-    once it has the lock, that the name now means another file (or none),
-    and starts again; so two runs never both hold "the" lock. Without
-    ``fcntl`` (Windows), the lock is the exclusive creation of the file.
+    Opened with ``O_NOFOLLOW``: a link, FIFO, device, a file with other hard links or another user's is refused
+    (:class:`~tpf.errors.FileAccessError`). A run that opened the file just before its holder removed it starts
+    again, so two runs never both hold the lock. Without ``fcntl``, the lock is the exclusive creation.
     """
     if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
         fd = _open_own_lock(path, what, exclusive=True)
@@ -562,22 +488,11 @@ def lock_file(path: Path, what: str) -> Iterator[None]:
 class AtomicDirectory:
     """Write a set of files into ``directory`` so that it holds either the old set or the new one, whole.
 
-    Use as a context manager: write every file into :attr:`staging`, then
-    leave the block. If the block raises (a full disk, an interrupt), the
-    staging directory is removed and ``directory`` is untouched.
-
-    * If ``directory`` does not exist, the staging directory is its sibling
-      and is renamed into place: one atomic step.
-    * If it exists, the staging directory is inside it (the same file system,
-      even for a mount point); the new files are then renamed over the old
-      ones with SIGINT and SIGTERM held back, ``last`` (the file that
-      describes the set) removed first and renamed in last.
-
-    Only the files named in ``names`` are ever replaced, and only if they are
-    regular files; without ``force`` none of them may exist. Other files in
-    the directory are left alone. A lock (:func:`directory_lock` on the
-    directory, or, while it does not exist yet, :func:`lock_file` on a
-    hidden sibling lock file) refuses a second concurrent writer.
+    As a context manager: write each file (:meth:`write`) into :attr:`staging`, then leave the block; if it
+    raises, ``directory`` is untouched. A new ``directory`` is staged beside it and renamed into place; an
+    existing one is staged inside it and its files renamed over the old ones with SIGINT and SIGTERM held,
+    ``last`` (the file describing the set) removed first and installed last. Only the files in ``names`` are
+    replaced, only regular ones, and only with ``force``. A lock refuses a second concurrent writer.
     """
 
     def __init__(self, directory: str | os.PathLike, names: Iterable[str], force: bool = False,
@@ -715,12 +630,8 @@ class AtomicDirectory:
 
 # --------------------------------------------------------------------------- reading
 def read_regular_file(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> bytes:
-    """The bytes of ``path``, which must be a regular file of at most ``limit_bytes``.
-
-    A FIFO is never opened for blocking reads (it would hang); a directory,
-    device or FIFO is named as such; a file over the limit is refused before
-    it is read.
-    """
+    """The bytes of the regular file ``path`` of at most ``limit_bytes`` (a FIFO is never opened for a blocking
+    read; a directory, device or FIFO is named as such; a file over the limit is refused before it is read)."""
     path = Path(path)
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
