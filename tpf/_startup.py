@@ -1,19 +1,6 @@
-"""The command line's first second: quiet Ctrl-C, and one line for a failure while loading.
-
-``python -m tpf`` first imports the package (NumPy, SciPy, Numba: about a
-second) and only then reaches :func:`tpf.cli.main`, which reports every
-failure in one line. :func:`loading` (called first thing by ``tpf/__init__.py``
-when it is imported to run the command line, and only then) covers that
-second:
-
-* Ctrl-C prints ``tpf: interrupted`` and exits 130, instead of a traceback;
-* an exception while importing (a dependency refusing its environment
-  variable, such as ``NUMBA_NUM_THREADS=0``) prints one line and exits 2;
-* a working directory that was removed is refused at once (a dependency
-  would fail on it with a traceback).
-
-:func:`loaded` (called by ``main``) hands SIGINT and ``sys.excepthook`` back.
-A library import never changes any of this.
+"""The command line's first second: until :func:`tpf.cli.main` reports failures itself (and calls
+:func:`loaded`), :func:`loading` makes Ctrl-C print ``tpf: interrupted`` (exit 130), an exception while importing
+print one line (exit 2), and a removed working directory be refused. Only ``python -m tpf`` calls it.
 """
 
 from __future__ import annotations

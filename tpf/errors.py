@@ -1,32 +1,11 @@
-"""Exceptions raised by :mod:`tpf`.
-
-Every error the library raises on bad input derives from :class:`TPFError`, so a
-caller (the command line, a course notebook) can catch one class and report its
-one-line message. Each subclass also derives from the matching built-in
-exception (``ValueError``, ``FileNotFoundError``) so ordinary ``except`` clauses
-keep working.
-"""
+"""Exceptions raised by :mod:`tpf`: every error on bad input is a :class:`TPFError` (one printable line),
+each also the matching built-in (``ValueError``, ``FileNotFoundError``, ...) so ordinary ``except`` works."""
 
 from __future__ import annotations
 
-__all__ = [
-    "TPFError",
-    "ParameterError",
-    "DataError",
-    "SchemaError",
-    "MissingFileError",
-    "OverwriteError",
-    "FileAccessError",
-    "BusyError",
-    "FibreDamageError",
-    "OverheatWarning",
-    "ProvenanceError",
-    "FitError",
-    "one_line",
-    "quoted",
-    "cut",
-    "QUOTE_LIMIT",
-]
+__all__ = ["TPFError", "ParameterError", "DataError", "SchemaError", "MissingFileError", "OverwriteError",
+           "FileAccessError", "BusyError", "FibreDamageError", "OverheatWarning", "ProvenanceError", "FitError",
+           "one_line", "quoted", "cut", "QUOTE_LIMIT"]
 
 #: Longest piece of a user's input quoted in a message [characters]; the rest is cut (its length is given).
 QUOTE_LIMIT = 40
@@ -38,12 +17,7 @@ def one_line(text: str) -> str:
 
 
 def quoted(text: object, limit: int = QUOTE_LIMIT) -> str:
-    """``repr(text)`` of a piece of input, cut to ``limit`` characters (a header line, a cell, an argument).
-
-    A message quotes what it refuses, but never more than a few dozen
-    characters of it: the first line of some other file, or a 32 MB header,
-    would otherwise be echoed whole.
-    """
+    """``repr(text)`` cut to ``limit`` characters (with the whole length): never echo a 32 MB header whole."""
     text = str(text)
     if len(text) <= limit:
         return repr(text)
@@ -59,11 +33,8 @@ def cut(text: object, limit: int = QUOTE_LIMIT) -> str:
 
 
 class TPFError(Exception):
-    """Base class of every error raised by :mod:`tpf` on bad input.
-
-    Its message is always one line: control characters in it (a newline in a
-    file name, say) are shown escaped.
-    """
+    """Base class of every error raised by :mod:`tpf` on bad input; its message is one line (control
+    characters escaped)."""
 
     def __str__(self) -> str:
         return one_line(super().__str__())
@@ -82,12 +53,8 @@ class SchemaError(DataError):
 
 
 class ProvenanceError(TPFError, ValueError):
-    """Something a controller needs from identification is missing: the message says what to pass.
-
-    Raised, for example, when a Kalman design is asked for from bare models
-    (no records to fit the two-node model to): nothing falls back to the
-    shipped data when a user gave models of their own.
-    """
+    """Something a controller needs from identification is missing (e.g. records for a Kalman design from bare
+    models): the message says what to pass; nothing falls back to the shipped data."""
 
 
 class FitError(DataError):
@@ -111,13 +78,8 @@ class BusyError(TPFError, BlockingIOError):
 
 
 class FibreDamageError(TPFError, RuntimeError):
-    """The (virtual) fibre reached its damage temperature: the rig stops.
-
-    Raised by :class:`tpf.rig.VirtualRig` when a fibre reaches
-    :attr:`tpf.params.RigParams.damage_C`. :func:`tpf.loop.run` attaches
-    the run up to that sample as :attr:`result` (a
-    :class:`~tpf.loop.RunResult`), so that what happened can be plotted.
-    """
+    """A fibre reached its damage temperature (:attr:`tpf.RigParams.damage_C`): the rig stops;
+    :func:`tpf.run` attaches the run up to then as :attr:`result`."""
 
     result = None
 

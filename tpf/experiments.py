@@ -1,9 +1,5 @@
-"""The paper's experiments: the identification steps (eq. 15, Table I) and the tracking trajectory.
-
-:func:`generate_identification_data` records the fifteen step trials on the
-virtual rig and writes them in the schema of :mod:`tpf.data`; it is what
-``python -m tpf generate-data`` runs, and what made the shipped ``tpf/data/identification``.
-"""
+"""The paper's experiments: the identification steps (eq. 15, Table I) and the tracking trajectory (section IV);
+:func:`generate_identification_data` (``python -m tpf generate-data``) made the shipped data."""
 
 from __future__ import annotations
 
@@ -22,19 +18,8 @@ from .rig.virtual import VirtualRig
 from .safeio import AtomicDirectory
 from .validate import check_seed
 
-__all__ = [
-    "TABLE_I_VOLTAGES",
-    "TRIALS_PER_VOLTAGE",
-    "STEP_ON_S",
-    "STEP_OFF_S",
-    "STEP_RECORD_S",
-    "step_voltage",
-    "desired_angle_deg",
-    "trial_seed",
-    "StepRecord",
-    "run_step_experiment",
-    "generate_identification_data",
-]
+__all__ = ["TABLE_I_VOLTAGES", "TRIALS_PER_VOLTAGE", "STEP_ON_S", "STEP_OFF_S", "STEP_RECORD_S", "step_voltage",
+           "desired_angle_deg", "trial_seed", "StepRecord", "run_step_experiment", "generate_identification_data"]
 
 TABLE_I_VOLTAGES = paper.TABLE_I_VOLTAGES_V
 TRIALS_PER_VOLTAGE = paper.TRIALS_PER_VOLTAGE
@@ -110,30 +95,19 @@ def run_step_experiment(rig: Rig, v_ref: float, v_min: float = 0.1, duration_s: 
 def generate_identification_data(directory: str | os.PathLike, seed: int = 0, params: RigParams | None = None,
                                  force: bool = False, voltages=TABLE_I_VOLTAGES,
                                  trials: int = TRIALS_PER_VOLTAGE) -> list[Path]:
-    """Record the Table I protocol on the virtual rig and write it in the data schema.
+    """Record the Table I protocol on the virtual rig and write it in the data schema; returns the files.
 
     Parameters
     ----------
     directory
-        Where to write ``step_*.csv`` and ``rig.json``.
+        Where ``step_*.csv`` and ``rig.json`` go, whole or not at all (:class:`tpf.safeio.AtomicDirectory`;
+        a second concurrent run is a :class:`~tpf.errors.BusyError`).
     seed
         Base seed; each trial uses :func:`trial_seed`.
     params
-        The rig (default: the calibrated :class:`~tpf.params.RigParams`).
+        The rig (default the calibrated :class:`~tpf.params.RigParams`).
     force
-        Replace an existing data set. Without it, nothing is written if any
-        target file exists. Only the set's own files are replaced, and only
-        if they are regular files; other files in ``directory`` stay.
-
-    Returns
-    -------
-    list of Path
-        The files written.
-
-    The set is written whole or not at all (:class:`tpf.safeio.AtomicDirectory`):
-    into a staging directory first, installed only when every file is
-    written; an interrupt, a full disk or a second concurrent run (refused
-    with :class:`~tpf.errors.BusyError`) leaves the directory as it was.
+        Replace the set's own files (regular files only); without it nothing is written if one exists.
     """
     if str(directory) == "":
         raise ParameterError("generate_identification_data: an empty directory name ('') is not a directory")

@@ -1,16 +1,8 @@
 """Progress of long computations, reported without deciding how it is shown.
 
-A library function that runs for a while takes a ``progress`` argument:
-
-* ``None`` or ``False``: silent;
-* a *factory*, called as ``progress(total=N, desc="...")``, returning a bar with
-  ``update(n=1)``, ``set_postfix_str(text)`` and ``close()``. ``tqdm.tqdm`` is
-  one; a test can pass its own counter;
-* ``True``: a tqdm bar on stderr (``tqdm.auto``, so it is a widget in a notebook).
-
-Whether a bar is shown is the caller's decision. The command line shows one only
-on a terminal and never with ``--json`` (:func:`terminal_bar`), so piped or
-machine-read output stays clean.
+A ``progress`` argument is ``None``/``False`` (silent), ``True`` (a ``tqdm.auto`` bar on stderr) or a factory
+``progress(total=N, desc="...")`` returning a :class:`Bar` (``tqdm.tqdm`` is one). The command line shows a bar
+only on a terminal and never with ``--json`` (:func:`terminal_bar`).
 """
 
 from __future__ import annotations
@@ -51,11 +43,8 @@ class _Silent:
 
 
 def open_bar(progress: ProgressLike, total: int, desc: str, **options: Any) -> Bar:
-    """A bar for ``total`` steps as ``progress`` asks (see the module's docstring).
-
-    ``options`` (such as ``unit="run"``) are passed to a tqdm bar and ignored by
-    other factories that do not take them.
-    """
+    """A bar for ``total`` steps as ``progress`` asks; ``options`` (``unit="run"``) go to tqdm, and to a factory
+    that takes them."""
     if progress is None or progress is False:
         return _Silent()
     if progress is True:

@@ -63,11 +63,7 @@ def groups_of(entities) -> list[str]:
 
 
 def blueprint(entities=SERIES):
-    """A rerun blueprint with one time-series view per group of ``entities``, stacked vertically.
-
-    Each view's origin is its group (``angle``, ``temperature``, ...), so every
-    series under ``angle/`` shares one plot, and so on.
-    """
+    """A rerun blueprint: one time-series view per group of ``entities`` (its origin), stacked vertically."""
     import rerun.blueprint as rrb
 
     views = []
@@ -91,12 +87,8 @@ def series_of(result: Recordable) -> dict[str, np.ndarray]:
 
 def recording_of(result: Recordable, recording_id: str | None = None,
                  extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
-    """``result`` logged into a new, unconnected rerun recording stream (held in memory).
-
-    Returns ``(stream, series)``, ``series`` being every entity path logged (see
-    :func:`save_rrd` for the arguments). The stream goes to a file
-    (:func:`save_rrd`) or to a viewer (:func:`notebook_viewer`).
-    """
+    """``(stream, series)``: ``result`` logged into a new unconnected rerun stream held in memory, and every
+    entity path logged (arguments as :func:`save_rrd`)."""
     import rerun as rr
 
     if recording_id is None:
@@ -118,12 +110,8 @@ def recording_of(result: Recordable, recording_id: str | None = None,
 
 def notebook_viewer(result: Recordable, width: int | str = "auto", height: int = 640,
                     extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
-    """The rerun viewer for ``result`` inside a Jupyter notebook (needs the ``rerun-notebook`` package).
-
-    Returns a ``rerun.notebook.Viewer``; display it as a cell's last value. The
-    viewer's files come from where ``RERUN_NOTEBOOK_ASSET`` says (``serve-local``:
-    served from the installed package by this kernel, no network needed).
-    """
+    """The rerun viewer of ``result`` in a notebook (``rerun-notebook``; its files from where
+    ``RERUN_NOTEBOOK_ASSET`` says, ``serve-local``: no network)."""
     from rerun.notebook import Viewer
 
     rec, series = recording_of(result, extra=extra)
@@ -133,23 +121,15 @@ def notebook_viewer(result: Recordable, width: int | str = "auto", height: int =
 def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
-    """Write ``result`` to a rerun ``.rrd`` file.
+    """Write ``result`` to a rerun ``.rrd`` file; returns its path.
 
     Parameters
     ----------
-    result
-        A closed-loop run.
     path
-        Target file. Refuses to replace an existing file unless ``force``
-        (and never replaces anything but a regular file). The recording is
-        encoded in memory (rerun's memory sink), the free space checked, and
-        the bytes installed with :func:`tpf.safeio.atomic_write_bytes`
-        (mode 0666 less the umask, like the CSVs): a full disk, a file-size
-        limit or an interrupt leaves nothing half-written. (rerun's own file
-        sink can hang on a full disk.)
+        Target; an existing regular file is replaced only with ``force``. Encoded in memory, the free space
+        checked, then :func:`tpf.safeio.atomic_write_bytes` (rerun's file sink can hang on a full disk).
     recording_id
-        Explicit id (default: derived from the controller, frequency and seed,
-        so the same run always gets the same id).
+        Default: derived from the controller, frequency and seed (the same run, the same id).
     extra
         More series: entity path -> (values, display name, RGB colour).
     """

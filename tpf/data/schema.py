@@ -1,32 +1,12 @@
 """The recorded-data schema: reading, validating and writing it.
 
-A directory of identification data holds
-
-* one CSV per trial, named ``step_{V:.1f}V_trial{n}.csv``, with the columns
-  ``time_s, v_in_V, v_out_V, temperature_C, angle_deg``;
-* ``rig.json`` with ``R1_ohm``..``R4_ohm``, ``ambient_C``, ``v_min_V`` and
-  ``sample_period_s`` (other keys are kept as metadata).
-
-Row ``k`` is the sample at ``t_k``: ``v_out_V`` (bridge amplifier output),
-``temperature_C`` (camera) and ``angle_deg`` (encoder) were read at ``t_k``;
-``v_in_V`` is the drive commanded at ``t_k`` and held until ``t_{k+1}``. So the
-bridge reading of row ``k`` was excited by ``v_in_V`` of row ``k-1`` (and the
-first row by ``v_min_V``, the rest drive). Any rig, real or virtual, that
-writes this schema can be identified by :mod:`tpf.identify`.
-
-Every problem found raises a :class:`~tpf.errors.TPFError` subclass whose
-message names the file and the problem.
-
-Limits (:mod:`tpf.validate`): a trial file holds at most 32 MiB, ``rig.json``
-at most 1 MiB, a directory at most 200 trial files of at most 64 MiB together
-(checked before any is read); a row holds no more fields than the header (a
-decimal comma would otherwise split a value silently); ``rig.json`` nests at most
-32 levels, its integers have at most 30 digits and it holds no ``NaN`` or
-``Infinity``; its resistors lie in 0.01 ohm .. 100 Mohm. A trial file's name
-must be exactly the canonical ASCII ``step_{V:.1f}V_trial{n}.csv`` (no
-``trial01``, ``04.0V`` or other digits), and a record must follow the step
-protocol: rest at ``v_min_V``, heating at the voltage its name gives, and
-cooling at ``v_min_V`` again, each at least :data:`MIN_PHASE_S` long.
+A directory holds one CSV per trial, ``step_{V:.1f}V_trial{n}.csv`` (canonical ASCII names only), with the
+columns ``time_s, v_in_V, v_out_V, temperature_C, angle_deg``, and ``rig.json`` with ``R1_ohm``..``R4_ohm``,
+``ambient_C``, ``v_min_V``, ``sample_period_s`` (other keys kept as metadata). Row ``k``'s readings were taken
+at ``t_k``; ``v_in_V`` is the drive commanded then and held until ``t_{k+1}``, so row ``k``'s bridge reading
+was excited by row ``k-1``'s drive (the first by ``v_min_V``). A record follows eq. (15): rest, heating at its
+name's voltage, cooling, each at least :data:`MIN_PHASE_S`. Sizes, counts and JSON are bounded
+(:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file.
 """
 
 from __future__ import annotations
@@ -50,25 +30,9 @@ from ..safeio import atomic_write_bytes, describe_os_error, read_regular_file
 from ..validate import (MAX_RIG_JSON_BYTES, MAX_TOTAL_TRIAL_BYTES, MAX_TRIAL_FILE_BYTES, MAX_TRIAL_FILES,
                         strict_json_loads)
 
-__all__ = [
-    "COLUMNS",
-    "RIG_KEYS",
-    "TRIAL_PATTERN",
-    "RigInfo",
-    "Trial",
-    "IdentificationData",
-    "trial_filename",
-    "read_rig_json",
-    "read_trial",
-    "read_directory",
-    "write_trial",
-    "write_rig_json",
-    "trial_csv_text",
-    "rig_json_text",
-    "atomic_write_text",
-    "AMBIENT_TOLERANCE_K",
-    "MIN_PHASE_S",
-]
+__all__ = ["COLUMNS", "RIG_KEYS", "TRIAL_PATTERN", "RigInfo", "Trial", "IdentificationData", "trial_filename",
+           "read_rig_json", "read_trial", "read_directory", "write_trial", "write_rig_json", "trial_csv_text",
+           "rig_json_text", "atomic_write_text", "AMBIENT_TOLERANCE_K", "MIN_PHASE_S"]
 
 COLUMNS = ("time_s", "v_in_V", "v_out_V", "temperature_C", "angle_deg")
 RIG_KEYS = ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm", "ambient_C", "v_min_V", "sample_period_s")
@@ -204,15 +168,8 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
 
 
 def read_trial(path: str | os.PathLike, sample_period_s: float | None = None) -> Trial:
-    """Read and validate one trial CSV.
-
-    Parameters
-    ----------
-    path
-        A file named ``step_{V:.1f}V_trial{n}.csv``.
-    sample_period_s
-        If given, the time column must advance by this step (to 1 %).
-    """
+    """Read and validate one trial CSV ``step_{V:.1f}V_trial{n}.csv``; with ``sample_period_s`` its time column
+    must advance by that step (to 1 %)."""
     path = Path(path)
     m = TRIAL_PATTERN.match(path.name)
     if not m:
@@ -308,11 +265,8 @@ def _is_float(text: str) -> bool:
 
 
 def read_directory(directory: str | os.PathLike) -> IdentificationData:
-    """Read every trial of a directory and its ``rig.json``, validating all of it.
-
-    Every failure, including an unreadable directory or one removed while
-    it is read, raises a :class:`~tpf.errors.TPFError` naming the path.
-    """
+    """Read and validate every trial of a directory and its ``rig.json``; every failure (an unreadable or
+    vanishing directory too) is a :class:`~tpf.errors.TPFError` naming the path."""
     directory = Path(directory)
     try:
         return _read_directory(directory)
@@ -409,8 +363,7 @@ def _check_protocol(path: Path, trial: Trial, rig: RigInfo) -> None:
         raise DataError(f"{path}: v_out_V is constant at {trial.v_out_V[0]:g} V: the bridge signal is missing")
 
 
-#: A record starts at rest: its first camera readings must lie within this
-#: many kelvin of ``rig.json``'s ambient (catches kelvin or degF columns).
+#: A record starts at rest: its first camera readings lie within this many kelvin of the ambient [K].
 AMBIENT_TOLERANCE_K = 15.0
 
 
@@ -428,13 +381,8 @@ def _check_ambient(path: Path, trial: Trial, rig: RigInfo) -> None:
 
 # --------------------------------------------------------------------------- writing
 def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -> Path:
-    """Write ``text`` to ``path`` atomically; refuse to replace a file unless ``force``.
-
-    The text goes to a temporary file in the same directory, which is then
-    renamed over the target, so an interrupted or failed write leaves no
-    half-written file behind (see :func:`tpf.safeio.atomic_write_bytes`;
-    missing parent directories are created).
-    """
+    """Write ``text`` to ``path`` atomically (:func:`tpf.safeio.atomic_write_bytes`, parents created); refuse to
+    replace a file unless ``force``."""
     return atomic_write_bytes(path, text.encode("utf-8"), force=force, make_parents=True)
 
 
