@@ -35,11 +35,14 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".control.factory": ("ControllerSpec", "build_controller"),
     ".data": ("data_dir", "read_directory"),
     ".errors": ("FibreDamageError", "OverheatWarning", "ParameterError", "TPFError"),
-    ".experiments": ("desired_angle_deg", "generate_identification_data"),
+    ".experiments": ("desired_angle_deg", "generate_identification_data", "run_step_experiment", "step_voltage",
+                     "trial_seed"),
     ".identify": ("IdentificationResult", "identify"),
-    ".loop": ("RunResult", "plot_runs", "run", "tracking_run"),
+    ".loop": ("RunResult", "plot_runs", "run", "tracking_run", "DEFAULT_PERIODS", "SCORED_PERIODS"),
     ".models": ("AngleInverse", "feedforward_input", "saturate"),
-    ".params": ("AngleModel", "Bridge", "ControllerConfig", "RigParams", "RigStructure", "ThermalModel"),
+    ".params": ("AngleModel", "Bridge", "ControllerConfig", "FibreParams", "Instruments", "RigParams", "RigStructure",
+                "ThermalModel"),
+    ".record": ("notebook_viewer", "read_rrd_counts", "save_rrd"),
     ".rig": ("Reading", "Rig", "VirtualRig"),
     ".rig.structures": ("variant_params",),
     ".selection": ("ModelSelection", "select_angle_model"),
@@ -58,11 +61,14 @@ if TYPE_CHECKING:  # the same names for static type checkers
                                     TemperatureEstimator, interlock_fault)
     from .data import data_dir, read_directory
     from .errors import FibreDamageError, OverheatWarning, ParameterError, TPFError
-    from .experiments import desired_angle_deg, generate_identification_data
+    from .experiments import (desired_angle_deg, generate_identification_data, run_step_experiment, step_voltage,
+                              trial_seed)
     from .identify import IdentificationResult, identify
-    from .loop import RunResult, plot_runs, run, tracking_run
+    from .loop import DEFAULT_PERIODS, SCORED_PERIODS, RunResult, plot_runs, run, tracking_run
     from .models import AngleInverse, feedforward_input, saturate
-    from .params import AngleModel, Bridge, ControllerConfig, RigParams, RigStructure, ThermalModel
+    from .params import (AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, RigStructure,
+                         ThermalModel)
+    from .record import notebook_viewer, read_rrd_counts, save_rrd
     from .rig import Reading, Rig, VirtualRig
     from .rig.structures import variant_params
     from .selection import ModelSelection, select_angle_model

@@ -23,8 +23,8 @@ __all__ = ["TABLE_I_VOLTAGES", "TRIALS_PER_VOLTAGE", "STEP_ON_S", "STEP_OFF_S", 
 
 TABLE_I_VOLTAGES = paper.TABLE_I_VOLTAGES_V
 TRIALS_PER_VOLTAGE = paper.TRIALS_PER_VOLTAGE
-STEP_ON_S = 5.0
-STEP_OFF_S = 40.0
+STEP_ON_S = paper.STEP_ON_S
+STEP_OFF_S = paper.STEP_OFF_S
 #: Record length: 5 s of rest, 35 s of heating, then 30 s of cooling (about twelve of the virtual
 #: rig's 2.4 s cooling time constants).
 STEP_RECORD_S = 70.0

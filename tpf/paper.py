@@ -8,7 +8,7 @@ comparison with Table III (``python -m tpf reproduce``).
 
 from __future__ import annotations
 
-__all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "TABLE_III_RMS_DEG", "TABLE_III_FREQUENCIES_HZ", "KP", "KI",
+__all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "STEP_ON_S", "STEP_OFF_S", "TABLE_III_RMS_DEG", "TABLE_III_FREQUENCIES_HZ", "KP", "KI",
            "TAU_S", "DT_S", "V_MIN_V", "V_MAX_V", "AMBIENT_C", "TRAJECTORY_START_S", "TRAJECTORY_AMPLITUDE_DEG",
            "TRAJECTORY_FREQUENCIES_HZ"]
 
@@ -16,6 +16,9 @@ __all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "TABLE_III_RMS_DEG", "TAB
 TABLE_I_VOLTAGES_V: tuple[float, ...] = (4.0, 3.6, 3.0, 2.4, 1.8)
 #: Trials per reference voltage (section III: "three trials are performed for each voltage").
 TRIALS_PER_VOLTAGE = 3
+#: The step input of eq. (15): V_ref for STEP_ON_S < t < STEP_OFF_S [s], V_min otherwise.
+STEP_ON_S = 5.0
+STEP_OFF_S = 40.0
 
 #: Table III: RMS tracking error [deg] of the two controllers at the two trajectory frequencies (section IV).
 TABLE_III_RMS_DEG: dict[str, dict[str, float]] = {
