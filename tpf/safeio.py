@@ -218,12 +218,7 @@ def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
 
 def _probe(directory: Path, name: str, shown: Path) -> None:
     """Create and remove a temporary file as the write will: a read-only or full file system fails here."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise FileAccessError(f"{shown}: cannot write: {describe_os_error(exc)}") from None
-    os.close(fd)
-    _unlink_quietly(Path(tmp))
+    _unlink_quietly(_write_temp(directory, name, b"", shown))
 
 
 def _lstat(path: Path) -> os.stat_result | None:
