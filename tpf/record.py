@@ -1,22 +1,8 @@
-"""Rerun recordings of closed-loop runs.
+"""Rerun recordings of closed-loop runs: one ``send_columns`` per signal on the duration timeline ``time`` [s].
 
-A finished :class:`~tpf.loop.RunResult` is logged column-wise, one
-``send_columns`` call per signal, on a single duration timeline ``time``
-(seconds). Signals are grouped under parents that share a plot in the viewer:
-
-=================  ==============================================================
-``angle/*``        ``desired``, ``measured`` (encoder), ``true`` [deg]
-``temperature/*``  ``desired``, ``estimated``, ``true`` rise [K]
-``input/*``        ``v_in`` [V], ``u_ff``, ``u_fb`` [V^2]
-``sensor/*``       ``r_tpf``, the heater resistance from eq. (14) [ohm]
-=================  ==============================================================
-
-Each series' name and colour are logged once, as static data. A run can carry
-further series (:func:`save_rrd`'s ``extra``), such as a Kalman filter's
-uncertainty band. Every recording carries a blueprint (:func:`blueprint`): one
-time-series plot per group, stacked, so that the viewer opens with the series
-of a group in one plot rather than one plot per series. Open a recording with
-``rerun FILE.rrd``.
+Series are grouped (one plot each in the viewer, by :func:`blueprint`): ``angle/*`` (desired, measured, true
+[deg]), ``temperature/*`` (desired, estimated, true rise [K]), ``input/*`` (``v_in`` [V], ``u_ff``, ``u_fb``
+[V^2]) and ``sensor/r_tpf`` (eq. 14 [ohm]). Open a recording with ``rerun FILE.rrd``.
 """
 
 from __future__ import annotations
@@ -24,17 +10,14 @@ from __future__ import annotations
 import os
 import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from .errors import ParameterError
 from .safeio import atomic_write_bytes, check_free_space, check_writable_target
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .loop import RunResult
-
-__all__ = ["SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
+__all__ = ["Recordable", "SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
            "read_rrd_counts", "read_rrd_views"]
 
 APPLICATION_ID = "tpf"
@@ -54,6 +37,16 @@ SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
 }
 
 
+class Recordable(Protocol):
+    """What a recording reads of a run (a :class:`tpf.RunResult` is one): its name, times and the
+    arrays named in :data:`SERIES`."""
+
+    controller: str
+    frequency_Hz: float | None
+    time_s: np.ndarray
+    meta: dict[str, Any]
+
+
 #: The groups, in the order the viewer stacks their plots, with the plots' titles.
 GROUPS: dict[str, str] = {
     "angle": "angle [deg]",
@@ -70,11 +63,7 @@ def groups_of(entities) -> list[str]:
 
 
 def blueprint(entities=SERIES):
-    """A rerun blueprint with one time-series view per group of ``entities``, stacked vertically.
-
-    Each view's origin is its group (``angle``, ``temperature``, ...), so every
-    series under ``angle/`` shares one plot, and so on.
-    """
+    """A rerun blueprint: one time-series view per group of ``entities`` (its origin), stacked vertically."""
     import rerun.blueprint as rrb
 
     views = []
@@ -91,19 +80,15 @@ def _stable_id(name: str) -> uuid.UUID:
     return uuid.uuid5(uuid.NAMESPACE_URL, f"tpf/blueprint/{name}")
 
 
-def series_of(result: "RunResult") -> dict[str, np.ndarray]:
+def series_of(result: Recordable) -> dict[str, np.ndarray]:
     """The arrays a recording holds, keyed by entity path."""
     return {path: np.asarray(getattr(result, attr), dtype=float) for path, (attr, _, _) in SERIES.items()}
 
 
-def recording_of(result: "RunResult", recording_id: str | None = None,
+def recording_of(result: Recordable, recording_id: str | None = None,
                  extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
-    """``result`` logged into a new, unconnected rerun recording stream (held in memory).
-
-    Returns ``(stream, series)``, ``series`` being every entity path logged (see
-    :func:`save_rrd` for the arguments). The stream goes to a file
-    (:func:`save_rrd`) or to a viewer (:func:`notebook_viewer`).
-    """
+    """``(stream, series)``: ``result`` logged into a new unconnected rerun stream held in memory, and every
+    entity path logged (arguments as :func:`save_rrd`)."""
     import rerun as rr
 
     if recording_id is None:
@@ -123,40 +108,28 @@ def recording_of(result: "RunResult", recording_id: str | None = None,
     return rec, series
 
 
-def notebook_viewer(result: "RunResult", width: int | str = "auto", height: int = 640,
+def notebook_viewer(result: Recordable, width: int | str = "auto", height: int = 640,
                     extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
-    """The rerun viewer for ``result`` inside a Jupyter notebook (needs the ``rerun-notebook`` package).
-
-    Returns a ``rerun.notebook.Viewer``; display it as a cell's last value. The
-    viewer's files come from where ``RERUN_NOTEBOOK_ASSET`` says (``serve-local``:
-    served from the installed package by this kernel, no network needed).
-    """
+    """The rerun viewer of ``result`` in a notebook (``rerun-notebook``; its files from where
+    ``RERUN_NOTEBOOK_ASSET`` says, ``serve-local``: no network)."""
     from rerun.notebook import Viewer
 
     rec, series = recording_of(result, extra=extra)
     return Viewer(width=width, height=height, recording=rec, blueprint=blueprint(series))
 
 
-def save_rrd(result: "RunResult", path: str | os.PathLike, recording_id: str | None = None,
+def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
-    """Write ``result`` to a rerun ``.rrd`` file.
+    """Write ``result`` to a rerun ``.rrd`` file; returns its path.
 
     Parameters
     ----------
-    result
-        A closed-loop run.
     path
-        Target file. Refuses to replace an existing file unless ``force``
-        (and never replaces anything but a regular file). The recording is
-        encoded in memory (rerun's memory sink), the free space checked, and
-        the bytes installed with :func:`tpf.safeio.atomic_write_bytes`
-        (mode 0666 less the umask, like the CSVs): a full disk, a file-size
-        limit or an interrupt leaves nothing half-written. (rerun's own file
-        sink can hang on a full disk.)
+        Target; an existing regular file is replaced only with ``force``. Encoded in memory, the free space
+        checked, then :func:`tpf.safeio.atomic_write_bytes` (rerun's file sink can hang on a full disk).
     recording_id
-        Explicit id (default: derived from the controller, frequency and seed,
-        so the same run always gets the same id).
+        Default: derived from the controller, frequency and seed (the same run, the same id).
     extra
         More series: entity path -> (values, display name, RGB colour).
     """
