@@ -18,18 +18,9 @@ from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
 from tpf.control.estimate import ModelEstimator
 from tpf.control.interface import TemperatureEstimator
-from tpf.control.kalman import (
-    KalmanDesign,
-    OneNodeKalmanEstimator,
-    SensorModel,
-    TwoNodeEKF,
-    TwoNodeFit,
-    TwoNodeModel,
-    identify_two_node,
-    make_estimator,
-    make_kalman_controller,
-    process_noise_from_residuals,
-)
+from tpf.control.kalman import KalmanDesign, OneNodeKalmanEstimator, TwoNodeEKF, make_estimator, make_kalman_controller
+from tpf.identify import TwoNodeFit, identify_two_node, process_noise_from_residuals
+from tpf.two_node import SensorModel, TwoNodeModel
 from tpf.analysis.estimation import nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics

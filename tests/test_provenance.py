@@ -18,7 +18,9 @@ from scipy import signal
 import tpf
 from tpf.cli import main
 from tpf.control.factory import build_controller
-from tpf.control.kalman import TwoNodeModel, design_kalman, identify_two_node, make_kalman_controller
+from tpf.control.kalman import design_kalman, make_kalman_controller
+from tpf.identify import identify_two_node
+from tpf.two_node import TwoNodeModel
 from tpf.errors import FitError, ProvenanceError
 from tpf.experiments import generate_identification_data
 from tpf.control.factory import predictive_angle_model

@@ -1,58 +1,43 @@
-"""Identification of eq. (7) and eq. (1) from step records (section III.B).
+"""Identification of eq. (7) and eq. (1) from step records (section III.B), and of the Kalman filters' models.
 
-Two fits of the thermal model are offered:
-
-* **output error** (:func:`fit_thermal_output_error`): run eq. (7)
-  recursively from the measured resistance and input, and minimise the
-  squared difference between its output and the camera's temperature rise.
-  The paper names only its solver (the generalised reduced gradient method),
-  not its objective; output error is our choice, the fit the controller needs,
-  because the controller also runs eq. (7) recursively on its own output;
-* **equation error** (:func:`fit_thermal_equation_error`): ordinary least
-  squares of ``dT_k`` on ``dT_{k-1}`` (the *measured* previous value) and the
-  other regressors. It is linear and instant, but biased by the camera's noise
-  in the regressor ``dT_{k-1}`` and optimises one-step prediction, which at
-  100 Hz says little about a simulation over thousands of steps.
-
-The angle model is fitted by output error from the camera's temperature rise to
-the encoder angle. Only ``c/b`` and ``k_s/b`` can be identified from angle and
-temperature records (scaling ``c``, ``b`` and ``k_s`` together changes no
-prediction of eq. 2); the scale is fixed by setting ``k_s`` to the passive
-stiffness of the two fibres computed from their geometry and a handbook shear
-modulus, :func:`nominal_pair_stiffness`.
+Eq. (7) is fitted by **output error** (:func:`fit_thermal_output_error`: eq. 7
+run recursively from the measured ``dR, dV2``, as the controller runs it; the
+paper names only its solver) or by **equation error**
+(:func:`fit_thermal_equation_error`: linear least squares, biased by the
+camera's noise in ``dT_{k-1}``). Eq. (1) is fitted by output error from the
+camera's rise to the encoder; only ``c/b`` and ``k_s/b`` are identifiable, the
+scale is fixed by :func:`nominal_pair_stiffness`. The two-node model, the
+amplifier offset and the filters' process noise are fitted by
+:func:`identify_two_node`, :func:`process_noise_from_residuals` and
+:func:`one_node_process_noise`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import optimize, signal
 
 from .data.schema import IdentificationData, Trial, read_directory
-from .errors import DataError, ParameterError, ProvenanceError
-from .models import bridge_resistance, r2_voltage, simulate_angle, simulate_thermal
-from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, ThermalModel
+from .errors import DataError, FitError, ParameterError, ProvenanceError
+from .models import bridge_resistance, heater_power, r2_voltage, simulate_angle, simulate_thermal
+from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, Instruments, ThermalModel
+from .two_node import SensorModel, TwoNodeModel
 
-__all__ = [
-    "PreparedTrial",
-    "prepare_trial",
-    "nominal_pair_stiffness",
-    "fit_thermal_output_error",
-    "fit_thermal_equation_error",
-    "fit_angle",
-    "fit_angle_softening",
-    "identify_angle_softening",
-    "FitQuality",
-    "evaluate",
-    "IdentificationResult",
-    "identify",
-    "holdout_validation",
-]
+__all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors", "nominal_pair_stiffness",
+           "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error", "fit_angle",
+           "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate", "IdentificationResult",
+           "identify", "holdout_validation", "TwoNodeFit", "trial_signals", "identify_two_node",
+           "process_noise_from_residuals", "one_node_process_noise"]
+
+
+def read_records(source: IdentificationData | str | os.PathLike) -> IdentificationData:
+    """``source`` if already read, else :func:`~tpf.data.schema.read_directory` of it."""
+    return source if isinstance(source, IdentificationData) else read_directory(Path(source))
 
 
 def nominal_pair_stiffness(fibre: FibreParams | None = None) -> float:
@@ -97,8 +82,8 @@ class PreparedTrial:
     T_o: float
 
 
-def _rest_rows(v_in: np.ndarray) -> int:
-    """Number of leading rows before the drive first changes (at least 1)."""
+def rest_rows(v_in: np.ndarray) -> int:
+    """Number of leading rows before the drive first changes: the rest that defines ``R_o, V_o, T_o``."""
     changed = np.nonzero(v_in != v_in[0])[0]
     return int(changed[0]) if changed.size else len(v_in)
 
@@ -113,7 +98,7 @@ def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> Pre
     if not np.isfinite(R).all() or (R <= 0).any():
         raise DataError(f"{trial.name}: eq. (14) gives a non-positive resistance; "
                         f"check v_out_V and the resistors in rig.json")
-    n_rest = _rest_rows(trial.v_in_V)
+    n_rest = rest_rows(trial.v_in_V)
     R_o = float(np.mean(R[:n_rest]))
     V_o = float(v_rest * bridge.R2_ohm / (R_o + bridge.R2_ohm))
     V = r2_voltage(v_e, R, bridge.R2_ohm)
@@ -124,11 +109,12 @@ def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> Pre
                          theta=theta, R_o=R_o, V_o=V_o, T_o=T_o)
 
 
-def _prepare_all(data: IdentificationData) -> list[PreparedTrial]:
+def prepare_all(data: IdentificationData) -> list[PreparedTrial]:
+    """:func:`prepare_trial` for every trial of ``data``, with its rig's bridge, ``V_min`` and period."""
     return [prepare_trial(t, data.rig.bridge, data.rig.v_min_V, data.rig.sample_period_s) for t in data.trials]
 
 
-def _regressors(p: PreparedTrial) -> np.ndarray:
+def regressors(p: PreparedTrial) -> np.ndarray:
     """Columns ``dR, dV2, dR^2, dR dV2`` of eq. (7)."""
     return np.column_stack([p.dR, p.dV2, p.dR * p.dR, p.dR * p.dV2])
 
@@ -148,7 +134,7 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
     """
     rows, target = [], []
     for p in trials:
-        reg = _regressors(p)
+        reg = regressors(p)
         rows.append(np.column_stack([p.dT[:-1], reg[1:]]))
         target.append(p.dT[1:])
     A = np.vstack(rows)
@@ -158,7 +144,14 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
     return np.array([b1, *map(float, coef[1:])])
 
 
-def _oe_residuals_and_jac(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]):
+def output_error_residuals(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` over ``trials`` and its exact Jacobian (recursive filters).
+
+    ``regs`` are the trials' :func:`regressors`.
+    """
+    from scipy import signal
+
     b1 = x[0]
     res, jac = [], []
     a = [1.0, -b1]
@@ -176,15 +169,21 @@ def _oe_residuals_and_jac(x: np.ndarray, trials: list[PreparedTrial], regs: list
 def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel | None = None) -> ThermalModel:
     """Output-error fit of eq. (7): minimise ``sum (sim_k - dT_k)^2`` over all trials.
 
-    The simulation starts from ``dT = 0`` at each record's first row and is
-    driven by the measured ``dR`` and ``dV2``; the exact Jacobian is itself a
-    recursive filter, so the fit is a bounded Gauss-Newton (trust-region
-    reflective) iteration. Two starts are tried, the equation-error estimate
-    and a physical one (``tau = 3 s``, power-only input), and the better kept.
+    Simulated from ``dT = 0`` with the measured ``dR, dV2``; bounded Gauss-Newton
+    (trust-region reflective) with the exact Jacobian (:func:`output_error_residuals`),
+    from ``initial``, the equation-error estimate and a physical start
+    (``tau = 3 s``, power only); the best is kept.
+
+    Raises
+    ------
+    DataError
+        No trials, or the fit gives no valid model.
     """
+    from scipy import optimize
+
     if not trials:
         raise DataError("no trials to fit")
-    regs = [_regressors(p) for p in trials]
+    regs = [regressors(p) for p in trials]
     starts = []
     if initial is not None:
         starts.append(np.array([initial.b1, initial.b2, initial.b3, initial.b4, initial.b5]))
@@ -194,23 +193,24 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
     dt = trials[0].dt
     # physical start: C = 0.015 J/K, tau = 3 s, P = V^2 R / R2^2 (b3 ~ dt R_o/(C R2^2))
     starts.append(np.array([float(np.exp(-dt / 3.0)), 0.0, dt * 0.02 / 0.015, 0.0, dt * 0.02 / 0.015]))
+    last: list = [None, None]  # residual and Jacobian come from one pass: keep the last x's
+
+    def both(x):
+        key = x.tobytes()
+        if last[0] != key:
+            last[0], last[1] = key, output_error_residuals(x, trials, regs)
+        return last[1]
+
+    lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
+    hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
     best = None
     for s in starts:
         x0 = np.array(s, dtype=float)
         if not np.isfinite(x0).all():
             continue
         x0[0] = min(max(x0[0], 0.0), 1.0 - 1e-6)
-
-        def fun(x):
-            return _oe_residuals_and_jac(x, trials, regs)[0]
-
-        def jac(x):
-            return _oe_residuals_and_jac(x, trials, regs)[1]
-
-        lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
-        hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
-        sol = optimize.least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
-                                     xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=500)
+        sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], bounds=(lo, hi),
+                                     x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=500)
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x
@@ -227,6 +227,8 @@ def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleMod
     Fits ``c/b`` and ``k_s/b``; ``k_s`` is then fixed to ``k_s``
     (default :func:`nominal_pair_stiffness`), which sets ``b`` and ``c``.
     """
+    from scipy import optimize
+
     if not trials:
         raise DataError("no trials to fit")
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
@@ -265,6 +267,8 @@ def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
     ``c/b`` and ``k_s/b`` (started from the linear fit, ``start``, default
     :func:`fit_angle`). ``k_s`` sets the scale as there.
     """
+    from scipy import optimize
+
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
     linear = start if start is not None else fit_angle(trials, k_s=k_s)
     dt = trials[0].dt
@@ -435,8 +439,8 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
     method
         ``"output_error"`` (default, see the module docstring) or ``"equation_error"``.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
-    trials = _prepare_all(data)
+    data = read_records(source)
+    trials = prepare_all(data)
     if method == "output_error":
         thermal = fit_thermal_output_error(trials)
     elif method == "equation_error":
@@ -458,8 +462,8 @@ def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> 
     The same model as ``identify(source).angle_softening`` (the same trials,
     the same linear start, the same fit), for callers that need only it.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
-    return fit_angle_softening(_prepare_all(data))
+    data = read_records(source)
+    return fit_angle_softening(prepare_all(data))
 
 
 def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,
@@ -469,13 +473,216 @@ def holdout_validation(source: IdentificationData | str | os.PathLike, held_out:
     Returns a dict with the models fitted on the training trials and a
     :class:`FitQuality` for each of the training and held-out sets.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    data = read_records(source)
     numbers = sorted({t.trial for t in data.trials})
     if held_out not in numbers or len(numbers) < 2:
         raise DataError(f"{data.directory}: hold-out needs trial {held_out} and at least one other trial")
     train = data.select([n for n in numbers if n != held_out])
     test = data.select([held_out])
     result = identify(train, method=method)
-    test_trials = _prepare_all(test)
+    test_trials = prepare_all(test)
     return {"thermal": result.thermal, "angle": result.angle, "train": result.fit,
             "test": evaluate(result.thermal, result.angle, test_trials)}
+
+
+# --------------------------------------------------------------------------- the Kalman filters' models
+@dataclass(frozen=True)
+class TwoNodeFit:
+    """The two-node model identified from step trials, and its residuals (per trial).
+
+    Attributes
+    ----------
+    model, offset_V
+        The identified :class:`~tpf.two_node.TwoNodeModel` and amplifier offset [V].
+    residual_K, sigma_K, fibre_K, excitation_V
+        Simulated minus bridge-measured winding rise [K]; the specification's standard
+        deviation per sample [K]; the simulated fibre rise [K]; the applied drive [V].
+    names
+        Trial file names.
+    chi2_per_sample
+        Mean of ``(residual/sigma)^2`` (1: all measurement noise).
+    reference_error_K
+        The fitted error of each trial's rest-mean ``R_o`` [K].
+    """
+
+    model: TwoNodeModel
+    offset_V: float
+    residual_K: tuple[np.ndarray, ...] = field(repr=False)
+    sigma_K: tuple[np.ndarray, ...] = field(repr=False)
+    fibre_K: tuple[np.ndarray, ...] = field(repr=False)
+    excitation_V: tuple[np.ndarray, ...] = field(repr=False)
+    names: tuple[str, ...] = field(repr=False)
+    chi2_per_sample: float = float("nan")
+    reference_error_K: tuple[float, ...] = field(default=(), repr=False)
+
+    def rms_K(self, min_drive_V: float = 0.0) -> float:
+        """RMS residual over samples driven at ``min_drive_V`` or more [K]."""
+        e = np.concatenate([r[v >= min_drive_V] for r, v in zip(self.residual_K, self.excitation_V)])
+        return float(np.sqrt(np.mean(e * e)))
+
+
+def trial_signals(trial: Trial, sensor: SensorModel, v_rest: float):
+    """One trial's signals for :func:`identify_two_node`.
+
+    Returns the power above rest ``V_e^2 R/(R + R2)^2`` [W], the bridge-measured
+    winding rise [K], its standard deviation by the specification [K], the applied
+    drive [V], and the first-order sensitivities ``d, e`` to an amplifier offset
+    ``b``: the rise becomes ``(rise + b d) / (1 + b e)``.
+    """
+    v_cmd = trial.excitation(v_rest)
+    R = sensor.resistance(trial.v_out_V, v_cmd)
+    if not np.isfinite(R).all() or (R <= 0).any():
+        raise DataError(f"{trial.name}: eq. (14) gives a non-positive resistance")
+    n = rest_rows(trial.v_in_V)
+    R_o = float(np.mean(R[:n]))
+    k = sensor.ohm_per_K(R_o)
+    ve = sensor.applied_drive(v_cmd)
+    power = heater_power(ve, R, sensor.bridge.R2_ohm)
+    power = power - np.mean(power[:n])
+    slope = sensor.resistance_slope(R, ve)  # an offset b moves R by slope * b, R_o by its rest mean
+    rest = float(np.mean(slope[:n]))
+    return power, (R - R_o) / k, slope * math.sqrt(sensor.voltage_variance_V2) / k, ve, (slope - rest) / k, rest / R_o
+
+
+def _cannot_fit(data: IdentificationData, reason: object) -> FitError:
+    return FitError(f"{data.directory}: the two-node model of the Kalman filter cannot be fitted to these records "
+                    f"({reason}); no Kalman design can be made from them: use the proposed controller (eq. 7), "
+                    f"or pass a KalmanDesign made elsewhere (design=)")
+
+
+def _projected(d: np.ndarray, w2: np.ndarray) -> tuple[np.ndarray, float]:
+    """``d`` less its inverse-variance weighted mean (a trial's reference error) and that mean."""
+    beta = float(np.dot(d, w2) / np.sum(w2))
+    return d - beta, beta
+
+
+def identify_two_node(source: IdentificationData | str | os.PathLike, instruments: Instruments | None = None,
+                      initial: TwoNodeModel | None = None) -> TwoNodeFit:
+    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to step trials (output error).
+
+    The winding's rise is read by eq. (14) (offset-corrected, applied drive, rest-mean
+    ``R_o``), the power from the same reading; the model's winding node is fitted to
+    it with the specification's inverse-variance weights, over ``log C_w, G_w, G_wf,
+    C_f`` and the offset (which eq. 14 turns into a jump ``~ 1/V_e`` at every change
+    of excitation). Each trial's ``R_o`` error is projected out (variable projection).
+
+    Parameters
+    ----------
+    source
+        A directory in the data schema or data already read.
+    instruments
+        The specification (default the nominal :class:`~tpf.params.Instruments`).
+    initial
+        Start (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K, no offset).
+
+    Raises
+    ------
+    FitError
+        The fit fails, does not explain the measured rise at drives >= 1 V, or its
+        slow time constant exceeds ten times the longest record.
+    """
+    from scipy import optimize
+
+    data = read_records(source)
+    info = data.rig
+    if not data.trials:
+        raise DataError(f"{data.directory}: no trials to fit")
+    dt = info.sample_period_s
+    sensor = SensorModel.from_instruments(info.bridge, instruments, ambient_C=info.ambient_C)
+    init = initial if initial is not None else TwoNodeModel(0.01, 0.006, 0.03, 0.005, dt)
+    sig0 = [trial_signals(t, sensor, info.v_min_V) for t in data.trials]
+    power = [s[0] for s in sig0]
+    scale = 1e-4  # the offset is searched in units of 0.1 mV
+
+    def residuals(p):
+        with np.errstate(over="ignore"):   # a trial step far out: inf parameters, refused by the model's check
+            params = np.exp(p[:4])
+        b = p[4] * scale
+        out = []
+        for (w, _), s in zip(TwoNodeModel(*params, dt_s=dt).simulate_many(power, fibre=False), sig0):
+            isg = 1.0 / s[2]
+            out.append(_projected(w - (s[1] + b * s[4]) / (1.0 + b * s[5]), isg * isg)[0] * isg)
+        return np.concatenate(out)
+
+    x0 = np.r_[np.log([init.C_w_J_per_K, init.G_w_W_per_K, init.G_wf_W_per_K, init.C_f_J_per_K]), 0.0]
+    try:
+        sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
+        if not sol.success:
+            raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
+        model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
+        model.discrete()
+    except (np.linalg.LinAlgError, FloatingPointError, ParameterError, ValueError) as exc:
+        if isinstance(exc, FitError):
+            raise
+        raise _cannot_fit(data, f"{type(exc).__name__}: {exc}") from None
+    offset = float(sol.x[4] * scale)
+    # final residuals with eq. (14) exactly at the identified offset
+    final = [trial_signals(t, replace(sensor, offset_V=offset), info.v_min_V) for t in data.trials]
+    sims = model.simulate_many([f[0] for f in final])
+    res, betas = zip(*(_projected(w - f[1], 1.0 / (f[2] * f[2])) for (w, _), f in zip(sims, final)))
+    sig = tuple(f[2] for f in final)
+    chi2 = float(np.mean(np.concatenate([(r / s) ** 2 for r, s in zip(res, sig)])))
+    strong = [f[3] >= 1.0 for f in final]  # where the bridge reads well the fit must explain the rise
+    rise = np.concatenate([f[1][m] for f, m in zip(final, strong)])
+    miss = np.concatenate([r[m] for r, m in zip(res, strong)])
+    if rise.size == 0 or not np.sqrt(np.mean(miss * miss)) < 0.5 * np.sqrt(np.mean(rise * rise)):
+        raise _cannot_fit(data, "the fitted model does not explain the winding's rise the bridge measured "
+                                "(residual RMS at drives >= 1 V not below half the measured rise)")
+    longest = max(float(t.time_s[-1] - t.time_s[0]) for t in data.trials)
+    slow = model.time_constants_s()[0]
+    if not slow < 10.0 * longest:
+        raise _cannot_fit(data, f"its slow time constant, {slow:.3g} s, is not identified by records of at most "
+                                f"{longest:.0f} s")
+    return TwoNodeFit(model=model, offset_V=offset, residual_K=tuple(res), sigma_K=sig,
+                      fibre_K=tuple(f for _, f in sims), excitation_V=tuple(f[3] for f in final),
+                      names=tuple(t.name for t in data.trials), chi2_per_sample=chi2, reference_error_K=tuple(betas))
+
+
+def process_noise_from_residuals(fit: TwoNodeFit) -> float:
+    """Variance ``q_P`` [W^2 per step] of white noise on the two-node model's power input.
+
+    For ``x_k = A x_{k-1} + B (P_k + w_k)`` the winding residual has lag-one
+    autocovariance ``gamma(1) = q_P c A Sigma c^T``, ``Sigma = A Sigma A^T + B B^T``,
+    ``c = [1, 0]``; white measurement noise adds nothing to it. ``gamma(1)`` is pooled
+    with weights ``1/(sigma_k sigma_{k-1})^2``.
+
+    Raises
+    ------
+    DataError
+        ``gamma(1) <= 0``.
+    """
+    from scipy import linalg
+
+    a, b = fit.model.discrete()
+    gain = float((a @ linalg.solve_discrete_lyapunov(a, np.outer(b, b)))[0, 0])
+    num = den = 0.0
+    for e, s in zip(fit.residual_K, fit.sigma_K):
+        w = 1.0 / (s[1:] * s[:-1]) ** 2
+        num += float(np.sum(w * e[1:] * e[:-1]))
+        den += float(np.sum(w))
+    g1 = num / den
+    if not g1 > 0:
+        raise DataError(f"the residuals' lag-one autocovariance is {g1:.3g} K^2: no model error to speak of")
+    return g1 / gain
+
+
+def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
+    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state: ``gamma(1) (1 - b1^2) / b1``.
+
+    ``gamma(1)`` is the lag-one autocovariance of eq. (7)'s output-error residual
+    against the camera (unbiased by its white noise).
+
+    Raises
+    ------
+    DataError
+        ``gamma(1) <= 0``.
+    """
+    num = den = 0.0
+    for p in trials:
+        e = simulate_thermal(thermal, p.dR, p.dV2) - p.dT
+        num += float(np.sum(e[1:] * e[:-1]))
+        den += len(e) - 1
+    g1 = num / den
+    if not g1 > 0:
+        raise DataError(f"eq. (7)'s residuals have lag-one autocovariance {g1:.3g} K^2")
+    return g1 * (1.0 - thermal.b1 ** 2) / thermal.b1

@@ -1,25 +1,13 @@
-"""The structure of the angle model chosen from the records: leave-one-voltage-out validation.
+"""The angle model's structure chosen from the records: leave-one-voltage-out validation.
 
-The predictive controllers (:mod:`tpf.control.preview`, :mod:`tpf.control.mpc`)
-invert or predict the angle model exactly, so its error is theirs. Which
-structure that model should have is a question for the records, not for the
-rig: eq. (1) with a softening spring happens to be the calibrated virtual
-rig's own joint law, and a rig of another structure (:mod:`tpf.rig.structures`)
-needs another. :func:`select_angle_model` fits every candidate of
-:data:`CANDIDATES` (terms of :class:`~tpf.params.AngleModel`, alone or
-combined) from the camera's temperature rise to the encoder angle, by output
-error as :func:`tpf.identify.fit_angle`, on the records of all voltages but
-one, and scores it on the voltage left out. Among the candidates whose pooled
-validation error is within :data:`SELECTION_TOLERANCE` (2 %) of the lowest,
-the one with the fewest parameters is chosen (the first of :data:`CANDIDATES`
-on a tie) and fitted again on every record: a slow mode whose fit runs to the
-end of its range, or a softening of a few parts in ten thousand, reproduces
-its simpler parent to a fraction of a percent, and the simpler model is the
-one to keep.
-
-Its only input is the records. The scale of ``c, b, k_s`` is fixed as in
-:func:`tpf.identify.fit_angle` (the nominal pair stiffness) and changes no
-prediction.
+The predictive controllers invert or predict the angle model exactly, so its
+structure is chosen from the records: every candidate of :data:`CANDIDATES`
+(terms of :class:`~tpf.params.AngleModel`) is fitted by output error, camera
+rise to encoder angle, on all voltages but one and scored on the one left out.
+Among the candidates within :data:`SELECTION_TOLERANCE` of the lowest pooled
+error, the one with the fewest parameters (the first on a tie) is chosen and
+fitted on every record. The scale of ``c, b, k_s`` is fixed as in
+:func:`tpf.identify.fit_angle`.
 """
 
 from __future__ import annotations
@@ -31,11 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import optimize
 
-from .data.schema import IdentificationData, read_directory
+from .data.schema import IdentificationData
 from .errors import DataError, ParameterError
-from .identify import PreparedTrial, _prepare_all, fit_angle, fit_angle_softening, nominal_pair_stiffness
+from .identify import PreparedTrial, fit_angle, fit_angle_softening, nominal_pair_stiffness, prepare_all, read_records
 from .models import simulate_angle
 from .params import MAX_SOFTENING_PER_K, QUADRATIC_RANGE_PER_K, AngleModel
 
@@ -77,19 +64,23 @@ def _model(x: np.ndarray, terms: tuple[str, ...], k_s: float) -> AngleModel:
     return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s, **kw)
 
 
-def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
+def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None,
+                  linear: AngleModel | None = None) -> AngleModel:
     """Output-error fit of candidate ``name`` (:data:`CANDIDATES`), camera rise to encoder angle.
 
-    Started from eq. (1)'s fit (:func:`tpf.identify.fit_angle`) with every
-    added term at zero (the slow mode at a tenth of the gain and 20 s).
+    Started from eq. (1)'s fit to the same ``trials`` (``linear``, default
+    :func:`tpf.identify.fit_angle`) with every added term at zero (the slow mode
+    at a tenth of the gain and 20 s).
     """
+    from scipy import optimize
+
     if name not in CANDIDATE_TERMS:
         raise ParameterError(f"unknown angle-model candidate {name!r}: choose one of {', '.join(CANDIDATES)}")
     if not trials:
         raise DataError("no trials to fit")
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
     terms = CANDIDATE_TERMS[name]
-    linear = fit_angle(trials, k_s=k_s)
+    linear = fit_angle(trials, k_s=k_s) if linear is None else linear
     if not terms:
         return linear
     if terms == ("softening",):  # the one fit of eq. (1) with the softening spring
@@ -227,31 +218,31 @@ def select_angle_model(source: IdentificationData | str | os.PathLike,
     ModelSelection
         The errors, the choice and the chosen model fitted on every record.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
     if unknown or not candidates:
         raise ParameterError(f"unknown angle-model candidates {unknown}: choose from {', '.join(CANDIDATES)}")
-    trials = _prepare_all(data)
+    trials = prepare_all(data)
     voltages = tuple(sorted({p.v_ref for p in trials}))
     if len(voltages) < 3:
         raise DataError(f"{data.directory}: leave-one-voltage-out validation needs records at three voltages or "
                         f"more, found {len(voltages)}")
     k_s = nominal_pair_stiffness()
+    folds = {v: ([p for p in trials if p.v_ref != v], [p for p in trials if p.v_ref == v]) for v in voltages}
+    start = {v: fit_angle(train, k_s=k_s) for v, (train, _) in folds.items()}  # eq. (1): every candidate's start
     per: dict[str, dict[float, float]] = {}
     pooled: dict[str, float] = {}
     for name in candidates:
         sq, count, per[name] = 0.0, 0, {}
-        for v in voltages:
-            train = [p for p in trials if p.v_ref != v]
-            test = [p for p in trials if p.v_ref == v]
-            model = fit_candidate(name, train, k_s)
-            e = _rms_deg(model, test)
+        for v, (train, test) in folds.items():
+            e = _rms_deg(fit_candidate(name, train, k_s, linear=start[v]), test)
             per[name][v] = e
             n = sum(len(p.theta) for p in test)
             sq += e * e * n
             count += n
         pooled[name] = math.sqrt(sq / count)
-    models = {n: fit_candidate(n, trials, k_s) for n in candidates}
+    linear = fit_angle(trials, k_s=k_s)
+    models = {n: fit_candidate(n, trials, k_s, linear=linear) for n in candidates}
     fit = {n: _rms_deg(m, trials) for n, m in models.items()}
     best = min(pooled.values())
     near = [n for n in candidates if pooled[n] <= best * (1.0 + SELECTION_TOLERANCE)]

@@ -45,11 +45,10 @@ from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import signal, stats
 
 from .errors import DataError, ParameterError
-from .identify import (IdentificationResult, PreparedTrial, _oe_residuals_and_jac, _regressors, evaluate,
-                       fit_angle, fit_thermal_equation_error, fit_thermal_output_error)
+from .identify import (IdentificationResult, PreparedTrial, evaluate, fit_angle, fit_thermal_equation_error,
+                       fit_thermal_output_error, output_error_residuals, regressors)
 from .models import simulate_angle, simulate_thermal
 from .params import AngleModel, ThermalModel
 
@@ -160,12 +159,12 @@ def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTria
     ``clusters`` labels each trial's cluster for the sandwich (default one
     cluster per trial; ``[p.v_ref for p in trials]`` clusters by voltage).
     """
-    return _thermal_uncertainty(thermal, trials, lambda x, p: _oe_residuals_and_jac(x, [p], [_regressors(p)]),
+    return _thermal_uncertainty(thermal, trials, lambda x, p: output_error_residuals(x, [p], [regressors(p)]),
                                 clusters)
 
 
 def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarray, np.ndarray]:
-    A = np.column_stack([p.dT[:-1], _regressors(p)[1:]])
+    A = np.column_stack([p.dT[:-1], regressors(p)[1:]])
     return A @ x - p.dT[1:], A
 
 
@@ -246,8 +245,10 @@ def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> d
     "coefficients": (n, 4) array of b2..b5, "rmse_K": ...}``: the valley of
     the cost along which b1 and b2 trade off.
     """
+    from scipy import signal
+
     trials = list(trials)
-    regs = [_regressors(p) for p in trials]
+    regs = [regressors(p) for p in trials]
     y = np.concatenate([p.dT for p in trials])
     coefs, rmse = [], []
     for b1 in b1_values:
@@ -350,7 +351,7 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
 
 
 #: Two-sided 95 % critical value of Student's t with 4 degrees of freedom (five voltage clusters).
-T_CRITICAL_95 = float(stats.t.ppf(0.975, 4))
+T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4), checked by the tests
 
 
 @dataclass(frozen=True)
@@ -387,6 +388,8 @@ class JackknifeResult:
 def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
                       fits: dict[float, tuple[ThermalModel, AngleModel]]) -> JackknifeResult:
     """Jackknife standard errors over voltage clusters from the leave-one-voltage-out fits (see the module docstring)."""
+    from scipy import stats
+
     if len(fits) < 3:
         raise DataError("the jackknife over voltages needs records at three or more voltages")
     names = THERMAL_NAMES + ANGLE_NAMES
@@ -435,6 +438,8 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     of rank four at most) and ``"leave_one_voltage_out"`` (see
     :func:`leave_one_voltage_out`, each entry with its fit's coefficients).
     """
+    from scipy import stats
+
     _voltages(result.trials)   # before any computation (one voltage leaves the correlations undefined)
     out = result.to_json()
     unc = identification_uncertainty(result.thermal, result.angle, result.trials, method=result.method)

@@ -1,21 +1,12 @@
-"""The one controller factory: :class:`ControllerSpec`, and :func:`build_controller` by name.
+"""The one controller factory: :class:`ControllerSpec` and :func:`build_controller` by name.
 
-A :class:`ControllerSpec` is everything that defines one of the paper's
-controllers (feedback only, or proposed: eqs. 8-13) and its variants
-(:mod:`tpf.control.variants`). The single-run loop builds the controller
-from it (:meth:`ControllerSpec.build`), the batch (:mod:`tpf.batch`) reads
-the same spec for every run, so the two cannot drift apart.
-:func:`build_controller` adds the two controllers that run one rig at a
-time, the Kalman-filter controller and the antagonistic drive, by name.
-
-Every controller is built from an :class:`~tpf.identify.IdentificationResult`
-(``build_controller(kind, ident, rig)``): its eq. (7), its eq. (1), its
-predictive angle model (:func:`predictive_angle_model`, chosen from its records)
-and, for the Kalman filter, a design fitted to its records. The explicit form
-``build_controller(kind, thermal, angle, rig)`` uses exactly the models given;
-where it lacks something (a Kalman design needs records), a
-:class:`~tpf.errors.ProvenanceError` says what to pass: nothing falls back to
-the shipped data.
+A :class:`ControllerSpec` defines one of the paper's controllers (feedback, or
+proposed: eqs. 8-13) and its variants; single runs (:meth:`ControllerSpec.build`)
+and the batch read the same spec. :func:`build_controller` makes every name of
+:data:`CONTROLLERS` from an :class:`~tpf.identify.IdentificationResult` (its eq. 7,
+eq. 1, predictive angle model and Kalman design) or from explicit models; what is
+missing raises :class:`~tpf.errors.ProvenanceError`, nothing falls back to the
+shipped data.
 """
 
 from __future__ import annotations
@@ -49,20 +40,10 @@ CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic") + PREDICTIVE_CONTRO
 
 
 def angle_model_for(kind: str, identified) -> AngleModel:
-    """The identified angle model controller ``kind`` is built on.
+    """The angle model controller ``kind`` (:data:`CONTROLLERS`) is built on, from an identification result.
 
-    The predictive controllers get :func:`predictive_angle_model`, the one
-    place their angle model is chosen (the structure selected from the
-    identification's own records). Every
-    other controller gets the paper's eq. (1) (``identified.angle``), the
-    only form eq. (4) inverts.
-
-    Parameters
-    ----------
-    kind
-        One of :data:`CONTROLLERS`.
-    identified
-        A :class:`tpf.identify.IdentificationResult`.
+    :func:`predictive_angle_model` for the predictive controllers, the paper's
+    eq. (1) (``identified.angle``, the form eq. 4 inverts) for every other.
     """
     return predictive_angle_model(identified) if kind in PREDICTIVE_CONTROLLERS else identified.angle
 
@@ -70,16 +51,15 @@ def angle_model_for(kind: str, identified) -> AngleModel:
 def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=None) -> AngleModel:
     """The angle model of the predictive controllers.
 
-    From an :class:`~tpf.identify.IdentificationResult`: the structure
-    chosen from its own records by leave-one-voltage-out validation
-    (:func:`tpf.selection.select_angle_model`), fitted on every record, and
-    kept in the result's ``memo`` (a selection takes seconds). From an
-    ``angle`` alone: ``angle`` itself if it already has a structure beyond
-    eq. (1); otherwise the structure chosen from the records of
-    ``data_dir``. A linear ``angle`` without ``data_dir`` raises
-    :class:`~tpf.errors.ProvenanceError`: there are no records to choose
-    from, and the shipped ones are not the user's. On the shipped records
-    the choice is eq. (1) with the softening spring.
+    From an :class:`~tpf.identify.IdentificationResult`: the structure chosen from
+    its records (:func:`tpf.selection.select_angle_model`), kept in its ``memo``.
+    From an ``angle``: itself if it has a structure beyond eq. (1), else the choice
+    from the records of ``data_dir`` (kept while its files are unchanged).
+
+    Raises
+    ------
+    ProvenanceError
+        A linear ``angle`` without ``data_dir``.
     """
     if isinstance(angle, IdentificationResult):
         if "angle_selection" not in angle.memo:
@@ -95,7 +75,7 @@ def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=No
 
 
 def _records_key(directory) -> tuple[str, tuple]:
-    """A directory of records and the names, sizes and times of its files: the selection's cache key."""
+    """A directory and the names, sizes and times of its files: the selection's cache key."""
     d = Path(directory).resolve()
     files = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in d.iterdir() if p.is_file())) \
         if d.is_dir() else ()
@@ -110,11 +90,12 @@ def _selected_model(directory: str, files: tuple) -> AngleModel:  # noqa: ARG001
 
 def split_models(identified: IdentificationResult | ThermalModel, angle: AngleModel | None = None
                  ) -> tuple[ThermalModel, AngleModel, IdentificationResult | None]:
-    """``(thermal, angle, ident)`` from an identification result, or from explicit models (``ident`` None).
+    """``(thermal, angle, ident)`` from ``f(ident, ...)`` or ``f(thermal, angle, ...)`` (then ``ident`` None).
 
-    The one place that reads the two forms the public functions accept:
-    ``f(ident, ...)`` and ``f(thermal, angle, ...)``. An identification
-    result with an ``angle`` too is ambiguous and refused.
+    Raises
+    ------
+    ParameterError
+        Both forms at once, or neither.
     """
     if isinstance(identified, IdentificationResult):
         if angle is not None:
@@ -130,23 +111,17 @@ def split_models(identified: IdentificationResult | ThermalModel, angle: AngleMo
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
-    """``make(thermal, angle, rig, **kwargs)``, ignoring the angle model the caller gives.
+    """``make(thermal, angle, rig, **kwargs)``, ignoring the angle model given.
 
-    A factory with the signature ``f(thermal, angle, rig)`` whose angle model
-    is fixed in advance: ``functools.partial(with_angle_model, make, angle)``
-    (picklable, for worker processes). The sweep gives the predictive
-    controllers their model this way (:func:`angle_model_for`).
+    ``functools.partial(with_angle_model, make, angle)`` is a picklable factory
+    ``f(thermal, angle, rig)`` whose angle model is fixed in advance.
     """
     return make(thermal, angle, rig, **kwargs)
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController`.
-
-    The batched controller reads these per run; :meth:`build` makes the
-    single-run controller with the same behaviour (for checks, and for runs
-    outside a batch).
+    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController` (the batch reads it per run).
 
     Attributes
     ----------
@@ -241,21 +216,14 @@ class ControllerSpec:
 def build_controller(kind: str, identified: IdentificationResult | ThermalModel, *args: Any,
                      config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                      **kwargs: Any):
-    """One of :data:`CONTROLLERS` for ``rig`` (its bridge and sampling period).
+    """One of :data:`CONTROLLERS` for ``rig``: ``build_controller(kind, ident, rig[, config])`` or
+    ``build_controller(kind, thermal, angle, rig[, config])``.
 
-    Called as ``build_controller(kind, ident, rig)`` with an
-    :class:`~tpf.identify.IdentificationResult`: every model comes from it
-    (:func:`angle_model_for`; the Kalman design from its records,
-    :func:`~tpf.control.kalman.design_kalman`, made once per identification),
-    or as ``build_controller(kind, thermal, angle, rig)`` with exactly the
-    models given (the Kalman controller then needs ``design=`` or ``data=``).
-
-    ``"feedback"`` and ``"proposed"`` go through :class:`ControllerSpec`
-    (``kwargs`` are its fields); ``"kalman"`` and ``"antagonistic"`` through
-    :func:`~tpf.control.kalman.make_kalman_controller` and
-    :func:`~tpf.control.antagonistic.make_antagonistic_controller` (``kwargs``
-    are theirs). ``config`` defaults to each one's own default (the
-    antagonistic drive has its own filter constant).
+    From an identification result every model comes from it (:func:`angle_model_for`,
+    the Kalman design by :func:`~tpf.control.kalman.design_kalman`); from explicit
+    models the Kalman controller needs ``design=`` or ``data=``. ``kwargs`` are the
+    fields of :class:`ControllerSpec` for ``"feedback"``/``"proposed"``, else those of
+    the ``make_*_controller`` function; ``config`` defaults to each one's own.
 
     Raises
     ------
