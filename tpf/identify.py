@@ -57,12 +57,9 @@ class PreparedTrial:
     Attributes
     ----------
     dR, dV2
-        ``R_k - R_o`` [ohm] (eq. 14) and ``V_k^2 - V_o^2`` [V^2] with V the
-        R2 voltage during the interval ending at ``t_k``.
-    dT
-        Camera temperature rise above its rest mean [K].
-    theta
-        Encoder angle [rad] minus its rest mean.
+        ``R_k - R_o`` [ohm] (eq. 14) and ``V_k^2 - V_o^2`` [V^2], V across R2.
+    dT, theta
+        Camera rise [K] and encoder angle [rad] above their rest means.
     R_o, V_o, T_o
         Rest values (means over the rows before the drive first changes).
     """
@@ -126,12 +123,7 @@ def fit_thermal_equation_error(trials: list[PreparedTrial]) -> ThermalModel:
 
 
 def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
-    """``b1..b5`` of the equation-error fit, not yet validated as a model.
-
-    On noisy records the estimate is biased (the noisy ``dT_{k-1}``
-    regressor) and may even have ``b3 <= 0``; as a start value of the
-    output-error fit it need not be a valid model, only the fit's result is.
-    """
+    """``b1..b5`` of the equation-error fit, not validated: a start of the output-error fit (may have ``b3 <= 0``)."""
     rows, target = [], []
     for p in trials:
         reg = regressors(p)
@@ -258,14 +250,11 @@ def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleMod
 
 def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
                         start: AngleModel | None = None) -> AngleModel:
-    """Output-error fit of eq. (1) with a softening spring, ``k_s (1 - beta dT)``, camera rise to encoder angle.
+    """Output-error fit of eq. (1) with a softening spring ``k_s (1 - beta dT)``, camera rise to encoder angle.
 
-    The paper's eq. (1) has one stiffness; a nylon fibre's shear modulus, and
-    with it the torsional stiffness, falls as it warms, so the static gain
-    ``c / (k_s (1 - beta dT))`` grows with the rise. The step records at five
-    voltages reach different rises and so fix ``beta`` together with
-    ``c/b`` and ``k_s/b`` (started from the linear fit, ``start``, default
-    :func:`fit_angle`). ``k_s`` sets the scale as there.
+    The static gain ``c / (k_s (1 - beta dT))`` grows with the rise; the five voltages
+    fix ``beta`` with ``c/b`` and ``k_s/b``. Started from ``start`` (default
+    :func:`fit_angle`); ``k_s`` sets the scale.
     """
     from scipy import optimize
 
@@ -332,35 +321,24 @@ def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTria
 class IdentificationResult:
     """Identified models, their fit, and the records they came from (provenance).
 
-    Everything a controller takes from identification comes from here: eq.
-    (7) (:attr:`thermal`), eq. (1) (:attr:`angle`), the predictive
-    controllers' angle model (chosen from :attr:`data` by
-    :func:`tpf.control.factory.predictive_angle_model`) and, through
-    :attr:`data`, the records a Kalman design is fitted to
-    (:func:`tpf.control.kalman.design_kalman` accepts this object).
-
     Attributes
     ----------
-    thermal, angle
-        Eq. (7) and the paper's eq. (1).
-    fit
-        How well they reproduce the records.
+    thermal, angle, fit
+        Eq. (7), the paper's eq. (1), and how well they reproduce the records.
     method
-        The thermal fit (``"output_error"`` or ``"equation_error"``).
+        The thermal fit, ``"output_error"`` or ``"equation_error"``.
     R_o_ohm
         Mean rest resistance of the trials.
     trials
         The prepared trials the models were fitted to.
     angle_softening, fit_softening
-        Eq. (1) with a softening spring, fitted to the same records, and its fit.
+        Eq. (1) with a softening spring fitted to the same records, and its fit.
     data
-        The records themselves (:class:`~tpf.data.schema.IdentificationData`:
-        the directory, its ``rig.json`` and the trials); ``None`` only for a
-        result built by hand, which then cannot give a Kalman design.
+        The records (``None`` only for a result built by hand: no Kalman design then).
     memo
-        Designs derived from :attr:`data` by the layers above (the Kalman
-        design), kept so that they are made once per identification; a copy
-        made with :func:`dataclasses.replace` starts with an empty one.
+        What the layers above derive from :attr:`data` with their defaults (the
+        Kalman design, the angle-model selection), made once per identification; a
+        :func:`dataclasses.replace` copy starts empty.
     """
 
     thermal: ThermalModel
@@ -405,39 +383,16 @@ class IdentificationResult:
                         "b3": "K/V^2", "b4": "K/ohm^2", "b5": "K/(ohm V^2)", "softening_per_K": "1/K"}
         return out
 
-    def plot(self, trial_names=None, ax=None):
-        """Measured against simulated temperature and angle for some trials."""
-        import matplotlib.pyplot as plt
-
-        trials = [p for p in self.trials if trial_names is None or p.name in trial_names]
-        if ax is None:
-            fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        else:
-            fig = ax[0].figure
-        for p in trials:
-            sim_T = simulate_thermal(self.thermal, p.dR, p.dV2)
-            sim_th = simulate_angle(self.angle, sim_T, p.dt)
-            line, = ax[0].plot(p.time_s, p.dT, lw=0.6, alpha=0.6)
-            ax[0].plot(p.time_s, sim_T, color=line.get_color(), lw=1.5, ls="--")
-            ax[1].plot(p.time_s, np.degrees(p.theta), color=line.get_color(), lw=0.6, alpha=0.6)
-            ax[1].plot(p.time_s, np.degrees(sim_th), color=line.get_color(), lw=1.5, ls="--")
-        ax[0].set_ylabel("temperature rise [K]")
-        ax[1].set_ylabel("angle [deg]")
-        ax[1].set_xlabel("time [s]")
-        ax[0].set_title(f"{self.method} fit: measured (thin) and simulated (dashed)")
-        fig.tight_layout()
-        return fig
-
 
 def identify(source: IdentificationData | str | os.PathLike, method: str = "output_error") -> IdentificationResult:
-    """Identify ``b1..b5`` and ``c, b, k_s`` from a directory in the data schema.
+    """Identify ``b1..b5`` and ``c, b, k_s`` (and eq. 1 with softening) from records.
 
     Parameters
     ----------
     source
-        A directory (see :mod:`tpf.data`) or data already read.
+        A directory in the data schema (:mod:`tpf.data`) or data already read.
     method
-        ``"output_error"`` (default, see the module docstring) or ``"equation_error"``.
+        ``"output_error"`` (default) or ``"equation_error"``.
     """
     data = read_records(source)
     trials = prepare_all(data)
@@ -457,21 +412,16 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
 
 
 def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> AngleModel:
-    """Eq. (1) with the softening spring from a directory in the data schema, without the thermal fit.
-
-    The same model as ``identify(source).angle_softening`` (the same trials,
-    the same linear start, the same fit), for callers that need only it.
-    """
+    """``identify(source).angle_softening`` without the thermal fit."""
     data = read_records(source)
     return fit_angle_softening(prepare_all(data))
 
 
 def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,
                        method: str = "output_error") -> dict[str, Any]:
-    """Fit on all trials but number ``held_out`` of each voltage; evaluate on those held out.
+    """Fit on all trials but number ``held_out`` of each voltage and evaluate on those held out.
 
-    Returns a dict with the models fitted on the training trials and a
-    :class:`FitQuality` for each of the training and held-out sets.
+    Returns ``{"thermal", "angle"}`` of the training fit and ``{"train", "test"}`` :class:`FitQuality`.
     """
     data = read_records(source)
     numbers = sorted({t.trial for t in data.trials})

@@ -178,29 +178,6 @@ class ModelSelection:
                           "quadratic_per_K": m.quadratic_per_K, "slow_gain_rad_per_K": m.slow_gain_rad_per_K,
                           "slow_time_s": m.slow_time_s}}
 
-    def plot(self, ax=None, title: str | None = None):
-        """Validation error per candidate and voltage left out (bars: pooled)."""
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            fig, ax = plt.subplots(figsize=(7.5, 3.6))
-        else:
-            fig = ax.figure
-        x = np.arange(len(self.candidates))
-        vals = [self.validation_rmse_deg[n] for n in self.candidates]
-        colors = ["C3" if n == self.choice else "C0" for n in self.candidates]
-        ax.bar(x, vals, color=colors, alpha=0.7, label="pooled")
-        for j, v in enumerate(self.voltages):
-            ax.plot(x, [self.per_voltage_rmse_deg[n][v] for n in self.candidates], "o", ms=3,
-                    color=f"C{(j + 4) % 10}", label=f"{v:g} V left out")
-        ax.set_xticks(x, self.candidates, rotation=20, fontsize=8)
-        ax.set_ylabel("angle error on the\nvoltage left out [deg]")
-        ax.legend(fontsize=7, ncol=2)
-        if title:
-            ax.set_title(title)
-        fig.tight_layout()
-        return fig
-
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:

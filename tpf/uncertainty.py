@@ -1,42 +1,20 @@
 """How certain the identified coefficients are (section III.B, eqs. 1 and 7).
 
-The paper reports point values only. This module adds, for the output-error
-fit of eq. (7) and the fit of eq. (1):
+* :func:`thermal_standard_errors`, :func:`angle_standard_errors`: the linearised
+  covariance ``s^2 (J^T J)^-1`` (white residuals) and the cluster sandwich (one
+  cluster per trial, or per voltage, :func:`voltage_clustered`);
+* :func:`bootstrap_over_trials`: whole trials resampled and refitted;
+* :func:`leave_one_voltage_out`: fit on four voltages, test on the fifth, and
+  :func:`voltage_jackknife`, the spread of those five fits.
 
-* :func:`thermal_standard_errors` and :func:`angle_standard_errors`: the
-  linearised covariance ``s^2 (J^T J)^-1`` of a least-squares fit, with
-  ``J`` the exact Jacobian of the simulated output (for eq. 7 the recursive
-  filter the fit itself uses) and ``s^2`` the residual variance. It assumes
-  white, equal-variance residuals: honest for white camera noise (see the
-  coverage test in ``tests/test_uncertainty.py``), too small when the residual
-  is mostly slow model error, as on the virtual rig. Hence also
-* cluster sandwich covariances that let the residual within a cluster be
-  correlated in any way: one cluster per trial (*trial-robust*), or one per
-  voltage (:func:`voltage_clustered`), and
-  :func:`bootstrap_over_trials`, which resamples whole trials and refits;
-* :func:`leave_one_voltage_out`: fit on four of the five Table I voltages,
-  test on the fifth, which tests generalisation rather than only new noise;
-  and :func:`voltage_jackknife`, the spread of those five fits' coefficients.
-
-**Which standard errors are reported** (``identify --json`` ``std_error``,
-:func:`identify_report`): the jackknife over voltages. The three trials of a
-voltage share one model error (the same operating point, the same misfit of
-eq. 7 and eq. 1), so the independent units are the five voltages, not the 15
-trials: clustered by trial, the errors come out 1.6 to 1.9 times smaller
-than clustered by voltage. With only five clusters a sandwich estimate is
-itself uncertain and biased low (its ``G/(G-1)`` factor corrects the bias
-only for many clusters), and its linearisation misses how far a fit really
-moves when a voltage is taken away (the nonlinear eq. 1 fit, the trade-off of
-``b1`` against ``b2``). The delete-one-cluster jackknife (CR3's exact,
-refitted form) removes both problems: ``Var = (G-1)/G sum_g (x_(g) -
-x_bar)^2`` over the five leave-one-voltage-out fits, which are made anyway for
-the validation. It is conservative (the jackknife variance errs on the large
-side), and a 95 % interval is ``x +/- t_(0.975, G-1) se`` with ``G - 1 = 4``
-degrees of freedom (2.78, not 1.96), :data:`T_CRITICAL_95`.
-
-The angle model is identified only up to a common scale of ``c, b, k_s``
-(see :mod:`tpf.identify`), so its uncertainties are given for the two ratios
-``c/k_s`` [rad/K] and ``b/k_s`` [s].
+**Reported** (``identify --json`` ``std_error``, :func:`identify_report`): the
+jackknife over voltages. A voltage's trials share one model error, so the
+independent units are the five voltages (clustered by trial the errors come out
+1.6-1.9 times smaller); with five clusters a sandwich is biased low and misses
+how far a refit moves. The delete-one-voltage jackknife ``Var = (G-1)/G sum_g
+(x_(g) - x_bar)^2`` is conservative; a 95 % interval is ``x +/- t_(0.975, G-1) se``
+(:data:`T_CRITICAL_95`, 2.78 for ``G = 5``). Eq. (1)'s uncertainties are given for
+``c/k_s`` [rad/K] and ``b/k_s`` [s] (the scale is not identifiable).
 """
 
 from __future__ import annotations
@@ -68,21 +46,15 @@ class Uncertainty:
 
     Attributes
     ----------
-    names
-        Coefficient names, in the order of the arrays.
-    values
-        The fitted values.
+    names, values
+        Coefficient names and fitted values.
     covariance
-        Linearised covariance ``s^2 (J^T J)^-1`` (white residuals).
+        ``s^2 (J^T J)^-1`` (white residuals).
     robust_covariance
-        Cluster sandwich covariance ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g)
-        (J^T J)^-1`` with the usual ``G/(G-1)`` factor, which allows any
-        correlation of the residual within a cluster: one per trial unless
-        the function was given other ``clusters``.
-    residual_std
-        ``s``, the RMS residual corrected for the degrees of freedom.
-    n_samples
-        Number of residuals.
+        Cluster sandwich ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g) (J^T J)^-1`` with the
+        small-sample factor (one cluster per trial unless ``clusters`` said otherwise).
+    residual_std, n_samples
+        ``s`` (corrected for the degrees of freedom) and the number of residuals.
     """
 
     names: tuple[str, ...]
@@ -152,12 +124,10 @@ def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial],
 
 def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial],
                             clusters: Sequence | None = None) -> Uncertainty:
-    """Uncertainty of ``b1..b5`` of an output-error fit of eq. (7) to ``trials``.
+    """Uncertainty of ``b1..b5`` of the output-error fit of eq. (7), with its exact Jacobian.
 
-    Uses the exact Jacobian of the recursive simulation at ``thermal`` (the
-    one :func:`tpf.identify.fit_thermal_output_error` iterates with).
-    ``clusters`` labels each trial's cluster for the sandwich (default one
-    cluster per trial; ``[p.v_ref for p in trials]`` clusters by voltage).
+    ``clusters`` labels each trial's cluster (default one per trial; ``[p.v_ref for
+    p in trials]`` clusters by voltage).
     """
     return _thermal_uncertainty(thermal, trials, lambda x, p: output_error_residuals(x, [p], [regressors(p)]),
                                 clusters)
@@ -170,12 +140,7 @@ def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarra
 
 def thermal_standard_errors_equation_error(thermal: ThermalModel, trials: Sequence[PreparedTrial],
                                            clusters: Sequence | None = None) -> Uncertainty:
-    """Uncertainty of ``b1..b5`` of an equation-error fit of eq. (7) (linear least squares).
-
-    The Jacobian is the regressor matrix ``[dT_{k-1}, dR_k, dV2_k, dR_k^2,
-    dR_k dV2_k]`` itself. (Both covariances describe the scatter of that
-    estimate, not its bias from the camera's noise in ``dT_{k-1}``.)
-    """
+    """Uncertainty of ``b1..b5`` of the equation-error fit of eq. (7) (scatter, not its bias)."""
     return _thermal_uncertainty(thermal, trials, _equation_error_residual, clusters)
 
 
@@ -185,11 +150,12 @@ def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
 
 def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
                           clusters: Sequence | None = None) -> Uncertainty:
-    """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1).
+    """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1) (central differences, step 1e-6).
 
-    Eq. (1) is driven by the camera's temperature rise, as in
-    :func:`tpf.identify.fit_angle`; the Jacobian is taken by central
-    differences (relative step 1e-6).
+    Raises
+    ------
+    ParameterError
+        An angle model with a structure beyond eq. (1).
     """
     trials = list(trials)
     if not trials:
@@ -218,15 +184,10 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
 def combination_errors(unc: Uncertainty, robust: bool = True) -> list[tuple[np.ndarray, float]]:
     """The independent combinations of the standardised coefficients, best determined first.
 
-    With ``z_i = (x_i - x_i^hat) / se_i`` each coefficient's error in units
-    of its own standard error, the eigenvectors ``d`` of the correlation
-    matrix are the combinations ``sum_i d_i z_i`` that the data determine
-    independently, and the square root of each eigenvalue is the standard
-    error of that combination in the same units: 1 for a combination known
-    as well as a single coefficient, much less than 1 for one that the data
-    fix far better than any of its members (the members then trade off along
-    the other directions). Returns ``(d, standard error)`` pairs; ``d`` has
-    unit norm, its largest entry positive.
+    With ``z_i = (x_i - x_i^hat) / se_i``, the eigenvectors ``d`` of the correlation
+    matrix are the combinations ``sum_i d_i z_i`` the data determine independently;
+    the square root of each eigenvalue is its standard error in the same units.
+    Returns ``(d, standard error)`` pairs, ``d`` of unit norm, largest entry positive.
     """
     w, v = np.linalg.eigh(unc.correlation(robust))
     out = []
@@ -237,13 +198,9 @@ def combination_errors(unc: Uncertainty, robust: bool = True) -> list[tuple[np.n
 
 
 def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> dict[str, np.ndarray]:
-    """The output-error fit of eq. (7) with ``b1`` held at each of ``b1_values``.
+    """The output-error fit of eq. (7) with ``b1`` held at each of ``b1_values`` (then linear in ``b2..b5``).
 
-    With ``b1`` fixed, the simulated output of eq. (7) is linear in
-    ``b2..b5`` (each regressor passed through the same recursive filter), so
-    each point is one linear least-squares solve. Returns ``{"b1": ...,
-    "coefficients": (n, 4) array of b2..b5, "rmse_K": ...}``: the valley of
-    the cost along which b1 and b2 trade off.
+    Returns ``{"b1", "coefficients": (n, 4) b2..b5, "rmse_K"}``: the valley along which b1 and b2 trade off.
     """
     from scipy import signal
 
@@ -281,12 +238,9 @@ def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | No
 
 def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
                           n_resamples: int = 50, seed: int = 0) -> dict[str, np.ndarray]:
-    """Refit on resamples of whole trials (drawn with replacement, same size).
+    """Refit on resamples of whole trials, stratified by voltage (drawn with replacement).
 
-    Resampling is stratified by voltage (each voltage keeps its number of
-    trials), so every resample still spans Table I. Returns arrays of shape
-    ``(n_resamples, 5)`` under ``"thermal"`` (``b1..b5``) and
-    ``(n_resamples, 2)`` under ``"angle"`` (``c/k_s``, ``b/k_s``).
+    Returns ``{"thermal": (n, 5) b1..b5, "angle": (n, 2) c/k_s, b/k_s}``.
     """
     trials = list(trials)
     rng = np.random.default_rng(seed)
@@ -330,14 +284,11 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
                           method: str = "output_error",
                           fits: dict[float, tuple[ThermalModel, AngleModel]] | None = None
                           ) -> dict[str, dict[str, Any]]:
-    """Fit on all voltages but one, evaluate on that one, for each voltage.
+    """Fit on all voltages but one and evaluate on that one, for each voltage.
 
-    Returns ``{"4.0": {"temperature_rmse_K": ..., "angle_rmse_deg": ...,
-    "angle_from_camera_rmse_deg": ..., "coefficients": {"b1": ..., ...,
-    "c_over_k_s": ..., "b_over_k_s": ..., "c": ..., "b": ..., "k_s": ...}},
-    ...}``, keyed by the held-out voltage formatted with one decimal (the
-    ``identify --json`` contract); ``coefficients`` are that fit's.
-    ``fits`` reuses :func:`leave_one_voltage_out_fits` already made.
+    Returns ``{"4.0": {"temperature_rmse_K", "angle_rmse_deg", "angle_from_camera_rmse_deg",
+    "coefficients": {b1..b5, c_over_k_s, b_over_k_s, c, b, k_s}}, ...}`` (the ``identify
+    --json`` contract); ``fits`` reuses :func:`leave_one_voltage_out_fits`.
     """
     trials = list(trials)
     fits = fits if fits is not None else leave_one_voltage_out_fits(trials, k_s, initial=initial, method=method)
@@ -356,22 +307,18 @@ T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4), checked by th
 
 @dataclass(frozen=True)
 class JackknifeResult:
-    """The delete-one-voltage jackknife of the identified coefficients.
+    """The delete-one-voltage jackknife of ``b1..b5``, ``c_over_k_s``, ``b_over_k_s``.
 
     Attributes
     ----------
-    names
-        ``b1..b5``, ``c_over_k_s``, ``b_over_k_s``.
-    values
-        The full fit's coefficients.
+    names, values
+        The coefficients and the full fit's values.
     std_error
         ``sqrt((G-1)/G sum_g (x_(g) - x_bar)^2)`` over the ``G`` leave-one-voltage-out fits.
-    n_clusters
-        ``G``, the number of voltages.
-    t_critical_95
-        ``t_(0.975, G-1)``: a 95 % interval is ``values +/- t_critical_95 * std_error``.
+    n_clusters, t_critical_95
+        ``G`` and ``t_(0.975, G-1)`` (95 %: ``values +/- t_critical_95 * std_error``).
     shifts
-        ``{voltage: (x_(g) - x) / std_error}``: how far leaving each voltage out moves each coefficient.
+        ``{voltage: (x_(g) - x) / std_error}``.
     """
 
     names: tuple[str, ...]
@@ -404,14 +351,10 @@ def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
 
 def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
                      camera_noise_K: float, encoder_noise_deg: float, seed: int) -> list[PreparedTrial]:
-    """Records made from eq. (7) and eq. (1) with known coefficients, plus white noise.
+    """Records of the drive of ``template`` with eq. (7) and eq. (1) of known coefficients plus white noise.
 
-    The drive signals ``dR``, ``dV2`` are those of ``template`` (so the
-    excitation is the paper's protocol); the temperature rise is eq. (7)
-    simulated with ``thermal`` plus white noise of ``camera_noise_K``, and the
-    angle is eq. (1) of the noise-free rise plus white noise of
-    ``encoder_noise_deg``. Used to test that the reported standard errors cover
-    the truth.
+    The rise is ``thermal`` simulated plus ``camera_noise_K``; the angle is eq. (1) of
+    the noise-free rise plus ``encoder_noise_deg``.
     """
     rng = np.random.default_rng(seed)
     out = []
@@ -424,19 +367,12 @@ def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, a
 
 
 def identify_report(result: IdentificationResult) -> dict[str, Any]:
-    """The ``identify --json`` object: :meth:`IdentificationResult.to_json` plus uncertainty.
+    """The ``identify --json`` object: :meth:`~tpf.identify.IdentificationResult.to_json` plus uncertainty.
 
-    Adds ``"std_error"``: standard errors of ``b1..b5``, ``c_over_k_s``
-    [rad/K] and ``b_over_k_s`` [s], from the jackknife over the voltages
-    (:func:`voltage_jackknife`; why, in the module docstring), with
-    ``"std_error_method"`` naming it and ``"t_critical_95"`` the critical value
-    of its 95 % intervals; for comparison ``"std_error_voltage_clustered"``
-    (the linearised sandwich with one cluster per voltage),
-    ``"std_error_trial_clustered"`` (one per trial, what ``std_error`` held
-    before) and ``"std_error_white"`` (white residuals); ``"correlation"``
-    (of ``b1..b5``, trial-clustered: five voltage clusters give a covariance
-    of rank four at most) and ``"leave_one_voltage_out"`` (see
-    :func:`leave_one_voltage_out`, each entry with its fit's coefficients).
+    ``std_error`` (the jackknife over voltages, ``std_error_method``, ``t_critical_95``;
+    with two voltages the trial-clustered sandwich), ``std_error_voltage_clustered``,
+    ``std_error_trial_clustered``, ``std_error_white``, ``correlation`` (of ``b1..b5``,
+    trial-clustered) and ``leave_one_voltage_out``.
     """
     from scipy import stats
 
@@ -471,11 +407,6 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
 
 def voltage_clustered(thermal: ThermalModel, angle: AngleModel, trials: Sequence[PreparedTrial],
                       method: str = "output_error") -> dict[str, float]:
-    """Standard errors from the cluster sandwich with one cluster per voltage (``G/(G-1)`` corrected).
-
-    The trials of a voltage are merged into one cluster (:func:`identification_uncertainty`
-    on the merged records: each record's own simulation is unchanged, only the
-    grouping of the sandwich's meat).
-    """
+    """Standard errors of the cluster sandwich with one cluster per voltage."""
     unc = identification_uncertainty(thermal, angle, trials, method=method, clusters=[p.v_ref for p in trials])
     return {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}

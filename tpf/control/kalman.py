@@ -49,36 +49,24 @@ FIBRE_NOISE_FACTOR = 1.4
 
 @dataclass(frozen=True)
 class KalmanDesign:
-    """Everything the filters are built from, and where it came from.
+    """Everything the filters are built from.
 
     Attributes
     ----------
     thermal
-        Eq. (7) as identified (the one-node filter's prediction; the
-        feed-forward of eq. 8).
-    two_node
-        The identified :class:`TwoNodeModel`.
-    sensor
-        :class:`SensorModel` with the identified offset.
-    q_power_W2
-        Process noise of the two-node filter (white, on its power input).
-    q_one_node_K2
-        Process noise of the one-node filter (white, on its state).
+        Eq. (7) as identified (the one-node prediction; eq. 8's feed-forward).
+    two_node, sensor
+        The identified :class:`~tpf.two_node.TwoNodeModel`; the
+        :class:`~tpf.two_node.SensorModel` with the identified offset.
+    q_power_W2, q_one_node_K2, q_fibre_K2
+        White process noise: on the two-node power input [W^2], on eq. (7)'s state
+        [K^2], on the fibre node [K^2] (:func:`fibre_process_noise`), per step.
     angle_fibre
-        Eq. (1) refitted with the two-node model's fibre rise as its input
-        (the identified angle model took the camera's reading, which sees
-        mostly the winding; the two-node filter estimates the fibre).
+        Eq. (1) refitted with the two-node fibre rise as its input.
     v_rest_V
         The rest drive (V_min) that defines ``R_o``.
-    two_node_rms_K, two_node_rms_high_K
-        The two-node fit's residual RMS (all samples; drive >= 1 V).
-    chi2_per_sample
-        The two-node fit's mean squared normalised residual.
-    q_fibre_K2
-        White process noise on the fibre's rise [K^2 per step]: the error of
-        the winding-fibre model itself, which the bridge cannot see
-        (:func:`fibre_process_noise`; 0 leaves the fibre's band as narrow
-        as the winding's noise alone makes it).
+    two_node_rms_K, two_node_rms_high_K, chi2_per_sample
+        The two-node fit's residual RMS (all samples; drive >= 1 V) and mean squared normalised residual.
     """
 
     thermal: ThermalModel
@@ -91,10 +79,10 @@ class KalmanDesign:
     two_node_rms_K: float = float("nan")
     two_node_rms_high_K: float = float("nan")
     chi2_per_sample: float = float("nan")
-    q_fibre_K2: float = 0.0  # white noise on the fibre node [K^2 per step] (fibre_process_noise)
+    q_fibre_K2: float = 0.0
 
     def with_instruments(self, instruments: Instruments) -> "KalmanDesign":
-        """The same design told a different specification (e.g. three times the bridge noise)."""
+        """The same design told another specification."""
         s = self.sensor
         return replace(self, sensor=SensorModel.from_instruments(s.bridge, instruments, offset_V=s.offset_V,
                                                                  ambient_C=s.ambient_C, tcr_per_K=s.tcr_per_K))
@@ -514,10 +502,7 @@ class TwoNodeEKF(_KalmanEstimatorBase):
 
 def make_estimator(design: KalmanDesign, kind: str = "ekf", dt_s: float | None = None,
                    options: EstimatorOptions | None = None, record: bool = True, **kwargs: Any):
-    """A fresh filter of kind ``"ekf"`` (:class:`TwoNodeEKF`) or ``"kf"`` (:class:`OneNodeKalmanEstimator`).
-
-    ``kwargs`` go to the filter (e.g. ``reference_state=False`` for the EKF).
-    """
+    """A fresh :class:`TwoNodeEKF` (``"ekf"``) or :class:`OneNodeKalmanEstimator` (``"kf"``); ``kwargs`` to it."""
     dt = design.thermal.dt_s if dt_s is None else dt_s
     if kind == "ekf":
         return TwoNodeEKF(design, dt, options=options, record=record, **kwargs)
@@ -535,43 +520,31 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
     Parameters
     ----------
     thermal, angle
-        Identified eq. (7) and eq. (1) (:func:`tpf.identify.identify`).
-        ``thermal`` drives the feed-forward of eq. (8) exactly as in the
-        proposed controller.
-    rig
-        The rig (its bridge and sampling period).
-    config
-        Gains and limits (default the paper's, at the rig's sampling period).
-    design
-        A :class:`KalmanDesign`; default: :func:`design_kalman` on ``data``
-        (takes a few seconds: pass a design to build several controllers).
-    data
-        The identification records for the design: a directory, data read,
-        or the :class:`~tpf.identify.IdentificationResult` the models came
-        from. One of ``design`` and ``data`` is required (a
-        :class:`~tpf.errors.ProvenanceError` otherwise); with an
-        identification result, :func:`tpf.build_controller` passes its
-        records for you.
+        Identified eq. (7) (also eq. 8's feed-forward) and eq. (1).
+    rig, config
+        The rig (bridge, sampling period); gains and limits (default the paper's).
+    design, data
+        A :class:`KalmanDesign`, or the records to make one from (a directory, data
+        read, or the :class:`~tpf.identify.IdentificationResult`); one is required.
     filter
-        ``"ekf"`` (default, the two-node filter) or ``"kf"`` (one node).
+        ``"ekf"`` (default, two nodes) or ``"kf"`` (one node).
     angle_model
-        Which eq. (1) the angle inverse of eq. (4) uses: ``"given"``
-        (default) the ``angle`` argument, as in the proposed controller, so
-        that the estimator is the only change; ``"fibre"`` the one refitted
-        to the two-node model's fibre rise (:attr:`KalmanDesign.angle_fibre`;
-        two-node filter only). The chapter measures both: the refitted
-        model describes the fibre better but tracks worse, because the
-        camera-based model's longer time constant adds phase lead that
-        offsets part of eq. (3)'s low-pass lag.
+        The eq. (1) that eq. (4) inverts: ``"given"`` (default, ``angle``) or
+        ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, two-node filter only).
     instruments
-        The specification the filter assumes (default: the design's).
+        The specification the filter assumes (default the design's).
     **kwargs
         Passed to :class:`~tpf.control.EstimatedTemperatureController`.
 
     Returns
     -------
     EstimatedTemperatureController
-        Named ``"kalman"`` (``"kalman-kf"`` for the one-node filter).
+        Named ``"kalman"`` (``"kalman-kf"`` for one node).
+
+    Raises
+    ------
+    ProvenanceError
+        Neither ``design`` nor ``data``.
     """
     expect(thermal, ThermalModel, "thermal (eq. 7)")
     expect(angle, AngleModel, "angle (eq. 1)")
@@ -593,9 +566,8 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
         raise ParameterError(f"angle_model must be 'fibre' or 'given', got {angle_model!r}")
     if angle_model == "fibre" and filter != "ekf":
         raise ParameterError("angle_model='fibre' belongs to the two-node filter (filter='ekf')")
-    use_fibre = angle_model == "fibre"
     est = make_estimator(design, filter, config.dt_s, options=kwargs.pop("estimator_options", None))
-    ctrl = EstimatedTemperatureController(thermal, design.angle_fibre if use_fibre else angle, rig.bridge,
+    ctrl = EstimatedTemperatureController(thermal, design.angle_fibre if angle_model == "fibre" else angle, rig.bridge,
                                           config=config, feedforward=True, estimator=est, **kwargs)
     ctrl.name = "kalman" if filter == "ekf" else "kalman-kf"
     return ctrl
@@ -604,20 +576,15 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
 # --------------------------------------------------------------------------- replay
 @dataclass(frozen=True)
 class EstimatorTrace:
-    """One estimator replayed over a record: estimate, uncertainty and consistency per sample.
+    """One estimator replayed over a record, per sample.
 
     Attributes
     ----------
-    estimate_K, sigma_K
-        The estimate and its standard deviation (``nan`` for eq. 7) [K].
-    nis
-        Normalised innovation squared per sample (``nan`` where none).
-    ready
-        Whether the estimator had finished calibrating ``R_o``.
-    wire_K
-        The filter's winding estimate, if it has one.
-    history
-        The filter's full :meth:`history` (empty for eq. 7).
+    estimate_K, sigma_K, nis, ready
+        Estimate and standard deviation [K] (``nan`` for eq. 7), normalised innovation
+        squared (``nan`` where none), whether ``R_o`` was calibrated.
+    wire_K, history
+        The filter's winding estimate (if any) and its full ``history()``.
     """
 
     estimate_K: np.ndarray
@@ -636,13 +603,10 @@ class EstimatorTrace:
 
 
 def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
-    """Feed a record of readings to an estimator as a controller would.
+    """Feed a record to an estimator as a controller would: ``start(v_out[0], v_e[0])``, then every ``update``.
 
-    ``start(v_out[0], v_e[0])``, then ``update(v_out[k], v_e[k])`` for every
-    ``k`` from 0, as :class:`~tpf.control.EstimatedTemperatureController`
-    does (its first command also processes the first reading). ``v_e[k]`` is
-    the drive that excited reading ``k``: the command of row ``k - 1``, the
-    rest drive for ``k = 0``.
+    ``v_e[k]`` is the drive that excited reading ``k`` (the command of row ``k - 1``,
+    the rest drive for ``k = 0``).
     """
     v_out = np.asarray(v_out, dtype=float).tolist()
     v_e = np.asarray(v_e, dtype=float).tolist()
@@ -662,10 +626,7 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
         if has_sigma:
             sig[k] = estimator.sigma
             nis[k] = estimator.nis
-    wire, h = None, {}
-    if hasattr(estimator, "history"):
-        h = estimator.history()
-        if len(h.get("wire", ())) == n:
-            wire = h["wire"]
+    h = estimator.history() if hasattr(estimator, "history") else {}
+    wire = h["wire"] if len(h.get("wire", ())) == n else None
     return EstimatorTrace(estimate_K=est, sigma_K=sig, nis=nis, ready=ready, wire_K=wire, history=h)
 
