@@ -1,15 +1,9 @@
-"""Identification of eq. (7) and eq. (1) from step records (section III.B), and of the Kalman filters' models.
+"""Identification from step records (section III.B): eq. (7), eq. (1), and the Kalman filters' models.
 
-Eq. (7) is fitted by **output error** (:func:`fit_thermal_output_error`: eq. 7
-run recursively from the measured ``dR, dV2``, as the controller runs it; the
-paper names only its solver) or by **equation error**
-(:func:`fit_thermal_equation_error`: linear least squares, biased by the
-camera's noise in ``dT_{k-1}``). Eq. (1) is fitted by output error from the
-camera's rise to the encoder; only ``c/b`` and ``k_s/b`` are identifiable, the
-scale is fixed by :func:`nominal_pair_stiffness`. The two-node model, the
-amplifier offset and the filters' process noise are fitted by
-:func:`identify_two_node`, :func:`process_noise_from_residuals` and
-:func:`one_node_process_noise`.
+Eq. (7) by output error (run recursively, as the controller runs it) or equation
+error (linear, biased by the camera's noise); eq. (1) by output error, camera rise to
+encoder, its scale fixed by :func:`nominal_pair_stiffness`; the two-node model and
+the filters' process noise by :func:`identify_two_node` and the functions after it.
 """
 
 from __future__ import annotations
@@ -41,11 +35,7 @@ def read_records(source: IdentificationData | str | os.PathLike) -> Identificati
 
 
 def nominal_pair_stiffness(fibre: FibreParams | None = None) -> float:
-    """Passive torsional stiffness of the antagonistic pair, ``2 G J / L`` [N m/rad].
-
-    Computed from the paper's fibre geometry and a handbook shear modulus of
-    0.5 GPa: this is what fixes the scale of ``c, b, k_s``.
-    """
+    """Passive torsional stiffness of the pair, ``2 G J / L`` [N m/rad] (handbook G = 0.5 GPa): the scale of ``c, b, k_s``."""
     fibre = fibre if fibre is not None else FibreParams()
     return 2.0 * fibre.torsion_stiffness_Nm_per_rad
 
@@ -61,7 +51,7 @@ class PreparedTrial:
     dT, theta
         Camera rise [K] and encoder angle [rad] above their rest means.
     R_o, V_o, T_o
-        Rest values (means over the rows before the drive first changes).
+        Rest values (means over :func:`rest_rows`).
     """
 
     name: str
@@ -80,13 +70,19 @@ class PreparedTrial:
 
 
 def rest_rows(v_in: np.ndarray) -> int:
-    """Number of leading rows before the drive first changes: the rest that defines ``R_o, V_o, T_o``."""
+    """Number of leading rows before the drive first changes (the rest)."""
     changed = np.nonzero(v_in != v_in[0])[0]
     return int(changed[0]) if changed.size else len(v_in)
 
 
 def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> PreparedTrial:
-    """Compute ``dR, dV2, dT, theta`` for one trial (see :class:`PreparedTrial`)."""
+    """``dR, dV2, dT, theta`` of one trial (:class:`PreparedTrial`).
+
+    Raises
+    ------
+    DataError
+        The bridge is not driven, or eq. (14) gives no positive resistance.
+    """
     v_e = trial.excitation(v_rest)
     if (v_e <= 0).any():
         raise DataError(f"{trial.name}: the bridge must be driven at every sample (v_in > 0), "
@@ -138,10 +134,7 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
 
 def output_error_residuals(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]
                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` over ``trials`` and its exact Jacobian (recursive filters).
-
-    ``regs`` are the trials' :func:`regressors`.
-    """
+    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` over ``trials`` and its exact Jacobian (``regs``: :func:`regressors`)."""
     from scipy import signal
 
     b1 = x[0]
@@ -214,10 +207,12 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
 
 # --------------------------------------------------------------------------- angle fit
 def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
-    """Output-error fit of eq. (1) from the camera's temperature rise to the encoder angle.
+    """Output-error fit of eq. (1), camera rise to encoder angle: ``c/b``, ``k_s/b``, scaled by ``k_s``.
 
-    Fits ``c/b`` and ``k_s/b``; ``k_s`` is then fixed to ``k_s``
-    (default :func:`nominal_pair_stiffness`), which sets ``b`` and ``c``.
+    Raises
+    ------
+    DataError
+        No trials, or the angle does not rise with temperature.
     """
     from scipy import optimize
 
@@ -277,18 +272,18 @@ def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
 # --------------------------------------------------------------------------- evaluation
 @dataclass(frozen=True)
 class FitQuality:
-    """How well the identified models reproduce records.
+    """How well the models reproduce records: RMS errors.
 
     Attributes
     ----------
     temperature_rmse_K
-        Eq. (7) simulated from the measured ``dR``, ``dV2`` against the camera.
+        Eq. (7) simulated from the measured ``dR, dV2``, against the camera.
     angle_rmse_deg
-        The whole chain: eq. (7) simulated, then eq. (1), against the encoder.
+        Eq. (7) then eq. (1), against the encoder.
     angle_from_camera_rmse_deg
-        Eq. (1) driven by the camera's temperature, against the encoder.
+        Eq. (1) from the camera's rise, against the encoder.
     per_trial
-        The same three figures for each trial, by file name.
+        The three figures per trial file.
     """
 
     temperature_rmse_K: float
@@ -302,7 +297,7 @@ def _rms(x: np.ndarray) -> float:
 
 
 def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTrial]) -> FitQuality:
-    """Simulate the models on each trial and report RMS errors (see :class:`FitQuality`)."""
+    """Simulate the models on each trial: the RMS errors of :class:`FitQuality`."""
     t_res, a_res, c_res, per = [], [], [], {}
     for p in trials:
         sim_T = simulate_thermal(thermal, p.dR, p.dV2)
@@ -358,7 +353,7 @@ class IdentificationResult:
         return None if self.data is None else self.data.directory
 
     def require_data(self, purpose: str) -> IdentificationData:
-        """:attr:`data`, or a :class:`~tpf.errors.ProvenanceError` saying that ``purpose`` needs the records."""
+        """:attr:`data`, or :class:`~tpf.errors.ProvenanceError` saying ``purpose`` needs the records."""
         if self.data is None:
             raise ProvenanceError(f"{purpose} needs the records this identification came from, and this "
                                   f"IdentificationResult has none: identify with tpf.identify(directory)")
@@ -438,21 +433,16 @@ def holdout_validation(source: IdentificationData | str | os.PathLike, held_out:
 # --------------------------------------------------------------------------- the Kalman filters' models
 @dataclass(frozen=True)
 class TwoNodeFit:
-    """The two-node model identified from step trials, and its residuals (per trial).
+    """The two-node model identified from step trials, and its residuals per trial.
 
     Attributes
     ----------
     model, offset_V
-        The identified :class:`~tpf.two_node.TwoNodeModel` and amplifier offset [V].
+        The :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset [V].
     residual_K, sigma_K, fibre_K, excitation_V
-        Simulated minus bridge-measured winding rise [K]; the specification's standard
-        deviation per sample [K]; the simulated fibre rise [K]; the applied drive [V].
-    names
-        Trial file names.
-    chi2_per_sample
-        Mean of ``(residual/sigma)^2`` (1: all measurement noise).
-    reference_error_K
-        The fitted error of each trial's rest-mean ``R_o`` [K].
+        Winding residual [K], its specified standard deviation [K], fibre rise [K], applied drive [V].
+    names, chi2_per_sample, reference_error_K
+        Trial names; mean ``(residual/sigma)^2``; each trial's fitted ``R_o`` error [K].
     """
 
     model: TwoNodeModel
@@ -474,10 +464,9 @@ class TwoNodeFit:
 def trial_signals(trial: Trial, sensor: SensorModel, v_rest: float):
     """One trial's signals for :func:`identify_two_node`.
 
-    Returns the power above rest ``V_e^2 R/(R + R2)^2`` [W], the bridge-measured
-    winding rise [K], its standard deviation by the specification [K], the applied
-    drive [V], and the first-order sensitivities ``d, e`` to an amplifier offset
-    ``b``: the rise becomes ``(rise + b d) / (1 + b e)``.
+    Power above rest ``V_e^2 R/(R + R2)^2`` [W], bridge-measured winding rise [K], its
+    specified standard deviation [K], applied drive [V], and the sensitivities ``d, e``
+    to an amplifier offset ``b``: the rise becomes ``(rise + b d) / (1 + b e)``.
     """
     v_cmd = trial.excitation(v_rest)
     R = sensor.resistance(trial.v_out_V, v_cmd)
@@ -510,26 +499,24 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
                       initial: TwoNodeModel | None = None) -> TwoNodeFit:
     """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to step trials (output error).
 
-    The winding's rise is read by eq. (14) (offset-corrected, applied drive, rest-mean
-    ``R_o``), the power from the same reading; the model's winding node is fitted to
-    it with the specification's inverse-variance weights, over ``log C_w, G_w, G_wf,
-    C_f`` and the offset (which eq. 14 turns into a jump ``~ 1/V_e`` at every change
-    of excitation). Each trial's ``R_o`` error is projected out (variable projection).
+    The winding's rise is read by eq. (14); the model's winding node is fitted to it
+    with the specification's inverse-variance weights over ``log C_w, G_w, G_wf, C_f``
+    and the offset (a jump ``~ 1/V_e`` at each change of drive); each trial's ``R_o``
+    error is projected out.
 
     Parameters
     ----------
     source
         A directory in the data schema or data already read.
     instruments
-        The specification (default the nominal :class:`~tpf.params.Instruments`).
+        The specification (default the nominal one).
     initial
-        Start (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K, no offset).
+        Start (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K).
 
     Raises
     ------
     FitError
-        The fit fails, does not explain the measured rise at drives >= 1 V, or its
-        slow time constant exceeds ten times the longest record.
+        No fit, no explained rise at drives >= 1 V, or a slow time constant beyond ten records.
     """
     from scipy import optimize
 
@@ -589,12 +576,11 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
 
 
 def process_noise_from_residuals(fit: TwoNodeFit) -> float:
-    """Variance ``q_P`` [W^2 per step] of white noise on the two-node model's power input.
+    """Variance ``q_P`` [W^2 per step] of white noise on the two-node power input.
 
-    For ``x_k = A x_{k-1} + B (P_k + w_k)`` the winding residual has lag-one
-    autocovariance ``gamma(1) = q_P c A Sigma c^T``, ``Sigma = A Sigma A^T + B B^T``,
-    ``c = [1, 0]``; white measurement noise adds nothing to it. ``gamma(1)`` is pooled
-    with weights ``1/(sigma_k sigma_{k-1})^2``.
+    ``gamma(1) = q_P c A Sigma c^T``, ``Sigma = A Sigma A^T + B B^T``, ``c = [1, 0]``:
+    the lag-one autocovariance of the winding residual, which white measurement noise
+    leaves unbiased (pooled with weights ``1/(sigma_k sigma_{k-1})^2``).
 
     Raises
     ------
@@ -617,15 +603,12 @@ def process_noise_from_residuals(fit: TwoNodeFit) -> float:
 
 
 def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
-    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state: ``gamma(1) (1 - b1^2) / b1``.
-
-    ``gamma(1)`` is the lag-one autocovariance of eq. (7)'s output-error residual
-    against the camera (unbiased by its white noise).
+    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``.
 
     Raises
     ------
     DataError
-        ``gamma(1) <= 0``.
+        ``gamma(1) <= 0`` of eq. (7)'s residual against the camera.
     """
     num = den = 0.0
     for p in trials:

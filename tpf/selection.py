@@ -118,28 +118,21 @@ def _rms_deg(model: AngleModel, trials: list[PreparedTrial]) -> float:
 
 @dataclass(frozen=True)
 class ModelSelection:
-    """The candidates, their leave-one-voltage-out errors and the choice.
+    """The candidates, their leave-one-voltage-out errors [deg] and the choice.
 
     Attributes
     ----------
     candidates
-        Names, simplest first (:data:`CANDIDATES`).
-    validation_rmse_deg
-        Per candidate: the angle error [deg] on the voltages left out, pooled
-        over every fold (eq. 1's angle from the camera's rise against the encoder).
-    per_voltage_rmse_deg
-        Per candidate: the error on each voltage when it was left out.
+        Names, simplest first.
+    validation_rmse_deg, per_voltage_rmse_deg
+        Per candidate: the error on the voltages left out, pooled and per voltage.
     fit_rmse_deg
-        Per candidate: the error of the fit to every record (in sample).
-    choice
-        The candidate with the fewest parameters among those within
-        :data:`SELECTION_TOLERANCE` of the lowest validation error.
-    model
-        The chosen candidate fitted on every record.
-    models
-        Every candidate fitted on every record.
-    voltages
-        The voltages of the records (one fold each).
+        Per candidate: the error of the fit to every record.
+    choice, model
+        The fewest-parameter candidate within :data:`SELECTION_TOLERANCE` of the lowest
+        validation error, and its fit on every record.
+    models, voltages
+        Every candidate fitted on every record; the voltages (one fold each).
     """
 
     candidates: tuple[str, ...]
@@ -152,16 +145,16 @@ class ModelSelection:
     voltages: tuple[float, ...] = ()
 
     def n_parameters(self, name: str) -> int:
-        """Free parameters of candidate ``name`` (eq. 1 has two: ``c/b`` and ``k_s/b``)."""
+        """Free parameters of candidate ``name`` (eq. 1: ``c/b``, ``k_s/b``)."""
         return _n_parameters(name)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One row per candidate: name, parameters, validation and fit errors, chosen or not."""
+        """One row per candidate: parameters, validation and fit errors, chosen."""
         return [{"candidate": n, "parameters": self.n_parameters(n), "validation_rmse_deg": self.validation_rmse_deg[n],
                  "fit_rmse_deg": self.fit_rmse_deg[n], "chosen": n == self.choice} for n in self.candidates]
 
     def table(self, digits: int = 4) -> str:
-        """The rows as a plain-text table (validation error first)."""
+        """The rows as a plain-text table."""
         lines = [f"{'candidate':<16}{'params':>7}{'LOVO RMS [deg]':>16}{'fit RMS [deg]':>15}  chosen"]
         for r in self.rows():
             lines.append(f"{r['candidate']:<16}{r['parameters']:>7}{r['validation_rmse_deg']:>16.{digits}f}"
@@ -181,19 +174,21 @@ class ModelSelection:
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
-    """Choose the angle model's structure by leave-one-voltage-out validation on identification records.
+    """Choose the angle model's structure by leave-one-voltage-out validation on records only.
 
     Parameters
     ----------
     source
-        A directory in the data schema (see :mod:`tpf.data`) or data already read: the records only.
+        A directory in the data schema or data already read.
     candidates
         Names from :data:`CANDIDATES` (default all).
 
-    Returns
-    -------
-    ModelSelection
-        The errors, the choice and the chosen model fitted on every record.
+    Raises
+    ------
+    ParameterError
+        An unknown candidate.
+    DataError
+        Records at fewer than three voltages.
     """
     data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]

@@ -1,8 +1,6 @@
-"""The Kalman filters' models: the bridge reading (eq. 14 with the specification) and two thermal nodes.
+"""The Kalman filters' models: a bridge reading (eq. 14 with the specification) and two thermal nodes.
 
-:class:`SensorModel` says what one bridge reading is worth; :class:`TwoNodeModel`
-splits eq. (5) into the copper winding (what the bridge measures) and the nylon
-fibre (what twists). Identified by :func:`tpf.identify.identify_two_node`.
+Identified by :func:`tpf.identify.identify_two_node`.
 """
 
 from __future__ import annotations
@@ -28,18 +26,14 @@ class SensorModel:
     ----------
     bridge
         The sensing module's resistors (eq. 14).
-    noise_V
-        Bridge noise at the AD input [V rms].
-    adc_lsb_V
-        One AD count [V]; quantisation adds ``lsb^2/12`` of variance.
+    noise_V, adc_lsb_V
+        Bridge noise at the AD input [V rms]; one AD count [V] (``lsb^2/12`` of variance).
     dac_lsb_V
         One DA count at the amplifier output [V]: the applied drive is the command rounded to it.
     offset_V
-        Amplifier offset [V], subtracted from ``V_out`` before eq. (14) (identified; 0 if unknown).
-    tcr_per_K
-        Temperature coefficient of the copper at 20 degC [1/K].
-    ambient_C
-        Temperature at which ``R_o`` is taken: ``dR = R_o alpha/(1 + alpha (T_a - 20)) dT``.
+        Amplifier offset [V], subtracted from ``V_out`` before eq. (14).
+    tcr_per_K, ambient_C
+        Copper's coefficient at 20 degC [1/K]; the temperature of ``R_o`` [degC].
     """
 
     bridge: Bridge
@@ -72,8 +66,10 @@ class SensorModel:
 
     def applied_drive(self, v_cmd):
         """The drive applied for a command: rounded to one DA count, 0 if not positive [V]."""
-        v = np.asarray(v_cmd, dtype=float)
         lsb = self.dac_lsb_V
+        if isinstance(v_cmd, float):  # the filters' per-sample path
+            return 0.0 if not v_cmd > 0.0 else (((v_cmd / lsb + 0.5) // 1.0) * lsb if lsb > 0 else v_cmd)
+        v = np.asarray(v_cmd, dtype=float)
         out = np.where(v > 0, np.floor(v / lsb + 0.5) * lsb if lsb > 0 else v, 0.0)
         return float(out) if out.ndim == 0 else out
 
@@ -103,13 +99,9 @@ class SensorModel:
 class TwoNodeModel:
     """Winding and fibre as two thermal nodes, eq. (5) split in two.
 
-    ``C_w dT_w/dt = P(V^2, R) - G_w dT_w - G_wf (dT_w - dT_f)``,
-    ``C_f dT_f/dt = G_wf (dT_w - dT_f)``,
-
-    rises above rest, ``P`` the Joule power above rest, ``R = R_o + R_o alpha' dT_w``.
-    All losses are lumped into ``G_w`` (from the bridge alone the fibre's own loss
-    is not identifiable); with one node, ``C_v = C_w + C_f`` and ``alpha S_c = G_w``
-    give eq. (5). Capacities [J/K], conductances [W/K], ``dt_s`` [s].
+    ``C_w dT_w/dt = P - G_w dT_w - G_wf (dT_w - dT_f)``, ``C_f dT_f/dt = G_wf (dT_w - dT_f)``:
+    rises and power above rest, every loss lumped into ``G_w``; one node with ``C_v =
+    C_w + C_f``, ``alpha S_c = G_w`` is eq. (5). Capacities [J/K], conductances [W/K].
     """
 
     C_w_J_per_K: float
@@ -130,12 +122,12 @@ class TwoNodeModel:
         return np.array([[-(gw + gwf) / cw, gwf / cw], [gwf / cf, -gwf / cf]]), np.array([1.0 / cw, 0.0])
 
     def discrete(self) -> tuple[np.ndarray, np.ndarray]:
-        """Zero-order hold, ``x_k = A x_{k-1} + B P_k``, from one exponential of ``[[A_c, B_c], [0, 0]] dt``.
+        """Zero-order hold ``x_k = A x_{k-1} + B P_k``, from one exponential of ``[[A_c, B_c], [0, 0]] dt``.
 
         Raises
         ------
         FitError
-            The parameters give no finite discretisation.
+            No finite discretisation.
         """
         from scipy import linalg
 
@@ -171,8 +163,3 @@ class TwoNodeModel:
             p = np.asarray(p, dtype=float)
             out.append((signal.lfilter(nw, den, p), signal.lfilter(nf, den, p) if fibre else None))
         return out
-
-    @property
-    def steady_gain_K_per_W(self) -> float:
-        """Steady rise per watt of both nodes, ``1/G_w`` [K/W]."""
-        return 1.0 / self.G_w_W_per_K

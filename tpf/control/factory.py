@@ -121,26 +121,22 @@ def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_give
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Everything that defines one :class:`~tpf.control.EstimatedTemperatureController` (the batch reads it per run).
+    """Everything that defines one of the paper's controllers or a variant (the batch reads it per run).
 
     Attributes
     ----------
-    thermal, angle
-        Identified models, eqs. (7) and (1).
-    config
-        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
+    thermal, angle, config
+        Eqs. (7) and (1); gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
     feedforward
-        ``True``: the proposed controller (eqs. 8, 11 added); ``False``: feedback only.
-    ff_previous
-        Which ``dT_{k-1}`` eq. (8) uses (see the parent class).
-    max_rise_K, u_ff_limit
-        Interlock and feed-forward bound (see the parent class).
+        ``True``: proposed (eqs. 8, 11 added); ``False``: feedback only.
+    ff_previous, max_rise_K, u_ff_limit
+        As for :class:`~tpf.control.EstimatedTemperatureController`.
     estimator_options, plausible_dR
         Of the :class:`~tpf.control.estimate.ModelEstimator` (eqs. 14 and 7).
     anti_windup, tracking_time_s, ff_resistance, ff_reference_C
-        The choices of :class:`~tpf.control.variants.VariantController`.
+        Of :class:`~tpf.control.variants.VariantController`.
     name
-        Label in results; default ``"feedback"``/``"proposed"`` plus the variant.
+        Label in results (default from the kind and the variant).
     """
 
     thermal: ThermalModel
@@ -197,7 +193,7 @@ class ControllerSpec:
         return name
 
     def build(self, bridge) -> EstimatedTemperatureController:
-        """The single-run controller with this behaviour, for a rig with ``bridge``."""
+        """The single-run controller with this behaviour for a rig with ``bridge``."""
         c = self.config
         est = ModelEstimator(self.thermal, bridge, c.v_min_V, c.dt_s, options=self.estimator_options,
                              plausible_dR=self.plausible_dR)
@@ -216,31 +212,29 @@ class ControllerSpec:
 def build_controller(kind: str, identified: IdentificationResult | ThermalModel, *args: Any,
                      config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                      **kwargs: Any):
-    """One of :data:`CONTROLLERS` for ``rig``: ``build_controller(kind, ident, rig[, config])`` or
-    ``build_controller(kind, thermal, angle, rig[, config])``.
+    """One of :data:`CONTROLLERS`: ``build_controller(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``.
 
     From an identification result every model comes from it (:func:`angle_model_for`,
     the Kalman design by :func:`~tpf.control.kalman.design_kalman`); from explicit
     models the Kalman controller needs ``design=`` or ``data=``. ``kwargs`` are the
-    fields of :class:`ControllerSpec` for ``"feedback"``/``"proposed"``, else those of
-    the ``make_*_controller`` function; ``config`` defaults to each one's own.
+    fields of :class:`ControllerSpec` for the paper's two, else those of the
+    ``make_*_controller`` function; ``config`` defaults to each one's own.
 
     Raises
     ------
+    ParameterError
+        An unknown ``kind`` or a wrong call.
     ProvenanceError
         The Kalman controller from bare models without ``design=``/``data=``.
     FitError
-        The Kalman controller from records the two-node model cannot fit: it
-        refuses (use the proposed controller).
+        The Kalman controller from records the two-node model cannot fit.
     """
+    if kind not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
     if isinstance(identified, IdentificationResult):
         if len(args) not in (1, 2):
             raise ParameterError("build_controller(kind, ident, rig[, config])")
-        rig = args[0]
-        if len(args) == 2:
-            config = args[1]
-        if kind not in CONTROLLERS:
-            raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+        rig, config = args[0], args[1] if len(args) == 2 else config
         if kind == "kalman" and "design" not in kwargs:
             if "data" in kwargs:
                 raise ParameterError("the Kalman design follows the IdentificationResult's records: "
@@ -251,9 +245,7 @@ def build_controller(kind: str, identified: IdentificationResult | ThermalModel,
         if len(args) not in (2, 3):
             raise ParameterError("build_controller(kind, thermal, angle, rig[, config]) or "
                                  "build_controller(kind, ident, rig)")
-        angle, rig = args[0], args[1]
-        if len(args) == 3:
-            config = args[2]
+        angle, rig, config = args[0], args[1], args[2] if len(args) == 3 else config
         thermal, angle, _ = split_models(identified, angle)
     if kind in PAPER_CONTROLLERS:
         config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
@@ -262,12 +254,6 @@ def build_controller(kind: str, identified: IdentificationResult | ThermalModel,
                                  **kwargs).build(rig.bridge)
     if estimator_options is not None:
         kwargs["estimator_options"] = estimator_options
-    if kind == "kalman":
-        return make_kalman_controller(thermal, angle, rig, config=config, **kwargs)
-    if kind == "antagonistic":
-        return make_antagonistic_controller(thermal, angle, rig, config=config, **kwargs)
-    if kind == "preview":
-        return make_preview_controller(thermal, angle, rig, config=config, **kwargs)
-    if kind == "mpc":
-        return make_mpc_controller(thermal, angle, rig, config=config, **kwargs)
-    raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
+    make = {"kalman": make_kalman_controller, "antagonistic": make_antagonistic_controller,
+            "preview": make_preview_controller, "mpc": make_mpc_controller}[kind]
+    return make(thermal, angle, rig, config=config, **kwargs)

@@ -1,14 +1,9 @@
-"""Kalman-filter temperature estimators (on :mod:`filterpy`), their design, and the controller using them.
+"""Kalman-filter temperature estimators (:mod:`filterpy`), their design, and the controller using them.
 
-The paper's estimator is eq. (7) alone, never corrected by the measurement. Two
-filters implement :class:`~tpf.control.interface.TemperatureEstimator`:
-:class:`OneNodeKalmanEstimator` (linear, eq. 7 as its prediction) and
-:class:`TwoNodeEKF` (extended, on :class:`~tpf.two_node.TwoNodeModel`, estimating
-the fibre). :func:`design_kalman` fits everything they need to the identification
-records (measurement noise from the specification through eq. 14, model and
-offset by :func:`tpf.identify.identify_two_node`, process noise from the
-residuals, the fibre's from the encoder); :func:`make_kalman_controller` is the
-proposed controller (eqs. 8-13) with a filter as its estimator.
+:class:`OneNodeKalmanEstimator` corrects eq. (7) by the bridge; :class:`TwoNodeEKF`
+estimates the fibre on :class:`~tpf.two_node.TwoNodeModel`. :func:`design_kalman`
+fits what they need to the identification records; :func:`make_kalman_controller`
+is the proposed controller (eqs. 8-13) with a filter as its estimator.
 """
 
 from __future__ import annotations
@@ -24,7 +19,7 @@ from ..data.schema import IdentificationData
 from ..errors import DataError, ParameterError, ProvenanceError
 from ..identify import (IdentificationResult, PreparedTrial, TwoNodeFit, fit_angle, identify_two_node,
                         one_node_process_noise, prepare_all, process_noise_from_residuals, read_records)
-from ..models import simulate_angle
+from ..models import heater_power, r2_voltage, simulate_angle
 from ..params import AngleModel, ControllerConfig, Instruments, ThermalModel, expect
 from ..two_node import SensorModel, TwoNodeModel
 from .estimate import EstimatorOptions, ModelEstimator
@@ -40,10 +35,9 @@ FILTERS = ("ekf", "kf")
 #: Median of |N(0, 1)|: the median normalised error of a consistent estimate.
 _MEDIAN_ABS_NORMAL = 0.6744897501960817
 
-#: Factor on the fibre's process noise of the median rule (:func:`fibre_process_noise`), chosen on runs
-#: never scored (tracking at 0.04 and 0.08 Hz, noise seeds 101-110): the smallest of 1, 1.4 and 2 whose
-#: 2-sigma band covers the true fibre rise in >= 0.95 of the samples on average and >= 0.90 on every run
-#: (1: 0.94 / 0.96, lowest 0.88; 1.4: 0.98 / 0.99, lowest 0.95; 2: 0.99 / 1.00).
+#: Factor on the median rule of :func:`fibre_process_noise`, chosen on unscored runs (0.04, 0.08 Hz, seeds 101-110):
+#: the smallest of 1, 1.4, 2 whose 2-sigma band holds the fibre in >= 0.95 of samples, >= 0.90 on every run
+#: (1: 0.94/0.96, lowest 0.88; 1.4: 0.98/0.99, lowest 0.95; 2: 0.99/1.00).
 FIBRE_NOISE_FACTOR = 1.4
 
 
@@ -54,19 +48,17 @@ class KalmanDesign:
     Attributes
     ----------
     thermal
-        Eq. (7) as identified (the one-node prediction; eq. 8's feed-forward).
+        Eq. (7) (the one-node prediction; eq. 8's feed-forward).
     two_node, sensor
-        The identified :class:`~tpf.two_node.TwoNodeModel`; the
-        :class:`~tpf.two_node.SensorModel` with the identified offset.
+        The identified two-node model; the sensor with the identified offset.
     q_power_W2, q_one_node_K2, q_fibre_K2
-        White process noise: on the two-node power input [W^2], on eq. (7)'s state
-        [K^2], on the fibre node [K^2] (:func:`fibre_process_noise`), per step.
+        White process noise per step: two-node power input [W^2], eq. (7)'s state [K^2], fibre node [K^2].
     angle_fibre
         Eq. (1) refitted with the two-node fibre rise as its input.
     v_rest_V
         The rest drive (V_min) that defines ``R_o``.
     two_node_rms_K, two_node_rms_high_K, chi2_per_sample
-        The two-node fit's residual RMS (all samples; drive >= 1 V) and mean squared normalised residual.
+        The two-node fit's residual RMS (all; drive >= 1 V), mean squared normalised residual.
     """
 
     thermal: ThermalModel
@@ -88,7 +80,7 @@ class KalmanDesign:
                                                                  ambient_C=s.ambient_C, tcr_per_K=s.tcr_per_K))
 
     def summary(self) -> dict[str, float]:
-        """Key numbers of the design (for tables and JSON)."""
+        """Key numbers of the design, for tables and JSON."""
         m = self.two_node
         slow, fast = m.time_constants_s()
         return {"C_w_J_per_K": m.C_w_J_per_K, "G_w_W_per_K": m.G_w_W_per_K, "G_wf_W_per_K": m.G_wf_W_per_K,
@@ -107,28 +99,23 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
                   fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
     """Identify everything the filters need from the identification records.
 
-    The fibre's process noise is :func:`fibre_process_noise` times
-    ``fibre_noise_factor``: on tracking runs the fibre estimate's error is not
-    centred (the two-node model leaves it about 0.1 K warm, partly cancelled by each
-    run's rest-mean reference error), so the rule alone covered 0.78 to 0.90 of the
-    samples on seeds 2-11 (:data:`FIBRE_NOISE_FACTOR`).
+    The fibre's process noise is :func:`fibre_process_noise` times ``fibre_noise_factor``
+    (the rule alone covered 0.78-0.90 of tracking samples: the fibre estimate's error
+    is not centred; :data:`FIBRE_NOISE_FACTOR`).
 
     Parameters
     ----------
     thermal
-        An :class:`~tpf.identify.IdentificationResult` (its eq. 7, records and
-        prepared trials; the default design is kept in its ``memo``), or eq. (7)
-        alone, then with ``source``.
+        An :class:`~tpf.identify.IdentificationResult` (its eq. 7, records and trials;
+        the default design is kept in its ``memo``), or eq. (7) with ``source``.
     source
-        The identification directory or data read; required with a bare ``thermal``.
+        The identification directory or data read.
     instruments
         The specification the filters assume (default the nominal one).
-    trials
-        The prepared trials eq. (7) was identified on (prepared from ``source`` if omitted).
-    fit
-        A two-node fit already made (:func:`~tpf.identify.identify_two_node`).
+    trials, fit
+        Eq. (7)'s prepared trials and a two-node fit already made (else made here).
     fibre_noise
-        Size the fibre's process noise (``False``: none, a far too narrow band).
+        Size the fibre's process noise (``False``: none).
 
     Raises
     ------
@@ -180,16 +167,13 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
 def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str | Path,
                         trials: list[PreparedTrial], voltages: tuple[float, ...] = (4.0, 3.6, 3.0, 2.4, 1.8),
                         trial_number: int | None = None, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
-    """Process noise ``q_f`` [K^2 per step] on the fibre node, sized with the identification records' encoder.
+    """Process noise ``q_f`` [K^2 per step] on the fibre node, sized with the records' encoder.
 
-    The bridge sees only the winding. The encoder, through eq. (1) refitted on the
-    fibre (``design.angle_fibre``), reads the fibre: ``e_k = (theta_k -
-    theta_hat_k) / (c/k_s)`` [K]. The EKF is replayed on the records and ``q_f``
-    chosen (bisection in ``log q_f``) so that the median of ``|e_k| / sigma_k`` is
-    0.674, that of ``|N(0, 1)|``; the median, because eq. (1)'s own error makes
-    heavy tails at the steps' edges. Every trial at ``voltages`` is used (or trial
-    ``trial_number`` of each): on five records the median is too noisy (coverage
-    0.87 and 0.91 at 0.04 and 0.08 Hz, seeds 101-110, against 0.94 and 0.96 on 15).
+    The encoder, through ``design.angle_fibre``, reads the fibre: ``e_k = (theta_k -
+    theta_hat_k) / (c/k_s)`` [K]. ``q_f`` is bisected in ``log q_f`` until the median of
+    ``|e_k| / sigma_k`` over the replayed EKF is 0.674, that of ``|N(0, 1)|`` (the
+    median: eq. 1's own error has heavy tails). Every trial at ``voltages`` is used, or
+    trial ``trial_number`` of each.
 
     Raises
     ------
@@ -233,10 +217,9 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
 class _KalmanEstimatorBase:
     """Shared plumbing: two :class:`~tpf.control.estimate.ModelEstimator` s and the history.
 
-    ``_conv`` is the paper's estimator fed as in the proposed controller (its ``R,
-    dR, ready, valid`` are reported, so eq. 8 sees the resistance it was identified
-    with); ``_meas`` gives the filter's measurement (eq. 14, rest-mean ``R_o``,
-    plausibility) on the offset-corrected reading and the applied drive.
+    ``_conv`` is the paper's estimator, whose ``R, dR, ready, valid`` are reported (eq.
+    8 sees the resistance it was identified with); ``_meas`` gives the filter's
+    measurement on the offset-corrected reading and the applied drive.
     """
 
     name = "kalman"
@@ -253,7 +236,6 @@ class _KalmanEstimatorBase:
         self._conv = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._meas = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._offset = s.offset_V
-        self._lsb = s.dac_lsb_V
         self._r2 = s.bridge.R2_ohm
         self._var_v = s.voltage_variance_V2
         self.R = self.dR = self.estimate = 0.0
@@ -263,13 +245,6 @@ class _KalmanEstimatorBase:
         self._initialised = False
         self._hist: dict[str, list[float]] = {}
 
-    def _applied(self, v_cmd: float) -> float:
-        """:meth:`~tpf.two_node.SensorModel.applied_drive` for one scalar command."""
-        lsb = self._lsb
-        if not v_cmd > 0.0:
-            return 0.0
-        return ((v_cmd / lsb + 0.5) // 1.0) * lsb if lsb > 0 else v_cmd
-
     def _r_variance(self, R: float, v_e: float) -> float:
         """Variance of the eq. (14) reading ``R`` at drive ``v_e`` [ohm^2]."""
         slope = self._sensor.resistance_slope(R, v_e)
@@ -278,7 +253,7 @@ class _KalmanEstimatorBase:
     def start(self, v_out: float, v_e: float) -> None:
         """Begin a run with its first reading (``v_e`` the rest drive)."""
         self._conv.start(v_out, v_e)
-        self._meas.start(v_out - self._offset, self._applied(v_e))
+        self._meas.start(v_out - self._offset, self._sensor.applied_drive(v_e))
         self._sync()
         self.estimate = 0.0
         self.sigma = self.nis = float("nan")
@@ -295,7 +270,7 @@ class _KalmanEstimatorBase:
         """Process one reading (excited by ``v_e``); return the estimate [K]."""
         meas = self._meas
         self._conv.update(v_out, v_e)
-        ve = self._applied(v_e)
+        ve = self._sensor.applied_drive(v_e)
         meas.update(v_out - self._offset, ve)
         self._sync()
         if not self.ready:
@@ -317,35 +292,22 @@ class _KalmanEstimatorBase:
                 h[k].append(v)
 
     def history(self) -> dict[str, np.ndarray]:
-        """Per update since :meth:`start` (empty with ``record=False``).
-
-        ``estimate``, ``sigma`` [K]; ``wire``, ``wire_sigma`` (the winding node; the
-        one-node filter repeats its state); ``nis`` ``y^2/S``; ``innovation`` ``y``
-        [ohm]; ``reference``, the EKF's ``beta`` [K] (``nan`` for one node).
-        """
+        """Per update since :meth:`start`: ``estimate, sigma, wire, wire_sigma`` [K], ``nis``, ``innovation`` [ohm], ``reference`` (``beta`` [K])."""
         return {k: np.asarray(v, dtype=float) for k, v in self._hist.items()}
 
     def _reference_variance_K2(self, k_ohm_per_K: float) -> float:
         """Variance of the rest-mean ``R_o`` [K^2], ``sigma_R^2(V_min) / n_rest`` by the specification."""
         m = self._meas
         n = max(1, int(round(m.options.rest_s / self.dt_s))) if m.options.r_o_method == "rest_mean" else 1
-        return self._r_variance(m.R_o, self._applied(self.design.v_rest_V)) / n / (k_ohm_per_K * k_ohm_per_K)
-
-    def _init_filter(self) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:  # pragma: no cover
-        raise NotImplementedError
+        return self._r_variance(m.R_o, self._sensor.applied_drive(self.design.v_rest_V)) / n / (k_ohm_per_K * k_ohm_per_K)
 
 
 class OneNodeKalmanEstimator(_KalmanEstimatorBase):
     """Eq. (7) corrected by the bridge: a linear :class:`filterpy.kalman.KalmanFilter` on one state.
 
-    Prediction (eq. 7): ``dT_k = b1 dT_{k-1} + [b2, b3, b4, b5] u_k``, ``u_k = [dR_k,
-    dV2_k, dR_k^2, dR_k dV2_k]`` (the Joule power in the Taylor form of eq. 6).
-    Measurement: ``z_k = R_o alpha' dT_k + v_k``, ``Var v_k = sigma_R^2(V_e)`` by the
-    specification. Process noise :attr:`KalmanDesign.q_one_node_K2`; initial variance
-    that of the rest-mean ``R_o``.
+    Prediction eq. (7), ``dT_k = b1 dT_{k-1} + [b2..b5] [dR, dV2, dR^2, dR dV2]_k``;
+    measurement ``z_k = R_o alpha' dT_k + v_k``, ``Var v_k = sigma_R^2(V_e)`` by the
+    specification; process noise :attr:`KalmanDesign.q_one_node_K2`.
     """
 
     name = "kalman-1node"
@@ -367,15 +329,14 @@ class OneNodeKalmanEstimator(_KalmanEstimatorBase):
         self._kf = kf
         self._u = np.zeros((4, 1))
         self._z = np.zeros((1, 1))
-        v_o = d.v_rest_V * self._r2 / (self._conv.R_o + self._r2)
-        self._v_o2 = v_o * v_o
+        self._v_o2 = r2_voltage(d.v_rest_V, self._conv.R_o, self._r2) ** 2
         self._initialised = True
 
     def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:
         kf = self._kf
         c = self._conv
         dR = c.dR  # eq. (7)'s input, as identified
-        v = v_e * self._r2 / (c.R + self._r2) if c.R > 0 else 0.0
+        v = r2_voltage(v_e, c.R, self._r2) if c.R > 0 else 0.0
         dV2 = v * v - self._v_o2
         u = self._u
         u[0, 0], u[1, 0], u[2, 0], u[3, 0] = dR, dV2, dR * dR, dR * dV2
@@ -397,19 +358,15 @@ class OneNodeKalmanEstimator(_KalmanEstimatorBase):
 class TwoNodeEKF(_KalmanEstimatorBase):
     """:class:`filterpy.kalman.ExtendedKalmanFilter` on the two-node model; estimates the fibre's rise.
 
-    State ``[dT_w, dT_f, beta]``, ``beta`` the rest-mean ``R_o``'s error [K].
-    Prediction (:class:`~tpf.two_node.TwoNodeModel`, zero-order hold):
-    ``[dT_w, dT_f]_k = A [dT_w, dT_f]_{k-1} + B (P(V_e^2, R(dT_w)) - P_rest)``,
-    ``P = V_e^2 R/(R + R2)^2``, ``R = R_o + R_o alpha' dT_w``, ``V_e`` the applied
-    drive; linearised as ``F = A + B dP/dT_w [1, 0]``. Measurement ``z_k = R_o alpha'
-    (dT_w + beta) + v_k``, ``Var v_k = sigma_R^2(V_e)``. Noise ``Q = B B^T q_P`` plus
-    ``q_fibre_K2`` on the fibre (:func:`fibre_process_noise`); ``beta`` starts with the
-    rest mean's variance. A change of chamber temperature is partly taken for ``beta``.
+    State ``[dT_w, dT_f, beta]`` (``beta``: the rest-mean ``R_o``'s error [K]). Prediction
+    ``[dT_w, dT_f]_k = A [.]_{k-1} + B (P(V_e^2, R(dT_w)) - P_rest)``, ``P = V_e^2 R/(R +
+    R2)^2``, linearised as ``F = A + B dP/dT_w [1, 0]``; measurement ``z_k = R_o alpha'
+    (dT_w + beta) + v_k``; noise ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
 
     Parameters
     ----------
     design, dt_s, options, record
-        As for :class:`OneNodeKalmanEstimator`.
+        The design, sampling period, estimator options, keep :meth:`history`.
     reference_state
         Estimate ``beta`` (default); ``False`` pins it at zero.
     """
@@ -444,10 +401,9 @@ class TwoNodeEKF(_KalmanEstimatorBase):
         a, b = d.two_node.discrete()
         m = self._meas
         k = d.sensor.ohm_per_K(m.R_o)
-        v_rest = self._applied(d.v_rest_V)
-        s = m.R_o + self._r2
+        v_rest = self._sensor.applied_drive(d.v_rest_V)
         self._a, self._b, self._k, self._r_o, self._v_e = a, b, k, m.R_o, 0.0
-        self._p_rest = v_rest * v_rest * m.R_o / (s * s)
+        self._p_rest = heater_power(v_rest, m.R_o, self._r2)
         ekf = ExtendedKalmanFilter(dim_x=3, dim_z=1)
         ekf.predict_x = self._predict_x
         ekf.x = np.zeros((3, 1))
@@ -515,31 +471,24 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
                            *, design: KalmanDesign | None = None, data: IdentificationData | str | Path | None = None,
                            filter: str = "ekf", angle_model: str = "given", instruments: Instruments | None = None,
                            **kwargs) -> EstimatedTemperatureController:
-    """The proposed controller (eqs. 4, 8-13, feed-forward included) with a Kalman filter as its estimator.
+    """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator.
 
     Parameters
     ----------
     thermal, angle
         Identified eq. (7) (also eq. 8's feed-forward) and eq. (1).
     rig, config
-        The rig (bridge, sampling period); gains and limits (default the paper's).
+        The rig; gains and limits (default the paper's at its period).
     design, data
-        A :class:`KalmanDesign`, or the records to make one from (a directory, data
-        read, or the :class:`~tpf.identify.IdentificationResult`); one is required.
+        A :class:`KalmanDesign`, or the records to make one from; one is required.
     filter
-        ``"ekf"`` (default, two nodes) or ``"kf"`` (one node).
+        ``"ekf"`` (default) or ``"kf"``.
     angle_model
-        The eq. (1) that eq. (4) inverts: ``"given"`` (default, ``angle``) or
-        ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, two-node filter only).
+        ``"given"`` (``angle``, default) or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, EKF only).
     instruments
         The specification the filter assumes (default the design's).
     **kwargs
         Passed to :class:`~tpf.control.EstimatedTemperatureController`.
-
-    Returns
-    -------
-    EstimatedTemperatureController
-        Named ``"kalman"`` (``"kalman-kf"`` for one node).
 
     Raises
     ------
@@ -576,16 +525,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
 # --------------------------------------------------------------------------- replay
 @dataclass(frozen=True)
 class EstimatorTrace:
-    """One estimator replayed over a record, per sample.
-
-    Attributes
-    ----------
-    estimate_K, sigma_K, nis, ready
-        Estimate and standard deviation [K] (``nan`` for eq. 7), normalised innovation
-        squared (``nan`` where none), whether ``R_o`` was calibrated.
-    wire_K, history
-        The filter's winding estimate (if any) and its full ``history()``.
-    """
+    """One estimator replayed over a record, per sample: ``estimate_K``, ``sigma_K`` [K], ``nis``, ``ready``, ``wire_K``, ``history``."""
 
     estimate_K: np.ndarray
     sigma_K: np.ndarray
