@@ -93,7 +93,7 @@ def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> Pre
                         f"check v_out_V and the resistors in rig.json")
     n_rest = rest_rows(trial.v_in_V)
     R_o = float(np.mean(R[:n_rest]))
-    V_o = float(v_rest * bridge.R2_ohm / (R_o + bridge.R2_ohm))
+    V_o = float(r2_voltage(v_rest, R_o, bridge.R2_ohm))
     V = r2_voltage(v_e, R, bridge.R2_ohm)
     T_o = float(np.mean(trial.temperature_C[:n_rest]))
     theta = np.radians(trial.angle_deg - np.mean(trial.angle_deg[:n_rest]))

@@ -164,19 +164,12 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
         raise ParameterError("angle_standard_errors is for the fit of the paper's eq. (1), "
                              "not for an AngleModel with softening_per_K > 0")
     gain, tau = angle.gain_rad_per_K, angle.time_constant_s
+    x0 = np.array([gain, tau])
     res, jac = [], []
     for p in trials:
-        base = _angle_sim(gain, tau, p)
-        cols = []
-        for j, v in enumerate((gain, tau)):
-            h = 1e-6 * v
-            args_hi = [gain, tau]
-            args_lo = [gain, tau]
-            args_hi[j] += h
-            args_lo[j] -= h
-            cols.append((_angle_sim(*args_hi, p) - _angle_sim(*args_lo, p)) / (2 * h))
-        res.append(base - p.theta)
-        jac.append(np.column_stack(cols))
+        res.append(_angle_sim(gain, tau, p) - p.theta)
+        jac.append(np.column_stack([(_angle_sim(*(x0 + e), p) - _angle_sim(*(x0 - e), p)) / (2 * e[j])
+                                    for j, e in enumerate(np.diag(1e-6 * x0))]))
     cov, rob, s, n = _covariances(res, jac, 2, clusters)
     return Uncertainty(ANGLE_NAMES, np.array([gain, tau]), cov, rob, s, n)
 
@@ -302,7 +295,7 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
 
 
 #: Two-sided 95 % critical value of Student's t with 4 degrees of freedom (five voltage clusters).
-T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4), checked by the tests
+T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4)
 
 
 @dataclass(frozen=True)
@@ -329,6 +322,7 @@ class JackknifeResult:
     shifts: dict[float, np.ndarray]
 
     def as_dict(self) -> dict[str, float]:
+        """``{name: standard error}``."""
         return {n: float(s) for n, s in zip(self.names, self.std_error)}
 
 
