@@ -542,19 +542,19 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
         return np.concatenate(out)
 
     x0 = np.r_[np.log([init.C_w_J_per_K, init.G_w_W_per_K, init.G_wf_W_per_K, init.C_f_J_per_K]), 0.0]
-    try:
+    try:  # a step far out: a model without finite discretisation (FitError) or parameters (ParameterError)
         sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
-        if not sol.success:
-            raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
         model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
         model.discrete()
-    except (np.linalg.LinAlgError, FloatingPointError, ParameterError, ValueError) as exc:
-        if isinstance(exc, FitError):
-            raise
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
         raise _cannot_fit(data, f"{type(exc).__name__}: {exc}") from None
+    if not sol.success:
+        raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
     offset = float(sol.x[4] * scale)
-    # final residuals with eq. (14) exactly at the identified offset
-    final = [trial_signals(t, replace(sensor, offset_V=offset), info.v_min_V) for t in data.trials]
+    try:  # final residuals with eq. (14) exactly at the identified offset
+        final = [trial_signals(t, replace(sensor, offset_V=offset), info.v_min_V) for t in data.trials]
+    except DataError as exc:
+        raise _cannot_fit(data, f"at the fitted offset of {1e3 * offset:.3g} mV, {exc}") from None
     sims = model.simulate_many([f[0] for f in final])
     res, betas = zip(*(_projected(w - f[1], 1.0 / (f[2] * f[2])) for (w, _), f in zip(sims, final)))
     sig = tuple(f[2] for f in final)
