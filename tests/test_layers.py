@@ -19,7 +19,7 @@ LAYERS = {
     "tpf.errors": 1, "tpf.params": 1, "tpf.paper": 1, "tpf.arrays": 1, "tpf._compat": 1,
     "tpf.safeio": 1, "tpf.validate": 1, "tpf.progress": 1, "tpf._version": 1, "tpf.workers": 1, "tpf._jit": 1,
     "tpf._startup": 1,
-    "tpf.models": 2, "tpf.data": 2, "tpf.rig.physics": 2,
+    "tpf.models": 2, "tpf.two_node": 2, "tpf.data": 2, "tpf.rig.physics": 2,
     "tpf.rig": 3, "tpf.identify": 3, "tpf.selection": 3, "tpf.uncertainty": 3, "tpf.experiments": 3,
     "tpf.control": 4,
     "tpf.loop": 5, "tpf.batch": 5, "tpf.record": 5,
