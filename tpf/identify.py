@@ -22,10 +22,10 @@ from .models import bridge_resistance, heater_power, r2_voltage, simulate_angle,
 from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, Instruments, ThermalModel
 from .two_node import SensorModel, TwoNodeModel
 
-__all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors", "nominal_pair_stiffness",
-           "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error", "fit_angle",
-           "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate", "IdentificationResult",
-           "identify", "holdout_validation", "TwoNodeFit", "trial_signals", "identify_two_node",
+__all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
+           "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
+           "fit_angle", "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate",
+           "IdentificationResult", "identify", "holdout_validation", "TwoNodeFit", "trial_signals", "identify_two_node",
            "process_noise_from_residuals", "one_node_process_noise"]
 
 
@@ -35,7 +35,7 @@ def read_records(source: IdentificationData | str | os.PathLike) -> Identificati
 
 
 def nominal_pair_stiffness(fibre: FibreParams | None = None) -> float:
-    """Passive torsional stiffness of the pair, ``2 G J / L`` [N m/rad] (handbook G = 0.5 GPa): the scale of ``c, b, k_s``."""
+    """Passive torsional stiffness of the pair, ``2 G J / L`` [N m/rad] (G = 0.5 GPa): the scale of ``c, b, k_s``."""
     fibre = fibre if fibre is not None else FibreParams()
     return 2.0 * fibre.torsion_stiffness_Nm_per_rad
 
@@ -134,7 +134,7 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
 
 def output_error_residuals(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]
                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` over ``trials`` and its exact Jacobian (``regs``: :func:`regressors`)."""
+    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` and its exact Jacobian (``regs``: :func:`regressors`)."""
     from scipy import signal
 
     b1 = x[0]

@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,7 +25,8 @@ from .identify import PreparedTrial, fit_angle, fit_angle_softening, nominal_pai
 from .models import simulate_angle
 from .params import MAX_SOFTENING_PER_K, QUADRATIC_RANGE_PER_K, AngleModel
 
-__all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model", "fit_candidate"]
+__all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model",
+           "fit_candidate"]
 
 #: The terms each candidate adds to eq. (1): ``softening`` (a spring that softens with the rise),
 #: ``quadratic`` (a static nonlinearity of the torque, ``c (dT + q dT^2)``), ``slow`` (a second, slow

@@ -79,7 +79,7 @@ class SensorModel:
                                  self.bridge)
 
     def resistance_slope(self, R, v_e):
-        """``|dR/dV_out|`` of eq. (14) at resistance ``R`` and applied drive ``v_e``: ``R3 (R + R2)^2 / (R2 R4 V_e)``."""
+        """``|dR/dV_out|`` of eq. (14) at resistance ``R`` and drive ``v_e``: ``R3 (R + R2)^2 / (R2 R4 V_e)``."""
         b = self.bridge
         s = R + b.R2_ohm
         return b.R3_ohm * s * s / (b.R2_ohm * b.R4_ohm * v_e)

@@ -328,7 +328,7 @@ class JackknifeResult:
 
 def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
                       fits: dict[float, tuple[ThermalModel, AngleModel]]) -> JackknifeResult:
-    """Jackknife standard errors over voltage clusters from the leave-one-voltage-out fits (see the module docstring)."""
+    """Jackknife standard errors over voltage clusters from the leave-one-voltage-out fits."""
     from scipy import stats
 
     if len(fits) < 3:

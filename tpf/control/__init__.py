@@ -1,4 +1,4 @@
-"""Controllers: the paper's PI controllers and their variants, estimators, Kalman, antagonistic, predictive, one factory.
+"""Controllers: the paper's PI controllers, variants, estimators, Kalman, antagonistic, predictive; one factory.
 
 Controllers see the rig only through :mod:`tpf.rig.interface`; the closed loop
 sees a controller only through :class:`Controller` (:mod:`tpf.control.interface`).

@@ -212,7 +212,7 @@ class ControllerSpec:
 def build_controller(kind: str, identified: IdentificationResult | ThermalModel, *args: Any,
                      config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                      **kwargs: Any):
-    """One of :data:`CONTROLLERS`: ``build_controller(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``.
+    """One of :data:`CONTROLLERS`: ``(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``.
 
     From an identification result every model comes from it (:func:`angle_model_for`,
     the Kalman design by :func:`~tpf.control.kalman.design_kalman`); from explicit

@@ -86,7 +86,8 @@ class KalmanDesign:
         return {"C_w_J_per_K": m.C_w_J_per_K, "G_w_W_per_K": m.G_w_W_per_K, "G_wf_W_per_K": m.G_wf_W_per_K,
                 "C_f_J_per_K": m.C_f_J_per_K, "tau_slow_s": slow, "tau_fast_s": fast,
                 "offset_mV": 1e3 * self.sensor.offset_V, "q_power_W2": self.q_power_W2,
-                "q_one_node_K2": self.q_one_node_K2, "q_fibre_K2": self.q_fibre_K2, "two_node_rms_K": self.two_node_rms_K,
+                "q_one_node_K2": self.q_one_node_K2, "q_fibre_K2": self.q_fibre_K2,
+                "two_node_rms_K": self.two_node_rms_K,
                 "two_node_rms_high_K": self.two_node_rms_high_K, "chi2_per_sample": self.chi2_per_sample,
                 "angle_fibre_tau_s": self.angle_fibre.time_constant_s,
                 "angle_fibre_gain_deg_per_K": math.degrees(self.angle_fibre.gain_rad_per_K)}
@@ -292,14 +293,15 @@ class _KalmanEstimatorBase:
                 h[k].append(v)
 
     def history(self) -> dict[str, np.ndarray]:
-        """Per update since :meth:`start`: ``estimate, sigma, wire, wire_sigma`` [K], ``nis``, ``innovation`` [ohm], ``reference`` (``beta`` [K])."""
+        """Per update: ``estimate, sigma, wire, wire_sigma, reference`` (``beta``) [K], ``nis``, ``innovation``."""
         return {k: np.asarray(v, dtype=float) for k, v in self._hist.items()}
 
     def _reference_variance_K2(self, k_ohm_per_K: float) -> float:
         """Variance of the rest-mean ``R_o`` [K^2], ``sigma_R^2(V_min) / n_rest`` by the specification."""
         m = self._meas
         n = max(1, int(round(m.options.rest_s / self.dt_s))) if m.options.r_o_method == "rest_mean" else 1
-        return self._r_variance(m.R_o, self._sensor.applied_drive(self.design.v_rest_V)) / n / (k_ohm_per_K * k_ohm_per_K)
+        v_rest = self._sensor.applied_drive(self.design.v_rest_V)
+        return self._r_variance(m.R_o, v_rest) / n / (k_ohm_per_K * k_ohm_per_K)
 
 
 class OneNodeKalmanEstimator(_KalmanEstimatorBase):
@@ -525,7 +527,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
 # --------------------------------------------------------------------------- replay
 @dataclass(frozen=True)
 class EstimatorTrace:
-    """One estimator replayed over a record, per sample: ``estimate_K``, ``sigma_K`` [K], ``nis``, ``ready``, ``wire_K``, ``history``."""
+    """One estimator replayed over a record, per sample: ``estimate_K, sigma_K, wire_K`` [K], ``nis``, ``ready``."""
 
     estimate_K: np.ndarray
     sigma_K: np.ndarray
