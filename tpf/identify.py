@@ -1,66 +1,41 @@
-"""Identification of eq. (7) and eq. (1) from step records (section III.B).
+"""Identification from step records (section III.B): eq. (7), eq. (1), and the Kalman filters' models.
 
-Two fits of the thermal model are offered:
-
-* **output error** (:func:`fit_thermal_output_error`): run eq. (7)
-  recursively from the measured resistance and input, and minimise the
-  squared difference between its output and the camera's temperature rise.
-  The paper names only its solver (the generalised reduced gradient method),
-  not its objective; output error is our choice, the fit the controller needs,
-  because the controller also runs eq. (7) recursively on its own output;
-* **equation error** (:func:`fit_thermal_equation_error`): ordinary least
-  squares of ``dT_k`` on ``dT_{k-1}`` (the *measured* previous value) and the
-  other regressors. It is linear and instant, but biased by the camera's noise
-  in the regressor ``dT_{k-1}`` and optimises one-step prediction, which at
-  100 Hz says little about a simulation over thousands of steps.
-
-The angle model is fitted by output error from the camera's temperature rise to
-the encoder angle. Only ``c/b`` and ``k_s/b`` can be identified from angle and
-temperature records (scaling ``c``, ``b`` and ``k_s`` together changes no
-prediction of eq. 2); the scale is fixed by setting ``k_s`` to the passive
-stiffness of the two fibres computed from their geometry and a handbook shear
-modulus, :func:`nominal_pair_stiffness`.
+Eq. (7) by output error (run recursively, as the controller runs it) or equation
+error (linear, biased by the camera's noise); eq. (1) by output error, camera rise to
+encoder, its scale fixed by :func:`nominal_pair_stiffness`; the two-node model and
+the filters' process noise by :func:`identify_two_node` and the functions after it.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import optimize, signal
 
 from .data.schema import IdentificationData, Trial, read_directory
-from .errors import DataError, ParameterError, ProvenanceError
-from .models import bridge_resistance, r2_voltage, simulate_angle, simulate_thermal
-from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, ThermalModel
+from .errors import DataError, FitError, ParameterError, ProvenanceError
+from .models import bridge_resistance, heater_power, r2_voltage, simulate_angle, simulate_thermal
+from .params import MAX_SOFTENING_PER_K, AngleModel, Bridge, FibreParams, Instruments, ThermalModel
+from .two_node import SensorModel, TwoNodeModel
 
-__all__ = [
-    "PreparedTrial",
-    "prepare_trial",
-    "nominal_pair_stiffness",
-    "fit_thermal_output_error",
-    "fit_thermal_equation_error",
-    "fit_angle",
-    "fit_angle_softening",
-    "identify_angle_softening",
-    "FitQuality",
-    "evaluate",
-    "IdentificationResult",
-    "identify",
-    "holdout_validation",
-]
+__all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
+           "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
+           "fit_angle", "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate",
+           "IdentificationResult", "identify", "holdout_validation", "TwoNodeFit", "trial_signals", "identify_two_node",
+           "process_noise_from_residuals", "one_node_process_noise"]
+
+
+def read_records(source: IdentificationData | str | os.PathLike) -> IdentificationData:
+    """``source`` if already read, else :func:`~tpf.data.schema.read_directory` of it."""
+    return source if isinstance(source, IdentificationData) else read_directory(Path(source))
 
 
 def nominal_pair_stiffness(fibre: FibreParams | None = None) -> float:
-    """Passive torsional stiffness of the antagonistic pair, ``2 G J / L`` [N m/rad].
-
-    Computed from the paper's fibre geometry and a handbook shear modulus of
-    0.5 GPa: this is what fixes the scale of ``c, b, k_s``.
-    """
+    """Passive torsional stiffness of the pair, ``2 G J / L`` [N m/rad] (G = 0.5 GPa): the scale of ``c, b, k_s``."""
     fibre = fibre if fibre is not None else FibreParams()
     return 2.0 * fibre.torsion_stiffness_Nm_per_rad
 
@@ -72,14 +47,11 @@ class PreparedTrial:
     Attributes
     ----------
     dR, dV2
-        ``R_k - R_o`` [ohm] (eq. 14) and ``V_k^2 - V_o^2`` [V^2] with V the
-        R2 voltage during the interval ending at ``t_k``.
-    dT
-        Camera temperature rise above its rest mean [K].
-    theta
-        Encoder angle [rad] minus its rest mean.
+        ``R_k - R_o`` [ohm] (eq. 14) and ``V_k^2 - V_o^2`` [V^2], V across R2.
+    dT, theta
+        Camera rise [K] and encoder angle [rad] above their rest means.
     R_o, V_o, T_o
-        Rest values (means over the rows before the drive first changes).
+        Rest values (means over :func:`rest_rows`).
     """
 
     name: str
@@ -97,14 +69,20 @@ class PreparedTrial:
     T_o: float
 
 
-def _rest_rows(v_in: np.ndarray) -> int:
-    """Number of leading rows before the drive first changes (at least 1)."""
+def rest_rows(v_in: np.ndarray) -> int:
+    """Number of leading rows before the drive first changes (the rest)."""
     changed = np.nonzero(v_in != v_in[0])[0]
     return int(changed[0]) if changed.size else len(v_in)
 
 
 def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> PreparedTrial:
-    """Compute ``dR, dV2, dT, theta`` for one trial (see :class:`PreparedTrial`)."""
+    """``dR, dV2, dT, theta`` of one trial (:class:`PreparedTrial`).
+
+    Raises
+    ------
+    DataError
+        The bridge is not driven, or eq. (14) gives no positive resistance.
+    """
     v_e = trial.excitation(v_rest)
     if (v_e <= 0).any():
         raise DataError(f"{trial.name}: the bridge must be driven at every sample (v_in > 0), "
@@ -113,9 +91,9 @@ def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> Pre
     if not np.isfinite(R).all() or (R <= 0).any():
         raise DataError(f"{trial.name}: eq. (14) gives a non-positive resistance; "
                         f"check v_out_V and the resistors in rig.json")
-    n_rest = _rest_rows(trial.v_in_V)
+    n_rest = rest_rows(trial.v_in_V)
     R_o = float(np.mean(R[:n_rest]))
-    V_o = float(v_rest * bridge.R2_ohm / (R_o + bridge.R2_ohm))
+    V_o = float(r2_voltage(v_rest, R_o, bridge.R2_ohm))
     V = r2_voltage(v_e, R, bridge.R2_ohm)
     T_o = float(np.mean(trial.temperature_C[:n_rest]))
     theta = np.radians(trial.angle_deg - np.mean(trial.angle_deg[:n_rest]))
@@ -124,11 +102,12 @@ def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> Pre
                          theta=theta, R_o=R_o, V_o=V_o, T_o=T_o)
 
 
-def _prepare_all(data: IdentificationData) -> list[PreparedTrial]:
+def prepare_all(data: IdentificationData) -> list[PreparedTrial]:
+    """:func:`prepare_trial` for every trial of ``data``, with its rig's bridge, ``V_min`` and period."""
     return [prepare_trial(t, data.rig.bridge, data.rig.v_min_V, data.rig.sample_period_s) for t in data.trials]
 
 
-def _regressors(p: PreparedTrial) -> np.ndarray:
+def regressors(p: PreparedTrial) -> np.ndarray:
     """Columns ``dR, dV2, dR^2, dR dV2`` of eq. (7)."""
     return np.column_stack([p.dR, p.dV2, p.dR * p.dR, p.dR * p.dV2])
 
@@ -140,15 +119,10 @@ def fit_thermal_equation_error(trials: list[PreparedTrial]) -> ThermalModel:
 
 
 def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
-    """``b1..b5`` of the equation-error fit, not yet validated as a model.
-
-    On noisy records the estimate is biased (the noisy ``dT_{k-1}``
-    regressor) and may even have ``b3 <= 0``; as a start value of the
-    output-error fit it need not be a valid model, only the fit's result is.
-    """
+    """``b1..b5`` of the equation-error fit, not validated: a start of the output-error fit (may have ``b3 <= 0``)."""
     rows, target = [], []
     for p in trials:
-        reg = _regressors(p)
+        reg = regressors(p)
         rows.append(np.column_stack([p.dT[:-1], reg[1:]]))
         target.append(p.dT[1:])
     A = np.vstack(rows)
@@ -158,7 +132,11 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
     return np.array([b1, *map(float, coef[1:])])
 
 
-def _oe_residuals_and_jac(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]):
+def output_error_residuals(x: np.ndarray, trials: list[PreparedTrial], regs: list[np.ndarray]
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Residual ``sim - dT`` of eq. (7) at ``x = b1..b5`` and its exact Jacobian (``regs``: :func:`regressors`)."""
+    from scipy import signal
+
     b1 = x[0]
     res, jac = [], []
     a = [1.0, -b1]
@@ -176,15 +154,21 @@ def _oe_residuals_and_jac(x: np.ndarray, trials: list[PreparedTrial], regs: list
 def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel | None = None) -> ThermalModel:
     """Output-error fit of eq. (7): minimise ``sum (sim_k - dT_k)^2`` over all trials.
 
-    The simulation starts from ``dT = 0`` at each record's first row and is
-    driven by the measured ``dR`` and ``dV2``; the exact Jacobian is itself a
-    recursive filter, so the fit is a bounded Gauss-Newton (trust-region
-    reflective) iteration. Two starts are tried, the equation-error estimate
-    and a physical one (``tau = 3 s``, power-only input), and the better kept.
+    Simulated from ``dT = 0`` with the measured ``dR, dV2``; bounded Gauss-Newton
+    (trust-region reflective) with the exact Jacobian (:func:`output_error_residuals`),
+    from ``initial``, the equation-error estimate and a physical start
+    (``tau = 3 s``, power only); the best is kept.
+
+    Raises
+    ------
+    DataError
+        No trials, or the fit gives no valid model.
     """
+    from scipy import optimize
+
     if not trials:
         raise DataError("no trials to fit")
-    regs = [_regressors(p) for p in trials]
+    regs = [regressors(p) for p in trials]
     starts = []
     if initial is not None:
         starts.append(np.array([initial.b1, initial.b2, initial.b3, initial.b4, initial.b5]))
@@ -194,23 +178,24 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
     dt = trials[0].dt
     # physical start: C = 0.015 J/K, tau = 3 s, P = V^2 R / R2^2 (b3 ~ dt R_o/(C R2^2))
     starts.append(np.array([float(np.exp(-dt / 3.0)), 0.0, dt * 0.02 / 0.015, 0.0, dt * 0.02 / 0.015]))
+    last: list = [None, None]  # residual and Jacobian come from one pass: keep the last x's
+
+    def both(x):
+        key = x.tobytes()
+        if last[0] != key:
+            last[0], last[1] = key, output_error_residuals(x, trials, regs)
+        return last[1]
+
+    lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
+    hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
     best = None
     for s in starts:
         x0 = np.array(s, dtype=float)
         if not np.isfinite(x0).all():
             continue
         x0[0] = min(max(x0[0], 0.0), 1.0 - 1e-6)
-
-        def fun(x):
-            return _oe_residuals_and_jac(x, trials, regs)[0]
-
-        def jac(x):
-            return _oe_residuals_and_jac(x, trials, regs)[1]
-
-        lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
-        hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
-        sol = optimize.least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
-                                     xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=500)
+        sol = optimize.least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1], bounds=(lo, hi),
+                                     x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=500)
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x
@@ -222,11 +207,15 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
 
 # --------------------------------------------------------------------------- angle fit
 def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
-    """Output-error fit of eq. (1) from the camera's temperature rise to the encoder angle.
+    """Output-error fit of eq. (1), camera rise to encoder angle: ``c/b``, ``k_s/b``, scaled by ``k_s``.
 
-    Fits ``c/b`` and ``k_s/b``; ``k_s`` is then fixed to ``k_s``
-    (default :func:`nominal_pair_stiffness`), which sets ``b`` and ``c``.
+    Raises
+    ------
+    DataError
+        No trials, or the angle does not rise with temperature.
     """
+    from scipy import optimize
+
     if not trials:
         raise DataError("no trials to fit")
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
@@ -256,15 +245,14 @@ def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleMod
 
 def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
                         start: AngleModel | None = None) -> AngleModel:
-    """Output-error fit of eq. (1) with a softening spring, ``k_s (1 - beta dT)``, camera rise to encoder angle.
+    """Output-error fit of eq. (1) with a softening spring ``k_s (1 - beta dT)``, camera rise to encoder angle.
 
-    The paper's eq. (1) has one stiffness; a nylon fibre's shear modulus, and
-    with it the torsional stiffness, falls as it warms, so the static gain
-    ``c / (k_s (1 - beta dT))`` grows with the rise. The step records at five
-    voltages reach different rises and so fix ``beta`` together with
-    ``c/b`` and ``k_s/b`` (started from the linear fit, ``start``, default
-    :func:`fit_angle`). ``k_s`` sets the scale as there.
+    The static gain ``c / (k_s (1 - beta dT))`` grows with the rise; the five voltages
+    fix ``beta`` with ``c/b`` and ``k_s/b``. Started from ``start`` (default
+    :func:`fit_angle`); ``k_s`` sets the scale.
     """
+    from scipy import optimize
+
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
     linear = start if start is not None else fit_angle(trials, k_s=k_s)
     dt = trials[0].dt
@@ -284,18 +272,18 @@ def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
 # --------------------------------------------------------------------------- evaluation
 @dataclass(frozen=True)
 class FitQuality:
-    """How well the identified models reproduce records.
+    """How well the models reproduce records: RMS errors.
 
     Attributes
     ----------
     temperature_rmse_K
-        Eq. (7) simulated from the measured ``dR``, ``dV2`` against the camera.
+        Eq. (7) simulated from the measured ``dR, dV2``, against the camera.
     angle_rmse_deg
-        The whole chain: eq. (7) simulated, then eq. (1), against the encoder.
+        Eq. (7) then eq. (1), against the encoder.
     angle_from_camera_rmse_deg
-        Eq. (1) driven by the camera's temperature, against the encoder.
+        Eq. (1) from the camera's rise, against the encoder.
     per_trial
-        The same three figures for each trial, by file name.
+        The three figures per trial file.
     """
 
     temperature_rmse_K: float
@@ -309,7 +297,7 @@ def _rms(x: np.ndarray) -> float:
 
 
 def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTrial]) -> FitQuality:
-    """Simulate the models on each trial and report RMS errors (see :class:`FitQuality`)."""
+    """Simulate the models on each trial: the RMS errors of :class:`FitQuality`."""
     t_res, a_res, c_res, per = [], [], [], {}
     for p in trials:
         sim_T = simulate_thermal(thermal, p.dR, p.dV2)
@@ -328,35 +316,24 @@ def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTria
 class IdentificationResult:
     """Identified models, their fit, and the records they came from (provenance).
 
-    Everything a controller takes from identification comes from here: eq.
-    (7) (:attr:`thermal`), eq. (1) (:attr:`angle`), the predictive
-    controllers' angle model (chosen from :attr:`data` by
-    :func:`tpf.control.factory.predictive_angle_model`) and, through
-    :attr:`data`, the records a Kalman design is fitted to
-    (:func:`tpf.control.kalman.design_kalman` accepts this object).
-
     Attributes
     ----------
-    thermal, angle
-        Eq. (7) and the paper's eq. (1).
-    fit
-        How well they reproduce the records.
+    thermal, angle, fit
+        Eq. (7), the paper's eq. (1), and how well they reproduce the records.
     method
-        The thermal fit (``"output_error"`` or ``"equation_error"``).
+        The thermal fit, ``"output_error"`` or ``"equation_error"``.
     R_o_ohm
         Mean rest resistance of the trials.
     trials
         The prepared trials the models were fitted to.
     angle_softening, fit_softening
-        Eq. (1) with a softening spring, fitted to the same records, and its fit.
+        Eq. (1) with a softening spring fitted to the same records, and its fit.
     data
-        The records themselves (:class:`~tpf.data.schema.IdentificationData`:
-        the directory, its ``rig.json`` and the trials); ``None`` only for a
-        result built by hand, which then cannot give a Kalman design.
+        The records (``None`` only for a result built by hand: no Kalman design then).
     memo
-        Designs derived from :attr:`data` by the layers above (the Kalman
-        design), kept so that they are made once per identification; a copy
-        made with :func:`dataclasses.replace` starts with an empty one.
+        What the layers above derive from :attr:`data` with their defaults (the
+        Kalman design, the angle-model selection), made once per identification; a
+        :func:`dataclasses.replace` copy starts empty.
     """
 
     thermal: ThermalModel
@@ -376,7 +353,7 @@ class IdentificationResult:
         return None if self.data is None else self.data.directory
 
     def require_data(self, purpose: str) -> IdentificationData:
-        """:attr:`data`, or a :class:`~tpf.errors.ProvenanceError` saying that ``purpose`` needs the records."""
+        """:attr:`data`, or :class:`~tpf.errors.ProvenanceError` saying ``purpose`` needs the records."""
         if self.data is None:
             raise ProvenanceError(f"{purpose} needs the records this identification came from, and this "
                                   f"IdentificationResult has none: identify with tpf.identify(directory)")
@@ -401,42 +378,19 @@ class IdentificationResult:
                         "b3": "K/V^2", "b4": "K/ohm^2", "b5": "K/(ohm V^2)", "softening_per_K": "1/K"}
         return out
 
-    def plot(self, trial_names=None, ax=None):
-        """Measured against simulated temperature and angle for some trials."""
-        import matplotlib.pyplot as plt
-
-        trials = [p for p in self.trials if trial_names is None or p.name in trial_names]
-        if ax is None:
-            fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        else:
-            fig = ax[0].figure
-        for p in trials:
-            sim_T = simulate_thermal(self.thermal, p.dR, p.dV2)
-            sim_th = simulate_angle(self.angle, sim_T, p.dt)
-            line, = ax[0].plot(p.time_s, p.dT, lw=0.6, alpha=0.6)
-            ax[0].plot(p.time_s, sim_T, color=line.get_color(), lw=1.5, ls="--")
-            ax[1].plot(p.time_s, np.degrees(p.theta), color=line.get_color(), lw=0.6, alpha=0.6)
-            ax[1].plot(p.time_s, np.degrees(sim_th), color=line.get_color(), lw=1.5, ls="--")
-        ax[0].set_ylabel("temperature rise [K]")
-        ax[1].set_ylabel("angle [deg]")
-        ax[1].set_xlabel("time [s]")
-        ax[0].set_title(f"{self.method} fit: measured (thin) and simulated (dashed)")
-        fig.tight_layout()
-        return fig
-
 
 def identify(source: IdentificationData | str | os.PathLike, method: str = "output_error") -> IdentificationResult:
-    """Identify ``b1..b5`` and ``c, b, k_s`` from a directory in the data schema.
+    """Identify ``b1..b5`` and ``c, b, k_s`` (and eq. 1 with softening) from records.
 
     Parameters
     ----------
     source
-        A directory (see :mod:`tpf.data`) or data already read.
+        A directory in the data schema (:mod:`tpf.data`) or data already read.
     method
-        ``"output_error"`` (default, see the module docstring) or ``"equation_error"``.
+        ``"output_error"`` (default) or ``"equation_error"``.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
-    trials = _prepare_all(data)
+    data = read_records(source)
+    trials = prepare_all(data)
     if method == "output_error":
         thermal = fit_thermal_output_error(trials)
     elif method == "equation_error":
@@ -453,29 +407,215 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
 
 
 def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> AngleModel:
-    """Eq. (1) with the softening spring from a directory in the data schema, without the thermal fit.
-
-    The same model as ``identify(source).angle_softening`` (the same trials,
-    the same linear start, the same fit), for callers that need only it.
-    """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
-    return fit_angle_softening(_prepare_all(data))
+    """``identify(source).angle_softening`` without the thermal fit."""
+    data = read_records(source)
+    return fit_angle_softening(prepare_all(data))
 
 
 def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,
                        method: str = "output_error") -> dict[str, Any]:
-    """Fit on all trials but number ``held_out`` of each voltage; evaluate on those held out.
+    """Fit on all trials but number ``held_out`` of each voltage and evaluate on those held out.
 
-    Returns a dict with the models fitted on the training trials and a
-    :class:`FitQuality` for each of the training and held-out sets.
+    Returns ``{"thermal", "angle"}`` of the training fit and ``{"train", "test"}`` :class:`FitQuality`.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    data = read_records(source)
     numbers = sorted({t.trial for t in data.trials})
     if held_out not in numbers or len(numbers) < 2:
         raise DataError(f"{data.directory}: hold-out needs trial {held_out} and at least one other trial")
     train = data.select([n for n in numbers if n != held_out])
     test = data.select([held_out])
     result = identify(train, method=method)
-    test_trials = _prepare_all(test)
+    test_trials = prepare_all(test)
     return {"thermal": result.thermal, "angle": result.angle, "train": result.fit,
             "test": evaluate(result.thermal, result.angle, test_trials)}
+
+
+# --------------------------------------------------------------------------- the Kalman filters' models
+@dataclass(frozen=True)
+class TwoNodeFit:
+    """The two-node model identified from step trials, and its residuals per trial.
+
+    Attributes
+    ----------
+    model, offset_V
+        The :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset [V].
+    residual_K, sigma_K, fibre_K, excitation_V
+        Winding residual [K], its specified standard deviation [K], fibre rise [K], applied drive [V].
+    names, chi2_per_sample, reference_error_K
+        Trial names; mean ``(residual/sigma)^2``; each trial's fitted ``R_o`` error [K].
+    """
+
+    model: TwoNodeModel
+    offset_V: float
+    residual_K: tuple[np.ndarray, ...] = field(repr=False)
+    sigma_K: tuple[np.ndarray, ...] = field(repr=False)
+    fibre_K: tuple[np.ndarray, ...] = field(repr=False)
+    excitation_V: tuple[np.ndarray, ...] = field(repr=False)
+    names: tuple[str, ...] = field(repr=False)
+    chi2_per_sample: float = float("nan")
+    reference_error_K: tuple[float, ...] = field(default=(), repr=False)
+
+    def rms_K(self, min_drive_V: float = 0.0) -> float:
+        """RMS residual over samples driven at ``min_drive_V`` or more [K]."""
+        e = np.concatenate([r[v >= min_drive_V] for r, v in zip(self.residual_K, self.excitation_V)])
+        return float(np.sqrt(np.mean(e * e)))
+
+
+def trial_signals(trial: Trial, sensor: SensorModel, v_rest: float):
+    """One trial's signals for :func:`identify_two_node`.
+
+    Power above rest ``V_e^2 R/(R + R2)^2`` [W], bridge-measured winding rise [K], its
+    specified standard deviation [K], applied drive [V], and the sensitivities ``d, e``
+    to an amplifier offset ``b``: the rise becomes ``(rise + b d) / (1 + b e)``.
+    """
+    v_cmd = trial.excitation(v_rest)
+    R = sensor.resistance(trial.v_out_V, v_cmd)
+    if not np.isfinite(R).all() or (R <= 0).any():
+        raise DataError(f"{trial.name}: eq. (14) gives a non-positive resistance")
+    n = rest_rows(trial.v_in_V)
+    R_o = float(np.mean(R[:n]))
+    k = sensor.ohm_per_K(R_o)
+    ve = sensor.applied_drive(v_cmd)
+    power = heater_power(ve, R, sensor.bridge.R2_ohm)
+    power = power - np.mean(power[:n])
+    slope = sensor.resistance_slope(R, ve)  # an offset b moves R by slope * b, R_o by its rest mean
+    rest = float(np.mean(slope[:n]))
+    return power, (R - R_o) / k, slope * math.sqrt(sensor.voltage_variance_V2) / k, ve, (slope - rest) / k, rest / R_o
+
+
+def _cannot_fit(data: IdentificationData, reason: object) -> FitError:
+    return FitError(f"{data.directory}: the two-node model of the Kalman filter cannot be fitted to these records "
+                    f"({reason}); no Kalman design can be made from them: use the proposed controller (eq. 7), "
+                    f"or pass a KalmanDesign made elsewhere (design=)")
+
+
+def _projected(d: np.ndarray, w2: np.ndarray) -> tuple[np.ndarray, float]:
+    """``d`` less its inverse-variance weighted mean (a trial's reference error) and that mean."""
+    beta = float(np.dot(d, w2) / np.sum(w2))
+    return d - beta, beta
+
+
+def identify_two_node(source: IdentificationData | str | os.PathLike, instruments: Instruments | None = None,
+                      initial: TwoNodeModel | None = None) -> TwoNodeFit:
+    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to step trials (output error).
+
+    The winding's rise is read by eq. (14); the model's winding node is fitted to it
+    with the specification's inverse-variance weights over ``log C_w, G_w, G_wf, C_f``
+    and the offset (a jump ``~ 1/V_e`` at each change of drive); each trial's ``R_o``
+    error is projected out.
+
+    Parameters
+    ----------
+    source
+        A directory in the data schema or data already read.
+    instruments
+        The specification (default the nominal one).
+    initial
+        Start (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K).
+
+    Raises
+    ------
+    FitError
+        No fit, no explained rise at drives >= 1 V, or a slow time constant beyond ten records.
+    """
+    from scipy import optimize
+
+    data = read_records(source)
+    info = data.rig
+    if not data.trials:
+        raise DataError(f"{data.directory}: no trials to fit")
+    dt = info.sample_period_s
+    sensor = SensorModel.from_instruments(info.bridge, instruments, ambient_C=info.ambient_C)
+    init = initial if initial is not None else TwoNodeModel(0.01, 0.006, 0.03, 0.005, dt)
+    sig0 = [trial_signals(t, sensor, info.v_min_V) for t in data.trials]
+    power = [s[0] for s in sig0]
+    scale = 1e-4  # the offset is searched in units of 0.1 mV
+
+    def residuals(p):
+        with np.errstate(over="ignore"):   # a trial step far out: inf parameters, refused by the model's check
+            params = np.exp(p[:4])
+        b = p[4] * scale
+        out = []
+        for (w, _), s in zip(TwoNodeModel(*params, dt_s=dt).simulate_many(power, fibre=False), sig0):
+            isg = 1.0 / s[2]
+            out.append(_projected(w - (s[1] + b * s[4]) / (1.0 + b * s[5]), isg * isg)[0] * isg)
+        return np.concatenate(out)
+
+    x0 = np.r_[np.log([init.C_w_J_per_K, init.G_w_W_per_K, init.G_wf_W_per_K, init.C_f_J_per_K]), 0.0]
+    try:  # a step far out: a model without finite discretisation (FitError) or parameters (ParameterError)
+        sol = optimize.least_squares(residuals, x0, diff_step=1e-4)
+        model = TwoNodeModel(*map(float, np.exp(sol.x[:4])), dt_s=dt)
+        model.discrete()
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+        raise _cannot_fit(data, f"{type(exc).__name__}: {exc}") from None
+    if not sol.success:
+        raise _cannot_fit(data, f"the fit did not converge: {sol.message}")
+    offset = float(sol.x[4] * scale)
+    try:  # final residuals with eq. (14) exactly at the identified offset
+        final = [trial_signals(t, replace(sensor, offset_V=offset), info.v_min_V) for t in data.trials]
+    except DataError as exc:
+        raise _cannot_fit(data, f"at the fitted offset of {1e3 * offset:.3g} mV, {exc}") from None
+    sims = model.simulate_many([f[0] for f in final])
+    res, betas = zip(*(_projected(w - f[1], 1.0 / (f[2] * f[2])) for (w, _), f in zip(sims, final)))
+    sig = tuple(f[2] for f in final)
+    chi2 = float(np.mean(np.concatenate([(r / s) ** 2 for r, s in zip(res, sig)])))
+    strong = [f[3] >= 1.0 for f in final]  # where the bridge reads well the fit must explain the rise
+    rise = np.concatenate([f[1][m] for f, m in zip(final, strong)])
+    miss = np.concatenate([r[m] for r, m in zip(res, strong)])
+    if rise.size == 0 or not np.sqrt(np.mean(miss * miss)) < 0.5 * np.sqrt(np.mean(rise * rise)):
+        raise _cannot_fit(data, "the fitted model does not explain the winding's rise the bridge measured "
+                                "(residual RMS at drives >= 1 V not below half the measured rise)")
+    longest = max(float(t.time_s[-1] - t.time_s[0]) for t in data.trials)
+    slow = model.time_constants_s()[0]
+    if not slow < 10.0 * longest:
+        raise _cannot_fit(data, f"its slow time constant, {slow:.3g} s, is not identified by records of at most "
+                                f"{longest:.0f} s")
+    return TwoNodeFit(model=model, offset_V=offset, residual_K=tuple(res), sigma_K=sig,
+                      fibre_K=tuple(f for _, f in sims), excitation_V=tuple(f[3] for f in final),
+                      names=tuple(t.name for t in data.trials), chi2_per_sample=chi2, reference_error_K=tuple(betas))
+
+
+def process_noise_from_residuals(fit: TwoNodeFit) -> float:
+    """Variance ``q_P`` [W^2 per step] of white noise on the two-node power input.
+
+    ``gamma(1) = q_P c A Sigma c^T``, ``Sigma = A Sigma A^T + B B^T``, ``c = [1, 0]``:
+    the lag-one autocovariance of the winding residual, which white measurement noise
+    leaves unbiased (pooled with weights ``1/(sigma_k sigma_{k-1})^2``).
+
+    Raises
+    ------
+    DataError
+        ``gamma(1) <= 0``.
+    """
+    from scipy import linalg
+
+    a, b = fit.model.discrete()
+    gain = float((a @ linalg.solve_discrete_lyapunov(a, np.outer(b, b)))[0, 0])
+    num = den = 0.0
+    for e, s in zip(fit.residual_K, fit.sigma_K):
+        w = 1.0 / (s[1:] * s[:-1]) ** 2
+        num += float(np.sum(w * e[1:] * e[:-1]))
+        den += float(np.sum(w))
+    g1 = num / den
+    if not g1 > 0:
+        raise DataError(f"the residuals' lag-one autocovariance is {g1:.3g} K^2: no model error to speak of")
+    return g1 / gain
+
+
+def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
+    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``.
+
+    Raises
+    ------
+    DataError
+        ``gamma(1) <= 0`` of eq. (7)'s residual against the camera.
+    """
+    num = den = 0.0
+    for p in trials:
+        e = simulate_thermal(thermal, p.dR, p.dV2) - p.dT
+        num += float(np.sum(e[1:] * e[:-1]))
+        den += len(e) - 1
+    g1 = num / den
+    if not g1 > 0:
+        raise DataError(f"eq. (7)'s residuals have lag-one autocovariance {g1:.3g} K^2")
+    return g1 * (1.0 - thermal.b1 ** 2) / thermal.b1

@@ -1,25 +1,13 @@
-"""The structure of the angle model chosen from the records: leave-one-voltage-out validation.
+"""The angle model's structure chosen from the records: leave-one-voltage-out validation.
 
-The predictive controllers (:mod:`tpf.control.preview`, :mod:`tpf.control.mpc`)
-invert or predict the angle model exactly, so its error is theirs. Which
-structure that model should have is a question for the records, not for the
-rig: eq. (1) with a softening spring happens to be the calibrated virtual
-rig's own joint law, and a rig of another structure (:mod:`tpf.rig.structures`)
-needs another. :func:`select_angle_model` fits every candidate of
-:data:`CANDIDATES` (terms of :class:`~tpf.params.AngleModel`, alone or
-combined) from the camera's temperature rise to the encoder angle, by output
-error as :func:`tpf.identify.fit_angle`, on the records of all voltages but
-one, and scores it on the voltage left out. Among the candidates whose pooled
-validation error is within :data:`SELECTION_TOLERANCE` (2 %) of the lowest,
-the one with the fewest parameters is chosen (the first of :data:`CANDIDATES`
-on a tie) and fitted again on every record: a slow mode whose fit runs to the
-end of its range, or a softening of a few parts in ten thousand, reproduces
-its simpler parent to a fraction of a percent, and the simpler model is the
-one to keep.
-
-Its only input is the records. The scale of ``c, b, k_s`` is fixed as in
-:func:`tpf.identify.fit_angle` (the nominal pair stiffness) and changes no
-prediction.
+The predictive controllers invert or predict the angle model exactly, so its
+structure is chosen from the records: every candidate of :data:`CANDIDATES`
+(terms of :class:`~tpf.params.AngleModel`) is fitted by output error, camera
+rise to encoder angle, on all voltages but one and scored on the one left out.
+Among the candidates within :data:`SELECTION_TOLERANCE` of the lowest pooled
+error, the one with the fewest parameters (the first on a tie) is chosen and
+fitted on every record. The scale of ``c, b, k_s`` is fixed as in
+:func:`tpf.identify.fit_angle`.
 """
 
 from __future__ import annotations
@@ -27,19 +15,18 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import optimize
 
-from .data.schema import IdentificationData, read_directory
+from .data.schema import IdentificationData
 from .errors import DataError, ParameterError
-from .identify import PreparedTrial, _prepare_all, fit_angle, fit_angle_softening, nominal_pair_stiffness
+from .identify import PreparedTrial, fit_angle, fit_angle_softening, nominal_pair_stiffness, prepare_all, read_records
 from .models import simulate_angle
 from .params import MAX_SOFTENING_PER_K, QUADRATIC_RANGE_PER_K, AngleModel
 
-__all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model", "fit_candidate"]
+__all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model",
+           "fit_candidate"]
 
 #: The terms each candidate adds to eq. (1): ``softening`` (a spring that softens with the rise),
 #: ``quadratic`` (a static nonlinearity of the torque, ``c (dT + q dT^2)``), ``slow`` (a second, slow
@@ -77,19 +64,23 @@ def _model(x: np.ndarray, terms: tuple[str, ...], k_s: float) -> AngleModel:
     return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s, **kw)
 
 
-def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
+def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None,
+                  linear: AngleModel | None = None) -> AngleModel:
     """Output-error fit of candidate ``name`` (:data:`CANDIDATES`), camera rise to encoder angle.
 
-    Started from eq. (1)'s fit (:func:`tpf.identify.fit_angle`) with every
-    added term at zero (the slow mode at a tenth of the gain and 20 s).
+    Started from eq. (1)'s fit to the same ``trials`` (``linear``, default
+    :func:`tpf.identify.fit_angle`) with every added term at zero (the slow mode
+    at a tenth of the gain and 20 s).
     """
+    from scipy import optimize
+
     if name not in CANDIDATE_TERMS:
         raise ParameterError(f"unknown angle-model candidate {name!r}: choose one of {', '.join(CANDIDATES)}")
     if not trials:
         raise DataError("no trials to fit")
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
     terms = CANDIDATE_TERMS[name]
-    linear = fit_angle(trials, k_s=k_s)
+    linear = fit_angle(trials, k_s=k_s) if linear is None else linear
     if not terms:
         return linear
     if terms == ("softening",):  # the one fit of eq. (1) with the softening spring
@@ -127,28 +118,21 @@ def _rms_deg(model: AngleModel, trials: list[PreparedTrial]) -> float:
 
 @dataclass(frozen=True)
 class ModelSelection:
-    """The candidates, their leave-one-voltage-out errors and the choice.
+    """The candidates, their leave-one-voltage-out errors [deg] and the choice.
 
     Attributes
     ----------
     candidates
-        Names, simplest first (:data:`CANDIDATES`).
-    validation_rmse_deg
-        Per candidate: the angle error [deg] on the voltages left out, pooled
-        over every fold (eq. 1's angle from the camera's rise against the encoder).
-    per_voltage_rmse_deg
-        Per candidate: the error on each voltage when it was left out.
+        Names, simplest first.
+    validation_rmse_deg, per_voltage_rmse_deg
+        Per candidate: the error on the voltages left out, pooled and per voltage.
     fit_rmse_deg
-        Per candidate: the error of the fit to every record (in sample).
-    choice
-        The candidate with the fewest parameters among those within
-        :data:`SELECTION_TOLERANCE` of the lowest validation error.
-    model
-        The chosen candidate fitted on every record.
-    models
-        Every candidate fitted on every record.
-    voltages
-        The voltages of the records (one fold each).
+        Per candidate: the error of the fit to every record.
+    choice, model
+        The fewest-parameter candidate within :data:`SELECTION_TOLERANCE` of the lowest
+        validation error, and its fit on every record.
+    models, voltages
+        Every candidate fitted on every record; the voltages (one fold each).
     """
 
     candidates: tuple[str, ...]
@@ -161,16 +145,16 @@ class ModelSelection:
     voltages: tuple[float, ...] = ()
 
     def n_parameters(self, name: str) -> int:
-        """Free parameters of candidate ``name`` (eq. 1 has two: ``c/b`` and ``k_s/b``)."""
+        """Free parameters of candidate ``name`` (eq. 1: ``c/b``, ``k_s/b``)."""
         return _n_parameters(name)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One row per candidate: name, parameters, validation and fit errors, chosen or not."""
+        """One row per candidate: parameters, validation and fit errors, chosen."""
         return [{"candidate": n, "parameters": self.n_parameters(n), "validation_rmse_deg": self.validation_rmse_deg[n],
                  "fit_rmse_deg": self.fit_rmse_deg[n], "chosen": n == self.choice} for n in self.candidates]
 
     def table(self, digits: int = 4) -> str:
-        """The rows as a plain-text table (validation error first)."""
+        """The rows as a plain-text table."""
         lines = [f"{'candidate':<16}{'params':>7}{'LOVO RMS [deg]':>16}{'fit RMS [deg]':>15}  chosen"]
         for r in self.rows():
             lines.append(f"{r['candidate']:<16}{r['parameters']:>7}{r['validation_rmse_deg']:>16.{digits}f}"
@@ -187,71 +171,50 @@ class ModelSelection:
                           "quadratic_per_K": m.quadratic_per_K, "slow_gain_rad_per_K": m.slow_gain_rad_per_K,
                           "slow_time_s": m.slow_time_s}}
 
-    def plot(self, ax=None, title: str | None = None):
-        """Validation error per candidate and voltage left out (bars: pooled)."""
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            fig, ax = plt.subplots(figsize=(7.5, 3.6))
-        else:
-            fig = ax.figure
-        x = np.arange(len(self.candidates))
-        vals = [self.validation_rmse_deg[n] for n in self.candidates]
-        colors = ["C3" if n == self.choice else "C0" for n in self.candidates]
-        ax.bar(x, vals, color=colors, alpha=0.7, label="pooled")
-        for j, v in enumerate(self.voltages):
-            ax.plot(x, [self.per_voltage_rmse_deg[n][v] for n in self.candidates], "o", ms=3,
-                    color=f"C{(j + 4) % 10}", label=f"{v:g} V left out")
-        ax.set_xticks(x, self.candidates, rotation=20, fontsize=8)
-        ax.set_ylabel("angle error on the\nvoltage left out [deg]")
-        ax.legend(fontsize=7, ncol=2)
-        if title:
-            ax.set_title(title)
-        fig.tight_layout()
-        return fig
-
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
-    """Choose the angle model's structure by leave-one-voltage-out validation on identification records.
+    """Choose the angle model's structure by leave-one-voltage-out validation on records only.
 
     Parameters
     ----------
     source
-        A directory in the data schema (see :mod:`tpf.data`) or data already read: the records only.
+        A directory in the data schema or data already read.
     candidates
         Names from :data:`CANDIDATES` (default all).
 
-    Returns
-    -------
-    ModelSelection
-        The errors, the choice and the chosen model fitted on every record.
+    Raises
+    ------
+    ParameterError
+        An unknown candidate.
+    DataError
+        Records at fewer than three voltages.
     """
-    data = source if isinstance(source, IdentificationData) else read_directory(Path(source))
+    data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
     if unknown or not candidates:
         raise ParameterError(f"unknown angle-model candidates {unknown}: choose from {', '.join(CANDIDATES)}")
-    trials = _prepare_all(data)
+    trials = prepare_all(data)
     voltages = tuple(sorted({p.v_ref for p in trials}))
     if len(voltages) < 3:
         raise DataError(f"{data.directory}: leave-one-voltage-out validation needs records at three voltages or "
                         f"more, found {len(voltages)}")
     k_s = nominal_pair_stiffness()
+    folds = {v: ([p for p in trials if p.v_ref != v], [p for p in trials if p.v_ref == v]) for v in voltages}
+    start = {v: fit_angle(train, k_s=k_s) for v, (train, _) in folds.items()}  # eq. (1): every candidate's start
     per: dict[str, dict[float, float]] = {}
     pooled: dict[str, float] = {}
     for name in candidates:
         sq, count, per[name] = 0.0, 0, {}
-        for v in voltages:
-            train = [p for p in trials if p.v_ref != v]
-            test = [p for p in trials if p.v_ref == v]
-            model = fit_candidate(name, train, k_s)
-            e = _rms_deg(model, test)
+        for v, (train, test) in folds.items():
+            e = _rms_deg(fit_candidate(name, train, k_s, linear=start[v]), test)
             per[name][v] = e
             n = sum(len(p.theta) for p in test)
             sq += e * e * n
             count += n
         pooled[name] = math.sqrt(sq / count)
-    models = {n: fit_candidate(n, trials, k_s) for n in candidates}
+    linear = fit_angle(trials, k_s=k_s)
+    models = {n: fit_candidate(n, trials, k_s, linear=linear) for n in candidates}
     fit = {n: _rms_deg(m, trials) for n, m in models.items()}
     best = min(pooled.values())
     near = [n for n in candidates if pooled[n] <= best * (1.0 + SELECTION_TOLERANCE)]
