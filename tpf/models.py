@@ -25,9 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ._jit import njit_cached
-from scipy import signal
 
+from ._jit import njit_cached
 from .errors import ParameterError
 from .params import AngleModel, Bridge, ThermalModel, expect
 
@@ -50,11 +49,60 @@ __all__ = [
     "heater_power",
     "bridge_output",
     "bridge_resistance",
+    "angle_inverse_step",
+    "thermal_rise",
+    "inverse_terms",
+    "resistance_from_bridge",
+    "saturate_scalar",
+    "angle_inverse_step_jit",
+    "thermal_rise_jit",
+    "inverse_terms_jit",
+    "resistance_from_bridge_jit",
 ]
 
 
+# --------------------------------------------------------------------------- the equations, once
+# Pure arithmetic: each works on floats and NumPy arrays; its ``_jit`` twin is the same source compiled by
+# Numba, which the compiled controllers (tpf.control.pi) and the rig call.
+def angle_inverse_step(a1, a2, a3, dT_prev, theta, theta_prev):
+    """Eq. (4): ``dT_k = a1 dT_{k-1} + a2 theta_k - a3 theta_{k-1}``."""
+    return a1 * dT_prev + a2 * theta - a3 * theta_prev
+
+
+def thermal_rise(b1, b2, b3, b4, b5, dT_prev, dR, dV2):
+    """Eq. (7): ``dT_k = b1 dT_{k-1} + b2 dR + b3 dV2 + b4 dR^2 + b5 dR dV2``."""
+    return b1 * dT_prev + b2 * dR + b3 * dV2 + b4 * dR * dR + b5 * dR * dV2
+
+
+def inverse_terms(b1, b2, b3, b4, b5, dT, dT_prev, dR):
+    """Eq. (8) as ``(numerator, denominator)``: ``dV2 = (dT - b1 dT_prev - dR (b2 + b4 dR)) / (b3 + b5 dR)``."""
+    return dT - b1 * dT_prev - dR * (b2 + b4 * dR), b3 + b5 * dR
+
+
+def resistance_from_bridge(v_out, v_e, R2, R3, R4):
+    """Eq. (14): ``R_TPF = (R4 V_e - 2 R3 V_out) / (2 R3 V_out + R4 V_e) R2`` (no check of the denominator)."""
+    return (R4 * v_e - 2.0 * R3 * v_out) / (2.0 * R3 * v_out + R4 * v_e) * R2
+
+
+angle_inverse_step_jit = njit_cached(angle_inverse_step)
+thermal_rise_jit = njit_cached(thermal_rise)
+inverse_terms_jit = njit_cached(inverse_terms)
+resistance_from_bridge_jit = njit_cached(resistance_from_bridge)
+
+
+@njit_cached
+def saturate_scalar(vd2, v_min, v_max):
+    """Eq. (13) for one float, unchecked (see :func:`saturate`)."""
+    if vd2 > v_max * v_max:
+        return v_max
+    if vd2 > v_min * v_min:
+        v = math.sqrt(vd2)
+        return v if v > v_min else v_min  # a V_min so small that V_min^2 underflows
+    return v_min
+
+
 # --------------------------------------------------------------------------- eqs. (1)-(4)
-def angle_transfer_function(model: AngleModel) -> signal.TransferFunction:
+def angle_transfer_function(model: AngleModel):
     """Eq. (2): ``G_Ttheta(s) = (c/b) / (s + k_s/b)``, temperature rise [K] to angle [rad].
 
     Only the paper's linear eq. (1) has a transfer function; a softening spring is refused.
@@ -62,6 +110,8 @@ def angle_transfer_function(model: AngleModel) -> signal.TransferFunction:
     if not model.is_linear:
         raise ParameterError("eq. (2) is the transfer function of the paper's linear eq. (1); "
                              "an AngleModel with softening_per_K > 0 has none")
+    from scipy import signal
+
     return signal.TransferFunction([model.c / model.b], [1.0, model.k_s / model.b])
 
 
@@ -145,7 +195,7 @@ class AngleInverse:
         """Advance one sample with the desired angle ``theta_k`` [rad]; return ``dT_k`` [K]."""
         if not -MAX_DESIRED_ANGLE_RAD <= theta_rad <= MAX_DESIRED_ANGLE_RAD:
             _refuse_angle(theta_rad, "step")
-        dT = self.a1 * self._dT + self.a2 * theta_rad - self.a3 * self._theta
+        dT = angle_inverse_step(self.a1, self.a2, self.a3, self._dT, theta_rad, self._theta)
         self._dT = dT
         self._theta = theta_rad
         return dT
@@ -161,6 +211,8 @@ class AngleInverse:
         theta = np.asarray(theta_rad, dtype=float)
         if theta.size and not np.max(np.abs(theta)) <= MAX_DESIRED_ANGLE_RAD:
             _refuse_angle(float(theta.flat[np.argmax(~(np.abs(theta) <= MAX_DESIRED_ANGLE_RAD))]), "run")
+        from scipy import signal
+
         return signal.lfilter([self.a2, -self.a3], [1.0, -self.a1], theta)
 
     run_rad = run  #: :meth:`run` by a name that says its unit
@@ -204,6 +256,8 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
     den = model.b + model.k_s * dt_s
     num_gain = model.c * dt_s / den
     pole = model.b / den
+    from scipy import signal
+
     zi = np.array([pole * theta0_rad])
     out, _ = signal.lfilter([num_gain], [1.0, -pole], dT, zi=zi)
     return out
@@ -417,8 +471,7 @@ def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_
 
 def thermal_step(model: ThermalModel, dT_prev: float, dR: float, dV2: float) -> float:
     """One step of eq. (7): ``dT_k`` from ``dT_{k-1}``, ``dR_k`` and ``dV2_k``."""
-    return (model.b1 * dT_prev + model.b2 * dR + model.b3 * dV2
-            + model.b4 * dR * dR + model.b5 * dR * dV2)
+    return thermal_rise(model.b1, model.b2, model.b3, model.b4, model.b5, dT_prev, dR, dV2)
 
 
 def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: float = 0.0) -> np.ndarray:
@@ -428,7 +481,9 @@ def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: 
     """
     dR = np.asarray(dR, dtype=float)
     dV2 = np.asarray(dV2, dtype=float)
-    drive = model.b2 * dR + model.b3 * dV2 + model.b4 * dR * dR + model.b5 * dR * dV2
+    from scipy import signal
+
+    drive = thermal_rise(0.0, model.b2, model.b3, model.b4, model.b5, 0.0, dR, dV2)
     out, _ = signal.lfilter([1.0], [1.0, -model.b1], drive, zi=np.array([model.b1 * dT0]))
     return out
 
@@ -446,8 +501,7 @@ def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
     guards against it before calling.
     """
     expect(model, ThermalModel, "the thermal model (eq. 7)")
-    den = model.b3 + model.b5 * dR_ohm
-    num = dT_K - model.b1 * dT_prev_K - dR_ohm * (model.b2 + model.b4 * dR_ohm)
+    num, den = inverse_terms(model.b1, model.b2, model.b3, model.b4, model.b5, dT_K, dT_prev_K, dR_ohm)
     if np.ndim(den) == 0:
         if not den > 0:
             raise ParameterError(f"eq. (8) has no solution: input sensitivity b3 + b5 dR = {den:.3g} <= 0")
@@ -485,13 +539,7 @@ def saturate(vd2, v_min: float, v_max: float):
     if not 0.0 <= v_min < v_max < math.inf:
         raise ParameterError(f"saturate needs 0 <= v_min < v_max (finite), got v_min={v_min!r}, v_max={v_max!r}")
     if np.ndim(vd2) == 0:
-        vd2 = float(vd2)
-        if vd2 > v_max * v_max:
-            return v_max
-        if vd2 > v_min * v_min:
-            v = math.sqrt(vd2)
-            return v if v > v_min else v_min  # guards a V_min so small that V_min^2 underflows
-        return v_min
+        return saturate_scalar(float(vd2), float(v_min), float(v_max))
     arr = np.nan_to_num(np.asarray(vd2, dtype=float), nan=-1.0)  # nan: V_min, as for scalars
     root = np.maximum(np.sqrt(np.clip(arr, 0.0, v_max * v_max)), v_min)
     return np.where(arr > v_max * v_max, v_max, np.where(arr > v_min * v_min, np.minimum(root, v_max), v_min))
@@ -526,12 +574,11 @@ def bridge_resistance(v_out, v_e, bridge: Bridge):
     happens when the bridge is not driven (``V_e = 0``); scalars raise
     :class:`ParameterError` there.
     """
-    num = bridge.R4_ohm * v_e - 2.0 * bridge.R3_ohm * v_out
     den = 2.0 * bridge.R3_ohm * v_out + bridge.R4_ohm * v_e
     if np.ndim(den) == 0:
         if den == 0:
             raise ParameterError("eq. (14) is undefined: the bridge is not driven (V_e = 0)")
-        return num / den * bridge.R2_ohm
-    den = np.asarray(den, dtype=float)
-    safe = np.where(den == 0, np.nan, den)
-    return num / safe * bridge.R2_ohm
+        return resistance_from_bridge(v_out, v_e, bridge.R2_ohm, bridge.R3_ohm, bridge.R4_ohm)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R = resistance_from_bridge(np.asarray(v_out, dtype=float), v_e, bridge.R2_ohm, bridge.R3_ohm, bridge.R4_ohm)
+    return np.where(np.asarray(den) == 0, np.nan, R)

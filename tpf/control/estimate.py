@@ -17,15 +17,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import ParameterError
-from ..params import Bridge, ThermalModel, expect
-from .interface import TemperatureEstimator  # noqa: F401  (re-exported: the old path tpf.estimate had it)
+import numpy as np
 
-__all__ = ["EstimatorOptions", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS"]  # TemperatureEstimator: tpf.control.interface
+from .._jit import njit_cached
+from ..errors import ParameterError
+from ..models import resistance_from_bridge_jit, thermal_rise_jit
+from ..params import Bridge, ThermalModel, expect
+
+__all__ = ["EstimatorOptions", "ModelEstimator", "R_O_METHODS", "INPUT_ALIGNMENTS", "estimator_start",
+           "estimator_update", "EST_PARAMS", "EST_STATE"]
 
 R_O_METHODS = ("rest_mean", "first_sample", "given")
 INPUT_ALIGNMENTS = ("previous", "lagged")
 _NAN = float("nan")
+#: Layout of the compiled estimator's parameter vector and state vector (:func:`estimator_update`).
+EST_PARAMS = ("b1", "b2", "b3", "b4", "b5", "R2", "R3", "R4", "v_clip", "plausible", "lagged", "v_rest", "n_rest",
+              "r_o_given", "first")
+EST_STATE = ("R", "dR", "R_o", "ready", "valid", "estimate", "prev", "lag", "v_o2", "sum", "count")
+(B1, B2, B3, B4, B5, PR2, PR3, PR4, VCLIP, PLAUS, LAGGED, VREST, NREST, ROGIVEN, FIRST) = range(15)
+(R, DR, RO, READY, VALID, EST, PREV, LAG, VO2, SUM, COUNT) = range(11)
 
 
 @dataclass(frozen=True)
@@ -75,18 +85,83 @@ class EstimatorOptions:
             raise ParameterError(f"rest_s must be >= 0, got {self.rest_s}")
 
 
+@njit_cached
+def _resistance(p, v_out, v_e):
+    """Eq. (14), ``nan`` for a reading at an AD rail (or not a number) or an undriven bridge."""
+    if not -p[VCLIP] < v_out < p[VCLIP]:
+        return _NAN
+    if v_e <= 0.0 or 2.0 * p[PR3] * v_out + p[PR4] * v_e == 0.0:
+        return _NAN
+    return resistance_from_bridge_jit(v_out, v_e, p[PR2], p[PR3], p[PR4])
+
+
+@njit_cached
+def _set_r_o(p, s, r_o):
+    s[RO] = r_o
+    v_o = p[VREST] * p[PR2] / (r_o + p[PR2])
+    s[VO2] = v_o * v_o
+    s[DR] = s[R] - r_o if s[R] == s[R] else 0.0
+    s[READY] = 1.0
+
+
+@njit_cached
+def _accumulate(p, s, r):
+    if r == r and r > 0:
+        s[SUM] += r
+        s[COUNT] += 1.0
+    if s[COUNT] >= p[NREST]:
+        _set_r_o(p, s, s[SUM] / s[COUNT])
+
+
+@njit_cached
+def estimator_start(p, s, v_out, v_e):
+    """Begin a run with its first reading (:meth:`ModelEstimator.start`), in the state vector ``s``."""
+    r = _resistance(p, v_out, v_e)
+    valid = s[VALID]
+    s[:] = 0.0
+    s[R], s[RO], s[VALID] = r, _NAN, valid
+    if p[ROGIVEN] == p[ROGIVEN]:
+        _set_r_o(p, s, p[ROGIVEN])
+    elif p[FIRST] != 0.0:
+        _set_r_o(p, s, r)
+    else:
+        _accumulate(p, s, r)
+
+
+@njit_cached
+def estimator_update(p, s, v_out, v_e):
+    """One reading (:meth:`ModelEstimator.update`): eq. (14), the plausibility check, eq. (7); returns ``dT_k``."""
+    r = _resistance(p, v_out, v_e)
+    s[R] = r
+    if s[READY] == 0.0:
+        _accumulate(p, s, r)
+        s[VALID] = 1.0 if r == r else 0.0
+        return 0.0
+    r_o = s[RO]
+    if not r > 0.0 or abs(r - r_o) > p[PLAUS] * r_o:
+        s[VALID] = 0.0  # lost or absurd: hold the estimate, keep the last good dR
+        return s[EST]
+    s[VALID] = 1.0
+    dR = s[DR] = r - r_o
+    v = v_e * p[PR2] / (r + p[PR2])
+    new = thermal_rise_jit(p[B1], p[B2], p[B3], p[B4], p[B5], s[PREV], dR, v * v - s[VO2])
+    s[PREV] = new
+    out = new
+    if p[LAGGED] != 0.0:
+        out, s[LAG] = s[LAG], new
+    s[EST] = out
+    return out
+
+
 class ModelEstimator:
-    """The paper's estimator: eq. (14), then eq. (7) run recursively.
+    """The paper's estimator: eq. (14), then eq. (7) run recursively (compiled: :func:`estimator_update`).
 
     Use: ``start(first.v_out, v_min)`` with the first reading, then at every
     sample ``dT = update(reading.v_out, v_prev)`` [K], ``v_prev`` being the
-    drive commanded at the previous sample (the one that excited the bridge)
-    [V]. After ``update``, ``R`` [ohm] (eq. 14) and ``dR = R - R_o`` [ohm]
-    are the measured resistance and its change (the feed-forward of eq. 8
-    needs them), ``ready`` is false while ``R_o`` is being measured (the
-    rest period), ``valid`` false for a lost or absurd reading (the estimate
-    is then held; :func:`tpf.control.interlock_fault` turns both into fault
-    codes).
+    drive commanded at the previous sample (the one that excited the bridge).
+    After ``update``: ``R`` [ohm] (eq. 14), ``dR = R - R_o``, ``R_o``;
+    ``ready`` false while ``R_o`` is measured (the rest period), ``valid``
+    false for a lost or absurd reading (the estimate is then held).
 
     Parameters
     ----------
@@ -95,20 +170,16 @@ class ModelEstimator:
     bridge
         The sensing module's resistors.
     v_rest
-        The rest drive (V_min), which defines ``V_o``.
+        The rest drive (V_min) [V], which defines ``V_o``.
     dt_s
-        Sampling period (to count the rest samples).
+        Sampling period [s] (to count the rest samples).
     options
         See :class:`EstimatorOptions`.
     plausible_dR
-        A reading whose ``|dR|`` exceeds this fraction of ``R_o`` (or that is
-        not a number, or gives ``R <= 0``) is *absurd*: ``valid`` turns false
-        and the estimate is held. 0.6 covers -150..+150 K of copper.
+        A reading with ``|dR| > plausible_dR R_o`` (or not a number, or
+        ``R <= 0``) is absurd. 0.6 covers -150..+150 K of copper.
     adc_range_V
-        Input range of the AD board (+/-10 V). A reading within 0.1 % of a
-        rail is clipped, so eq. (14) on it is meaningless: it is absurd too.
-        (With these resistors the amplifier reaches the rail for drives above
-        about 5.2 V, so a V_max that high would otherwise blind the estimate.)
+        Input range of the AD board [V]; a reading within 0.1 % of a rail is absurd too.
     """
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,
@@ -127,94 +198,34 @@ class ModelEstimator:
         if abs(thermal.dt_s - dt_s) > 1e-12:
             raise ParameterError(f"ModelEstimator: the thermal model is for dt = {thermal.dt_s} s, the estimator "
                                  f"runs at {dt_s} s (rig.sample_period_s)")
+        if not adc_range_V > 0:
+            raise ParameterError(f"adc_range_V must be > 0, got {adc_range_V}")
         self.thermal = thermal
         self.bridge = bridge
         self.v_rest = float(v_rest)
         self.dt_s = float(dt_s)
-        self.options = options if options is not None else EstimatorOptions()
+        self.options = opt = options if options is not None else EstimatorOptions()
         self.plausible_dR = plausible_dR
-        if not adc_range_V > 0:
-            raise ParameterError(f"adc_range_V must be > 0, got {adc_range_V}")
-        self._v_clip = 0.999 * adc_range_V
-        self._b = (thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5)
-        self._r2 = bridge.R2_ohm
-        self._r3x2 = 2.0 * bridge.R3_ohm
-        self._r4 = bridge.R4_ohm
-        self._bridge_consts = (self._v_clip, self._r3x2, self._r4, self._r2)
-        self._lagged = self.options.input_alignment == "lagged"
-        self.R = self.dR = self.estimate = 0.0
-        self.R_o = float("nan")
-        self.ready = False
-        self.valid = True
-        self._prev_out = self._lag = 0.0
+        n_rest = int(round(opt.rest_s / self.dt_s)) if opt.r_o_method == "rest_mean" else 0
+        self.params = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5, bridge.R2_ohm,
+                                bridge.R3_ohm, bridge.R4_ohm, 0.999 * adc_range_V, plausible_dR,
+                                float(opt.input_alignment == "lagged"), self.v_rest, float(n_rest),
+                                float(opt.r_o_ohm) if opt.r_o_method == "given" else _NAN,
+                                float(opt.r_o_method == "first_sample" or n_rest <= 1)])
+        self.state = np.zeros(len(EST_STATE))
+        self.state[[RO, VALID]] = _NAN, 1.0
 
-    # eq. (14), inlined for speed
-    def _resistance(self, v_out: float, v_e: float) -> float:
-        clip, r3x2, r4, r2 = self._bridge_consts
-        if not -clip < v_out < clip:  # at an AD rail (or not a number): no resistance to be had
-            return _NAN
-        den = r3x2 * v_out + r4 * v_e
-        if den == 0.0 or v_e <= 0.0:
-            return _NAN
-        return (r4 * v_e - r3x2 * v_out) / den * r2
+    R = property(lambda self: float(self.state[R]), doc="Resistance of the latest reading by eq. (14) [ohm].")
+    dR = property(lambda self: float(self.state[DR]), doc="``R - R_o`` of the latest good reading [ohm].")
+    R_o = property(lambda self: float(self.state[RO]), doc="The rest resistance [ohm] (``nan`` until measured).")
+    ready = property(lambda self: bool(self.state[READY]), doc="Whether ``R_o`` is measured.")
+    valid = property(lambda self: bool(self.state[VALID]), doc="Whether the latest reading was plausible.")
+    estimate = property(lambda self: float(self.state[EST]), doc="The latest estimate [K].")
 
     def start(self, v_out: float, v_e: float) -> None:
         """Begin a run with its first reading."""
-        opt = self.options
-        self._lagged = opt.input_alignment == "lagged"
-        R = self._resistance(v_out, v_e)
-        self.R = R
-        self.estimate = 0.0
-        self._prev_out = 0.0
-        self._lag = 0.0
-        self._n_rest = int(round(opt.rest_s / self.dt_s)) if opt.r_o_method == "rest_mean" else 0
-        self._sum = 0.0
-        self._count = 0
-        if opt.r_o_method == "given":
-            self._set_r_o(float(opt.r_o_ohm))
-        elif opt.r_o_method == "first_sample" or self._n_rest <= 1:
-            self._set_r_o(R)
-        else:
-            self.ready = False
-            self._accumulate(R)
-
-    def _set_r_o(self, r_o: float) -> None:
-        self.R_o = r_o
-        v_o = self.v_rest * self._r2 / (r_o + self._r2)
-        self._v_o2 = v_o * v_o
-        self.dR = self.R - r_o if self.R == self.R else 0.0
-        self.ready = True
-
-    def _accumulate(self, R: float) -> None:
-        if R == R and R > 0:
-            self._sum += R
-            self._count += 1
-        if self._count >= self._n_rest:
-            self._set_r_o(self._sum / self._count)
+        estimator_start(self.params, self.state, float(v_out), float(v_e))
 
     def update(self, v_out: float, v_e: float) -> float:
         """Process one reading; return the temperature-rise estimate ``dT_k`` [K]."""
-        R = self._resistance(v_out, v_e)
-        self.R = R
-        if not self.ready:
-            self._accumulate(R)
-            self.valid = R == R
-            return 0.0
-        r_o = self.R_o
-        if not (R > 0.0) or abs(R - r_o) > self.plausible_dR * r_o:
-            self.valid = False  # lost or absurd: hold the estimate, keep the last good dR
-            return self.estimate
-        self.valid = True
-        dR = R - r_o
-        self.dR = dR
-        v = v_e * self._r2 / (R + self._r2)
-        dV2 = v * v - self._v_o2
-        b1, b2, b3, b4, b5 = self._b
-        new = b1 * self._prev_out + b2 * dR + b3 * dV2 + b4 * dR * dR + b5 * dR * dV2
-        self._prev_out = new
-        if self._lagged:
-            out, self._lag = self._lag, new
-        else:
-            out = new
-        self.estimate = out
-        return out
+        return estimator_update(self.params, self.state, float(v_out), float(v_e))

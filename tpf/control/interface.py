@@ -12,10 +12,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .._jit import njit_cached
 from ..rig.interface import Reading
 
 __all__ = ["Controller", "TemperatureEstimator", "TRACE_FIELDS", "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING",
-           "FAULT_READING", "FAULT_OVERTEMPERATURE", "interlock_fault"]
+           "FAULT_READING", "FAULT_OVERTEMPERATURE", "interlock_fault", "interlock"]
 
 #: The trace every estimated-temperature controller keeps, one value per command, and the
 #: :class:`~tpf.loop.RunResult` field each becomes: desired and estimated rise [K] (eqs. 3, 7),
@@ -29,26 +30,29 @@ FAULT_READING = 2
 FAULT_OVERTEMPERATURE = 3
 
 
-def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
-    """The interlock's verdict on one sample: a fault code, :data:`FAULT_NONE` when the control law may act.
-
-    ``estimator`` is a :class:`TemperatureEstimator` after its ``update``
-    (e.g. :class:`tpf.ModelEstimator`), ``dT_est`` its estimate [K],
-    ``max_rise_K`` the largest estimated rise allowed [K] (the paper's
-    controllers use 115 K: 140 degC from 25 degC, under the 150 degC ceiling).
-
-    In this order: the estimator still calibrating (:data:`FAULT_CALIBRATING`),
-    a lost or absurd reading (:data:`FAULT_READING`), the estimated rise at or
-    above ``max_rise_K`` (:data:`FAULT_OVERTEMPERATURE`). On any fault every
-    controller commands ``V_min``.
-    """
-    if not estimator.ready:
+@njit_cached
+def interlock(ready, valid, dT_est, max_rise_K):
+    """The interlock's verdict on one sample (compiled): calibrating, lost or absurd reading, over-temperature."""
+    if not ready:
         return FAULT_CALIBRATING
-    if not estimator.valid:
+    if not valid:
         return FAULT_READING
     if dT_est >= max_rise_K:
         return FAULT_OVERTEMPERATURE
     return FAULT_NONE
+
+
+def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
+    """The interlock's verdict: a fault code, :data:`FAULT_NONE` when the control law may act.
+
+    ``estimator`` is a :class:`TemperatureEstimator` after its ``update``,
+    ``dT_est`` its estimate [K], ``max_rise_K`` the largest rise allowed [K].
+    In this order: still calibrating (:data:`FAULT_CALIBRATING`), a lost or
+    absurd reading (:data:`FAULT_READING`), the rise at or above
+    ``max_rise_K`` (:data:`FAULT_OVERTEMPERATURE`). On any fault every
+    controller commands ``V_min``.
+    """
+    return interlock(bool(estimator.ready), bool(estimator.valid), float(dT_est), float(max_rise_K))
 
 
 @runtime_checkable

@@ -20,54 +20,145 @@ temperature rise reaches ``max_rise_K``, the command is ``V_min`` and
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
+from .._jit import njit_cached
 from ..arrays import rows_array
 from ..errors import ParameterError
-from .estimate import ModelEstimator
-from .interface import FAULT_NONE, TRACE_KEYS, TemperatureEstimator, interlock_fault
-from ..models import AngleInverse
-from ..params import AngleModel, Bridge, ControllerConfig, ThermalModel, expect
+from ..models import AngleInverse, angle_inverse_step_jit, inverse_terms_jit, saturate_scalar
+from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, ThermalModel, expect
 from ..rig.interface import Reading
+from .estimate import DR, RO, READY, VALID, R, ModelEstimator, estimator_update
+from .interface import TRACE_KEYS, TemperatureEstimator, interlock, interlock_fault
 
-# the interface (Controller, trace fields, fault codes) is defined in tpf.control.interface
-__all__ = ["EstimatedTemperatureController", "FF_PREVIOUS", "feedback_controller", "proposed_controller"]
+__all__ = ["EstimatedTemperatureController", "FF_PREVIOUS", "CTRL_PARAMS", "AW", "FFR", "TCRDEN", "TT",
+           "CTRL_STATE", "controller_step", "control_law", "feedforward_term", "pi_step"]
 
 FF_PREVIOUS = ("desired", "estimated")
+#: Layout of the compiled controller's parameter and state vectors (:func:`controller_step`).
+CTRL_PARAMS = ("a1", "a2", "a3", "kp", "ki", "dt", "v_min", "v_max", "max_rise", "feedforward", "ff_desired",
+               "u_ff_limit", "anti_windup", "tracking_time", "ff_resistance", "tcr", "tcr_den",
+               "b1", "b2", "b3", "b4", "b5", "R2")
+CTRL_STATE = ("v_last", "integral", "dT_d_prev", "inv_dT", "inv_theta", "fault")
+(A1, A2, A3, KP, KI, DT, VMIN, VMAX, MAXRISE, FF, FFDES, ULIM, AW, TT, FFR, TCR, TCRDEN,
+ B1, B2, B3, B4, B5, CR2) = range(23)
+(VLAST, INTEG, DTDPREV, INVDT, INVTH, FAULT) = range(6)
+_DEG = 0.017453292519943295
+_NAN = float("nan")
+
+
+@njit_cached
+def pi_step(p, s, e, u_ff):
+    """Eq. (9) for the error ``e`` of eq. (10) with the anti-windup rule ``p[AW]``; advances the integral.
+
+    0: the paper's plain PI; 1: conditional integration (the integral held while eq. 12's ``V_d^2`` lies outside
+    ``[V_min^2, V_max^2]`` and ``e`` drives it further out); 2: back-calculation, ``I += dt (V_sat^2 - V_d^2) /
+    (K_i T_t)``.
+    """
+    dt, kp, ki = p[DT], p[KP], p[KI]
+    integral = s[INTEG] + e * dt
+    u_fb = kp * e + ki * integral
+    vmax2, vmin2 = p[VMAX] * p[VMAX], p[VMIN] * p[VMIN]
+    if p[AW] == 1.0:
+        vd2 = u_ff + u_fb
+        if (vd2 > vmax2 and e > 0.0) or (vd2 < vmin2 and e < 0.0):
+            integral = s[INTEG]
+            u_fb = kp * e + ki * integral
+    elif p[AW] == 2.0 and ki > 0.0:
+        vd2 = u_ff + u_fb
+        sat = vmax2 if vd2 > vmax2 else (vd2 if vd2 > vmin2 else vmin2)
+        integral = integral + (sat - vd2) * dt / (ki * p[TT])
+    s[INTEG] = integral
+    return u_fb
+
+
+@njit_cached
+def feedforward_term(p, s, dT_d, dT_est, dR, R, R_o):
+    """Eqs. (8) and (11), bounded by ``u_ff_limit``, with the resistance ``p[FFR]`` chooses.
+
+    0: the measured ``R``, ``dR`` (the paper's); 1: ``dR = 0``, ``R = R_o``; 2: the copper law's
+    ``dR = R_o alpha dT_d / (1 + alpha (T_ref - 20))``, ``R = R_o + dR``.
+    """
+    if p[FFR] == 1.0:
+        dR, R = 0.0, R_o
+    elif p[FFR] == 2.0:
+        dR = R_o * p[TCR] / p[TCRDEN] * dT_d
+        R = R_o + dR
+    prev = s[DTDPREV] if p[FFDES] != 0.0 else dT_est
+    num, den = inverse_terms_jit(p[B1], p[B2], p[B3], p[B4], p[B5], dT_d, prev, dR)
+    lim = p[ULIM]
+    if den <= 1e-9:  # no input reaches the target: ask for the bound in the needed direction
+        return lim if num > 0 else -lim
+    scale = (R + p[CR2]) / p[CR2]
+    u = scale * scale * num / den
+    return lim if u > lim else (-lim if u < -lim else u)
+
+
+@njit_cached
+def _finish(p, s, v, dT_d, dT_est, u_ff, u_fb, R, fault):
+    s[FAULT] = fault
+    s[DTDPREV] = dT_d
+    s[VLAST] = v
+    return v, dT_d, dT_est, u_ff, u_fb, R, float(fault)
+
+
+@njit_cached
+def control_law(p, s, dT_est, theta_deg, ready, valid, dR, R, R_o):
+    """Eq. (4), the interlock, eqs. (8)-(13) for one sample; returns ``(v, dT_d, dT_est, u_ff, u_fb, R, fault)``."""
+    theta = theta_deg * _DEG
+    dT_d = angle_inverse_step_jit(p[A1], p[A2], p[A3], s[INVDT], theta, s[INVTH])
+    s[INVDT], s[INVTH] = dT_d, theta
+    u_ff = u_fb = 0.0
+    fault = interlock(ready, valid, dT_est, p[MAXRISE])
+    v = p[VMIN]
+    if fault == 0:
+        if p[FF] != 0.0:
+            u_ff = feedforward_term(p, s, dT_d, dT_est, dR, R, R_o)
+        u_fb = pi_step(p, s, dT_d - dT_est, u_ff)
+        v = saturate_scalar(u_ff + u_fb, p[VMIN], p[VMAX])  # eqs. (12), (13)
+    return _finish(p, s, v, dT_d, dT_est, u_ff, u_fb, R, fault)
+
+
+@njit_cached
+def controller_step(p, s, ep, es, v_out, theta_deg):
+    """One sample of the paper's controller and estimator (:func:`~tpf.control.estimate.estimator_update`)."""
+    dT_est = estimator_update(ep, es, v_out, s[VLAST])
+    return control_law(p, s, dT_est, theta_deg, es[READY] != 0.0, es[VALID] != 0.0, es[DR], es[R], es[RO])
 
 
 class EstimatedTemperatureController:
-    """PI control of the estimated temperature, with optional model-inverse feed-forward.
+    """PI control of the estimated temperature (eqs. 9-13), with optional model-inverse feed-forward (8, 11).
+
+    The arithmetic of a sample is compiled (:func:`controller_step`, with the
+    paper's :class:`~tpf.control.estimate.ModelEstimator`); the batch
+    (:func:`tpf.tracking_batch`) runs the same kernels. A subclass, another
+    estimator or another angle inverse runs :meth:`_feedforward` and
+    :meth:`_pi` (the same kernels) through Python, so they may be overridden.
 
     Parameters
     ----------
     thermal, angle
         Identified models (eqs. 7 and 1).
     bridge
-        The sensing module's resistors (for eqs. 11 and 14).
+        The sensing module's resistors (eqs. 11 and 14).
     config
         Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (paper's values by default).
     feedforward
         ``True`` for the proposed controller, ``False`` for feedback only.
     estimator
-        A :class:`~tpf.control.estimate.TemperatureEstimator`; default the paper's
-        :class:`~tpf.control.estimate.ModelEstimator`.
+        A :class:`~tpf.control.TemperatureEstimator`; default :class:`~tpf.control.estimate.ModelEstimator`.
     ff_previous
-        Which ``dT_{k-1}`` eq. (8) uses: ``"desired"`` (default) the previous
-        desired rise ``dT_d,k-1``, so the feed-forward depends on the
-        trajectory only (and on the measured ``R``); ``"estimated"`` the
-        latest estimate, which turns eq. (8) into a one-step inverse from
-        where the fibre is now, a second feedback path.
+        ``dT_{k-1}`` of eq. (8): ``"desired"`` (default) the previous desired
+        rise; ``"estimated"`` the latest estimate (a second feedback path).
     max_rise_K
-        Interlock: at an estimated rise of this much or more, command V_min
-        (default 115 K: 140 degC from a 25 degC start, 10 K under the
-        fibre's 150 degC ceiling).
+        Interlock: at an estimated rise of this much or more, command V_min (default 115 K).
     u_ff_limit
-        Bound on ``|u_FF|`` [V^2], so that a near-zero denominator of
-        eq. (8) cannot produce an unbounded command (default ``4 V_max^2``).
+        Bound on ``|u_FF|`` [V^2] (default ``4 V_max^2``).
     """
+
+    #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).
+    whole_sample_compiled = True
 
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, feedforward: bool = True,
@@ -76,111 +167,85 @@ class EstimatedTemperatureController:
         expect(thermal, ThermalModel, "thermal (eq. 7)")
         expect(angle, AngleModel, "angle (eq. 1)")
         expect(bridge, Bridge, "bridge (the rig's rig.bridge)")
-        self.config = expect(config, ControllerConfig, "config") if config is not None else ControllerConfig()
+        self.config = c = expect(config, ControllerConfig, "config") if config is not None else ControllerConfig()
         if ff_previous not in FF_PREVIOUS:
             raise ParameterError(f"ff_previous must be one of {FF_PREVIOUS}, got {ff_previous!r}")
         if not max_rise_K > 0:
             raise ParameterError(f"max_rise_K must be > 0, got {max_rise_K}")
-        if abs(thermal.dt_s - self.config.dt_s) > 1e-12:
-            raise ParameterError(f"thermal model is for dt = {thermal.dt_s} s, controller runs at {self.config.dt_s} s")
-        self.thermal = thermal
-        self.angle = angle
-        self.bridge = bridge
+        if abs(thermal.dt_s - c.dt_s) > 1e-12:
+            raise ParameterError(f"thermal model is for dt = {thermal.dt_s} s, controller runs at {c.dt_s} s")
+        self.thermal, self.angle, self.bridge = thermal, angle, bridge
         self.feedforward = bool(feedforward)
         self.ff_previous = ff_previous
         self.max_rise_K = float(max_rise_K)
-        c = self.config
         self.u_ff_limit = 4.0 * c.v_max_V**2 if u_ff_limit is None else float(u_ff_limit)
         self.estimator = estimator if estimator is not None else ModelEstimator(thermal, bridge, c.v_min_V, c.dt_s)
         self.name = "proposed" if self.feedforward else "feedback"
         self._inverse = AngleInverse(angle, c.tau_s, c.dt_s)
-        self._b = (thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5)
-        self._r2 = bridge.R2_ohm
-        self._ff_desired = ff_previous == "desired"
-        self.fault = FAULT_NONE
+        self.params = np.array([
+            self._inverse.a1, self._inverse.a2, self._inverse.a3, c.kp, c.ki, c.dt_s, c.v_min_V, c.v_max_V,
+            self.max_rise_K, float(self.feedforward), float(ff_previous == "desired"), self.u_ff_limit,
+            0.0, math.inf, 0.0, COPPER_TCR_PER_K, 1.0, thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5,
+            bridge.R2_ohm])
+        self.state = np.zeros(len(CTRL_STATE))
+        self._log: list[tuple] = []
+
+    @property
+    def fault(self) -> int:
+        """Fault code of the latest command (:data:`~tpf.control.FAULT_NONE` ...)."""
+        return int(self.state[FAULT])
+
+    def compiled(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(params, estimator.params)`` if the whole sample runs compiled (:func:`controller_step`), else ``None``."""
+        if (type(self).__dict__.get("whole_sample_compiled", False) and type(self.estimator) is ModelEstimator
+                and type(self._inverse) is AngleInverse):
+            return self.params, self.estimator.params
+        return None
 
     def reset(self, first: Reading) -> None:
         """Start a run: the drive before ``t_0`` was V_min (the rig's rest)."""
-        c = self.config
-        self._v_last = c.v_min_V
-        self._integral = 0.0
-        self._dT_d_prev = 0.0
+        self.state[:] = 0.0
+        self.state[VLAST] = self.config.v_min_V
         self._inverse.reset()
-        self.estimator.start(first.v_out, self._v_last)
-        self._log: list[tuple] = []  # one row per command: the values of TRACE_KEYS
+        self.estimator.start(first.v_out, self.config.v_min_V)
+        self._log = []  # one row per command: v_in, then the values of TRACE_KEYS
         self._append = self._log.append
-        self._pi_consts = (c.dt_s, c.kp, c.ki)
-        self._limits = (c.v_min_V, c.v_max_V, self.max_rise_K)
-        self.fault = FAULT_NONE
+        vec = self.compiled()
+        self._est_state = None if vec is None else self.estimator.state
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:
-        """One sample: estimate, eq. (4), eqs. (9)-(13). Returns ``(v_in, 0.0)``.
-
-        This runs at every sample of every run, so attributes are read into
-        locals once; the arithmetic is that of :class:`~tpf.models.AngleInverse`
-        and :func:`~tpf.models.saturate`.
-        """
-        est = self.estimator
-        v_min, v_max, max_rise = self._limits
-        dT_est = est.update(reading.v_out, self._v_last)
-        dT_d = self._inverse.step(theta_d_deg * 0.017453292519943295)  # eq. (4)
+        """One sample: estimate, eq. (4), eqs. (9)-(13). Returns ``(v_in, 0.0)``."""
+        es = self._est_state
+        if es is not None:
+            if not -180.0 <= theta_d_deg <= 180.0:
+                self._inverse.step(theta_d_deg * _DEG)  # refuses it, naming the unit
+            out = controller_step(self.params, self.state, self.estimator.params, es, reading.v_out, theta_d_deg)
+            self._append(out)
+            return out[0], 0.0
+        est, p, s = self.estimator, self.params, self.state
+        dT_est = est.update(reading.v_out, s[VLAST])
+        dT_d = self._inverse.step(theta_d_deg * _DEG)
         u_ff = u_fb = 0.0
-        fault = interlock_fault(est, dT_est, max_rise)
+        fault = interlock_fault(est, dT_est, self.max_rise_K)
+        v = p[VMIN]
         if not fault:
             if self.feedforward:
                 u_ff = self._feedforward(dT_d, dT_est, est.dR, est.R)
-            u_fb = self._pi(dT_d - dT_est, u_ff)  # eqs. (9), (10)
-        if fault:
-            v = v_min
-        else:
-            vd2 = u_ff + u_fb  # eq. (12)
-            # eq. (13), inlined (tpf.models.saturate)
-            v = v_max if vd2 > v_max * v_max else (math.sqrt(vd2) if vd2 > v_min * v_min else v_min)
-        self.fault = fault
-        self._dT_d_prev = dT_d
-        self._v_last = v
-        self._append((dT_d, dT_est, u_ff, u_fb, est.R, fault))
-        return v, 0.0
+            u_fb = self._pi(dT_d - dT_est, u_ff)
+            v = saturate_scalar(u_ff + u_fb, p[VMIN], p[VMAX])
+        out = _finish(p, s, v, dT_d, dT_est, u_ff, u_fb, est.R, fault)
+        self._append(out)
+        return out[0], 0.0
 
     def _pi(self, e: float, u_ff: float) -> float:
-        """Eq. (9) for the error ``e`` of eq. (10): returns ``u_FB`` and advances the integral.
-
-        The paper's plain PI (rectangular integration). ``u_ff`` is the
-        feed-forward of the same sample; subclasses use it for anti-windup
-        (:class:`tpf.control.variants.VariantController`).
-        """
-        dt, kp, ki = self._pi_consts
-        integral = self._integral = self._integral + e * dt
-        return kp * e + ki * integral
+        """Eq. (9) for the error ``e`` (eq. 10), advancing the integral (:func:`pi_step`)."""
+        return pi_step(self.params, self.state, float(e), float(u_ff))
 
     def _feedforward(self, dT_d: float, dT_est: float, dR: float, R: float) -> float:
-        """Eqs. (8) and (11) with the measured ``R_k`` and ``dR_k``, bounded by ``u_ff_limit``."""
-        b1, b2, b3, b4, b5 = self._b
-        prev = self._dT_d_prev if self._ff_desired else dT_est
-        den = b3 + b5 * dR
-        num = dT_d - b1 * prev - dR * (b2 + b4 * dR)
-        lim = self.u_ff_limit
-        r2 = self._r2
-        scale = (R + r2) / r2
-        if den <= 1e-9:  # no input reaches the target: ask for the bound in the needed direction
-            return lim if num > 0 else -lim
-        u = scale * scale * num / den
-        return lim if u > lim else (-lim if u < -lim else u)
+        """Eqs. (8) and (11) (:func:`feedforward_term`)."""
+        return feedforward_term(self.params, self.state, float(dT_d), float(dT_est), float(dR), float(R),
+                                float(getattr(self.estimator, "R_o", _NAN)))
 
     def trace(self) -> dict[str, np.ndarray]:
-        rows = rows_array(self._log, len(TRACE_KEYS))
-        return {k: rows[:, j] for j, k in enumerate(TRACE_KEYS)}
-
-
-def feedback_controller(thermal: ThermalModel, angle: AngleModel, bridge: Bridge, **kwargs) -> EstimatedTemperatureController:
-    """Deprecated: ``tpf.ControllerSpec.of("feedback", ...).build(bridge)`` (or the class itself)."""
-    warnings.warn("feedback_controller is deprecated; use tpf.ControllerSpec.of('feedback', ...).build(bridge)",
-                  DeprecationWarning, stacklevel=2)
-    return EstimatedTemperatureController(thermal, angle, bridge, feedforward=False, **kwargs)
-
-
-def proposed_controller(thermal: ThermalModel, angle: AngleModel, bridge: Bridge, **kwargs) -> EstimatedTemperatureController:
-    """Deprecated: ``tpf.ControllerSpec.of("proposed", ...).build(bridge)`` (or the class itself)."""
-    warnings.warn("proposed_controller is deprecated; use tpf.ControllerSpec.of('proposed', ...).build(bridge)",
-                  DeprecationWarning, stacklevel=2)
-    return EstimatedTemperatureController(thermal, angle, bridge, feedforward=True, **kwargs)
+        rows = rows_array(self._log, 1 + len(TRACE_KEYS))
+        return {k: rows[:, j + 1] for j, k in enumerate(TRACE_KEYS)}

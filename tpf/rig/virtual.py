@@ -72,11 +72,11 @@ from ..errors import FibreDamageError, OverheatWarning, ParameterError
 from ..params import RigParams, expect
 from . import core as rigcore
 from .interface import Protection, Reading, TrueState, command_error
-from .physics import KELVIN, FibreConstants, convection_h, node_rates
+from .physics import KELVIN, FibreConstants, convection_h
 
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
-_NOISE_CHUNK = rigcore.NOISE_CHUNK
+_NOISE_CHUNK = rigcore.NOISE_CHUNK  # normals drawn at a time (tpf.rig.core.NOISE_CHUNK)
 _DEG = 180.0 / math.pi
 
 
@@ -85,28 +85,6 @@ _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __n
 
 #: One fibre's constants (the definition's :class:`~tpf.rig.physics.FibreConstants`).
 _Fibre = FibreConstants
-
-
-def _make_rates(f: _Fibre, r2: float) -> tuple[Callable[..., tuple[float, float]], Callable[[float], tuple[float, float]]]:
-    """Rates of change [K/s] of one fibre's two nodes (:func:`tpf.rig.physics.node_rates`), and its loss conductances.
-
-    The constants are bound; they may be arrays (one value per run), as in
-    :mod:`tpf.batch`.
-    """
-    r20, alpha, gwf, aw, af = f.r20, f.alpha, f.gwf, f.aw, f.af
-    g_lead, g_end, esw, esf = f.g_lead, f.g_end, f.eps_sigma_w, f.eps_sigma_f
-    inv_cw, inv_cf = 1.0 / f.cw, 1.0 / f.cf
-    r20a = r20 * alpha
-    r0 = r20 - 20.0 * r20a
-
-    def conductances(hc: float) -> tuple[float, float]:
-        """Loss conductances [W/K] of the winding and the fibre for a convection coefficient."""
-        return hc * aw + g_lead, hc * af + g_end
-
-    def rates(tw: float, tf: float, v: float, gw: float, gf: float, ta: float, tak4: float) -> tuple[float, float]:
-        return node_rates(tw, tf, v * v, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf)
-
-    return rates, conductances
 
 
 class VirtualRig:
@@ -184,6 +162,10 @@ class VirtualRig:
         self.step = self._make_step()
         self.snapshot = self._state.tolist
         self.reset()
+
+    def core_array(self) -> np.ndarray:
+        """A copy of the compiled core's array (:func:`tpf.rig.core.pack`: state, constants, noise chunk)."""
+        return self._c.copy()
 
     # ------------------------------------------------------------------ helpers
     def ambient_at(self, t: float) -> float:
