@@ -16,7 +16,7 @@ import pytest
 
 from tpf import RigParams, RigStructure, VirtualRig
 from tpf.analysis import bound
-from tpf.batch import BatchedRig
+from tpf.batch import BatchedRig, run_open_loop
 from tpf.errors import ParameterError
 from tpf.rig import core, physics
 from tpf.rig.physics import FibreConstants
@@ -136,7 +136,11 @@ def test_stored_bounds_still_belong_to_the_calibrated_rig():
     bound.load_bounds()  # checks the digest
 
 
-def test_the_batch_refuses_another_structure():
-    with pytest.raises(ParameterError, match="structure"):
-        BatchedRig([variant_params("creep")], [0])
-    assert math.isfinite(BatchedRig([RigParams()], [0]).sample_period_s)
+def test_the_batch_runs_other_structures_as_the_rig_does():
+    """The batch steps the rig's own core, so a rig of another structure runs batched with the same numbers."""
+    p = variant_params("creep")
+    cmd = np.full((600, 1), 3.0)
+    out = run_open_loop(BatchedRig([p], [4]), cmd)
+    rig = VirtualRig(p, seed=4, camera=False)
+    angles = [rig.reset().angle_deg] + [rig.step(3.0).angle_deg for _ in range(600)]
+    np.testing.assert_allclose(out["angle_deg"][0], angles, atol=1e-9)

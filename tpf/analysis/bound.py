@@ -84,7 +84,7 @@ from .. import paper
 from ..data.shipped import shipped_path
 from ..loop import TRAJECTORY_START_S, run
 from ..params import RigParams
-from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, creep_stiffness, node_rates
+from ..rig.physics import CB_FACTOR as _CB_FACTOR, CC_NUM as _CC_NUM, NU0 as _NU0, RA_CONST as _RA_CONST, KELVIN, FibreConstants, creep_stiffness, node_rates  # noqa: E501
 from ..rig.interface import Reading
 from ..rig.virtual import VirtualRig
 from ..progress import ProgressLike, open_bar

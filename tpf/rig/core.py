@@ -1,26 +1,10 @@
-"""The virtual rig's hot path, compiled: integrator and instruments for one sample.
+"""The virtual rig's hot path, compiled: DA board and amplifier, one Heun step, bridges, AD board, encoder.
 
-:class:`tpf.rig.VirtualRig` spends nearly all of a closed-loop run in these
-few functions (the DA board and amplifier, one Heun step of the two fibres'
-thermal nodes and the joint, the two bridges, the AD board and the encoder).
-In plain Python they cost about 8 us a sample, most of the 10 us a sample a
-1,000-times-real-time loop can spend on everything; compiled with Numba they
-cost well under one. They are the rig's physics itself, not a copy of it:
-the rig has no other implementation.
-
-The arithmetic is written in exactly the order of plain Python's (so that the
-vectorised mirror in :mod:`tpf.batch` and the recorded data agree with it to
-the last bit), and the constants arrive in one float array laid out by
-:func:`pack` (offsets below). Powers take their exponents from that array:
-a literal ``** 0.5`` would let the compiler substitute ``sqrt``, which can
-differ from ``pow`` in the last bit.
-
-The rate equations of one fibre's two thermal nodes,
-:func:`tpf.rig.physics.node_rates`, are the definition's plain arithmetic
-compiled unchanged (:mod:`tpf.batch` calls the same source on NumPy arrays,
-:mod:`tpf.analysis.bound` on CasADi symbols). The convection law, the joint
-and the instruments are written here for Numba and held to the definitions of
-:mod:`tpf.rig.physics` by ``tests/test_physics_conformance.py``.
+These functions are the rig's physics (:class:`tpf.rig.VirtualRig` and :mod:`tpf.batch` run them; there is
+no other implementation). The node rates, the convection law and the power law are the plain-arithmetic
+definitions of :mod:`tpf.rig.physics` compiled unchanged; the joint and the instruments are written here
+for Numba and held to the readable definitions by ``tests/test_physics_conformance.py``. A rig's state and
+constants live in one float array laid out by :func:`pack` (offsets below).
 """
 
 from __future__ import annotations
@@ -30,7 +14,7 @@ import math
 import numpy as np
 from .._jit import njit_cached
 
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
+from .physics import NU0, RA_CONST, KELVIN, convection_law, node_rates, power_law
 
 __all__ = ["node_rates", "pack", "PHI", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step",
            "step_checked", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK",
@@ -49,23 +33,23 @@ FIBRE_A = _C
 FIBRE_B = _C + _NF
 _S = _C + 2 * _NF
 (R2, T0, IBSUM, DA_LSB, V_MAX, I_MAX, G_REF, GAIN, AD_LSB, LIM, TOP, OFFSET, SIGMA, RES, ZERO,
- E35, E16, E175, E05, E13, E081, TA, DT) = range(_S, _S + 23)
+ TA, DT) = range(_S, _S + 17)
 # the structure's terms (tpf.params.RigStructure): torque growth, convection law (0 mixed, 1 power) with its
 # coefficient, 1/reference rise and exponent, the creep arm's stiffness and 1/relaxation time
-(GAMMA, LAW, HREF, IDTREF, NEXP, KC, ITC) = range(_S + 23, _S + 30)
+(GAMMA, LAW, HREF, IDTREF, NEXP, KC, ITC) = range(_S + 17, _S + 24)
 ENCODER_ZERO = ZERO
 # the amplifier's record since reset: commands it clipped, the largest clip [V] (see count_clip)
-(CLIPS, CLIP_MAX) = range(_S + 30, _S + 32)
-NOISE = _S + 32
+(CLIPS, CLIP_MAX) = range(_S + 24, _S + 26)
+NOISE = _S + 26
 NOISE_CHUNK = 4096
 _N = NOISE + NOISE_CHUNK
 K_C = KELVIN
-CC_NUM = _CC_NUM
-CB_FACTOR = _CB_FACTOR
 _DEG = 180.0 / math.pi
 
 
 _node_rates = njit_cached(node_rates)
+_convection = njit_cached(convection_law)
+_power = njit_cached(power_law)
 
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
@@ -92,10 +76,10 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
         c[off + ESF] = f.eps_sigma_f
         c[off + ICW] = 1.0 / f.cw
         c[off + ICF] = 1.0 / f.cf
-        c[off + RA] = _RA_CONST * f.d_out**3
+        c[off + RA] = RA_CONST * f.d_out**3
         c[off + KD] = 0.0241 / f.d_out
         # Reynolds number at 0 degC; at film temperature T it is divided by (T/T0)^1.75
-        c[off + RE] = air_speed * f.d_out / _NU0
+        c[off + RE] = air_speed * f.d_out / NU0
         c[off + R20] = f.r20
         c[off + ALPHA] = f.alpha
         c[off + K0] = f.k0
@@ -115,7 +99,6 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
     c[OFFSET] = instruments.bridge_offset_V
     c[SIGMA] = instruments.bridge_noise_V
     c[RES] = instruments.encoder_resolution_deg
-    c[E35], c[E16], c[E175], c[E05], c[E13], c[E081] = 3.5, 0.16666666666666666, 1.75, 0.5, 0.3333333333333333, 0.81
     c[TA] = ambient_C
     c[DT] = dt_s
     if structure is not None:
@@ -132,23 +115,11 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
 
 @njit_cached
 def h_conv(c, f, tw, ta):
-    """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.rig.physics.mixed_convection_h`).
-
-    Churchill-Chu natural and Churchill-Bernstein forced convection, combined
-    as ``Nu^3 = Nu_N^3 + Nu_F^3``, air properties at the film temperature.
-    """
+    """Convection coefficient [W/(m^2 K)] of fibre ``f``: :func:`tpf.rig.physics.convection_law` or ``power_law``."""
     d = tw - ta if tw > ta else ta - tw
-    if c[LAW] != 0.0:  # the power law (tpf.rig.physics.power_law_h)
-        return c[HREF] * (d * c[IDTREF]) ** c[NEXP]
-    film = 0.5 * (tw + ta) + K_C
-    x = film / K_C
-    root = 0.60 + CC_NUM * (c[f + RA] * d / (film * x ** c[E35])) ** c[E16]
-    nu = root * root
-    re_k = c[f + RE]
-    if re_k > 0.0:
-        nu_f = 0.3 + CB_FACTOR * (re_k / x ** c[E175]) ** c[E05]
-        nu = (nu * nu * nu + nu_f * nu_f * nu_f) ** c[E13]
-    return nu * c[f + KD] * x ** c[E081]
+    if c[LAW] != 0.0:
+        return _power(d, c[HREF], c[IDTREF], c[NEXP])
+    return _convection(d, 0.5 * (tw + ta) + K_C, c[f + RA], c[f + KD], c[f + RE], 1.0 if c[f + RE] > 0.0 else 0.0)
 
 
 @njit_cached

@@ -1,20 +1,11 @@
 """The definition of the virtual rig's physics: heat-transfer laws, node rates, joint, instruments.
 
-These are textbook relations, not the paper's model: the rig is built from them
-so that the paper's one-node linearised model (eqs. 5-7) is a genuine
-approximation of it, with a genuine mismatch.
-
-This module is the one definition. Its forms elsewhere:
-
-* :func:`node_rates` is plain arithmetic and is used as it stands: compiled by
-  Numba in :mod:`tpf.rig.core` (the single-run rig), called on NumPy arrays in
-  :mod:`tpf.batch`, and on CasADi symbols in :mod:`tpf.analysis.bound`.
-* The convection law, the joint and the instruments need branches (``abs``,
-  a floor, quantisation) that each backend writes its own way (Numba scalars,
-  ``np.where``, smooth CasADi expressions). Those kernels are held to the
-  readable definitions here, :func:`mixed_convection_h`, :func:`fibre_rates`,
-  :func:`joint_rate`, :func:`applied_voltage` and :func:`bridge_reading`, by one
-  conformance test (``tests/test_physics_conformance.py``) over random states.
+Textbook relations, not the paper's model: the paper's one-node linearised model (eqs. 5-7) is a genuine
+approximation of them, with a genuine mismatch. This module is the one definition: :func:`node_rates`,
+:func:`convection_law` and :func:`power_law` are plain arithmetic that the compiled core (:mod:`tpf.rig.core`)
+runs unchanged and the CasADi form calls on symbols (with ``abs`` smoothed there); the joint and the
+instruments, which need branches, are written again for Numba and held to :func:`joint_rate`,
+:func:`applied_voltage` and :func:`bridge_reading` by ``tests/test_physics_conformance.py``.
 
 All temperatures are in degrees Celsius unless the name says kelvin.
 """
@@ -32,6 +23,12 @@ __all__ = [
     "air_conductivity",
     "air_kinematic_viscosity",
     "AIR_PRANDTL",
+    "CC_NUM",
+    "CB_FACTOR",
+    "NU0",
+    "RA_CONST",
+    "convection_law",
+    "power_law",
     "churchill_chu_h",
     "churchill_bernstein_nu",
     "mixed_convection_h",
@@ -57,9 +54,32 @@ AIR_PRANDTL = 0.71  # dry air, 0..150 degC, nearly constant
 
 # Churchill-Chu denominator: [1 + (0.559/Pr)^(9/16)]^(8/27), constant for fixed Pr.
 _CC_DENOM = (1.0 + (0.559 / AIR_PRANDTL) ** (9.0 / 16.0)) ** (8.0 / 27.0)
-_CC_NUM = 0.387 / _CC_DENOM
-_NU0 = 1.33e-5  # kinematic viscosity of air at 0 degC [m^2/s]
-_RA_CONST = GRAVITY * AIR_PRANDTL / (_NU0 * _NU0)
+CC_NUM = 0.387 / _CC_DENOM
+NU0 = 1.33e-5  # kinematic viscosity of air at 0 degC [m^2/s]
+RA_CONST = GRAVITY * AIR_PRANDTL / (NU0 * NU0)
+#: Churchill-Bernstein: 0.62 Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4).
+CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2.0 / 3.0)) ** 0.25
+
+
+def convection_law(d, film_k, ra_k, kd, re_k, forced):
+    """The mixed convection coefficient [W/(m^2 K)] in plain arithmetic: floats, arrays, Numba, CasADi.
+
+    ``d = |T_s - T_a|`` [K], ``film_k`` the film temperature [K], ``ra_k = RA_CONST D^3``, ``kd = 0.0241 / D``,
+    ``re_k = u D / NU0`` (the Reynolds number at 0 degC), ``forced`` 1 with moving air, else 0. With
+    ``x = film_k / 273.15``: Churchill-Chu ``Nu_N = (0.60 + CC_NUM Ra^(1/6))^2`` with
+    ``Ra = ra_k d / (film_k x^3.5)``, Churchill-Bernstein ``Nu_F = 0.3 + CB_FACTOR (re_k / x^1.75)^(1/2)``,
+    combined ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)``, and ``h = Nu kd x^0.81``.
+    """
+    x = film_k / KELVIN
+    root = 0.60 + CC_NUM * (ra_k * d / (film_k * x**3.5)) ** (1.0 / 6.0)
+    nu_n = root * root
+    nu_f = 0.3 + CB_FACTOR * (re_k / x**1.75) ** 0.5
+    return (nu_n * nu_n * nu_n + forced * (nu_f * nu_f * nu_f)) ** (1.0 / 3.0) * kd * x**0.81
+
+
+def power_law(d, h_ref, inv_dT_ref, exponent):
+    """The power law ``h = h_ref (d / dT_ref)^n`` [W/(m^2 K)] in plain arithmetic (``d = |T_s - T_a|``)."""
+    return h_ref * (d * inv_dT_ref) ** exponent
 
 
 def air_conductivity(film_C: float) -> float:
@@ -79,79 +99,38 @@ def air_kinematic_viscosity(film_C: float) -> float:
 
 
 def churchill_chu_h(surface_C: float, ambient_C: float, diameter_m: float) -> float:
-    """Natural-convection coefficient of a long horizontal cylinder [W/(m^2 K)].
+    """Natural-convection coefficient of a long horizontal cylinder [W/(m^2 K)] (Churchill and Chu, 1975).
 
-    Churchill and Chu (1975):
-    ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}^2``,
-    valid for ``Ra <= 1e12`` and used here at the very small Rayleigh numbers
-    (0.01 to 2) of a 0.6 mm fibre. Air properties are taken at the film
-    temperature (:func:`air_conductivity`, :func:`air_kinematic_viscosity`);
-    the expansion coefficient is that of an ideal gas, ``1/T_film``.
-
-    Parameters
-    ----------
-    surface_C, ambient_C
-        Surface and far-field air temperature [degC].
-    diameter_m
-        Outer diameter of the cylinder [m].
-
-    Returns
-    -------
-    float
-        Heat-transfer coefficient; for a vanishing temperature difference it
-        tends to the conduction limit ``0.36 k / D``.
+    ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}^2`` (valid for ``Ra <= 1e12``; a 0.6 mm
+    fibre sees 0.01 to 2), air properties at the film temperature (:func:`air_conductivity`,
+    :func:`air_kinematic_viscosity`), expansion coefficient ``1/T_film``. Tends to ``0.36 k / D`` at no difference.
     """
-    film_k = 0.5 * (surface_C + ambient_C) + KELVIN
-    # Ra = g beta dT D^3 Pr / nu^2 with nu = nu0 (T/T0)^1.75 and beta = 1/T: the
-    # temperature powers combine to T^-4.5, so Ra^(1/6) needs a single power.
-    x = film_k / KELVIN
-    ra = _RA_CONST * abs(surface_C - ambient_C) * diameter_m**3 / (film_k * x**3.5)
-    root = 0.60 + _CC_NUM * ra ** (1.0 / 6.0)
-    return root * root * 0.0241 * x**0.81 / diameter_m
-
-
-_CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2.0 / 3.0)) ** 0.25
+    return mixed_convection_h(surface_C, ambient_C, diameter_m, 0.0)
 
 
 def churchill_bernstein_nu(reynolds: float) -> float:
     """Forced-convection Nusselt number of a cylinder in cross flow (Churchill and Bernstein, 1977).
 
-    ``Nu = 0.3 + 0.62 Re^(1/2) Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4) [1 + (Re/282000)^(5/8)]^(4/5)``;
-    the last factor is 1 to within 1e-4 at the Reynolds numbers of a fibre
-    (Re < 50) and is dropped.
+    ``Nu = 0.3 + 0.62 Re^(1/2) Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4)`` (the factor
+    ``[1 + (Re/282000)^(5/8)]^(4/5)`` is 1 to 1e-4 for Re < 50 and dropped).
     """
-    return 0.3 + _CB_FACTOR * reynolds**0.5
+    return 0.3 + CB_FACTOR * reynolds**0.5
 
 
 def mixed_convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float) -> float:
-    """Heat-transfer coefficient [W/(m^2 K)] of natural and forced convection combined.
+    """Natural and forced convection combined, ``Nu^3 = Nu_N^3 + Nu_F^3`` [W/(m^2 K)] (:func:`convection_law`).
 
-    The thermostatic chamber's fan keeps the air moving slowly past the
-    fibre, so neither limit holds alone. Churchill's rule combines the two
-    Nusselt numbers, ``Nu^3 = Nu_N^3 + Nu_F^3`` (natural: Churchill-Chu,
-    :func:`churchill_chu_h`; forced: :func:`churchill_bernstein_nu`).
-    With no air speed this is :func:`churchill_chu_h`.
+    The chamber's fan moves the air slowly past the fibre; with no air speed this is :func:`churchill_chu_h`.
     """
-    h_nat = churchill_chu_h(surface_C, ambient_C, diameter_m)
-    if air_speed_m_per_s <= 0.0:
-        return h_nat
-    film = 0.5 * (surface_C + ambient_C)
-    k_over_d = air_conductivity(film) / diameter_m
-    nu_n = h_nat / k_over_d
-    nu_f = churchill_bernstein_nu(air_speed_m_per_s * diameter_m / air_kinematic_viscosity(film))
-    return (nu_n**3 + nu_f**3) ** (1.0 / 3.0) * k_over_d
+    forced = 1.0 if air_speed_m_per_s > 0.0 else 0.0
+    return convection_law(abs(surface_C - ambient_C), 0.5 * (surface_C + ambient_C) + KELVIN,
+                          RA_CONST * diameter_m**3, 0.0241 / diameter_m, air_speed_m_per_s * diameter_m / NU0, forced)
 
 
 def power_law_h(surface_C: float, ambient_C: float, structure: RigStructure) -> float:
-    """Convection coefficient [W/(m^2 K)] of the power law ``h = h_ref (|T_s - T_a| / dT_ref)^n``.
-
-    The form of laminar natural convection from a body whose boundary layer
-    is thin beside its size (``Nu ~ Ra^(1/4)``, so ``h ~ dT^(1/4)``): the
-    alternative law of the ``"power"`` structure (:class:`~tpf.params.RigStructure`,
-    :mod:`tpf.rig.structures`). It vanishes at ambient, where the calibrated
-    rig's mixed law keeps its forced part.
-    """
-    return structure.power_h_ref_W_per_m2K * (abs(surface_C - ambient_C) / structure.power_dT_ref_K) ** structure.power_exponent
+    """The ``"power"`` structure's law, ``h = h_ref (|T_s - T_a| / dT_ref)^n`` (laminar, ``Nu ~ Ra^(1/4)``)."""
+    return power_law(abs(surface_C - ambient_C), structure.power_h_ref_W_per_m2K, 1.0 / structure.power_dT_ref_K,
+                     structure.power_exponent)
 
 
 def convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float,
