@@ -221,3 +221,40 @@ def test_bench_batched_reports_its_contract(identified):
     assert out["batched_1000x100s_median_s"] > 0
     assert out["batched_runs"] == 3 and out["batched_duration_s"] == 2.0
     assert out["batched_cpu_median_s"] >= 0
+
+
+class _Bang:
+    """A user's controller, not from tpf: full drive below the desired angle, V_min above."""
+
+    name = "bang-bang"
+
+    def __init__(self, rig):
+        self.rig = rig
+
+    def reset(self, first):
+        self.log = []
+
+    def command(self, reading, theta_d_deg):
+        v = 3.0 if reading.angle_deg < theta_d_deg else 0.1
+        self.log.append(v)
+        return v, 0.0
+
+    def trace(self):
+        return {}
+
+
+def test_a_users_controller_runs_through_the_batch(identified):
+    """Any callable that builds a Controller for a rig runs (run by run, through tpf.loop.run) beside compiled ones."""
+    th, an = identified.thermal, identified.angle
+    runs = [RunSpec(_Bang, 0.1, seed=3, duration_s=12.0),
+            RunSpec(ControllerSpec.of("proposed", th, an), 0.1, seed=3, duration_s=12.0)]
+    for workers in (1, 2):
+        res = tracking_batch(runs + runs, workers=workers)
+        assert res.labels[:2] == ("bang-bang", "proposed")
+        mine = res.run_result(0)
+        single = run(VirtualRig(seed=3, camera=False), _Bang(None), runs[0].trajectory(1200, 0.01), 12.0,
+                     rms_window_s=runs[0].timing(0.01)[1])
+        np.testing.assert_array_equal(mine.v_in_V, single.v_in_V)
+        np.testing.assert_array_equal(res.signal("angle_deg", 0), single.angle_deg)
+        assert res.rms()[0] == pytest.approx(single.rms())
+        assert np.isfinite(res.signal("angle_deg", 1)).all() and res.rms()[1] < res.rms()[0]
