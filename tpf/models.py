@@ -1,23 +1,14 @@
-"""The paper's equations, section II and eq. (14), as small pure functions.
+"""The paper's equations, section II and eq. (14), each written once.
 
-Conventions (fixed here, used everywhere in :mod:`tpf`):
+Conventions: ``theta`` in radians inside the models (degrees in files and results); ``dT`` the rise [K]
+above the start of a record or run (drive at V_min, fibre at ambient); ``R`` the heater resistance [ohm],
+``dR = R - R_o``; ``V`` in eqs. (6)-(8) the voltage across ``R2``, ``V = V_in R2 / (R + R2)``, so the Joule
+power is ``V^2 R / R2^2`` and eq. (11)'s ``((R + R2)/R2)^2`` turns a squared R2 voltage into a squared drive;
+``dV2 = V^2 - V_o^2``. ``R_k`` is measured at ``t_k`` while the drive chosen at ``t_{k-1}`` is applied, so
+``V_k`` of eq. (7) is the input that produced ``dT_k``.
 
-* ``theta`` is in radians inside the models; files and results use degrees.
-* ``dT`` is the temperature rise [K] above the start of a record or run, when
-  the drive sits at V_min and the fibre at ambient.
-* ``R`` is the heater resistance ``R_TPF`` [ohm]; ``dR_k = R_k - R_o`` with
-  ``R_o`` the resistance at that start.
-* ``V`` in eqs. (6)-(8) is the voltage across ``R2``, ``V = V_in R2 / (R + R2)``.
-  Then the heater current is ``V / R2`` and the Joule power is
-  ``P = V^2 R / R2^2`` exactly; the factor ``((R + R2)/R2)^2`` of eq. (11)
-  turns a squared ``R2`` voltage back into a squared drive voltage.
-  ``dV2_k = V_k^2 - V_o^2`` with ``V_o`` the value at the start.
-* Time step ``k`` is the sample taken at ``t_k = k dt``. The resistance
-  ``R_k`` is measured at ``t_k`` while the drive chosen at ``t_{k-1}`` is still
-  applied, so ``V_k`` in eq. (7) is the R2 voltage during ``[t_{k-1}, t_k]``:
-  the input that produced ``dT_k``.
-
-All functions accept floats or NumPy arrays unless noted.
+The scalar equations are plain arithmetic (floats and arrays); their ``_jit`` twins are the same source
+compiled by Numba for the controllers' kernels (:mod:`tpf.control.pi`).
 """
 
 from __future__ import annotations
@@ -30,35 +21,12 @@ from ._jit import njit_cached
 from .errors import ParameterError
 from .params import AngleModel, Bridge, ThermalModel, expect
 
-__all__ = [
-    "angle_transfer_function",
-    "angle_inverse_coefficients",
-    "AngleInverse",
-    "MAX_DESIRED_ANGLE_RAD",
-    "simulate_angle",
-    "AngleDynamics",
-    "first_order_recursion",
-    "power_partials",
-    "thermal_model_from_physics",
-    "thermal_step",
-    "simulate_thermal",
-    "thermal_inverse",
-    "feedforward_input",
-    "saturate",
-    "r2_voltage",
-    "heater_power",
-    "bridge_output",
-    "bridge_resistance",
-    "angle_inverse_step",
-    "thermal_rise",
-    "inverse_terms",
-    "resistance_from_bridge",
-    "saturate_scalar",
-    "angle_inverse_step_jit",
-    "thermal_rise_jit",
-    "inverse_terms_jit",
-    "resistance_from_bridge_jit",
-]
+__all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInverse", "MAX_DESIRED_ANGLE_RAD",
+           "simulate_angle", "AngleDynamics", "first_order_recursion", "power_partials",
+           "thermal_model_from_physics", "thermal_step", "simulate_thermal", "thermal_inverse",
+           "feedforward_input", "saturate", "r2_voltage", "heater_power", "bridge_output", "bridge_resistance",
+           "angle_inverse_step", "thermal_rise", "inverse_terms", "resistance_from_bridge", "saturate_scalar",
+           "angle_inverse_step_jit", "thermal_rise_jit", "inverse_terms_jit", "resistance_from_bridge_jit"]
 
 
 # --------------------------------------------------------------------------- the equations, once
@@ -103,10 +71,7 @@ def saturate_scalar(vd2, v_min, v_max):
 
 # --------------------------------------------------------------------------- eqs. (1)-(4)
 def angle_transfer_function(model: AngleModel):
-    """Eq. (2): ``G_Ttheta(s) = (c/b) / (s + k_s/b)``, temperature rise [K] to angle [rad].
-
-    Only the paper's linear eq. (1) has a transfer function; a softening spring is refused.
-    """
+    """Eq. (2): ``G(s) = (c/b) / (s + k_s/b)``, rise [K] to angle [rad] (the linear eq. 1 only)."""
     if not model.is_linear:
         raise ParameterError("eq. (2) is the transfer function of the paper's linear eq. (1); "
                              "an AngleModel with softening_per_K > 0 has none")
@@ -116,24 +81,10 @@ def angle_transfer_function(model: AngleModel):
 
 
 def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> tuple[float, float, float]:
-    """Coefficients ``a1, a2, a3`` of eq. (4).
+    """``a1, a2, a3`` of eq. (4): eq. (3) discretised by backward difference.
 
-    Eq. (3), ``dT = G^-1(s) theta / (1 + tau s)``, discretised by the backward
-    difference ``s -> (1 - z^-1)/dt`` gives
-
-    ``dT_k = a1 dT_{k-1} + a2 theta_k - a3 theta_{k-1}``,
-
-    ``a1 = tau/(tau + dt)``, ``a2 = (b + k_s dt)/(c (tau + dt))``,
-    ``a3 = b/(c (tau + dt))``.
-
-    Parameters
-    ----------
-    model
-        ``c, b, k_s`` of eq. (1).
-    tau_s
-        Low-pass time constant of eq. (3) [s], > 0.
-    dt_s
-        Sampling period [s], > 0.
+    ``a1 = tau/(tau + dt)``, ``a2 = (b + k_s dt)/(c (tau + dt))``, ``a3 = b/(c (tau + dt))`` for the linear
+    eq. (1) ``model``, low-pass ``tau_s`` [s] and period ``dt_s`` [s] (both > 0).
     """
     expect(model, AngleModel, "the angle model (eq. 1)")
     if not tau_s > 0 or not dt_s > 0:
@@ -155,28 +106,17 @@ _DEG = math.pi / 180.0
 
 
 class AngleInverse:
-    """Eq. (4) as a running filter (the inverse of eq. 1 behind the low-pass of eq. 3): desired angle in,
-    desired temperature rise [K] out.
+    """Eq. (4) as a running filter: desired angle in (radians, or degrees by the ``_deg`` methods), desired rise [K] out.
 
-    The angle comes in radians (:meth:`step` or :meth:`step_rad`, :meth:`run`
-    or :meth:`run_rad`) or degrees (:meth:`step_deg`, :meth:`run_deg`). A desired
-    angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused:
-    that is degrees given where radians belong.
-
-    Parameters
-    ----------
-    model, tau_s, dt_s
-        As for :func:`angle_inverse_coefficients`.
+    A desired angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused: degrees given as radians.
 
     Examples
     --------
     >>> from tpf.params import AngleModel
     >>> inv = AngleInverse(AngleModel(c=1.0, b=0.5, k_s=2.0), tau_s=0.7, dt_s=0.01)
     >>> for _ in range(5000):
-    ...     dT = inv.step(0.1)          # hold 0.1 rad
+    ...     dT = inv.step(0.1)
     >>> round(dT, 6)                    # static inverse: k_s/c * theta
-    0.2
-    >>> round(inv.step_deg(5.729577951308232), 6)   # the same 0.1 rad, in degrees
     0.2
     """
 
@@ -229,15 +169,10 @@ def _refuse_angle(theta_rad: float, method: str) -> None:
 
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
-    """Angle response of eq. (1) to a temperature-rise sequence, by backward difference.
+    """Angle [rad] of eq. (1) under a rise sequence, by backward difference from ``theta_{-1} = theta0``.
 
-    ``b (theta_k - theta_{k-1})/dt + k_s s_k theta_k = c dT_k``, so
-    ``theta_k = (b theta_{k-1} + c dt dT_k) / (b + k_s dt s_k)``; ``theta_{-1} = theta0``.
-    ``s_k = 1`` for the paper's eq. (1); ``s_k = 1 - softening dT_k`` for the
-    softening spring (:class:`~tpf.params.AngleModel`), which makes the
-    recursion's pole vary with the rise (:func:`first_order_recursion`).
-
-    Returns the angle in radians, one value per sample of ``dT_K``.
+    ``theta_k = (b theta_{k-1} + c dt dT_k) / (b + k_s dt s_k)`` with ``s_k = 1`` (eq. 1) or the softening
+    ``1 - softening dT_k``; the quadratic torque and the slow mode of :class:`~tpf.params.AngleModel` are added.
     """
     dT = np.asarray(dT_K, dtype=float)
     if model.quadratic_per_K != 0.0 or model.has_slow_mode:
@@ -264,21 +199,11 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
 
 
 class AngleDynamics:
-    """An :class:`~tpf.params.AngleModel` in discrete time, in degrees: what the predictive controllers use of it.
+    """An :class:`~tpf.params.AngleModel` in discrete time, in degrees, for the predictive controllers.
 
-    The one small interface through which :mod:`tpf.control.preview` and
-    :mod:`tpf.control.mpc` use any candidate structure of the angle model
-    (eq. 1, its softening spring, a quadratic torque, a slow second mode):
-
-    * :meth:`step`: one sample of the model (backward difference, as
-      :func:`simulate_angle`), state in, state out;
-    * :meth:`predict`: the angle along a planned rise and its derivative with
-      respect to the plan's inputs (the MPC's linearisation);
-    * :meth:`inverse_rise`: the rise that holds the angle on a known
-      trajectory (the preview's exact inverse, continuous time).
-
-    The state is ``(theta_1, theta_2)`` [deg], eq. (1)'s angle and the slow
-    mode's (0 without one); the angle is their sum.
+    :meth:`step` one sample (as :func:`simulate_angle`), :meth:`predict` the angle along a planned rise and its
+    linearisation (MPC), :meth:`inverse_rise` the rise that holds a trajectory (preview). The state is
+    ``(theta_1, theta_2)`` [deg], eq. (1)'s angle and the slow mode's; the angle is their sum.
     """
 
     def __init__(self, model: AngleModel, dt_s: float) -> None:
@@ -305,11 +230,8 @@ class AngleDynamics:
         return (th1, pole * state[1] + gain * dT)
 
     def predict(self, state: tuple[float, float], dT_bar: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The angle along the planned rise ``dT_bar`` (n,) from ``state``, and its linearisation there.
-
-        ``S`` (n, M) is the rise per unit of each of the plan's M inputs; the
-        result is ``theta_bar`` (n,) [deg] and ``G = d theta / d u`` (n, M):
-        one Gauss-Newton step of the nonlinear model about the plan.
+        """The angle ``theta_bar`` (n,) [deg] along the planned rise ``dT_bar`` from ``state``, and ``G = d theta / d u``
+        (n, M) for ``S`` (n, M), the rise per unit of each of the plan's inputs (one Gauss-Newton step).
         """
         b, cdt, kdt, beta, q = self._ang
         den = b + kdt * (1.0 - beta * dT_bar)
@@ -325,12 +247,8 @@ class AngleDynamics:
         return theta_bar, G
 
     def inverse_rise(self, theta_d_rad, rate_rad_s, slow_rad=0.0):
-        """The rise [K] at which the model's angle follows ``theta_d`` [rad] at the rate ``rate`` [rad/s].
-
-        Eq. (1) solved for ``dT``, ``(b dtheta_d/dt + k_s theta_d) / (c + k_s beta theta_d)`` with the
-        softening spring; with the slow mode at ``slow_rad`` (its angle now) eq. (1) must carry
-        ``theta_d - theta_2`` at the rate ``dtheta_d/dt - (g_2 dT - theta_2)/tau_2``; with the quadratic
-        torque the result is the positive root of ``A dT^2 + B dT + C = 0``.
+        """The rise [K] at which the model follows ``theta_d`` [rad] at ``rate`` [rad/s]: eq. (1) solved for ``dT``
+        (the positive root with the quadratic torque; with the slow mode at ``slow_rad``, its share removed).
         """
         m = self.model
         th, dth = theta_d_rad, rate_rad_s
@@ -352,12 +270,9 @@ class AngleDynamics:
 
 
 def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.ndarray:
-    """``y_k = pole_k y_{k-1} + drive_k`` from ``y_{-1} = y0``: a first-order filter whose pole varies.
+    """``y_k = pole_k y_{k-1} + drive_k`` from ``y_{-1} = y0`` (compiled): a first-order filter whose pole varies.
 
-    ``pole`` has one value per sample (length ``n``); ``drive`` is ``(n,)`` or
-    ``(n, m)`` (``m`` sequences filtered at once, with ``y0`` a scalar or
-    ``(m,)``). The softened eq. (1) (:func:`simulate_angle`) and its
-    linearisation in :mod:`tpf.control.mpc` are such filters; compiled with Numba.
+    ``pole`` (n,), ``drive`` (n,) or (n, m) with ``y0`` a scalar or (m,).
     """
     a = np.ascontiguousarray(pole, dtype=float)
     x = np.asarray(drive, dtype=float)
@@ -381,21 +296,10 @@ def _recursion(a, x, y):  # pragma: no cover - compiled
 
 # --------------------------------------------------------------------------- eqs. (5)-(8)
 def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, float, float]:
-    """Partial derivatives of ``f(V^2, R) = V^2 R / R2^2`` at ``(V_o^2, R_o)``, for eq. (6).
+    """Partial derivatives of ``f(V^2, R) = V^2 R / R2^2`` at ``(V_o^2, R_o)`` for eq. (6).
 
-    With V the voltage across R2, the Joule power of the heater is exactly
-    ``V^2 R / R2^2``. Its Taylor terms in eq. (6) are
-
-    ``df/dR = V_o^2/R2^2``, ``df/dV^2 = R_o/R2^2``, ``d2f/dR2 = 0``,
-    ``d2f/dR dV^2 = 1/R2^2``,
-
-    and, since f is bilinear in ``V^2`` and ``R``, eq. (6) (with those terms)
-    is exact apart from the constant ``f(V_o^2, R_o)``.
-
-    Returns
-    -------
-    tuple
-        ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2)``.
+    Returns ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2) = (V_o^2/R2^2, R_o/R2^2, 0, 1/R2^2)``: f is bilinear, so
+    eq. (6) is exact apart from its constant.
     """
     for name, value in (("R_o", R_o), ("V_o", V_o), ("R2", R2)):
         if not math.isfinite(value):
@@ -408,31 +312,11 @@ def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, flo
 
 def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_per_K: float,
                                partials: tuple[float, float, float, float], dt_s: float) -> ThermalModel:
-    """Coefficients ``b1..b5`` of eq. (7) from the physical quantities of eqs. (5)-(6).
+    """``b1..b5`` of eq. (7) from eqs. (5)-(6): ``b1 = C_v / (C_v + alpha S_c dt)``, ``b_{2..5} = dt / (C_v + alpha S_c dt)``
+    times the four ``partials`` (e.g. :func:`power_partials`).
 
-    Eq. (5), ``C_v dT' = P - alpha S_c dT``, discretised by backward
-    difference with the Taylor expansion (6) of P gives eq. (7) with
-
-    ``b1 = C_v / (C_v + alpha S_c dt)`` and
-    ``b_{2..5} = dt / (C_v + alpha S_c dt) * (df/dR, df/dV^2, d2f/dR^2, d2f/dR dV^2)``.
-
-    Parameters
-    ----------
-    heat_capacity_J_per_K
-        ``C_v`` [J/K], finite and > 0.
-    loss_conductance_W_per_K
-        ``alpha S_c`` [W/K], finite and > 0 (with no heat loss eq. (7) would
-        be a pure integrator, ``b1 = 1``, which :class:`ThermalModel` refuses).
-    partials
-        The four derivatives of eq. (6), e.g. from :func:`power_partials`;
-        ``df/dV^2`` must be > 0 (more drive, more heat).
-    dt_s
-        Sampling period [s], finite and > 0.
-
-    Raises
-    ------
-    ParameterError
-        For any input outside those ranges, naming it.
+    Raises :class:`~tpf.errors.ParameterError` unless heat capacity [J/K], loss conductance [W/K] and
+    ``dt_s`` are finite and > 0 and ``df/dV2 > 0``.
     """
     checked = []
     for name, value in (("heat capacity", heat_capacity_J_per_K), ("loss conductance", loss_conductance_W_per_K),
@@ -475,10 +359,7 @@ def thermal_step(model: ThermalModel, dT_prev: float, dR: float, dV2: float) -> 
 
 
 def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: float = 0.0) -> np.ndarray:
-    """Eq. (7) run recursively over a record (the output-error simulation).
-
-    ``dT_{-1} = dT0``; returns ``dT_k`` for every sample.
-    """
+    """Eq. (7) run recursively over a record from ``dT_{-1} = dT0`` (the output-error simulation)."""
     dR = np.asarray(dR, dtype=float)
     dV2 = np.asarray(dV2, dtype=float)
     from scipy import signal
@@ -489,16 +370,10 @@ def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: 
 
 
 def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
-    """Eq. (8): the ``dV2_k`` [V^2 across R2] that makes eq. (7) reach ``dT_k`` from ``dT_prev``.
+    """Eq. (8): the ``dV2_k`` [V^2 across R2] that takes eq. (7) from ``dT_prev`` to ``dT_k`` given ``dR_k``.
 
-    ``dV2_k = (dT_k - b1 dT_{k-1} - dR_k (b2 + b4 dR_k)) / (b3 + b5 dR_k)``,
-    with the rises ``dT_K``, ``dT_prev_K`` [K] and ``dR_ohm = R_k - R_o`` [ohm].
-
-    The denominator is the model's sensitivity to the input; it is positive
-    for any physical model and plausible ``dR``. Where it is not, there is no
-    input that reaches ``dT_k`` and this raises :class:`ParameterError` for
-    scalars (arrays give ``nan`` there); :class:`tpf.control.ProposedController`
-    guards against it before calling.
+    Where the input sensitivity ``b3 + b5 dR`` is not positive no input reaches ``dT_k``: scalars raise
+    :class:`~tpf.errors.ParameterError`, arrays give ``nan``.
     """
     expect(model, ThermalModel, "the thermal model (eq. 7)")
     num, den = inverse_terms(model.b1, model.b2, model.b3, model.b4, model.b5, dT_K, dT_prev_K, dR_ohm)
@@ -511,30 +386,14 @@ def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
 
 
 def feedforward_input(model: ThermalModel, dT_K, dT_prev_K, dR_ohm, R_ohm, R2_ohm: float):
-    """Eqs. (8) and (11): the feed-forward term ``u_FF`` [V^2 of the drive].
-
-    ``u_FF = ((R_TPF + R2)/R2)^2 * dV2_k`` with ``dV2_k`` from eq. (8):
-    the input that takes the fibre from the rise ``dT_prev_K`` to ``dT_K``
-    [K] in one sample, given the measured resistance ``R_ohm`` (eq. 14),
-    its change ``dR_ohm = R - R_o`` and the bridge's series resistor
-    ``R2_ohm``. As in the paper, ``V_o^2`` is not added back: at V_min it is
-    0.0079 V^2. The paper's proposed controller passes the previous
-    *desired* rise as ``dT_prev_K`` and bounds the result
-    (:class:`tpf.EstimatedTemperatureController`).
-    """
+    """Eqs. (8) and (11): ``u_FF = ((R + R2)/R2)^2 dV2_k`` [V^2 of the drive] (``V_o^2`` not added back, as in the paper)."""
     scale = (R_ohm + R2_ohm) / R2_ohm
     return scale * scale * thermal_inverse(model, dT_K, dT_prev_K, dR_ohm)
 
 
 def saturate(vd2, v_min: float, v_max: float):
-    """Eq. (13): the drive voltage [V] from the demanded ``V_d^2`` [V^2] and the limits ``v_min``, ``v_max`` [V].
-
-    ``V_in = V_max`` if ``V_d^2 > V_max^2``; ``sqrt(V_d^2)`` if
-    ``V_min^2 < V_d^2 <= V_max^2``; ``V_min`` otherwise. The paper states the
-    last case for ``0 <= V_d^2 <= V_min^2``; a PI term can demand a negative
-    ``V_d^2`` (cooling faster than nature allows), which also gives ``V_min``.
-    A ``nan`` demand (a lost computation) gives ``V_min`` too, the safe side.
-    The limits must satisfy ``0 <= v_min < v_max`` (finite).
+    """Eq. (13): ``V_max`` if ``V_d^2 > V_max^2``, ``sqrt(V_d^2)`` above ``V_min^2``, else ``V_min`` (also for a
+    negative or ``nan`` demand). Needs ``0 <= v_min < v_max`` finite.
     """
     if not 0.0 <= v_min < v_max < math.inf:
         raise ParameterError(f"saturate needs 0 <= v_min < v_max (finite), got v_min={v_min!r}, v_max={v_max!r}")
@@ -558,21 +417,13 @@ def heater_power(v_in, R, R2: float):
 
 
 def bridge_output(R_tpf, v_e, bridge: Bridge):
-    """Forward model of the sensing module: amplifier output [V] (noise-free).
-
-    ``V_out = (R4/R3) V_e (R2/(R_TPF + R2) - 1/2)``.
-    """
+    """Forward model of the sensing module [V]: ``V_out = (R4/R3) V_e (R2/(R_TPF + R2) - 1/2)``."""
     return bridge.gain * v_e * (bridge.R2_ohm / (R_tpf + bridge.R2_ohm) - 0.5)
 
 
 def bridge_resistance(v_out, v_e, bridge: Bridge):
-    """Eq. (14): heater resistance from the amplifier output and the drive.
-
-    ``R_TPF = (R4 V_e - 2 R3 V_out) / (2 R3 V_out + R4 V_e) * R2``.
-
-    The result is ``nan`` (for arrays) where the denominator vanishes, which
-    happens when the bridge is not driven (``V_e = 0``); scalars raise
-    :class:`ParameterError` there.
+    """Eq. (14) for a :class:`~tpf.params.Bridge`: ``nan`` where the bridge is not driven (arrays), a
+    :class:`~tpf.errors.ParameterError` for scalars.
     """
     den = 2.0 * bridge.R3_ohm * v_out + bridge.R4_ohm * v_e
     if np.ndim(den) == 0:

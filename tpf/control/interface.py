@@ -59,35 +59,12 @@ def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
 class Controller(Protocol):
     """The interface between the closed-loop runner and any controller.
 
-    ``reset(first)`` starts a run with the reading at ``t_0``;
-    ``command(reading, theta_d_deg)`` returns the two drive voltages
-    ``(v_in, v_in_opposing)`` [V] to hold until the next sample (finite
-    numbers: :func:`tpf.run` refuses a NaN or infinite one, naming the
-    sample; the rig's amplifier clips one outside its supply range).
-    ``trace()`` returns the controller's internal signals for the result: a
-    dict of sequences keyed by name, one value per command (``{}`` if it
-    keeps none; anything but a dict is a :class:`~tpf.errors.ParameterError`).
-
-    What a controller may read, as on the paper's rig:
-
-    * from each :class:`~tpf.rig.Reading`: ``v_out`` (the bridge amplifier's
-      output [V], the only measurement the paper's controllers use: the
-      temperature is estimated from it by eqs. 14 and 7) and
-      ``v_out_opposing`` (the opposing fibre's bridge, when it is driven).
-      ``angle_deg`` (the encoder) is there for evaluation and for angle
-      feedback designs, which must say that they use it: in the paper the
-      controller never sees the angle. ``camera_C`` is for identification only;
-    * of the rig, when it is built (:func:`tpf.build_controller` passes the rig):
-      ``rig.bridge`` (the sensing module's resistors, for eq. 14) and
-      ``rig.sample_period_s``; never its true state (``snapshot``, ``state``).
-
-    The trace keys the runner records and plots (:data:`TRACE_FIELDS`):
-    ``dT_d`` desired rise [K] (eqs. 3-4), ``dT_est`` estimated rise [K]
-    (eq. 7), ``u_ff`` and ``u_fb`` the feed-forward and feedback terms
-    [V^2] (eqs. 8-11), ``R`` the resistance by eq. (14) [ohm], ``fault`` the
-    fault code (:data:`FAULT_NONE` ...). A missing key is ``nan`` in the
-    :class:`~tpf.loop.RunResult`; any other key of one value per command goes
-    to its ``extra``.
+    ``reset(first)`` starts a run with the reading at ``t_0``; ``command(reading, theta_d_deg)`` returns
+    ``(v_in, v_in_opposing)`` [V], finite, held until the next sample; ``trace()`` a dict of per-command
+    signals (``{}`` if none). A controller may read ``v_out`` and ``v_out_opposing`` of each
+    :class:`~tpf.rig.Reading` (``angle_deg`` only if it says it uses angle feedback; never the camera) and,
+    of its rig, ``bridge`` and ``sample_period_s``; never the true state. Trace keys recorded and plotted:
+    :data:`TRACE_FIELDS`; any other key of one value per command goes to the result's ``extra``.
     """
 
     name: str
@@ -103,13 +80,10 @@ class Controller(Protocol):
 class TemperatureEstimator(Protocol):
     """What a controller needs from a temperature estimator.
 
-    ``start(v_out, v_e)`` is called with the first reading; ``update(v_out,
-    v_e)`` with every later one (``v_e`` is the drive that excited the bridge,
-    i.e. the previous command) and returns the temperature-rise estimate [K].
-    ``ready`` is false while the estimator is still calibrating (the
-    controller then holds V_min). After ``update``, ``R`` and ``dR`` hold the
-    measured resistance and its change, which the feed-forward of eq. (8)
-    also uses, and ``valid`` says whether the reading was plausible.
+    ``start(v_out, v_e)`` with the first reading, ``update(v_out, v_e)`` with every later one (``v_e`` the
+    drive that excited the bridge, the previous command) returns the rise estimate [K]. ``ready`` is false
+    while calibrating; after ``update``, ``R`` and ``dR`` are the measured resistance and its change (for
+    eq. 8) and ``valid`` says whether the reading was plausible.
     """
 
     R: float

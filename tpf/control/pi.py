@@ -191,6 +191,30 @@ class EstimatedTemperatureController:
         self._log: list[tuple] = []
 
     @property
+    def ff_coefficients(self) -> tuple[float, ...]:
+        """``b1..b5`` of eq. (8) in the feed-forward (the estimator keeps its own); settable."""
+        return tuple(self.params[B1:B5 + 1].tolist())
+
+    @ff_coefficients.setter
+    def ff_coefficients(self, b) -> None:
+        self.params[B1:B5 + 1] = b
+
+    @property
+    def v_last(self) -> float:
+        """The drive commanded at the previous sample [V] (the one that excited the next reading); settable."""
+        return float(self.state[VLAST])
+
+    @v_last.setter
+    def v_last(self, v: float) -> None:
+        self.state[VLAST] = v
+
+    # the names tpfbook.fidelity still uses (to be replaced there by ff_coefficients, v_last, params)
+    _b = ff_coefficients
+    _v_last = v_last
+    _r2 = property(lambda self: float(self.params[CR2]))
+    _ff_desired = property(lambda self: bool(self.params[FFDES]))
+
+    @property
     def fault(self) -> int:
         """Fault code of the latest command (:data:`~tpf.control.FAULT_NONE` ...)."""
         return int(self.state[FAULT])

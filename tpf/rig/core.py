@@ -54,14 +54,9 @@ _power = njit_cached(power_law)
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
          dt_s: float, structure=None) -> np.ndarray:
-    """A rig's array, its constants filled in: fibres ``a`` (active) and ``b`` (opposing), bridge, instruments.
-
-    ``a`` and ``b`` are :class:`tpf.rig.physics.FibreConstants`; every value is computed by
-    the same expression as the plain-Python rig used, so the floats are equal.
-    ``ambient_C`` and ``dt_s`` are those of :func:`step` (constant ambient).
-    ``structure`` (a :class:`tpf.params.RigStructure`, default none) switches on its terms.
-    The state and the noise are set by the rig's ``reset``.
-    """
+    """A rig's array with its constants: fibres ``a``, ``b`` (:class:`~tpf.rig.physics.FibreConstants`), bridge,
+    instruments, the constant ambient and ``dt`` of :func:`step`, a :class:`~tpf.params.RigStructure`'s terms.
+    The rig's ``reset`` sets state and noise."""
     c = np.zeros(_N)
     for off, f in ((FIBRE_A, a), (FIBRE_B, b)):
         r20a = f.r20 * f.alpha
@@ -154,13 +149,8 @@ def drive(c, f, v_cmd, tw):
 
 @njit_cached
 def count_clip(c, v_cmd, v):
-    """Count the command ``v_cmd`` as clipped if the applied ``v`` differs from it by more than one DA step.
-
-    That is a command outside the amplifier's supply range (below 0 V, above
-    ``V_MAX``) or one whose current would exceed ``I_MAX``; rounding to the DA
-    board's step is not clipping. ``c[CLIPS]`` counts them, ``c[CLIP_MAX]``
-    keeps the largest ``|v_cmd - v|`` [V].
-    """
+    """Count ``v_cmd`` as clipped (``c[CLIPS]``, largest ``|v_cmd - v|`` in ``c[CLIP_MAX]``) if the applied ``v``
+    differs from it by more than one DA step (outside the supply range or the current limit)."""
     d = v_cmd - v
     if d < 0.0:
         d = -d
@@ -184,13 +174,9 @@ def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
 
 @njit_cached
 def advance(c, va, vb, ta, h):
-    """One Heun step of both fibres and the joint over ``h`` seconds, in place.
+    """One Heun step of both fibres and the joint over ``h`` s, in place (:func:`tpf.rig.physics.heun_step`).
 
-    ``c`` is the rig's array (state and constants), drives ``va``, ``vb``
-    held, ambient ``ta``. The convection coefficient of each fibre is evaluated
-    once per step, at the winding's temperature at the start (it varies
-    weakly with temperature and barely changes in 10 ms); all other terms are
-    evaluated at both Heun stages.
+    Drives ``va``, ``vb`` held, ambient ``ta``; each fibre's convection coefficient at the start of the step.
     """
     tw_a, tf_a, tw_b, tf_b, th = c[TW_A], c[TF_A], c[TW_B], c[TF_B], c[TH]
     t0 = c[T0]
@@ -251,11 +237,8 @@ def _bridge(c, f, v_e, tw, normal):
 
 @njit_cached
 def read(c, i, v_a, v_b):
-    """The bridges' AD readings and the encoder angle: ``(v_out, v_out_opposing, angle_deg)``.
-
-    ``c[NOISE + i]`` and ``c[NOISE + i + 1]`` are the two bridges' standard
-    normals; the encoder is quantised and zeroed at ``c[ENCODER_ZERO]``.
-    """
+    """``(v_out, v_out_opposing, angle_deg)``: the bridges with the normals ``c[NOISE + i]``, ``c[NOISE + i + 1]``,
+    and the encoder, quantised and zeroed at ``c[ENCODER_ZERO]``."""
     va = _bridge(c, FIBRE_A, v_a, c[TW_A], c[NOISE + i])
     vb = _bridge(c, FIBRE_B, v_b, c[TW_B], c[NOISE + i + 1])
     theta_deg = c[TH] * _DEG
@@ -275,10 +258,7 @@ def step(c, i, v_in, v_in_opposing):
 
 @njit_cached
 def step_checked(c, i, v_in, v_in_opposing):
-    """:func:`step` that also counts clipped commands (:func:`count_clip`) and returns the hotter fibre.
-
-    Returns ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``.
-    """
+    """:func:`step` that counts clipped commands; returns ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``."""
     va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
     vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
     count_clip(c, v_in, va)

@@ -33,20 +33,9 @@ def command_error(source: str, name: str, value: object, sample: int, dt_s: floa
 class Reading(NamedTuple):
     """What the rig's instruments report at one sample.
 
-    Attributes
-    ----------
-    v_out
-        Bridge amplifier output of the active fibre, as the AD board read it [V].
-    v_out_opposing
-        The same for the opposing fibre [V] (0 when its bridge is not driven).
-    angle_deg
-        Encoder angle of the centre joint [deg], zero at reset. The paper's
-        controllers never read it (they estimate the temperature from
-        ``v_out`` alone); it is there to score a run, and for a controller
-        that is meant to use angle feedback.
-    camera_C
-        Thermographic camera reading of the active fibre [degC]; ``nan`` when
-        the rig has no camera. Controllers never use it.
+    ``v_out``, ``v_out_opposing``: the bridge amplifiers' outputs as the AD board read them [V] (0 for an
+    undriven bridge); ``angle_deg``: the encoder [deg], zero at reset (the paper's controllers never read it:
+    it scores a run); ``camera_C``: the thermographic camera [degC], ``nan`` without one (identification only).
     """
 
     v_out: float
@@ -58,19 +47,9 @@ class Reading(NamedTuple):
 class Protection(NamedTuple):
     """What a rig's protection saw since its last reset (:attr:`tpf.rig.VirtualRig.protection`).
 
-    Attributes
-    ----------
-    clipped_samples
-        Commands (of either drive) the amplifier clipped: outside its supply
-        range (:class:`tpf.params.Instruments`: 0..35 V, 3 A), so that the
-        applied drive differs from the command by more than one DA step.
-    max_clip_V
-        The largest difference between such a command and the drive applied [V].
-    over_ceiling_s
-        Time [s] at which a fibre first crossed the safe ceiling, ``None`` if none did.
-    damaged
-        Whether a fibre reached its damage temperature (the rig then refuses
-        to go on until it is reset).
+    ``clipped_samples``: commands the amplifier clipped (outside 0..35 V, 3 A, by more than one DA step);
+    ``max_clip_V``: the largest such difference [V]; ``over_ceiling_s``: when a fibre first crossed the safe
+    ceiling (``None``: never); ``damaged``: a fibre reached its damage temperature.
     """
 
     clipped_samples: int
@@ -98,20 +77,11 @@ class TrueState(NamedTuple):
 class Rig(Protocol):
     """The interface between controllers and rigs.
 
-    ``reset()`` returns the reading at ``t_0``, with the rig at rest (drive at
-    its rest voltage). ``step(v_in, v_in_opposing)`` applies the two drive
-    voltages for one sample period and returns the reading at the end of it:
-    so the reading at ``t_k`` was taken while the drive chosen at ``t_{k-1}``
-    was on, which is what excited the bridge.
-
-    A controller may use two attributes of its rig, as an experimenter knows
-    them: ``sample_period_s`` (the sampling period [s]) and ``bridge`` (the
-    sensing module's resistors, :class:`tpf.params.Bridge`, for eq. 14).
-
-    Commands are volts: a NaN or infinite one is refused with a
-    :class:`~tpf.errors.ParameterError` naming the sample; a finite one
-    outside the amplifier's supply range is clipped by it (the virtual rig
-    counts those in :attr:`~tpf.rig.VirtualRig.protection`).
+    ``reset()`` returns the reading at ``t_0`` with the rig at rest; ``step(v_in, v_in_opposing)`` holds the
+    two drives [V] for one sample and returns the reading at its end (taken while that drive excited the
+    bridge). A controller may use ``sample_period_s`` [s] and ``bridge`` (:class:`tpf.params.Bridge`, eq. 14).
+    A NaN or infinite command is refused (:class:`~tpf.errors.ParameterError`); the amplifier clips a finite
+    one outside its supply range.
     """
 
     sample_period_s: float

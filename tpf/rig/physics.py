@@ -16,36 +16,7 @@ import math
 
 from ..params import FibreParams, RigStructure
 
-__all__ = [
-    "STEFAN_BOLTZMANN",
-    "GRAVITY",
-    "KELVIN",
-    "air_conductivity",
-    "air_kinematic_viscosity",
-    "AIR_PRANDTL",
-    "CC_NUM",
-    "CB_FACTOR",
-    "NU0",
-    "RA_CONST",
-    "convection_law",
-    "power_law",
-    "churchill_chu_h",
-    "churchill_bernstein_nu",
-    "mixed_convection_h",
-    "power_law_h",
-    "convection_h",
-    "radiative_flux",
-    "copper_resistance",
-    "FibreConstants",
-    "node_rates",
-    "fibre_rates",
-    "joint_rate",
-    "creep_rate",
-    "creep_stiffness",
-    "heun_step",
-    "applied_voltage",
-    "bridge_reading",
-]
+__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "air_conductivity", "air_kinematic_viscosity", "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law", "churchill_chu_h", "churchill_bernstein_nu", "mixed_convection_h", "power_law_h", "convection_h", "radiative_flux", "copper_resistance", "FibreConstants", "node_rates", "fibre_rates", "joint_rate", "creep_rate", "creep_stiffness", "heun_step", "applied_voltage", "bridge_reading"]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W / (m^2 K^4)
 GRAVITY = 9.80665  # m / s^2
@@ -83,19 +54,13 @@ def power_law(d, h_ref, inv_dT_ref, exponent):
 
 
 def air_conductivity(film_C: float) -> float:
-    """Thermal conductivity of air [W/(m K)] at the film temperature.
-
-    Power-law fit to tabulated values: 0.0241 at 0 degC, 0.0314 at 100 degC.
-    """
+    """Thermal conductivity of air [W/(m K)] at the film temperature (fit: 0.0241 at 0 degC, 0.0314 at 100)."""
     return 0.0241 * ((film_C + KELVIN) / KELVIN) ** 0.81
 
 
 def air_kinematic_viscosity(film_C: float) -> float:
-    """Kinematic viscosity of air [m^2/s] at the film temperature.
-
-    Power-law fit to tabulated values: 1.33e-5 at 0 degC, 2.30e-5 at 100 degC.
-    """
-    return 1.33e-5 * ((film_C + KELVIN) / KELVIN) ** 1.75
+    """Kinematic viscosity of air [m^2/s] at the film temperature (fit: 1.33e-5 at 0 degC, 2.30e-5 at 100)."""
+    return NU0 * ((film_C + KELVIN) / KELVIN) ** 1.75
 
 
 def churchill_chu_h(surface_C: float, ambient_C: float, diameter_m: float) -> float:
@@ -208,15 +173,11 @@ class FibreConstants:
 
 
 def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
-    """Rates of change [K/s] of one fibre's winding and fibre nodes.
+    """Rates [K/s] of one fibre's winding and fibre nodes, in plain arithmetic (floats, Numba, arrays, CasADi).
 
-    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w`` and
-    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with the
-    Joule power ``P = V^2 R / (R + R2)^2`` of the squared drive ``v2`` and
-    ``R = r0 + r20a T_w`` (the copper law); ``gw``, ``gf`` are the loss
-    conductances (convection and conduction), ``tak4`` is
-    ``(T_a + 273.15)^4``. Plain arithmetic, the same source for floats
-    (compiled by Numba), NumPy arrays and CasADi symbols.
+    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w``,
+    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with ``P = V^2 R / (R + R2)^2`` for the
+    squared drive ``v2``, ``R = r0 + r20a T_w``, loss conductances ``gw``, ``gf``, ``tak4 = (T_a + 273.15)^4``.
     """
     R = r0 + r20a * tw
     s = R + r2
@@ -232,25 +193,16 @@ def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw
 
 def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: float, tf: float, v: float,
                 ta: float, h: float | None = None, structure: RigStructure | None = None) -> tuple[float, float]:
-    """The readable definition of one fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``.
+    """One fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``: :func:`node_rates` with its constants.
 
-    Joule heating through the bridge arm ``R2``, the copper law, mixed
-    convection (:func:`mixed_convection_h`, at the winding's temperature, for
-    both nodes, unless the coefficient ``h`` [W/(m^2 K)] is given),
-    conduction to the leads and ends, grey-body radiation
-    (:func:`radiative_flux`). ``structure`` may replace the convection law
-    (:func:`convection_h`).
+    ``h`` is the convection coefficient [W/(m^2 K)], default :func:`convection_h` at the winding's temperature.
     """
-    R = f.resistance(tw)
-    power = v * v * R / (R + r2_ohm) ** 2
     if h is None:
         h = convection_h(tw, ta, f.d_out, air_speed_m_per_s, structure)
-    q_wf = f.gwf * (tw - tf)
-    rad_w = radiative_flux(tw, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_w
-    rad_f = radiative_flux(tf, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_f
-    dw = (power - q_wf - (h * f.aw + f.g_lead) * (tw - ta) - rad_w) / f.cw
-    df = (q_wf - (h * f.af + f.g_end) * (tf - ta) - rad_f) / f.cf
-    return dw, df
+    r20a = f.r20 * f.alpha
+    tak = (ta + KELVIN) ** 2
+    return node_rates(tw, tf, v * v, h * f.aw + f.g_lead, h * f.af + f.g_end, ta, tak * tak, f.r20 - 20.0 * r20a,
+                      r20a, r2_ohm, f.gwf, f.eps_sigma_w, f.eps_sigma_f, 1.0 / f.cw, 1.0 / f.cf)
 
 
 def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructure | None) -> float:
@@ -260,15 +212,11 @@ def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructur
 
 def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float,
                structure: RigStructure | None = None, creep_angle: float = 0.0) -> float:
-    """Angle rate [rad/s] of the light, overdamped centre joint both fibres act on.
+    """Angle rate [rad/s] of the light, overdamped joint both fibres act on.
 
-    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``.
-
-    A :class:`~tpf.params.RigStructure` adds two terms: each fibre's torque
-    grows with its temperature, ``c (T_f - T_0) (1 + gamma (T_f - T_0))``;
-    and a relaxing (Maxwell) arm of stiffness ``k_c`` (:func:`creep_stiffness`)
-    pulls with ``-k_c (theta - phi)``, where ``phi`` (``creep_angle``) is its
-    dashpot's position (:func:`creep_rate`).
+    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``; a
+    :class:`~tpf.params.RigStructure` adds a torque growing as ``(1 + gamma (T_f - T_0))`` and a relaxing arm
+    ``-k_c (theta - phi)`` (:func:`creep_stiffness`, ``phi = creep_angle``, :func:`creep_rate`).
     """
     g = 0.0 if structure is None else structure.torque_growth_per_K
     da, db = tf_a - t0, tf_b - t0
@@ -288,13 +236,10 @@ def creep_rate(structure: RigStructure | None, theta: float, creep_angle: float)
 def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, t0: float,
               x: tuple[float, ...], va: float, vb: float, ta: float,
               dt: float, structure: RigStructure | None = None) -> tuple[float, ...]:
-    """One step of the rig's integrator: Heun's method over ``dt`` with the drives held (zero-order hold).
+    """One Heun step over ``dt`` with the drives held: the readable form of :func:`tpf.rig.core.advance`.
 
-    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta)``, and the creep arm's ``phi``
-    sixth when ``structure`` has creep. Each fibre's convection
-    coefficient is taken at the start of the step (it varies weakly with
-    temperature and barely changes in 10 ms); everything else is evaluated at
-    both stages. ``t0`` is the torque-free temperature.
+    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])`` (``phi`` with creep); the convection coefficients are
+    taken at the start of the step, everything else at both stages; ``t0`` is the torque-free temperature.
     """
     ha = convection_h(x[0], ta, a.d_out, air_speed_m_per_s, structure)
     hb = convection_h(x[2], ta, b.d_out, air_speed_m_per_s, structure)

@@ -1,61 +1,18 @@
-"""The rig interface and the virtual rig.
+"""The virtual rig: the paper's set-up (section III) simulated from physics, behind the :class:`~tpf.rig.Rig` protocol.
 
-A controller talks to a rig through :class:`Rig` alone: it sends drive voltages
-and gets back :class:`Reading` s, the numbers a real AD board and encoder would
-give. The virtual rig simulates the paper's set-up (section III) from physics;
-a driver for real hardware would implement the same two methods.
+Each fibre has two thermal nodes, winding and fibre (:func:`tpf.rig.physics.node_rates`: Joule power through
+``R2``, the copper law, mixed convection, conduction, grey-body radiation); the light, overdamped joint
+obeys ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A + k_B) theta`` with stiffnesses
+softening with temperature (:func:`tpf.rig.physics.joint_rate`). The drive is held over a sample and the
+state advances by Heun's method (:mod:`tpf.rig.core`, compiled). A :class:`~tpf.params.RigStructure` adds
+terms (:mod:`tpf.rig.structures`).
 
-The virtual rig also exposes its true state (:attr:`VirtualRig.state`), for
-evaluation only: :func:`tpf.loop.run` records it beside the controller's view,
-and no controller reads it.
-
-Physics of :class:`VirtualRig`
-------------------------------
-Each of the two fibres has two thermal nodes, the copper winding (w) and the
-nylon fibre (f), with temperatures in degC:
-
-``C_w dT_w/dt = P - G_wf (T_w - T_f) - h(T_w) A_w (T_w - T_a) - q_rad,w - G_lead (T_w - T_a)``
-
-``C_f dT_f/dt = G_wf (T_w - T_f) - h(T_w) A_f (T_f - T_a) - q_rad,f - G_end (T_f - T_a)``
-
-with Joule power ``P = V_in^2 R(T_w) / (R(T_w) + R2)^2``, the copper law for
-``R(T_w)``, convection ``h`` from the chamber's slowly moving air (natural and
-forced convection combined, :func:`tpf.rig.physics.mixed_convection_h`) and
-grey-body radiation.
-The centre joint is light and overdamped; both fibres act on it:
-
-``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``
-
-where each fibre's torsional stiffness ``k = G J / L`` softens with its
-temperature. Within one 10 ms sample the drive is held (the DA board is a
-zero-order hold) and the state advances by Heun's method, with the convection
-coefficients taken at the start of the (sub)step; ``substeps`` refines that.
-
-Protection, as on hardware: the power amplifier's supply range (0..35 V,
-3 A) limits the drive, and a command outside it is clipped and counted; a
-NaN or infinite command is refused (:class:`~tpf.errors.ParameterError`
-naming the sample). A fibre that crosses the safe ceiling
-(``RigParams.safe_ceiling_C``, 150 degC) raises an
-:class:`~tpf.errors.OverheatWarning` once per run; one that reaches its
-damage temperature (``RigParams.damage_C``, 180 degC) stops the rig with a
-:class:`~tpf.errors.FibreDamageError`. :attr:`VirtualRig.protection` reports
-all of it.
-
-A :class:`~tpf.params.RigStructure` (``params.structure``) adds terms the
-calibrated rig does not have: a torque that grows with temperature, another
-convection law, a relaxing (creep) arm in the joint
-(:mod:`tpf.rig.structures`, :func:`tpf.rig.physics.joint_rate`).
-
-Instruments: DA board (16 bit) and power amplifier (0..35 V, 3 A), bridge
-amplifier with noise, offset and the AD board's 16-bit quantisation, a
-quantised encoder zeroed at reset, and a thermographic camera with noise,
-gain and offset errors. All noise comes from one seeded generator.
-
-Speed: the integrator and the instruments, the hot path of every run, are
-compiled with Numba (:mod:`tpf.rig.core`); a sample costs about 2 us from
-Python, against about 10 us for the same arithmetic in plain Python. The
-first use in a fresh checkout compiles them (a few seconds, once: Numba
-caches the machine code beside the sources).
+Instruments: DA board and amplifier (0..35 V, 3 A: a command outside is clipped and counted, a NaN or
+infinite one refused), bridges with noise, offset and a 16-bit AD board, a quantised encoder zeroed at
+reset, an optional camera. All noise comes from ``np.random.default_rng(seed)`` in chunks of
+:data:`tpf.rig.core.NOISE_CHUNK` normals. A fibre over ``RigParams.safe_ceiling_C`` warns
+(:class:`~tpf.errors.OverheatWarning`) once per run; at ``RigParams.damage_C`` the rig stops
+(:class:`~tpf.errors.FibreDamageError`). The true state (:attr:`VirtualRig.state`) is for evaluation only.
 """
 
 from __future__ import annotations
@@ -76,15 +33,10 @@ from .physics import KELVIN, FibreConstants, convection_h
 
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
-_NOISE_CHUNK = rigcore.NOISE_CHUNK  # normals drawn at a time (tpf.rig.core.NOISE_CHUNK)
 _DEG = 180.0 / math.pi
 
 
 _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __new__
-
-
-#: One fibre's constants (the definition's :class:`~tpf.rig.physics.FibreConstants`).
-_Fibre = FibreConstants
 
 
 class VirtualRig:
@@ -107,18 +59,10 @@ class VirtualRig:
 
     Attributes
     ----------
-    sample_period_s
-        The sampling period [s] (a controller may use it).
-    bridge
-        The sensing module's resistors, :class:`tpf.params.Bridge` (a
-        controller may use them, for eq. 14).
+    sample_period_s, bridge
+        What a controller may use (sampling period [s], :class:`tpf.params.Bridge` for eq. 14).
     params
         Everything the rig is built from (not for controllers).
-    protection
-        What the rig's protection saw since the last reset (clipped commands,
-        the safe ceiling, damage): :class:`tpf.rig.interface.Protection`.
-    state
-        The true state (evaluation only, never for control).
 
     Examples
     --------
@@ -145,8 +89,8 @@ class VirtualRig:
             ambient = self.params.ambient_C
         self._ambient_fn: Callable[[float], float] | None = ambient if callable(ambient) else None
         self._ambient_const = float(ambient) if not callable(ambient) else float(ambient(0.0))
-        self._a = _Fibre(self.params.active)
-        self._b = _Fibre(self.params.opposing)
+        self._a = FibreConstants(self.params.active)
+        self._b = FibreConstants(self.params.opposing)
         self._enc_res = self.params.instruments.encoder_resolution_deg
         self._r2 = self.bridge.R2_ohm
         self._t0 = self.params.ambient_C  # temperature at which the fibres are torque-free
@@ -173,15 +117,11 @@ class VirtualRig:
         return self._ambient_fn(t) if self._ambient_fn is not None else self._ambient_const
 
     def _normals(self, count: int) -> int:
-        """Index in the noise chunk of the next ``count`` normals (drawing a new chunk when too few are left).
-
-        Each reading takes two (the bridges), a third for the camera;
-        ``np.random.default_rng(seed)`` draws them ``4096`` at a time.
-        """
+        """Index in the noise chunk of the next ``count`` normals (two per reading, a third for the camera)."""
         ns = self._noise
         i = ns[1]
-        if i > _NOISE_CHUNK - count:
-            self._c[rigcore.NOISE:] = ns[0].standard_normal(_NOISE_CHUNK)
+        if i > rigcore.NOISE_CHUNK - count:
+            self._c[rigcore.NOISE:] = ns[0].standard_normal(rigcore.NOISE_CHUNK)
             i = 0
         ns[1] = i + count
         return i
@@ -216,7 +156,7 @@ class VirtualRig:
         rigcore.advance(c, float(va), float(vb), float(ta), float(h))
         x[:5] = c[idx].tolist()
 
-    def _steady(self, f: _Fibre, v: float, ta: float) -> tuple[float, float]:
+    def _steady(self, f: FibreConstants, v: float, ta: float) -> tuple[float, float]:
         """Steady temperatures of one fibre under a constant drive (fixed point)."""
         tw = tf = ta
         for _ in range(50):
@@ -245,7 +185,7 @@ class VirtualRig:
         """Return to rest (settled at the rest voltage, at ambient) and re-seed the noise."""
         rng = np.random.default_rng(self.seed)
         c = self._c
-        c[rigcore.NOISE:] = rng.standard_normal(_NOISE_CHUNK)
+        c[rigcore.NOISE:] = rng.standard_normal(rigcore.NOISE_CHUNK)
         self._noise[:] = [rng, 0]
         self._clock[0] = 0
         self._guard[:] = [None, False]
@@ -271,17 +211,9 @@ class VirtualRig:
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
         """Apply the drives [V] for one sample period; return the reading at its end.
 
-        A NaN or infinite drive is refused (:class:`~tpf.errors.ParameterError`
-        naming the sample; nothing is applied); a finite one outside the
-        amplifier's supply range is clipped and counted (:attr:`protection`).
-        Crossing the safe ceiling warns (:class:`~tpf.errors.OverheatWarning`,
-        once per run); reaching the damage temperature raises
-        :class:`~tpf.errors.FibreDamageError`, and the rig refuses further
-        steps until :meth:`reset`.
-
-        (Each rig replaces this method by the closure :meth:`_make_step`
-        builds, which does the same with its constants bound: it is the hot
-        path of every run.)
+        A NaN or infinite drive raises :class:`~tpf.errors.ParameterError`; one outside the supply range is
+        clipped and counted (:attr:`protection`); damage raises :class:`~tpf.errors.FibreDamageError` and
+        the rig refuses to step until :meth:`reset`. (Each rig binds the closure of :meth:`_make_step` here.)
         """
         return self._make_step()(v_in, v_in_opposing)
 
@@ -340,7 +272,7 @@ class VirtualRig:
         h = dt / n
         fast = self._ambient_fn is None and n == 1 and not self.camera
         ta = self._ambient_const
-        last = _NOISE_CHUNK - 2
+        last = rigcore.NOISE_CHUNK - 2
         core_step, drive, advance = rigcore.step_checked, rigcore.drive, rigcore.advance
         fibre_a, fibre_b, noise = rigcore.FIBRE_A, rigcore.FIBRE_B, rigcore.NOISE
         tw_a, tw_b, v_a, v_b = rigcore.TW_A, rigcore.TW_B, rigcore.V_A, rigcore.V_B
@@ -361,7 +293,7 @@ class VirtualRig:
             if fast:  # constant ambient, one sub-step, no camera: all of it compiled
                 i = ns[1]
                 if i > last:
-                    c[noise:] = ns[0].standard_normal(_NOISE_CHUNK)
+                    c[noise:] = ns[0].standard_normal(rigcore.NOISE_CHUNK)
                     i = 0
                 ns[1] = i + 2
                 va, vb, angle, hot = core_step(c, i, a, b)
@@ -388,10 +320,7 @@ class VirtualRig:
                        "v_applied_V", "v_applied_opposing_V")
 
     def snapshot(self) -> list[float]:
-        """The true state as a plain list (:attr:`SNAPSHOT_FIELDS`): cheap, for recording every sample.
-
-        (Each rig binds this to its state's ``tolist``.)
-        """
+        """The true state as a plain list (:attr:`SNAPSHOT_FIELDS`), cheap (each rig binds its state's ``tolist``)."""
         return self._state.tolist()
 
     @property
@@ -399,21 +328,6 @@ class VirtualRig:
         """``[T_w,A, T_f,A, T_w,B, T_f,B, theta]``: the integrator's state (theta absolute)."""
         c = self._c
         return [float(c[i]) for i in (rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH)]
-
-    @property
-    def _v_a(self) -> float:
-        """Drive applied to the active fibre over the latest sample [V]."""
-        return float(self._c[rigcore.V_A])
-
-    @property
-    def _v_b(self) -> float:
-        """Drive applied to the opposing fibre over the latest sample [V]."""
-        return float(self._c[rigcore.V_B])
-
-    @property
-    def _encoder_zero_deg(self) -> float:
-        """The encoder count taken as zero at reset [deg]."""
-        return float(self._c[rigcore.ENCODER_ZERO])
 
     @property
     def time_s(self) -> float:
@@ -428,5 +342,6 @@ class VirtualRig:
             wire_C=tw_a, fibre_C=tf_a, wire_opposing_C=tw_b, fibre_opposing_C=tf_b,
             angle_deg=th * _DEG - self._theta_zero_deg,
             R_ohm=self._a.resistance(tw_a), R_opposing_ohm=self._b.resistance(tw_b),
-            v_applied_V=self._v_a, v_applied_opposing_V=self._v_b, ambient_C=self._amb[0],
+            v_applied_V=float(self._c[rigcore.V_A]), v_applied_opposing_V=float(self._c[rigcore.V_B]),
+            ambient_C=self._amb[0],
         )
