@@ -49,7 +49,6 @@ from .workers import process_pool
 
 __all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "run_open_loop", "tracking_batch", "tracking_window"]
 
-_DEG = 180.0 / math.pi
 #: Signals a batch can record, one value per run and sample.
 RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C",
               "v_in_V", "v_applied_V", "v_out_V", "dT_d_K", "dT_est_K", "u_ff", "u_fb", "R_ohm", "fault")
@@ -58,10 +57,8 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 # =========================================================================== specifications
 def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                     dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
-    """Duration and scoring window of the paper's tracking run, as :func:`tpf.loop.tracking_run` sets them.
-
-    The run is the 5 s rest and ``periods`` periods; it is scored over the last
-    ``scored_periods`` (the periodic response).
+    """Duration and scoring window of the paper's tracking run (the 5 s rest and ``periods`` periods, scored over
+    the last ``scored_periods``), as :func:`tpf.loop.tracking_run` sets them.
     """
     if not frequency_Hz > 0:
         raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")
@@ -77,29 +74,14 @@ def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_
 class RunSpec:
     """One closed-loop tracking run of a batch (section IV's experiment).
 
-    Attributes
-    ----------
-    controller
-        A :class:`~tpf.control.factory.ControllerSpec` (``build(bridge)``), or any callable that builds a
-        :class:`~tpf.control.Controller` for a rig (``make(rig)``).
-    frequency_Hz
-        Of ``theta_d = -A cos(2 pi f (t - 5)) + A``.
-    seed
-        Noise seed of the rig (``np.random.default_rng(seed)``).
-    rig_params
-        The rig's physics (default the calibrated :class:`~tpf.params.RigParams`).
-    ambient_C
-        Chamber temperature [degC], as ``VirtualRig(ambient=...)``: the fibres'
-        torque-free temperature stays ``rig_params.ambient_C``. Default: that.
-    periods, scored_periods, amplitude_deg
-        As in :func:`tpf.loop.tracking_run`.
-    duration_s
-        If given, the run lasts this long instead of the rest and ``periods``
-        periods, and is scored over its last ``scored_periods`` periods.
-    trajectory_deg
-        If given, the desired angle as a vectorised function of time [deg]
-        instead of the paper's cosine (``duration_s`` is then required, and
-        the run is scored from ``TRAJECTORY_START_S`` to its end).
+    ``controller``: a :class:`~tpf.control.factory.ControllerSpec` (``build(bridge)``), or any callable that
+    builds a :class:`~tpf.control.Controller` for a rig (``make(rig)``). ``frequency_Hz`` of
+    ``theta_d = -A cos(2 pi f (t - 5)) + A``; ``seed`` of the rig's noise; ``rig_params`` (default the
+    calibrated rig); ``ambient_C`` the chamber's temperature (default ``rig_params.ambient_C``);
+    ``periods``, ``scored_periods``, ``amplitude_deg`` as :func:`tpf.loop.tracking_run`. ``duration_s``: the
+    run's length instead of the rest and ``periods`` periods (scored over its last ``scored_periods``);
+    ``trajectory_deg``: the desired angle as a vectorised function of time [deg] (needs ``duration_s``;
+    scored from ``TRAJECTORY_START_S`` to the end).
     """
 
     controller: ControllerSpec | Callable[[Any], Any]
@@ -288,27 +270,9 @@ def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.n
 # =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of a batch: per-run metadata and recorded signals.
-
-    Attributes
-    ----------
-    runs
-        The :class:`RunSpec` of each run.
-    labels
-        Controller label of each run.
-    time_s
-        Sample times of the longest run.
-    n_samples
-        Samples of each run (shorter runs are padded with ``nan``).
-    windows
-        Scoring window of each run, ``(n_runs, 2)``.
-    signals
-        Recorded signals (:data:`RECORDABLE`), each ``(n_runs, n_max)``;
-        ``theta_d_deg`` is always there.
-    v_max_V
-        ``V_max`` of each run's controller.
-    wall_s
-        Wall time of the simulation.
+    """The runs of a batch: ``runs``, ``labels``, ``time_s`` (of the longest run), ``n_samples`` (shorter runs are
+    padded with ``nan``), ``windows`` ``(n_runs, 2)``, ``signals`` (:data:`RECORDABLE` and ``theta_d_deg``, each
+    ``(n_runs, n_max)``), ``v_max_V``, ``wall_s``, and ``single``: the results of runs that ran one by one.
     """
 
     runs: tuple[RunSpec, ...]

@@ -1,18 +1,7 @@
-"""Worker processes that end with their parent.
+"""Worker processes that end with their parent (:func:`process_pool`, the one place :mod:`tpf` starts them).
 
-:func:`process_pool` is the one place :mod:`tpf` starts processes (the batched
-runs, the sweep's and the Monte Carlo's single runs). Its workers
-
-* ignore SIGINT: Ctrl-C reaches the whole process group, and the parent,
-  not each worker, reports it;
-* end when the parent does: if the parent leaves the ``with`` block by an
-  exception (Ctrl-C, or SIGTERM, which the command line turns into one), the
-  workers are terminated before it goes on; on Linux each worker also asks
-  the kernel for SIGTERM when its parent dies by any means, even SIGKILL, so
-  none is left behind blocked on a pipe nobody reads.
-
-The number of workers is bounded by the CPUs available
-(:func:`tpf.validate.check_workers`).
+Workers ignore SIGINT (the parent reports Ctrl-C), are terminated if the parent leaves the ``with`` block by
+an exception, and on Linux get SIGTERM when the parent dies by any means (``prctl(PR_SET_PDEATHSIG)``).
 """
 
 from __future__ import annotations
@@ -74,12 +63,8 @@ def _end(pool: ProcessPoolExecutor) -> None:
 
 @contextmanager
 def process_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
-    """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes that end with the caller.
-
-    Leaving the block normally waits for the work; leaving it by an
-    exception (an interrupt, a terminate signal turned into one, an error)
-    terminates the workers first. Workers fork where the platform can
-    (the models and controllers need not be importable by name), else spawn.
+    """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (bounded by the CPUs,
+    :func:`tpf.validate.check_workers`) that end with the caller; forked where the platform can, else spawned.
     """
     workers = check_workers(workers)
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"

@@ -1,15 +1,9 @@
-"""Temperature estimators: the controller's view of the fibre's temperature.
+"""The paper's temperature estimator (eq. 14, then eq. 7 run recursively) and the choices the paper leaves open.
 
-An estimator turns each bridge reading into a temperature-rise estimate. The
-interface, :class:`TemperatureEstimator`, is what both controllers use, so
-another estimator (a Kalman filter, say) can take the place of the paper's.
-
-:class:`ModelEstimator` is the paper's: eq. (14) for the resistance, then
-eq. (7) run recursively, with no correction from the measurement noise.
-
-Where the paper is silent, choices are named options (see
-:class:`EstimatorOptions`): how ``R_o`` is taken, and which input eq. (7)
-sees at step ``k``.
+The sample's arithmetic is compiled (:func:`estimator_update` over a parameter vector and a state vector,
+:data:`EST_PARAMS`, :data:`EST_STATE`); :class:`ModelEstimator` wraps it for single runs and
+:mod:`tpf.batch` loops it over runs. Another estimator (a Kalman filter) implements
+:class:`~tpf.control.TemperatureEstimator`.
 """
 
 from __future__ import annotations
@@ -42,31 +36,12 @@ EST_STATE = ("R", "dR", "R_o", "ready", "valid", "estimate", "prev", "lag", "v_o
 class EstimatorOptions:
     """Choices the paper leaves open.
 
-    Attributes
-    ----------
-    r_o_method
-        How ``R_o`` (``dR = R - R_o``) is taken:
-        ``"rest_mean"`` (default) the mean of eq. (14) over the rest period
-        at the start of a run (``rest_s``), when the drive is V_min and the
-        fibre at ambient; ``"first_sample"`` the first reading alone (at
-        V_min the bridge signal is weak, so this is noisy by about 2 K);
-        either way eq. (14) is given the *commanded* drive, and at 0.1 V one
-        count of the DA board is 1 % of it, so the rest resistance reads
-        about 0.014 ohm low on the virtual rig (a constant offset that
-        ``dR`` cancels, and the identified model was fitted with);
-        ``"given"`` a value passed in (``r_o_ohm``), e.g. from the
-        identification data.
-    rest_s
-        Length of the rest period for ``"rest_mean"`` [s]. The controllers
-        hold V_min during it.
-    r_o_ohm
-        ``R_o`` for ``"given"``.
-    input_alignment
-        Which input eq. (7) sees at step ``k``: ``"previous"`` (default) the
-        drive applied during ``[t_{k-1}, t_k]``, the one that heated the
-        fibre to ``dT_k`` and excited the bridge reading ``R_k``;
-        ``"lagged"`` the estimate is one sample old (the estimate used at
-        ``k`` is that of ``k - 1``), as if eq. (7) ran after the command.
+    ``r_o_method``: how ``R_o`` is taken: ``"rest_mean"`` (default) the mean of eq. (14) over the first
+    ``rest_s`` seconds at V_min (eq. 14 gets the commanded drive, one DA count low at 0.1 V: a constant
+    0.014 ohm offset that ``dR`` cancels); ``"first_sample"`` the first reading (noisy, about 2 K);
+    ``"given"``: ``r_o_ohm``. ``input_alignment``: the input eq. (7) sees at step ``k``: ``"previous"``
+    (default) the drive over ``[t_{k-1}, t_k]``, which heated the fibre and excited ``R_k``; ``"lagged"`` the
+    estimate one sample old.
     """
 
     r_o_method: str = "rest_mean"

@@ -1,20 +1,11 @@
-"""Controllers: the paper's feedback-only and proposed controllers (section II.D).
+"""The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward.
 
-Every controller implements :class:`Controller`: it is reset with the first
-reading, then asked for a command at every sample, given the latest reading
-and the desired angle. It sees nothing else of the rig.
+Feedback only (``feedforward=False``): eqs. (4), (7), (9), (10), (12) with ``u_FF = 0``, (13); the proposed
+controller adds eqs. (8) and (11). The command never exceeds ``V_max``; while the estimator calibrates, on a
+lost or absurd reading, or at an estimated rise of ``max_rise_K``, it is ``V_min`` and ``fault`` says why.
 
-:class:`EstimatedTemperatureController` is both of the paper's controllers:
-
-* feedback only (``feedforward=False``): eqs. (4), (7), (9), (10), (12) with
-  ``u_FF = 0``, and (13);
-* the proposed controller (``feedforward=True``): the same plus the
-  model-inverse feed-forward of eqs. (8) and (11).
-
-Safety (for both): the command never exceeds ``V_max``; while the estimator
-calibrates, or when a reading is lost or absurd, or when the estimated
-temperature rise reaches ``max_rise_K``, the command is ``V_min`` and
-:attr:`~EstimatedTemperatureController.fault` says why.
+A sample is compiled once (:func:`controller_step` over parameter and state vectors, :data:`CTRL_PARAMS`,
+:data:`CTRL_STATE`) and serves single runs and :func:`tpf.tracking_batch` alike.
 """
 
 from __future__ import annotations
