@@ -1,12 +1,9 @@
-"""Numba compilation with the on-disk cache where one can be written, and without it elsewhere.
+"""Numba compilation with the on-disk cache where one can be written, without it elsewhere.
 
-``numba.njit(cache=True)`` raises ``RuntimeError: cannot cache function ...:
-no locator available`` when it finds no writable place for its cache: neither
-the ``__pycache__`` beside the source (a system-wide install), nor the user's
-cache directory (no writable ``HOME``), nor ``NUMBA_CACHE_DIR``. Then
-``import tpf`` would fail for that user. :func:`njit_cached` compiles the
-same function without the cache instead: the same machine code, compiled
-again in each new process (a few seconds), and no error.
+``numba.njit(cache=True)`` raises ``RuntimeError: cannot cache function`` where it finds no writable cache
+location (a system-wide install, no writable ``HOME``); then the same function is compiled uncached. (The
+cache is keyed on each function's own source file: after editing a kernel that another module's compiled
+loop inlines, e.g. :mod:`tpf.control.pi` under :mod:`tpf.batch`, delete the ``*.nbi``/``*.nbc`` files.)
 """
 
 from __future__ import annotations

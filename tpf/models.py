@@ -322,31 +322,21 @@ def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_
     for name, value in (("heat capacity", heat_capacity_J_per_K), ("loss conductance", loss_conductance_W_per_K),
                         ("dt_s", dt_s)):
         try:
-            number = float(value)
+            number = None if isinstance(value, (bool, str)) else float(value)
         except (TypeError, ValueError):
             number = None
-        if number is None or isinstance(value, (bool, str)):
-            raise ParameterError(f"{name} must be a number, got {value!r}")
-        if not math.isfinite(number):
-            raise ParameterError(f"{name} must be finite, got {value!r}")
+        if number is None or not math.isfinite(number) or not number > 0:
+            raise ParameterError(f"{name} must be a finite number > 0 (no heat loss makes eq. (7) an integrator), "
+                                 f"got {value!r}")
         checked.append(number)
     heat_capacity_J_per_K, loss_conductance_W_per_K, dt_s = checked
-    if not heat_capacity_J_per_K > 0:
-        raise ParameterError(f"heat capacity must be > 0, got {heat_capacity_J_per_K}")
-    if not loss_conductance_W_per_K > 0:
-        raise ParameterError(f"loss conductance must be > 0 (no heat loss makes eq. (7) an integrator), "
-                             f"got {loss_conductance_W_per_K}")
-    if not dt_s > 0:
-        raise ParameterError(f"dt_s must be > 0, got {dt_s}")
     try:
         d_r, d_v2, d_rr, d_rv2 = (float(x) for x in partials)
     except (TypeError, ValueError):
         raise ParameterError(f"partials must be four numbers (df/dR, df/dV2, d2f/dR2, d2f/dRdV2), "
                              f"got {partials!r}") from None
-    if not all(math.isfinite(x) for x in (d_r, d_v2, d_rr, d_rv2)):
-        raise ParameterError(f"partials must be finite, got {partials!r}")
-    if not d_v2 > 0:
-        raise ParameterError(f"df/dV2 (partials[1]) must be > 0: more drive must give more heat, got {d_v2}")
+    if not all(math.isfinite(x) for x in (d_r, d_v2, d_rr, d_rv2)) or not d_v2 > 0:
+        raise ParameterError(f"partials must be finite with df/dV2 > 0 (more drive, more heat), got {partials!r}")
     den = heat_capacity_J_per_K + loss_conductance_W_per_K * dt_s
     g = dt_s / den
     return ThermalModel(b1=heat_capacity_J_per_K / den, b2=g * d_r, b3=g * d_v2,

@@ -20,10 +20,10 @@ from ..errors import ParameterError
 from ..models import AngleInverse, angle_inverse_step_jit, inverse_terms_jit, saturate_scalar
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, ThermalModel, expect
 from ..rig.interface import Reading
-from .estimate import DR, RO, READY, VALID, R, ModelEstimator, estimator_update
+from .estimate import EST_STATE, ModelEstimator, estimator_update
 from .interface import TRACE_KEYS, TemperatureEstimator, interlock, interlock_fault
 
-__all__ = ["EstimatedTemperatureController", "FF_PREVIOUS", "CTRL_PARAMS", "AW", "FFR", "TCRDEN", "TT",
+__all__ = ["EstimatedTemperatureController", "FF_PREVIOUS", "CTRL_PARAMS",
            "CTRL_STATE", "controller_step", "control_law", "feedforward_term", "pi_step"]
 
 FF_PREVIOUS = ("desired", "estimated")
@@ -35,6 +35,7 @@ CTRL_STATE = ("v_last", "integral", "dT_d_prev", "inv_dT", "inv_theta", "fault")
 (A1, A2, A3, KP, KI, DT, VMIN, VMAX, MAXRISE, FF, FFDES, ULIM, AW, TT, FFR, TCR, TCRDEN,
  B1, B2, B3, B4, B5, CR2) = range(23)
 (VLAST, INTEG, DTDPREV, INVDT, INVTH, FAULT) = range(6)
+E_R, E_DR, E_RO, E_READY, E_VALID = (EST_STATE.index(k) for k in ("R", "dR", "R_o", "ready", "valid"))
 _DEG = 0.017453292519943295
 _NAN = float("nan")
 
@@ -115,7 +116,7 @@ def control_law(p, s, dT_est, theta_deg, ready, valid, dR, R, R_o):
 def controller_step(p, s, ep, es, v_out, theta_deg):
     """One sample of the paper's controller and estimator (:func:`~tpf.control.estimate.estimator_update`)."""
     dT_est = estimator_update(ep, es, v_out, s[VLAST])
-    return control_law(p, s, dT_est, theta_deg, es[READY] != 0.0, es[VALID] != 0.0, es[DR], es[R], es[RO])
+    return control_law(p, s, dT_est, theta_deg, es[E_READY] != 0.0, es[E_VALID] != 0.0, es[E_DR], es[E_R], es[E_RO])
 
 
 class EstimatedTemperatureController:

@@ -23,11 +23,12 @@ import math
 
 from ..errors import ParameterError
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ThermalModel
-from .pi import AW, FFR, TCRDEN, TT, EstimatedTemperatureController
+from .pi import CTRL_PARAMS, EstimatedTemperatureController
 
 __all__ = ["ANTI_WINDUP", "FF_RESISTANCE", "VariantController", "predicted_dR_per_K"]
 
 ANTI_WINDUP = ("none", "conditional", "back_calculation")
+_AW, _TT, _FFR, _TCRDEN = (CTRL_PARAMS.index(k) for k in ("anti_windup", "tracking_time", "ff_resistance", "tcr_den"))
 FF_RESISTANCE = ("measured", "zero", "predicted")
 
 
@@ -76,8 +77,8 @@ class VariantController(EstimatedTemperatureController):
         self.anti_windup, self.ff_resistance = anti_windup, ff_resistance
         self.tracking_time_s, self.ff_reference_C = float(tracking_time_s), float(ff_reference_C)
         p = self.params
-        p[AW], p[TT] = ANTI_WINDUP.index(anti_windup), self.tracking_time_s
-        p[FFR], p[TCRDEN] = FF_RESISTANCE.index(ff_resistance), 1.0 + COPPER_TCR_PER_K * (self.ff_reference_C - 20.0)
+        p[_AW], p[_TT] = ANTI_WINDUP.index(anti_windup), self.tracking_time_s
+        p[_FFR], p[_TCRDEN] = FF_RESISTANCE.index(ff_resistance), 1.0 + COPPER_TCR_PER_K * (self.ff_reference_C - 20.0)
         if name is None:
             name = self.name + (f"+{anti_windup}" if anti_windup != "none" else "")
             name += f"(dR {ff_resistance})" if ff_resistance != "measured" else ""

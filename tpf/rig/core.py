@@ -12,13 +12,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .._jit import njit_cached
 
+from .._jit import njit_cached
 from .physics import NU0, RA_CONST, KELVIN, convection_law, node_rates, power_law
 
-__all__ = ["node_rates", "pack", "PHI", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step",
-           "step_checked", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK",
-           "SNAPSHOT"]
+__all__ = ["pack", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step", "step_checked",
+           "TW_A", "TF_A", "TW_B", "TF_B", "ANGLE", "V_A", "V_B", "TH", "PHI", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO",
+           "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
 
 # ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
 # state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
@@ -249,21 +249,17 @@ def read(c, i, v_a, v_b):
 
 @njit_cached
 def step(c, i, v_in, v_in_opposing):
-    """One sample at the constant ambient ``c[TA]``: drives (the applied ones stored), one Heun step, readings."""
+    """One sample at the constant ambient ``c[TA]``: drives (applied ones stored, clips counted), a Heun step, readings."""
     va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
     vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
+    count_clip(c, v_in, va)
+    count_clip(c, v_in_opposing, vb)
     advance(c, va, vb, c[TA], c[DT])
     return read(c, i, va, vb)
 
 
 @njit_cached
 def step_checked(c, i, v_in, v_in_opposing):
-    """:func:`step` that counts clipped commands; returns ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``."""
-    va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
-    vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
-    count_clip(c, v_in, va)
-    count_clip(c, v_in_opposing, vb)
-    advance(c, va, vb, c[TA], c[DT])
-    r_a, r_b, angle = read(c, i, va, vb)
-    hot = c[TF_A] if c[TF_A] > c[TF_B] else c[TF_B]
-    return r_a, r_b, angle, hot
+    """:func:`step`, also returning the hotter fibre: ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``."""
+    r_a, r_b, angle = step(c, i, v_in, v_in_opposing)
+    return r_a, r_b, angle, c[TF_A] if c[TF_A] > c[TF_B] else c[TF_B]
