@@ -26,7 +26,8 @@ __all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInvers
            "thermal_model_from_physics", "thermal_step", "simulate_thermal", "thermal_inverse",
            "feedforward_input", "saturate", "r2_voltage", "heater_power", "bridge_output", "bridge_resistance",
            "angle_inverse_step", "thermal_rise", "inverse_terms", "resistance_from_bridge", "saturate_scalar",
-           "angle_inverse_step_jit", "thermal_rise_jit", "inverse_terms_jit", "resistance_from_bridge_jit"]
+           "angle_inverse_step_jit", "thermal_rise_jit", "inverse_terms_jit", "resistance_from_bridge_jit",
+           "drive_scale", "drive_scale_jit"]
 
 
 # --------------------------------------------------------------------------- the equations, once
@@ -52,7 +53,14 @@ def resistance_from_bridge(v_out, v_e, R2, R3, R4):
     return (R4 * v_e - 2.0 * R3 * v_out) / (2.0 * R3 * v_out + R4 * v_e) * R2
 
 
+def drive_scale(R, R2):
+    """Eq. (11)'s factor ``((R + R2)/R2)^2``: a squared R2 voltage as a squared drive."""
+    scale = (R + R2) / R2
+    return scale * scale
+
+
 angle_inverse_step_jit = njit_cached(angle_inverse_step)
+drive_scale_jit = njit_cached(drive_scale)
 thermal_rise_jit = njit_cached(thermal_rise)
 inverse_terms_jit = njit_cached(inverse_terms)
 resistance_from_bridge_jit = njit_cached(resistance_from_bridge)
@@ -106,7 +114,8 @@ _DEG = math.pi / 180.0
 
 
 class AngleInverse:
-    """Eq. (4) as a running filter: desired angle in (radians, or degrees by the ``_deg`` methods), desired rise [K] out.
+    """Eq. (4) as a running filter: desired angle in (radians: :meth:`step`, :meth:`run`; degrees: :meth:`step_deg`,
+    :meth:`run_deg`), desired rise [K] out.
 
     A desired angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused: degrees given as radians.
 
@@ -377,8 +386,7 @@ def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
 
 def feedforward_input(model: ThermalModel, dT_K, dT_prev_K, dR_ohm, R_ohm, R2_ohm: float):
     """Eqs. (8) and (11): ``u_FF = ((R + R2)/R2)^2 dV2_k`` [V^2 of the drive] (``V_o^2`` not added back, as in the paper)."""
-    scale = (R_ohm + R2_ohm) / R2_ohm
-    return scale * scale * thermal_inverse(model, dT_K, dT_prev_K, dR_ohm)
+    return drive_scale(R_ohm, R2_ohm) * thermal_inverse(model, dT_K, dT_prev_K, dR_ohm)
 
 
 def saturate(vd2, v_min: float, v_max: float):

@@ -62,9 +62,10 @@ class Controller(Protocol):
     ``reset(first)`` starts a run with the reading at ``t_0``; ``command(reading, theta_d_deg)`` returns
     ``(v_in, v_in_opposing)`` [V], finite, held until the next sample; ``trace()`` a dict of per-command
     signals (``{}`` if none). A controller may read ``v_out`` and ``v_out_opposing`` of each
-    :class:`~tpf.rig.Reading` (``angle_deg`` only if it says it uses angle feedback; never the camera) and,
-    of its rig, ``bridge`` and ``sample_period_s``; never the true state. Trace keys recorded and plotted:
-    :data:`TRACE_FIELDS`; any other key of one value per command goes to the result's ``extra``.
+    :class:`~tpf.rig.Reading` (``angle_deg`` only if it says it uses angle feedback: in the paper the
+    controller never sees the angle; never the camera) and, of its rig, ``rig.bridge`` and
+    ``sample_period_s``; never the true state. Trace keys (:data:`TRACE_FIELDS`): ``dT_d``, ``dT_est``,
+    ``u_ff``, ``u_fb``, ``R``, ``fault``; any other key of one value per command goes to ``extra``.
     """
 
     name: str

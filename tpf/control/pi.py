@@ -17,7 +17,7 @@ import numpy as np
 from .._jit import njit_cached
 from ..arrays import rows_array
 from ..errors import ParameterError
-from ..models import AngleInverse, angle_inverse_step_jit, inverse_terms_jit, saturate_scalar
+from ..models import AngleInverse, angle_inverse_step_jit, drive_scale_jit, inverse_terms_jit, saturate_scalar
 from ..params import COPPER_TCR_PER_K, AngleModel, Bridge, ControllerConfig, ThermalModel, expect
 from ..rig.interface import Reading
 from .estimate import EST_STATE, ModelEstimator, estimator_update
@@ -82,8 +82,7 @@ def feedforward_term(p, s, dT_d, dT_est, dR, R, R_o):
     lim = p[ULIM]
     if den <= 1e-9:  # no input reaches the target: ask for the bound in the needed direction
         return lim if num > 0 else -lim
-    scale = (R + p[CR2]) / p[CR2]
-    u = scale * scale * num / den
+    u = drive_scale_jit(R, p[CR2]) * num / den
     return lim if u > lim else (-lim if u < -lim else u)
 
 

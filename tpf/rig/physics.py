@@ -16,7 +16,11 @@ import math
 
 from ..params import FibreParams, RigStructure
 
-__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "air_conductivity", "air_kinematic_viscosity", "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law", "churchill_chu_h", "churchill_bernstein_nu", "mixed_convection_h", "power_law_h", "convection_h", "radiative_flux", "copper_resistance", "FibreConstants", "node_rates", "fibre_rates", "joint_rate", "creep_rate", "creep_stiffness", "heun_step", "applied_voltage", "bridge_reading"]
+__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "air_conductivity", "air_kinematic_viscosity",
+           "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law",
+           "churchill_chu_h", "churchill_bernstein_nu", "mixed_convection_h", "power_law_h", "convection_h",
+           "radiative_flux", "copper_resistance", "FibreConstants", "node_rates", "fibre_rates", "joint_rate",
+           "creep_rate", "creep_stiffness", "heun_step", "applied_voltage", "bridge_reading"]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W / (m^2 K^4)
 GRAVITY = 9.80665  # m / s^2
