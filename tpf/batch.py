@@ -136,19 +136,11 @@ _PER_CHUNK = _CHUNK // 2  # readings per chunk of normals
 
 
 class BatchedRig:
-    """``n_runs`` virtual rigs (:class:`~tpf.rig.VirtualRig`, camera off, constant ambient), as one array.
+    """``n_runs`` virtual rigs (:class:`~tpf.rig.VirtualRig`, camera off, constant ambient) as one array.
 
-    Row ``j`` of :attr:`arrays` is run ``j``'s compiled-core array (:func:`tpf.rig.core.pack`, state and
-    noise chunk); :meth:`reset` puts every run at rest and re-seeds its noise.
-
-    Parameters
-    ----------
-    params
-        One :class:`~tpf.params.RigParams` per run (one sample period for all).
-    seeds
-        Noise seed of each run.
-    ambient_C
-        Chamber temperature of each run [degC] (``None``: its ``params.ambient_C``).
+    Row ``j`` of :attr:`arrays` is run ``j``'s core array (:func:`tpf.rig.core.pack`); ``params`` one
+    :class:`~tpf.params.RigParams` per run (one sample period), ``seeds`` their noise seeds, ``ambient_C``
+    their chamber temperatures (``None``: ``params.ambient_C``).
     """
 
     def __init__(self, params: Sequence[RigParams], seeds: Sequence[int],
@@ -242,10 +234,10 @@ def _blocks(n_steps: int):
 
 def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.ndarray | None = None
                   ) -> dict[str, np.ndarray]:
-    """Drive every run of ``rig`` open loop (after a reset), as ``VirtualRig.step(commands[k])`` would.
+    """Drive every run of ``rig`` open loop after a reset, as ``VirtualRig.step(commands[k])`` would.
 
-    ``commands``, ``commands_opposing``: ``(n_steps, n_runs)`` [V]. Returns ``(n_runs, n_steps + 1)`` arrays,
-    column ``k`` at ``t_k``: ``v_out_V``, ``v_out_opposing_V``, ``angle_deg`` (encoder), ``angle_true_deg``,
+    ``commands``, ``commands_opposing`` are ``(n_steps, n_runs)`` [V]; the result's ``(n_runs, n_steps + 1)``
+    arrays (column ``k`` at ``t_k``) are ``v_out_V``, ``v_out_opposing_V``, ``angle_deg``, ``angle_true_deg``,
     ``wire_C``, ``fibre_C``, ``wire_opposing_C``, ``fibre_opposing_C``.
     """
     cmd = np.ascontiguousarray(commands, dtype=float)
@@ -443,24 +435,11 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                    progress: ProgressLike = False, workers: int = 1) -> BatchResult:
     """Run the paper's tracking experiment (section IV) for every :class:`RunSpec`.
 
-    Each run's result is that of :func:`tpf.loop.run` with a
-    ``VirtualRig(rig_params, seed, ambient=ambient_C, camera=False)`` and its
-    controller: the paper's controllers and variants (a
-    :class:`~tpf.control.factory.ControllerSpec`) run in one compiled loop,
-    any other controller run by run. Runs of different lengths are each cut
-    at their own end.
-
-    Parameters
-    ----------
-    runs
-        The runs.
-    record
-        ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle: enough for
-        :meth:`BatchResult.rms` and :meth:`BatchResult.phase_lag_s`), or a list of names.
-    progress
-        A bar over the time steps (:mod:`tpf.progress`; one process only).
-    workers
-        Processes to share the runs among (the result does not depend on it).
+    Each run's result is that of :func:`tpf.loop.run` with ``VirtualRig(rig_params, seed, ambient=ambient_C,
+    camera=False)``: the paper's controllers and variants in one compiled loop, any other controller run by run.
+    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle, enough for
+    :meth:`BatchResult.rms` and :meth:`BatchResult.phase_lag_s`) or names; ``progress`` a bar over the steps
+    (:mod:`tpf.progress`, one process); ``workers`` processes share the runs (the result does not depend on it).
     """
     runs = tuple(runs)
     if not runs:

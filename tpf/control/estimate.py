@@ -129,32 +129,14 @@ def estimator_update(p, s, v_out, v_e):
 
 
 class ModelEstimator:
-    """The paper's estimator: eq. (14), then eq. (7) run recursively (compiled: :func:`estimator_update`).
+    """The paper's estimator: eq. (14), then eq. (7) run recursively (:func:`estimator_update`).
 
-    Use: ``start(first.v_out, v_min)`` with the first reading, then at every
-    sample ``dT = update(reading.v_out, v_prev)`` [K], ``v_prev`` being the
-    drive commanded at the previous sample (the one that excited the bridge).
-    After ``update``: ``R`` [ohm] (eq. 14), ``dR = R - R_o``, ``R_o``;
-    ``ready`` false while ``R_o`` is measured (the rest period), ``valid``
-    false for a lost or absurd reading (the estimate is then held).
-
-    Parameters
-    ----------
-    thermal
-        Identified ``b1..b5``.
-    bridge
-        The sensing module's resistors.
-    v_rest
-        The rest drive (V_min) [V], which defines ``V_o``.
-    dt_s
-        Sampling period [s] (to count the rest samples).
-    options
-        See :class:`EstimatorOptions`.
-    plausible_dR
-        A reading with ``|dR| > plausible_dR R_o`` (or not a number, or
-        ``R <= 0``) is absurd. 0.6 covers -150..+150 K of copper.
-    adc_range_V
-        Input range of the AD board [V]; a reading within 0.1 % of a rail is absurd too.
+    ``start(first.v_out, v_min)``, then ``dT = update(reading.v_out, v_prev)`` [K] with ``v_prev`` the drive
+    that excited the bridge. After ``update``: ``R``, ``dR``, ``R_o`` [ohm]; ``ready`` false while ``R_o`` is
+    measured; ``valid`` false for a lost or absurd reading (the estimate is held). ``thermal`` (``b1..b5``),
+    ``bridge``, ``v_rest`` (V_min, defines ``V_o``) [V], ``dt_s`` [s], ``options``
+    (:class:`EstimatorOptions`); ``plausible_dR``: ``|dR| > plausible_dR R_o``, ``R <= 0`` or ``nan`` is
+    absurd (0.6 covers +/-150 K of copper); ``adc_range_V``: a reading within 0.1 % of a rail is absurd too.
     """
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,

@@ -121,31 +121,13 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 class EstimatedTemperatureController:
     """PI control of the estimated temperature (eqs. 9-13), with optional model-inverse feed-forward (8, 11).
 
-    The arithmetic of a sample is compiled (:func:`controller_step`, with the
-    paper's :class:`~tpf.control.estimate.ModelEstimator`); the batch
-    (:func:`tpf.tracking_batch`) runs the same kernels. A subclass, another
-    estimator or another angle inverse runs :meth:`_feedforward` and
-    :meth:`_pi` (the same kernels) through Python, so they may be overridden.
-
-    Parameters
-    ----------
-    thermal, angle
-        Identified models (eqs. 7 and 1).
-    bridge
-        The sensing module's resistors (eqs. 11 and 14).
-    config
-        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (paper's values by default).
-    feedforward
-        ``True`` for the proposed controller, ``False`` for feedback only.
-    estimator
-        A :class:`~tpf.control.TemperatureEstimator`; default :class:`~tpf.control.estimate.ModelEstimator`.
-    ff_previous
-        ``dT_{k-1}`` of eq. (8): ``"desired"`` (default) the previous desired
-        rise; ``"estimated"`` the latest estimate (a second feedback path).
-    max_rise_K
-        Interlock: at an estimated rise of this much or more, command V_min (default 115 K).
-    u_ff_limit
-        Bound on ``|u_FF|`` [V^2] (default ``4 V_max^2``).
+    A sample runs compiled (:func:`controller_step`) with the paper's estimator; a subclass, another estimator
+    or another angle inverse goes through :meth:`_feedforward` and :meth:`_pi` (the same kernels), which it
+    may override. ``thermal``, ``angle`` (eqs. 7, 1), ``bridge`` (eqs. 11, 14), ``config`` (gains, ``tau``,
+    ``dt``, ``V_min``, ``V_max``), ``feedforward`` (the proposed controller), ``estimator`` (a
+    :class:`~tpf.control.TemperatureEstimator`, default :class:`~tpf.control.estimate.ModelEstimator`),
+    ``ff_previous`` (eq. 8's ``dT_{k-1}``: ``"desired"`` or the ``"estimated"`` rise), ``max_rise_K``
+    (interlock, default 115 K), ``u_ff_limit`` (bound on ``|u_FF|`` [V^2], default ``4 V_max^2``).
     """
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).

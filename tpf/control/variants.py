@@ -38,24 +38,9 @@ def predicted_dR_per_K(R_o: float, reference_C: float = 25.0, tcr_per_K: float =
 
 
 class VariantController(EstimatedTemperatureController):
-    """The paper's controller with an anti-windup rule and another feed-forward resistance.
-
-    Parameters
-    ----------
-    thermal, angle, bridge, **kwargs
-        As for :class:`EstimatedTemperatureController`.
-    anti_windup
-        :data:`ANTI_WINDUP`: ``"none"`` (the paper's), ``"conditional"`` or
-        ``"back_calculation"`` (:func:`pi_step`).
-    tracking_time_s
-        ``T_t`` of back-calculation [s]; default ``K_p / K_i``.
-    ff_resistance
-        :data:`FF_RESISTANCE`: ``"measured"`` (the paper's, section II.C),
-        ``"zero"`` or ``"predicted"`` (:func:`feedforward_term`).
-    ff_reference_C
-        Ambient assumed by ``"predicted"`` [degC].
-    name
-        Label (default derived from the choices).
+    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`, tracking time ``tracking_time_s``,
+    default ``K_p / K_i``) and ``ff_resistance`` (:data:`FF_RESISTANCE`, ``ff_reference_C`` for
+    ``"predicted"``); ``name`` defaults to one derived from the choices; other arguments as the parent's.
     """
 
     whole_sample_compiled = True

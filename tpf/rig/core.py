@@ -58,44 +58,16 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
     instruments, the constant ambient and ``dt`` of :func:`step`, a :class:`~tpf.params.RigStructure`'s terms.
     The rig's ``reset`` sets state and noise."""
     c = np.zeros(_N)
-    for off, f in ((FIBRE_A, a), (FIBRE_B, b)):
+    for off, f in ((FIBRE_A, a), (FIBRE_B, b)):  # in the order R0 ... CT; RE is the Reynolds number at 0 degC
         r20a = f.r20 * f.alpha
-        c[off + R0] = f.r20 - 20.0 * r20a
-        c[off + R20A] = r20a
-        c[off + GWF] = f.gwf
-        c[off + AW] = f.aw
-        c[off + AF] = f.af
-        c[off + GLEAD] = f.g_lead
-        c[off + GEND] = f.g_end
-        c[off + ESW] = f.eps_sigma_w
-        c[off + ESF] = f.eps_sigma_f
-        c[off + ICW] = 1.0 / f.cw
-        c[off + ICF] = 1.0 / f.cf
-        c[off + RA] = RA_CONST * f.d_out**3
-        c[off + KD] = 0.0241 / f.d_out
-        # Reynolds number at 0 degC; at film temperature T it is divided by (T/T0)^1.75
-        c[off + RE] = air_speed * f.d_out / NU0
-        c[off + R20] = f.r20
-        c[off + ALPHA] = f.alpha
-        c[off + K0] = f.k0
-        c[off + BETA] = f.beta_k
-        c[off + CT] = f.c
-    c[R2] = r2
-    c[T0] = t0
-    c[IBSUM] = 1.0 / (a.b + b.b)
-    c[DA_LSB] = instruments.dac_lsb_V
-    c[V_MAX] = instruments.amplifier_max_V
-    c[I_MAX] = instruments.amplifier_max_A
-    c[G_REF] = 1.0 / (2.0 * bridge.R1_ohm)
-    c[GAIN] = bridge.gain
-    c[AD_LSB] = instruments.adc_lsb_V
-    c[LIM] = instruments.adc_range_V
-    c[TOP] = instruments.adc_range_V - instruments.adc_lsb_V
-    c[OFFSET] = instruments.bridge_offset_V
-    c[SIGMA] = instruments.bridge_noise_V
-    c[RES] = instruments.encoder_resolution_deg
-    c[TA] = ambient_C
-    c[DT] = dt_s
+        c[off:off + _NF] = (f.r20 - 20.0 * r20a, r20a, f.gwf, f.aw, f.af, f.g_lead, f.g_end, f.eps_sigma_w,
+                            f.eps_sigma_f, 1.0 / f.cw, 1.0 / f.cf, RA_CONST * f.d_out**3, 0.0241 / f.d_out,
+                            air_speed * f.d_out / NU0, f.r20, f.alpha, f.k0, f.beta_k, f.c)
+    ins = instruments
+    c[R2:DT + 1] = (r2, t0, 1.0 / (a.b + b.b), ins.dac_lsb_V, ins.amplifier_max_V, ins.amplifier_max_A,
+                    1.0 / (2.0 * bridge.R1_ohm), bridge.gain, ins.adc_lsb_V, ins.adc_range_V,
+                    ins.adc_range_V - ins.adc_lsb_V, ins.bridge_offset_V, ins.bridge_noise_V,
+                    ins.encoder_resolution_deg, 0.0, ambient_C, dt_s)  # ZERO is set by the rig's reset
     if structure is not None:
         c[GAMMA] = structure.torque_growth_per_K
         if structure.convection == "power":

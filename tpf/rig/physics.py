@@ -121,12 +121,7 @@ def radiative_flux(surface_C: float, ambient_C: float, emissivity: float) -> flo
 
 def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_per_K: float,
                       tcr_ref_C: float = 20.0) -> float:
-    """Resistance of a copper wire at ``temperature_C`` [ohm].
-
-    The linear law ``R(T) = R20 (1 + alpha (T - 20))`` with alpha taken at
-    20 degC (0.00393 1/K for annealed copper), scaled so that
-    ``R(ref_C) = r_ref_ohm``.
-    """
+    """Copper's ``R(T) = R20 (1 + alpha (T - 20))`` [ohm], scaled so that ``R(ref_C) = r_ref_ohm``."""
     r20 = r_ref_ohm / (1.0 + tcr_per_K * (ref_C - tcr_ref_C))
     return r20 * (1.0 + tcr_per_K * (temperature_C - tcr_ref_C))
 
@@ -135,14 +130,9 @@ def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_
 class FibreConstants:
     """One fibre's constants as the rig's equations use them, from its :class:`~tpf.params.FibreParams`.
 
-    Heat capacities ``cw``, ``cf`` [J/K]; winding-fibre conductance ``gwf``
-    [W/K]; convecting areas ``aw``, ``af`` of winding and fibre [m^2]; lead and
-    end conductances [W/K]; ``eps_sigma_*`` = emissivity x Stefan-Boltzmann x
-    area [W/K^4]; outer diameter ``d_out`` [m]; copper's ``r20`` [ohm] and
-    ``alpha`` [1/K] (:func:`copper_resistance` with the reference at 20 degC);
-    torsion stiffness ``k0`` [N m/rad] and its temperature coefficient
-    ``beta_k`` [1/K]; torque coefficient ``c`` [N m/K] and damping ``b``
-    [N m s/rad].
+    ``cw``, ``cf`` [J/K]; ``gwf``, ``g_lead``, ``g_end`` [W/K]; areas ``aw``, ``af`` [m^2]; ``eps_sigma_*``
+    (emissivity x Stefan-Boltzmann x area) [W/K^4]; ``d_out`` [m]; copper ``r20`` [ohm], ``alpha`` [1/K];
+    stiffness ``k0`` [N m/rad] and ``beta_k`` [1/K]; torque ``c`` [N m/K]; damping ``b`` [N m s/rad].
     """
 
     __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
@@ -263,12 +253,8 @@ def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_p
 
 def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r1_ohm: float, dac_lsb_V: float,
                     amplifier_max_V: float, amplifier_max_A: float) -> float:
-    """The voltage the DA board and power amplifier apply for a command ``v_cmd`` [V].
-
-    Unipolar (a command that is not positive, or not a number, gives 0 V);
-    rounded to the DA board's step; limited to the amplifier's voltage, and to
-    its current into the bridge (heater arm ``R(T_w) + R2`` in parallel with
-    the reference arm ``2 R1``).
+    """The drive [V] the DA board and amplifier apply for ``v_cmd``: 0 V for a non-positive or ``nan`` command,
+    rounded to the DA step, limited to the supply and to the current into both bridge arms.
     """
     if not v_cmd > 0.0:
         return 0.0
@@ -282,10 +268,8 @@ def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r
 
 def bridge_reading(v_e: float, f: FibreConstants, tw: float, r2_ohm: float, gain: float, offset_V: float,
                    noise_V: float, adc_range_V: float, adc_lsb_V: float) -> float:
-    """What the AD board reads from the bridge amplifier [V] (eq. 14's forward model with the instruments).
-
-    ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2) + offset + noise`` (no signal
-    while the drive is off), clipped to the AD range and rounded to its step.
+    """The AD board's reading [V] of the bridge amplifier: eq. (14)'s forward model plus offset and noise
+    (no signal while undriven), clipped to the AD range, rounded to its step.
     """
     v = noise_V
     if v_e > 0.0:

@@ -40,29 +40,12 @@ _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __n
 
 
 class VirtualRig:
-    """Simulation of the paper's rig (see the module docstring for the physics).
+    """Simulation of the paper's rig (the module docstring has the physics).
 
-    Parameters
-    ----------
-    params
-        Physics and instruments; defaults are the calibrated rig.
-    seed
-        Seed of the noise generator (``np.random.default_rng(seed)``).
-    ambient
-        Chamber temperature [degC]: a constant, or a function of time [s]
-        (for an ambient step). Defaults to ``params.ambient_C``.
-    camera
-        Whether the thermographic camera is fitted (identification only).
-    substeps
-        Integration sub-steps per sample (1 is accurate to better than
-        0.01 K and 0.01 deg; see the tests).
-
-    Attributes
-    ----------
-    sample_period_s, bridge
-        What a controller may use (sampling period [s], :class:`tpf.params.Bridge` for eq. 14).
-    params
-        Everything the rig is built from (not for controllers).
+    ``params`` (default the calibrated rig); ``seed`` of ``np.random.default_rng``; ``ambient`` [degC], a
+    constant or a function of time [s] (default ``params.ambient_C``); ``camera`` fitted or not
+    (identification only); ``substeps`` per sample (1 is accurate to 0.01 K and 0.01 deg). A controller may use
+    ``sample_period_s`` and ``bridge`` (:class:`tpf.params.Bridge`, eq. 14), never ``params`` or ``state``.
 
     Examples
     --------
@@ -144,11 +127,8 @@ class VirtualRig:
         return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
     def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
-        """One Heun step of ``h`` seconds of the state ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``, in place.
-
-        The rig's own integrator (:func:`tpf.rig.core.advance`) on a copy of
-        its array, for analyses that probe it (e.g. its rates, by
-        differencing): ``x`` need not be the rig's state, which is untouched.
+        """One Heun step (:func:`tpf.rig.core.advance`) of ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` in place, on a
+        copy of the rig's array (for analyses that probe the integrator; the rig is untouched).
         """
         c = self._c.copy()
         idx = [rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH]
