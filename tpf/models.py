@@ -184,19 +184,15 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
     ``1 - softening dT_k``; the quadratic torque and the slow mode of :class:`~tpf.params.AngleModel` are added.
     """
     dT = np.asarray(dT_K, dtype=float)
-    if model.quadratic_per_K != 0.0 or model.has_slow_mode:
-        # the added terms (AngleModel): torque c (dT + q dT^2); slow mode theta_2 added to the angle
+    if not model.is_linear:
         den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
-        torque = dT + model.quadratic_per_K * dT * dT
+        torque = dT + model.quadratic_per_K * dT * dT if model.quadratic_per_K != 0.0 else dT
         out = first_order_recursion(model.b / den, (model.c * dt_s / den) * torque, float(theta0_rad))
-        if model.has_slow_mode:
+        if model.has_slow_mode:  # the slow mode's angle, added
             tau = model.slow_time_s
             out = out + first_order_recursion(np.full(len(dT), tau / (tau + dt_s)),
                                               (model.slow_gain_rad_per_K * dt_s / (tau + dt_s)) * dT)
         return out
-    if not model.is_linear:
-        den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
-        return first_order_recursion(model.b / den, (model.c * dt_s / den) * dT, float(theta0_rad))
     den = model.b + model.k_s * dt_s
     num_gain = model.c * dt_s / den
     pole = model.b / den
