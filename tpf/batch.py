@@ -198,17 +198,28 @@ def _read_all(C):  # pragma: no cover - compiled
 def _closed_block(C, P, S, EP, ES, thd, n_samples, k0, k1, state, rec, slots):  # pragma: no cover - compiled
     """Steps ``k0 <= k < k1`` of every run: record, command (:func:`controller_step`), rig step (core)."""
     deg = 180.0 / math.pi
+    truth = (core.ANGLE, core.TW_A, core.TF_A, core.TW_B, core.TF_B)  # RECORDABLE[1:6]
+    any_truth = (slots[1:6] >= 0).any()
+    any_ctrl = slots[6] >= 0 or (slots[8:] >= 0).any()
     for j in range(C.shape[0]):
         c, p, s, ep, es = C[j], P[j], S[j], EP[j], ES[j]
         v_out, angle = state[0, j], state[1, j]
         for k in range(k0, min(k1, n_samples[j])):
+            if slots[0] >= 0:
+                rec[slots[0], j, k] = angle
+            if any_truth:
+                for f in range(5):
+                    if slots[1 + f] >= 0:
+                        rec[slots[1 + f], j, k] = c[truth[f]] * (deg if f == 0 else 1.0)
             v = controller_step(p, s, ep, es, v_out, thd[j, k])
-            vals = (angle, c[core.ANGLE] * deg, c[core.TW_A], c[core.TF_A], c[core.TW_B], c[core.TF_B], v[0],
-                    0.0, v_out, v[1], v[2], v[3], v[4], v[5], v[6])
+            if any_ctrl:
+                for f, x in ((6, v[0]), (8, v_out), (9, v[1]), (10, v[2]), (11, v[3]), (12, v[4]), (13, v[5]),
+                             (14, v[6])):
+                    if slots[f] >= 0:
+                        rec[slots[f], j, k] = x
             v_out, _, angle = core.step(c, 2 * ((k + 1) % 2048), v[0], 0.0)
-            for f in range(15):
-                if slots[f] >= 0:
-                    rec[slots[f], j, k] = vals[f] if f != 7 else c[core.V_A]
+            if slots[7] >= 0:
+                rec[slots[7], j, k] = c[core.V_A]
         state[0, j], state[1, j] = v_out, angle
 
 
