@@ -1,26 +1,10 @@
-"""The virtual rig's hot path, compiled: integrator and instruments for one sample.
+"""The virtual rig's hot path, compiled: DA board and amplifier, one Heun step, bridges, AD board, encoder.
 
-:class:`tpf.rig.VirtualRig` spends nearly all of a closed-loop run in these
-few functions (the DA board and amplifier, one Heun step of the two fibres'
-thermal nodes and the joint, the two bridges, the AD board and the encoder).
-In plain Python they cost about 8 us a sample, most of the 10 us a sample a
-1,000-times-real-time loop can spend on everything; compiled with Numba they
-cost well under one. They are the rig's physics itself, not a copy of it:
-the rig has no other implementation.
-
-The arithmetic is written in exactly the order of plain Python's (so that the
-vectorised mirror in :mod:`tpf.batch` and the recorded data agree with it to
-the last bit), and the constants arrive in one float array laid out by
-:func:`pack` (offsets below). Powers take their exponents from that array:
-a literal ``** 0.5`` would let the compiler substitute ``sqrt``, which can
-differ from ``pow`` in the last bit.
-
-The rate equations of one fibre's two thermal nodes,
-:func:`tpf.rig.physics.node_rates`, are the definition's plain arithmetic
-compiled unchanged (:mod:`tpf.batch` calls the same source on NumPy arrays,
-:mod:`tpf.analysis.bound` on CasADi symbols). The convection law, the joint
-and the instruments are written here for Numba and held to the definitions of
-:mod:`tpf.rig.physics` by ``tests/test_physics_conformance.py``.
+These functions are the rig's physics (:class:`tpf.rig.VirtualRig` and :mod:`tpf.batch` run them; there is
+no other implementation). The node rates, the convection law and the power law are the plain-arithmetic
+definitions of :mod:`tpf.rig.physics` compiled unchanged; the joint and the instruments are written here
+for Numba and held to the readable definitions by ``tests/test_physics_conformance.py``. A rig's state and
+constants live in one float array laid out by :func:`pack` (offsets below).
 """
 
 from __future__ import annotations
@@ -28,13 +12,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .._jit import njit_cached
+from .physics import NU0, RA_CONST, KELVIN, convection_law, node_rates, power_law
 
-from .physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, node_rates
-
-__all__ = ["node_rates", "pack", "PHI", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step",
-           "step_checked", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO", "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK",
-           "SNAPSHOT"]
+__all__ = ["pack", "h_conv", "conductances", "drive", "count_clip", "advance", "read", "step", "step_checked",
+           "TW_A", "TF_A", "TW_B", "TF_B", "ANGLE", "V_A", "V_B", "TH", "PHI", "FIBRE_A", "FIBRE_B", "ENCODER_ZERO",
+           "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
 
 # ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
 # state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
@@ -49,75 +33,41 @@ FIBRE_A = _C
 FIBRE_B = _C + _NF
 _S = _C + 2 * _NF
 (R2, T0, IBSUM, DA_LSB, V_MAX, I_MAX, G_REF, GAIN, AD_LSB, LIM, TOP, OFFSET, SIGMA, RES, ZERO,
- E35, E16, E175, E05, E13, E081, TA, DT) = range(_S, _S + 23)
+ TA, DT) = range(_S, _S + 17)
 # the structure's terms (tpf.params.RigStructure): torque growth, convection law (0 mixed, 1 power) with its
 # coefficient, 1/reference rise and exponent, the creep arm's stiffness and 1/relaxation time
-(GAMMA, LAW, HREF, IDTREF, NEXP, KC, ITC) = range(_S + 23, _S + 30)
+(GAMMA, LAW, HREF, IDTREF, NEXP, KC, ITC) = range(_S + 17, _S + 24)
 ENCODER_ZERO = ZERO
 # the amplifier's record since reset: commands it clipped, the largest clip [V] (see count_clip)
-(CLIPS, CLIP_MAX) = range(_S + 30, _S + 32)
-NOISE = _S + 32
+(CLIPS, CLIP_MAX) = range(_S + 24, _S + 26)
+NOISE = _S + 26
 NOISE_CHUNK = 4096
 _N = NOISE + NOISE_CHUNK
 K_C = KELVIN
-CC_NUM = _CC_NUM
-CB_FACTOR = _CB_FACTOR
 _DEG = 180.0 / math.pi
 
 
 _node_rates = njit_cached(node_rates)
+_convection = njit_cached(convection_law)
+_power = njit_cached(power_law)
 
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
          dt_s: float, structure=None) -> np.ndarray:
-    """A rig's array, its constants filled in: fibres ``a`` (active) and ``b`` (opposing), bridge, instruments.
-
-    ``a`` and ``b`` are :class:`tpf.rig.physics.FibreConstants`; every value is computed by
-    the same expression as the plain-Python rig used, so the floats are equal.
-    ``ambient_C`` and ``dt_s`` are those of :func:`step` (constant ambient).
-    ``structure`` (a :class:`tpf.params.RigStructure`, default none) switches on its terms.
-    The state and the noise are set by the rig's ``reset``.
-    """
+    """A rig's array with its constants: fibres ``a``, ``b`` (:class:`~tpf.rig.physics.FibreConstants`), bridge,
+    instruments, the constant ambient and ``dt`` of :func:`step`, a :class:`~tpf.params.RigStructure`'s terms.
+    The rig's ``reset`` sets state and noise."""
     c = np.zeros(_N)
-    for off, f in ((FIBRE_A, a), (FIBRE_B, b)):
+    for off, f in ((FIBRE_A, a), (FIBRE_B, b)):  # in the order R0 ... CT; RE is the Reynolds number at 0 degC
         r20a = f.r20 * f.alpha
-        c[off + R0] = f.r20 - 20.0 * r20a
-        c[off + R20A] = r20a
-        c[off + GWF] = f.gwf
-        c[off + AW] = f.aw
-        c[off + AF] = f.af
-        c[off + GLEAD] = f.g_lead
-        c[off + GEND] = f.g_end
-        c[off + ESW] = f.eps_sigma_w
-        c[off + ESF] = f.eps_sigma_f
-        c[off + ICW] = 1.0 / f.cw
-        c[off + ICF] = 1.0 / f.cf
-        c[off + RA] = _RA_CONST * f.d_out**3
-        c[off + KD] = 0.0241 / f.d_out
-        # Reynolds number at 0 degC; at film temperature T it is divided by (T/T0)^1.75
-        c[off + RE] = air_speed * f.d_out / _NU0
-        c[off + R20] = f.r20
-        c[off + ALPHA] = f.alpha
-        c[off + K0] = f.k0
-        c[off + BETA] = f.beta_k
-        c[off + CT] = f.c
-    c[R2] = r2
-    c[T0] = t0
-    c[IBSUM] = 1.0 / (a.b + b.b)
-    c[DA_LSB] = instruments.dac_lsb_V
-    c[V_MAX] = instruments.amplifier_max_V
-    c[I_MAX] = instruments.amplifier_max_A
-    c[G_REF] = 1.0 / (2.0 * bridge.R1_ohm)
-    c[GAIN] = bridge.gain
-    c[AD_LSB] = instruments.adc_lsb_V
-    c[LIM] = instruments.adc_range_V
-    c[TOP] = instruments.adc_range_V - instruments.adc_lsb_V
-    c[OFFSET] = instruments.bridge_offset_V
-    c[SIGMA] = instruments.bridge_noise_V
-    c[RES] = instruments.encoder_resolution_deg
-    c[E35], c[E16], c[E175], c[E05], c[E13], c[E081] = 3.5, 0.16666666666666666, 1.75, 0.5, 0.3333333333333333, 0.81
-    c[TA] = ambient_C
-    c[DT] = dt_s
+        c[off:off + _NF] = (f.r20 - 20.0 * r20a, r20a, f.gwf, f.aw, f.af, f.g_lead, f.g_end, f.eps_sigma_w,
+                            f.eps_sigma_f, 1.0 / f.cw, 1.0 / f.cf, RA_CONST * f.d_out**3, 0.0241 / f.d_out,
+                            air_speed * f.d_out / NU0, f.r20, f.alpha, f.k0, f.beta_k, f.c)
+    ins = instruments
+    c[R2:DT + 1] = (r2, t0, 1.0 / (a.b + b.b), ins.dac_lsb_V, ins.amplifier_max_V, ins.amplifier_max_A,
+                    1.0 / (2.0 * bridge.R1_ohm), bridge.gain, ins.adc_lsb_V, ins.adc_range_V,
+                    ins.adc_range_V - ins.adc_lsb_V, ins.bridge_offset_V, ins.bridge_noise_V,
+                    ins.encoder_resolution_deg, 0.0, ambient_C, dt_s)  # ZERO is set by the rig's reset
     if structure is not None:
         c[GAMMA] = structure.torque_growth_per_K
         if structure.convection == "power":
@@ -132,23 +82,11 @@ def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambi
 
 @njit_cached
 def h_conv(c, f, tw, ta):
-    """Mixed convection coefficient [W/(m^2 K)] of fibre ``f`` (:func:`tpf.rig.physics.mixed_convection_h`).
-
-    Churchill-Chu natural and Churchill-Bernstein forced convection, combined
-    as ``Nu^3 = Nu_N^3 + Nu_F^3``, air properties at the film temperature.
-    """
+    """Convection coefficient [W/(m^2 K)] of fibre ``f``: :func:`tpf.rig.physics.convection_law` or ``power_law``."""
     d = tw - ta if tw > ta else ta - tw
-    if c[LAW] != 0.0:  # the power law (tpf.rig.physics.power_law_h)
-        return c[HREF] * (d * c[IDTREF]) ** c[NEXP]
-    film = 0.5 * (tw + ta) + K_C
-    x = film / K_C
-    root = 0.60 + CC_NUM * (c[f + RA] * d / (film * x ** c[E35])) ** c[E16]
-    nu = root * root
-    re_k = c[f + RE]
-    if re_k > 0.0:
-        nu_f = 0.3 + CB_FACTOR * (re_k / x ** c[E175]) ** c[E05]
-        nu = (nu * nu * nu + nu_f * nu_f * nu_f) ** c[E13]
-    return nu * c[f + KD] * x ** c[E081]
+    if c[LAW] != 0.0:
+        return _power(d, c[HREF], c[IDTREF], c[NEXP])
+    return _convection(d, 0.5 * (tw + ta) + K_C, c[f + RA], c[f + KD], c[f + RE], 1.0 if c[f + RE] > 0.0 else 0.0)
 
 
 @njit_cached
@@ -183,13 +121,8 @@ def drive(c, f, v_cmd, tw):
 
 @njit_cached
 def count_clip(c, v_cmd, v):
-    """Count the command ``v_cmd`` as clipped if the applied ``v`` differs from it by more than one DA step.
-
-    That is a command outside the amplifier's supply range (below 0 V, above
-    ``V_MAX``) or one whose current would exceed ``I_MAX``; rounding to the DA
-    board's step is not clipping. ``c[CLIPS]`` counts them, ``c[CLIP_MAX]``
-    keeps the largest ``|v_cmd - v|`` [V].
-    """
+    """Count ``v_cmd`` as clipped (``c[CLIPS]``, largest ``|v_cmd - v|`` in ``c[CLIP_MAX]``) if the applied ``v``
+    differs from it by more than one DA step (outside the supply range or the current limit)."""
     d = v_cmd - v
     if d < 0.0:
         d = -d
@@ -213,13 +146,9 @@ def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
 
 @njit_cached
 def advance(c, va, vb, ta, h):
-    """One Heun step of both fibres and the joint over ``h`` seconds, in place.
+    """One Heun step of both fibres and the joint over ``h`` s, in place (:func:`tpf.rig.physics.heun_step`).
 
-    ``c`` is the rig's array (state and constants), drives ``va``, ``vb``
-    held, ambient ``ta``. The convection coefficient of each fibre is evaluated
-    once per step, at the winding's temperature at the start (it varies
-    weakly with temperature and barely changes in 10 ms); all other terms are
-    evaluated at both Heun stages.
+    Drives ``va``, ``vb`` held, ambient ``ta``; each fibre's convection coefficient at the start of the step.
     """
     tw_a, tf_a, tw_b, tf_b, th = c[TW_A], c[TF_A], c[TW_B], c[TF_B], c[TH]
     t0 = c[T0]
@@ -280,11 +209,8 @@ def _bridge(c, f, v_e, tw, normal):
 
 @njit_cached
 def read(c, i, v_a, v_b):
-    """The bridges' AD readings and the encoder angle: ``(v_out, v_out_opposing, angle_deg)``.
-
-    ``c[NOISE + i]`` and ``c[NOISE + i + 1]`` are the two bridges' standard
-    normals; the encoder is quantised and zeroed at ``c[ENCODER_ZERO]``.
-    """
+    """``(v_out, v_out_opposing, angle_deg)``: the bridges with the normals ``c[NOISE + i]``, ``c[NOISE + i + 1]``,
+    and the encoder, quantised and zeroed at ``c[ENCODER_ZERO]``."""
     va = _bridge(c, FIBRE_A, v_a, c[TW_A], c[NOISE + i])
     vb = _bridge(c, FIBRE_B, v_b, c[TW_B], c[NOISE + i + 1])
     theta_deg = c[TH] * _DEG
@@ -295,24 +221,17 @@ def read(c, i, v_a, v_b):
 
 @njit_cached
 def step(c, i, v_in, v_in_opposing):
-    """One sample at the constant ambient ``c[TA]``: drives (the applied ones stored), one Heun step, readings."""
+    """One sample at the constant ambient ``c[TA]``: drives (applied ones stored, clips counted), a Heun step, readings."""
     va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
     vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
+    count_clip(c, v_in, va)
+    count_clip(c, v_in_opposing, vb)
     advance(c, va, vb, c[TA], c[DT])
     return read(c, i, va, vb)
 
 
 @njit_cached
 def step_checked(c, i, v_in, v_in_opposing):
-    """:func:`step` that also counts clipped commands (:func:`count_clip`) and returns the hotter fibre.
-
-    Returns ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``.
-    """
-    va = c[V_A] = drive(c, FIBRE_A, v_in, c[TW_A])
-    vb = c[V_B] = drive(c, FIBRE_B, v_in_opposing, c[TW_B])
-    count_clip(c, v_in, va)
-    count_clip(c, v_in_opposing, vb)
-    advance(c, va, vb, c[TA], c[DT])
-    r_a, r_b, angle = read(c, i, va, vb)
-    hot = c[TF_A] if c[TF_A] > c[TF_B] else c[TF_B]
-    return r_a, r_b, angle, hot
+    """:func:`step`, also returning the hotter fibre: ``(v_out, v_out_opposing, angle_deg, hottest_fibre_C)``."""
+    r_a, r_b, angle = step(c, i, v_in, v_in_opposing)
+    return r_a, r_b, angle, c[TF_A] if c[TF_A] > c[TF_B] else c[TF_B]

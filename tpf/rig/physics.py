@@ -1,20 +1,11 @@
 """The definition of the virtual rig's physics: heat-transfer laws, node rates, joint, instruments.
 
-These are textbook relations, not the paper's model: the rig is built from them
-so that the paper's one-node linearised model (eqs. 5-7) is a genuine
-approximation of it, with a genuine mismatch.
-
-This module is the one definition. Its forms elsewhere:
-
-* :func:`node_rates` is plain arithmetic and is used as it stands: compiled by
-  Numba in :mod:`tpf.rig.core` (the single-run rig), called on NumPy arrays in
-  :mod:`tpf.batch`, and on CasADi symbols in :mod:`tpf.analysis.bound`.
-* The convection law, the joint and the instruments need branches (``abs``,
-  a floor, quantisation) that each backend writes its own way (Numba scalars,
-  ``np.where``, smooth CasADi expressions). Those kernels are held to the
-  readable definitions here, :func:`mixed_convection_h`, :func:`fibre_rates`,
-  :func:`joint_rate`, :func:`applied_voltage` and :func:`bridge_reading`, by one
-  conformance test (``tests/test_physics_conformance.py``) over random states.
+Textbook relations, not the paper's model: the paper's one-node linearised model (eqs. 5-7) is a genuine
+approximation of them, with a genuine mismatch. This module is the one definition: :func:`node_rates`,
+:func:`convection_law` and :func:`power_law` are plain arithmetic that the compiled core (:mod:`tpf.rig.core`)
+runs unchanged and the CasADi form calls on symbols (with ``abs`` smoothed there); the joint and the
+instruments, which need branches, are written again for Numba and held to :func:`joint_rate`,
+:func:`applied_voltage` and :func:`bridge_reading` by ``tests/test_physics_conformance.py``.
 
 All temperatures are in degrees Celsius unless the name says kelvin.
 """
@@ -25,30 +16,11 @@ import math
 
 from ..params import FibreParams, RigStructure
 
-__all__ = [
-    "STEFAN_BOLTZMANN",
-    "GRAVITY",
-    "KELVIN",
-    "air_conductivity",
-    "air_kinematic_viscosity",
-    "AIR_PRANDTL",
-    "churchill_chu_h",
-    "churchill_bernstein_nu",
-    "mixed_convection_h",
-    "power_law_h",
-    "convection_h",
-    "radiative_flux",
-    "copper_resistance",
-    "FibreConstants",
-    "node_rates",
-    "fibre_rates",
-    "joint_rate",
-    "creep_rate",
-    "creep_stiffness",
-    "heun_step",
-    "applied_voltage",
-    "bridge_reading",
-]
+__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "air_conductivity", "air_kinematic_viscosity",
+           "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law",
+           "churchill_chu_h", "churchill_bernstein_nu", "mixed_convection_h", "power_law_h", "convection_h",
+           "radiative_flux", "copper_resistance", "FibreConstants", "node_rates", "fibre_rates", "joint_rate",
+           "creep_rate", "creep_stiffness", "heun_step", "applied_voltage", "bridge_reading"]
 
 STEFAN_BOLTZMANN = 5.670374419e-8  # W / (m^2 K^4)
 GRAVITY = 9.80665  # m / s^2
@@ -57,101 +29,77 @@ AIR_PRANDTL = 0.71  # dry air, 0..150 degC, nearly constant
 
 # Churchill-Chu denominator: [1 + (0.559/Pr)^(9/16)]^(8/27), constant for fixed Pr.
 _CC_DENOM = (1.0 + (0.559 / AIR_PRANDTL) ** (9.0 / 16.0)) ** (8.0 / 27.0)
-_CC_NUM = 0.387 / _CC_DENOM
-_NU0 = 1.33e-5  # kinematic viscosity of air at 0 degC [m^2/s]
-_RA_CONST = GRAVITY * AIR_PRANDTL / (_NU0 * _NU0)
+CC_NUM = 0.387 / _CC_DENOM
+NU0 = 1.33e-5  # kinematic viscosity of air at 0 degC [m^2/s]
+RA_CONST = GRAVITY * AIR_PRANDTL / (NU0 * NU0)
+#: Churchill-Bernstein: 0.62 Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4).
+CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2.0 / 3.0)) ** 0.25
+
+
+def convection_law(d, film_k, ra_k, kd, re_k, forced):
+    """The mixed convection coefficient [W/(m^2 K)] in plain arithmetic: floats, arrays, Numba, CasADi.
+
+    ``d = |T_s - T_a|`` [K], ``film_k`` the film temperature [K], ``ra_k = RA_CONST D^3``, ``kd = 0.0241 / D``,
+    ``re_k = u D / NU0`` (the Reynolds number at 0 degC), ``forced`` 1 with moving air, else 0. With
+    ``x = film_k / 273.15``: Churchill-Chu ``Nu_N = (0.60 + CC_NUM Ra^(1/6))^2`` with
+    ``Ra = ra_k d / (film_k x^3.5)``, Churchill-Bernstein ``Nu_F = 0.3 + CB_FACTOR (re_k / x^1.75)^(1/2)``,
+    combined ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)``, and ``h = Nu kd x^0.81``.
+    """
+    x = film_k / KELVIN
+    root = 0.60 + CC_NUM * (ra_k * d / (film_k * x**3.5)) ** (1.0 / 6.0)
+    nu_n = root * root
+    nu_f = 0.3 + CB_FACTOR * (re_k / x**1.75) ** 0.5
+    return (nu_n * nu_n * nu_n + forced * (nu_f * nu_f * nu_f)) ** (1.0 / 3.0) * kd * x**0.81
+
+
+def power_law(d, h_ref, inv_dT_ref, exponent):
+    """The power law ``h = h_ref (d / dT_ref)^n`` [W/(m^2 K)] in plain arithmetic (``d = |T_s - T_a|``)."""
+    return h_ref * (d * inv_dT_ref) ** exponent
 
 
 def air_conductivity(film_C: float) -> float:
-    """Thermal conductivity of air [W/(m K)] at the film temperature.
-
-    Power-law fit to tabulated values: 0.0241 at 0 degC, 0.0314 at 100 degC.
-    """
+    """Thermal conductivity of air [W/(m K)] at the film temperature (fit: 0.0241 at 0 degC, 0.0314 at 100)."""
     return 0.0241 * ((film_C + KELVIN) / KELVIN) ** 0.81
 
 
 def air_kinematic_viscosity(film_C: float) -> float:
-    """Kinematic viscosity of air [m^2/s] at the film temperature.
-
-    Power-law fit to tabulated values: 1.33e-5 at 0 degC, 2.30e-5 at 100 degC.
-    """
-    return 1.33e-5 * ((film_C + KELVIN) / KELVIN) ** 1.75
+    """Kinematic viscosity of air [m^2/s] at the film temperature (fit: 1.33e-5 at 0 degC, 2.30e-5 at 100)."""
+    return NU0 * ((film_C + KELVIN) / KELVIN) ** 1.75
 
 
 def churchill_chu_h(surface_C: float, ambient_C: float, diameter_m: float) -> float:
-    """Natural-convection coefficient of a long horizontal cylinder [W/(m^2 K)].
+    """Natural-convection coefficient of a long horizontal cylinder [W/(m^2 K)] (Churchill and Chu, 1975).
 
-    Churchill and Chu (1975):
-    ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}^2``,
-    valid for ``Ra <= 1e12`` and used here at the very small Rayleigh numbers
-    (0.01 to 2) of a 0.6 mm fibre. Air properties are taken at the film
-    temperature (:func:`air_conductivity`, :func:`air_kinematic_viscosity`);
-    the expansion coefficient is that of an ideal gas, ``1/T_film``.
-
-    Parameters
-    ----------
-    surface_C, ambient_C
-        Surface and far-field air temperature [degC].
-    diameter_m
-        Outer diameter of the cylinder [m].
-
-    Returns
-    -------
-    float
-        Heat-transfer coefficient; for a vanishing temperature difference it
-        tends to the conduction limit ``0.36 k / D``.
+    ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}^2`` (valid for ``Ra <= 1e12``; a 0.6 mm
+    fibre sees 0.01 to 2), air properties at the film temperature (:func:`air_conductivity`,
+    :func:`air_kinematic_viscosity`), expansion coefficient ``1/T_film``. Tends to ``0.36 k / D`` at no difference.
     """
-    film_k = 0.5 * (surface_C + ambient_C) + KELVIN
-    # Ra = g beta dT D^3 Pr / nu^2 with nu = nu0 (T/T0)^1.75 and beta = 1/T: the
-    # temperature powers combine to T^-4.5, so Ra^(1/6) needs a single power.
-    x = film_k / KELVIN
-    ra = _RA_CONST * abs(surface_C - ambient_C) * diameter_m**3 / (film_k * x**3.5)
-    root = 0.60 + _CC_NUM * ra ** (1.0 / 6.0)
-    return root * root * 0.0241 * x**0.81 / diameter_m
-
-
-_CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2.0 / 3.0)) ** 0.25
+    return mixed_convection_h(surface_C, ambient_C, diameter_m, 0.0)
 
 
 def churchill_bernstein_nu(reynolds: float) -> float:
     """Forced-convection Nusselt number of a cylinder in cross flow (Churchill and Bernstein, 1977).
 
-    ``Nu = 0.3 + 0.62 Re^(1/2) Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4) [1 + (Re/282000)^(5/8)]^(4/5)``;
-    the last factor is 1 to within 1e-4 at the Reynolds numbers of a fibre
-    (Re < 50) and is dropped.
+    ``Nu = 0.3 + 0.62 Re^(1/2) Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4)`` (the factor
+    ``[1 + (Re/282000)^(5/8)]^(4/5)`` is 1 to 1e-4 for Re < 50 and dropped).
     """
-    return 0.3 + _CB_FACTOR * reynolds**0.5
+    return 0.3 + CB_FACTOR * reynolds**0.5
 
 
 def mixed_convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float) -> float:
-    """Heat-transfer coefficient [W/(m^2 K)] of natural and forced convection combined.
+    """Natural and forced convection combined, ``Nu^3 = Nu_N^3 + Nu_F^3`` [W/(m^2 K)] (:func:`convection_law`).
 
-    The thermostatic chamber's fan keeps the air moving slowly past the
-    fibre, so neither limit holds alone. Churchill's rule combines the two
-    Nusselt numbers, ``Nu^3 = Nu_N^3 + Nu_F^3`` (natural: Churchill-Chu,
-    :func:`churchill_chu_h`; forced: :func:`churchill_bernstein_nu`).
-    With no air speed this is :func:`churchill_chu_h`.
+    The chamber's fan moves the air slowly past the fibre; with no air speed this is :func:`churchill_chu_h`.
     """
-    h_nat = churchill_chu_h(surface_C, ambient_C, diameter_m)
-    if air_speed_m_per_s <= 0.0:
-        return h_nat
-    film = 0.5 * (surface_C + ambient_C)
-    k_over_d = air_conductivity(film) / diameter_m
-    nu_n = h_nat / k_over_d
-    nu_f = churchill_bernstein_nu(air_speed_m_per_s * diameter_m / air_kinematic_viscosity(film))
-    return (nu_n**3 + nu_f**3) ** (1.0 / 3.0) * k_over_d
+    forced = 1.0 if air_speed_m_per_s > 0.0 else 0.0
+    return convection_law(abs(surface_C - ambient_C), 0.5 * (surface_C + ambient_C) + KELVIN,
+                          RA_CONST * diameter_m**3, 0.0241 / diameter_m, air_speed_m_per_s * diameter_m / NU0, forced)
 
 
 def power_law_h(surface_C: float, ambient_C: float, structure: RigStructure) -> float:
-    """Convection coefficient [W/(m^2 K)] of the power law ``h = h_ref (|T_s - T_a| / dT_ref)^n``.
-
-    The form of laminar natural convection from a body whose boundary layer
-    is thin beside its size (``Nu ~ Ra^(1/4)``, so ``h ~ dT^(1/4)``): the
-    alternative law of the ``"power"`` structure (:class:`~tpf.params.RigStructure`,
-    :mod:`tpf.rig.structures`). It vanishes at ambient, where the calibrated
-    rig's mixed law keeps its forced part.
-    """
-    return structure.power_h_ref_W_per_m2K * (abs(surface_C - ambient_C) / structure.power_dT_ref_K) ** structure.power_exponent
+    """The ``"power"`` structure's law, ``h = h_ref (|T_s - T_a| / dT_ref)^n`` (laminar, ``Nu ~ Ra^(1/4)``)."""
+    return power_law(abs(surface_C - ambient_C), structure.power_h_ref_W_per_m2K, 1.0 / structure.power_dT_ref_K,
+                     structure.power_exponent)
 
 
 def convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float,
@@ -173,12 +121,7 @@ def radiative_flux(surface_C: float, ambient_C: float, emissivity: float) -> flo
 
 def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_per_K: float,
                       tcr_ref_C: float = 20.0) -> float:
-    """Resistance of a copper wire at ``temperature_C`` [ohm].
-
-    The linear law ``R(T) = R20 (1 + alpha (T - 20))`` with alpha taken at
-    20 degC (0.00393 1/K for annealed copper), scaled so that
-    ``R(ref_C) = r_ref_ohm``.
-    """
+    """Copper's ``R(T) = R20 (1 + alpha (T - 20))`` [ohm], scaled so that ``R(ref_C) = r_ref_ohm``."""
     r20 = r_ref_ohm / (1.0 + tcr_per_K * (ref_C - tcr_ref_C))
     return r20 * (1.0 + tcr_per_K * (temperature_C - tcr_ref_C))
 
@@ -187,14 +130,9 @@ def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_
 class FibreConstants:
     """One fibre's constants as the rig's equations use them, from its :class:`~tpf.params.FibreParams`.
 
-    Heat capacities ``cw``, ``cf`` [J/K]; winding-fibre conductance ``gwf``
-    [W/K]; convecting areas ``aw``, ``af`` of winding and fibre [m^2]; lead and
-    end conductances [W/K]; ``eps_sigma_*`` = emissivity x Stefan-Boltzmann x
-    area [W/K^4]; outer diameter ``d_out`` [m]; copper's ``r20`` [ohm] and
-    ``alpha`` [1/K] (:func:`copper_resistance` with the reference at 20 degC);
-    torsion stiffness ``k0`` [N m/rad] and its temperature coefficient
-    ``beta_k`` [1/K]; torque coefficient ``c`` [N m/K] and damping ``b``
-    [N m s/rad].
+    ``cw``, ``cf`` [J/K]; ``gwf``, ``g_lead``, ``g_end`` [W/K]; areas ``aw``, ``af`` [m^2]; ``eps_sigma_*``
+    (emissivity x Stefan-Boltzmann x area) [W/K^4]; ``d_out`` [m]; copper ``r20`` [ohm], ``alpha`` [1/K];
+    stiffness ``k0`` [N m/rad] and ``beta_k`` [1/K]; torque ``c`` [N m/K]; damping ``b`` [N m s/rad].
     """
 
     __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
@@ -229,15 +167,11 @@ class FibreConstants:
 
 
 def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
-    """Rates of change [K/s] of one fibre's winding and fibre nodes.
+    """Rates [K/s] of one fibre's winding and fibre nodes, in plain arithmetic (floats, Numba, arrays, CasADi).
 
-    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w`` and
-    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with the
-    Joule power ``P = V^2 R / (R + R2)^2`` of the squared drive ``v2`` and
-    ``R = r0 + r20a T_w`` (the copper law); ``gw``, ``gf`` are the loss
-    conductances (convection and conduction), ``tak4`` is
-    ``(T_a + 273.15)^4``. Plain arithmetic, the same source for floats
-    (compiled by Numba), NumPy arrays and CasADi symbols.
+    ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w``,
+    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with ``P = V^2 R / (R + R2)^2`` for the
+    squared drive ``v2``, ``R = r0 + r20a T_w``, loss conductances ``gw``, ``gf``, ``tak4 = (T_a + 273.15)^4``.
     """
     R = r0 + r20a * tw
     s = R + r2
@@ -253,25 +187,16 @@ def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw
 
 def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: float, tf: float, v: float,
                 ta: float, h: float | None = None, structure: RigStructure | None = None) -> tuple[float, float]:
-    """The readable definition of one fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``.
+    """One fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``: :func:`node_rates` with its constants.
 
-    Joule heating through the bridge arm ``R2``, the copper law, mixed
-    convection (:func:`mixed_convection_h`, at the winding's temperature, for
-    both nodes, unless the coefficient ``h`` [W/(m^2 K)] is given),
-    conduction to the leads and ends, grey-body radiation
-    (:func:`radiative_flux`). ``structure`` may replace the convection law
-    (:func:`convection_h`).
+    ``h`` is the convection coefficient [W/(m^2 K)], default :func:`convection_h` at the winding's temperature.
     """
-    R = f.resistance(tw)
-    power = v * v * R / (R + r2_ohm) ** 2
     if h is None:
         h = convection_h(tw, ta, f.d_out, air_speed_m_per_s, structure)
-    q_wf = f.gwf * (tw - tf)
-    rad_w = radiative_flux(tw, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_w
-    rad_f = radiative_flux(tf, ta, 1.0) / STEFAN_BOLTZMANN * f.eps_sigma_f
-    dw = (power - q_wf - (h * f.aw + f.g_lead) * (tw - ta) - rad_w) / f.cw
-    df = (q_wf - (h * f.af + f.g_end) * (tf - ta) - rad_f) / f.cf
-    return dw, df
+    r20a = f.r20 * f.alpha
+    tak = (ta + KELVIN) ** 2
+    return node_rates(tw, tf, v * v, h * f.aw + f.g_lead, h * f.af + f.g_end, ta, tak * tak, f.r20 - 20.0 * r20a,
+                      r20a, r2_ohm, f.gwf, f.eps_sigma_w, f.eps_sigma_f, 1.0 / f.cw, 1.0 / f.cf)
 
 
 def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructure | None) -> float:
@@ -281,15 +206,11 @@ def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructur
 
 def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float,
                structure: RigStructure | None = None, creep_angle: float = 0.0) -> float:
-    """Angle rate [rad/s] of the light, overdamped centre joint both fibres act on.
+    """Angle rate [rad/s] of the light, overdamped joint both fibres act on.
 
-    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``.
-
-    A :class:`~tpf.params.RigStructure` adds two terms: each fibre's torque
-    grows with its temperature, ``c (T_f - T_0) (1 + gamma (T_f - T_0))``;
-    and a relaxing (Maxwell) arm of stiffness ``k_c`` (:func:`creep_stiffness`)
-    pulls with ``-k_c (theta - phi)``, where ``phi`` (``creep_angle``) is its
-    dashpot's position (:func:`creep_rate`).
+    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``; a
+    :class:`~tpf.params.RigStructure` adds a torque growing as ``(1 + gamma (T_f - T_0))`` and a relaxing arm
+    ``-k_c (theta - phi)`` (:func:`creep_stiffness`, ``phi = creep_angle``, :func:`creep_rate`).
     """
     g = 0.0 if structure is None else structure.torque_growth_per_K
     da, db = tf_a - t0, tf_b - t0
@@ -309,13 +230,10 @@ def creep_rate(structure: RigStructure | None, theta: float, creep_angle: float)
 def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, t0: float,
               x: tuple[float, ...], va: float, vb: float, ta: float,
               dt: float, structure: RigStructure | None = None) -> tuple[float, ...]:
-    """One step of the rig's integrator: Heun's method over ``dt`` with the drives held (zero-order hold).
+    """One Heun step over ``dt`` with the drives held: the readable form of :func:`tpf.rig.core.advance`.
 
-    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta)``, and the creep arm's ``phi``
-    sixth when ``structure`` has creep. Each fibre's convection
-    coefficient is taken at the start of the step (it varies weakly with
-    temperature and barely changes in 10 ms); everything else is evaluated at
-    both stages. ``t0`` is the torque-free temperature.
+    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])`` (``phi`` with creep); the convection coefficients are
+    taken at the start of the step, everything else at both stages; ``t0`` is the torque-free temperature.
     """
     ha = convection_h(x[0], ta, a.d_out, air_speed_m_per_s, structure)
     hb = convection_h(x[2], ta, b.d_out, air_speed_m_per_s, structure)
@@ -335,12 +253,8 @@ def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_p
 
 def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r1_ohm: float, dac_lsb_V: float,
                     amplifier_max_V: float, amplifier_max_A: float) -> float:
-    """The voltage the DA board and power amplifier apply for a command ``v_cmd`` [V].
-
-    Unipolar (a command that is not positive, or not a number, gives 0 V);
-    rounded to the DA board's step; limited to the amplifier's voltage, and to
-    its current into the bridge (heater arm ``R(T_w) + R2`` in parallel with
-    the reference arm ``2 R1``).
+    """The drive [V] the DA board and amplifier apply for ``v_cmd``: 0 V for a non-positive or ``nan`` command,
+    rounded to the DA step, limited to the supply and to the current into both bridge arms.
     """
     if not v_cmd > 0.0:
         return 0.0
@@ -354,10 +268,8 @@ def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r
 
 def bridge_reading(v_e: float, f: FibreConstants, tw: float, r2_ohm: float, gain: float, offset_V: float,
                    noise_V: float, adc_range_V: float, adc_lsb_V: float) -> float:
-    """What the AD board reads from the bridge amplifier [V] (eq. 14's forward model with the instruments).
-
-    ``V_out = (R4/R3) V_e (R2/(R + R2) - 1/2) + offset + noise`` (no signal
-    while the drive is off), clipped to the AD range and rounded to its step.
+    """The AD board's reading [V] of the bridge amplifier: eq. (14)'s forward model plus offset and noise
+    (no signal while undriven), clipped to the AD range, rounded to its step.
     """
     v = noise_V
     if v_e > 0.0:
