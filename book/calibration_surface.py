@@ -25,7 +25,7 @@ from pathlib import Path
 
 from tpfbook.calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, calibrate_rig
 from tpf.data import atomic_write_text
-from tpf.data.shipped import shipped_path
+from tpfbook._paths import book_data_path
 
 #: The widened grid: air speed from still air to beyond what chamber vendors quote for an empty
 #: workspace; R2 over the three neighbouring E24 values already searched (the cost has its
@@ -34,8 +34,8 @@ WIDE_GRID = {
     "chamber_air_speed_m_per_s": (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55, 0.6, 0.7, 0.85, 1.0, 1.3),
     "R2_ohm": (5.6, 6.2, 6.8),
 }
-#: The stored surface, shipped with tpf's data (``data/calibration`` in the checkout).
-DEFAULT_PATH = shipped_path("calibration", "surface.json")
+#: The stored surface (``book/data/calibration/surface.json``).
+DEFAULT_PATH = book_data_path("calibration", "surface.json")
 
 
 def point_dict(p: CalibrationPoint) -> dict:

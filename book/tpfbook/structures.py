@@ -10,10 +10,10 @@ For the calibrated rig and each variant of :mod:`tpf.rig.structures`:
    on the selected model (and, for comparison, the MPC on eq. (1) with the
    softening spring);
 4. runs on that rig over :data:`SCORED_SEEDS`, scored against the rig's own
-   achievable bound (:class:`tpf.analysis.bound.BoundSolver` on its physics).
+   achievable bound (:class:`tpfbook.bounds.BoundSolver` on its physics).
 
 Nothing is tuned here: the preview's lead, the MPC's horizon and weights
-come from the choice studies of :mod:`tpf.analysis.predictive` (calibrated
+come from the choice studies of :mod:`tpfbook.predictive` (calibrated
 rig, seeds 101-102); the selection rule is :mod:`tpf.selection`'s.
 
 The full study takes minutes; its result is stored in
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 import tpf
-from tpf.analysis.bound import BoundSolver
+from .bounds import BoundSolver
 from tpf.errors import TPFError
 from tpf.rig.structures import STRUCTURE_VARIANTS, VARIANT_NAMES, variant_params
 

@@ -1372,7 +1372,7 @@ class SeedTable:
         """Table III: the printed seed, mean +/- sd over the other seeds, and the paper's value.
 
         Two decimals: what holds on every machine
-        (:data:`tpf.analysis.reproducibility.TOLERANCES`); an sd shown as
+        (:data:`tpfbook.reproducibility.TOLERANCES`); an sd shown as
         ``0.00`` is below 0.005 deg.
         """
         fs = self.frequencies

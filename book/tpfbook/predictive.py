@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.factory import build_controller
-from ..loop import tracking_run
-from ..params import AngleModel, ThermalModel
-from ..rig.virtual import VirtualRig
+from tpf.control.factory import build_controller
+from tpf.loop import tracking_run
+from tpf.params import AngleModel, ThermalModel
+from tpf.rig.virtual import VirtualRig
 
 __all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
 

@@ -62,8 +62,9 @@ continuous-time rates here evaluate it at the current winding temperature,
 which is what the rig's step converges to). ``tests/test_bound.py`` checks the
 two against each other to 1e-9 relative.
 
-The stored bounds of the book's sweep are shipped in ``tpf/data/bounds/bounds.json``,
-made by ``python -m tpf bounds --force`` (which calls :func:`compute_bounds`).
+The stored bounds of the book's sweep are in ``book/data/bounds/bounds.json``,
+made by ``python -m tpfbook bounds --force`` (which calls :func:`compute_bounds`).
+The CasADi form of the physics is :mod:`tpf.rig.casadi`.
 """
 
 from __future__ import annotations
@@ -79,16 +80,17 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DataError, MissingFileError, ParameterError
-from .. import paper
-from ..data.shipped import shipped_path
-from ..loop import TRAJECTORY_START_S, run
-from ..params import RigParams
-from ..rig.physics import _CB_FACTOR, _CC_NUM, _NU0, _RA_CONST, KELVIN, FibreConstants, creep_stiffness, node_rates
-from ..rig.interface import Reading
-from ..rig.virtual import VirtualRig
-from ..progress import ProgressLike, open_bar
-from ..safeio import atomic_write_bytes
+from tpf.errors import DataError, MissingFileError, ParameterError
+from tpf import paper
+from tpf.loop import TRAJECTORY_START_S, run
+from tpf.params import RigParams
+from tpf.rig.casadi import noise_free_params, params_digest, rest_state, rig_rates_function, state_size
+from tpf.rig.interface import Reading
+from tpf.rig.virtual import VirtualRig
+from tpf.progress import ProgressLike, open_bar
+from tpf.safeio import atomic_write_bytes
+
+from ._paths import book_data_path
 
 __all__ = [
     "BoundSettings",
@@ -116,8 +118,8 @@ _DEG = 180.0 / math.pi
 SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Beyond the sweep, where the antagonistic bound passes 2 deg.
 EXTRA_FREQUENCIES: tuple[float, ...] = (0.175, 0.2, 0.25)
-#: The command that recomputes the shipped ``tpf/data/bounds/bounds.json``.
-RECOMPUTE_COMMAND = "python -m tpf bounds --force"
+#: The command that recomputes the stored ``book/data/bounds/bounds.json``.
+RECOMPUTE_COMMAND = "python -m tpfbook bounds --force"
 _SCHEMA = "tpf.bound/1"  # the stored format's name (kept when the module moved)
 
 
@@ -125,13 +127,13 @@ def _casadi():
     try:
         import casadi
     except ImportError as exc:  # pragma: no cover - exercised only without casadi
-        raise ImportError("tpf.analysis.bound needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
+        raise ImportError("tpfbook.bounds needs CasADi with IPOPT: pip install casadi==3.8.2") from exc
     return casadi
 
 
 def default_bounds_path() -> Path:
-    """The stored bounds shipped with tpf (``tpf/data/bounds/bounds.json``)."""
-    return shipped_path("bounds", "bounds.json")
+    """The stored bounds of the book (``book/data/bounds/bounds.json``)."""
+    return book_data_path("bounds", "bounds.json")
 
 
 # --------------------------------------------------------------------------- settings
@@ -183,132 +185,6 @@ class BoundSettings:
     @property
     def steps_per_interval(self) -> int:
         return max(1, math.ceil(self.control_interval_s / self.integration_step_s - 1e-9))
-
-
-# --------------------------------------------------------------------------- the physics, in CasADi
-def _h_conv(ca, tw, ta, ra_k: float, kd: float, re_k: float, smooth: float, structure=None):
-    """Mixed convection coefficient, mirroring :func:`tpf.rig.core.h_conv` (or the structure's power law)."""
-    if structure is not None and structure.convection == "power":
-        d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
-        return structure.power_h_ref_W_per_m2K * (d / structure.power_dT_ref_K) ** structure.power_exponent
-    film = 0.5 * (tw + ta) + KELVIN
-    x = film / KELVIN
-    d = ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)  # the rig: |tw - ta|
-    root = 0.60 + _CC_NUM * (ra_k * d / (film * x**3.5)) ** 0.16666666666666666
-    nu = root * root
-    if re_k > 0.0:
-        nu_f = 0.3 + _CB_FACTOR * (re_k / x**1.75) ** 0.5
-        nu = (nu * nu * nu + nu_f * nu_f * nu_f) ** 0.3333333333333333
-    return nu * kd * x**0.81
-
-
-def _fibre_rates(ca, f: FibreConstants, r2: float, air_speed: float, tw, tf, v2, ta, smooth: float, structure=None):
-    """Rates [K/s] of one fibre's two nodes: the definition's :func:`~tpf.rig.physics.node_rates` on CasADi symbols (``v2 = V_in^2``)."""
-    r20a = f.r20 * f.alpha
-    r0 = f.r20 - 20.0 * r20a
-    hc = _h_conv(ca, tw, ta, _RA_CONST * f.d_out**3, 0.0241 / f.d_out, air_speed * f.d_out / _NU0, smooth, structure)
-    gw = hc * f.aw + f.g_lead  # conductances(hc)
-    gf = hc * f.af + f.g_end
-    tak = ta + KELVIN
-    tak *= tak
-    tak4 = tak * tak
-    return node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, f.gwf, f.eps_sigma_w, f.eps_sigma_f,
-                      1.0 / f.cw, 1.0 / f.cf)
-
-
-def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b, th, structure=None, phi=None):
-    """Joint angle rate [rad/s], mirroring the joint in :func:`tpf.rig.core.advance` (with the structure's terms)."""
-    sa = 1.0 - a.beta_k * (tf_a - t0)
-    sb = 1.0 - b.beta_k * (tf_b - t0)
-    kk = a.k0 * ca.fmax(sa, 0.2) + b.k0 * ca.fmax(sb, 0.2)
-    g = 0.0 if structure is None else structure.torque_growth_per_K
-    torque = a.c * (tf_a - t0) * (1.0 + g * (tf_a - t0)) - b.c * (tf_b - t0) * (1.0 + g * (tf_b - t0)) - kk * th
-    if phi is not None:
-        torque = torque - creep_stiffness(a, b, structure) * (th - phi)
-    return torque * (1.0 / (a.b + b.b))
-
-
-def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
-    """The virtual rig's continuous-time physics as a CasADi function.
-
-    Parameters
-    ----------
-    params
-        The rig (default: the calibrated :class:`~tpf.params.RigParams`).
-    smooth_K
-        See :attr:`BoundSettings.smooth_K` (0 reproduces the rig exactly,
-        but has an infinite derivative at ambient).
-
-    Returns
-    -------
-    casadi.Function
-        ``rates(x, u, ta) -> dx`` with ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]``
-        (degC and rad, as :func:`tpf.rig.core.advance`), ``u = [V_A^2, V_B^2]``
-        the squared drives [V^2] and ``ta`` the ambient temperature [degC];
-        ``dx`` in K/s and rad/s. The torque-free temperature is
-        ``params.ambient_C``, as on the rig. A rig whose structure has a creep
-        arm (:class:`~tpf.params.RigStructure`) has a sixth state, the arm's
-        dashpot position ``phi`` [rad].
-    """
-    ca = _casadi()
-    params = params if params is not None else RigParams()
-    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
-    r2, air, t0 = params.bridge.R2_ohm, params.chamber_air_speed_m_per_s, params.ambient_C
-    st = params.structure
-    x = ca.SX.sym("x", state_size(params))
-    u = ca.SX.sym("u", 2)
-    ta = ca.SX.sym("ta")
-    dwa, dfa = _fibre_rates(ca, a, r2, air, x[0], x[1], u[0], ta, smooth_K, st)
-    dwb, dfb = _fibre_rates(ca, b, r2, air, x[2], x[3], u[1], ta, smooth_K, st)
-    if st.has_creep:  # the creep arm's dashpot, dphi/dt = (theta - phi) / tau_c (tpf.rig.physics.creep_rate)
-        dth = _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st, x[5])
-        rates = ca.vertcat(dwa, dfa, dwb, dfb, dth, (x[4] - x[5]) / st.creep_time_s)
-    else:
-        rates = ca.vertcat(dwa, dfa, dwb, dfb, _joint_rate(ca, a, b, t0, x[1], x[3], x[4], st))
-    return ca.Function("rig_rates", [x, u, ta], [rates], ["x", "u", "ta"], ["dx"])
-
-
-def state_size(params: RigParams | None = None) -> int:
-    """Number of states of the rig's physics: 5, or 6 with a creep arm (``phi``)."""
-    params = params if params is not None else RigParams()
-    return 6 if params.structure.has_creep else 5
-
-
-def noise_free_params(params: RigParams | None = None) -> RigParams:
-    """The rig with its instruments made ideal: no noise or offset, no encoder or DA quantisation.
-
-    (The DA board is given 48 bits: a count of 1e-13 V.) The physics is
-    unchanged; this is the rig the bound is validated on.
-    """
-    params = params if params is not None else RigParams()
-    ins = replace(params.instruments, bridge_noise_V=0.0, bridge_offset_V=0.0, camera_noise_K=0.0,
-                  camera_resolution_K=0.0, encoder_resolution_deg=0.0, dac_bits=48)
-    return replace(params, instruments=ins)
-
-
-def params_digest(params: RigParams | None = None) -> str:
-    """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored bounds to a rig.
-
-    Every parameter counts except the damage temperature (``damage_C``): the
-    bound is held to the safe ceiling below it, so it never reaches it, and
-    the rig's stop at damage cannot change a bound.
-    """
-    params = params if params is not None else RigParams()
-    values = asdict(params)
-    values.pop("damage_C")
-    if params.structure.is_default:  # the calibrated structure: the digest of the rig before structures existed
-        del values["structure"]
-    text = json.dumps(values, sort_keys=True, default=float)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _rest_state(params: RigParams) -> tuple[np.ndarray, float]:
-    """The rig's state after ``reset()`` (degC, rad) and its rest angle [deg] (the encoder's zero)."""
-    rig = VirtualRig(params, camera=False)
-    x = np.array(rig._x, dtype=float)
-    if params.structure.has_creep:  # the creep arm relaxed at rest: phi = theta
-        x = np.append(x, x[4])
-    return x, float(rig._theta_zero_deg)
 
 
 # --------------------------------------------------------------------------- results
@@ -469,7 +345,7 @@ class BoundSolver:
         self.settings = settings if settings is not None else BoundSettings()
         s = self.settings
         self.ambient_C = float(self.params.ambient_C)
-        self.rest_state, self.rest_angle_deg = _rest_state(self.params)
+        self.rest_state, self.rest_angle_deg = rest_state(self.params)
         rates = rig_rates_function(self.params, s.smooth_K)
         ta = self.ambient_C
         self.nx = nx = state_size(self.params)
@@ -742,9 +618,9 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
     return {
         "description": "Lowest RMS tracking error any input in [V_min, V_max] reaches on the virtual rig's "
-                       "noise-free physics, over the periodic response (tpf.analysis.bound). Simulated rig.",
+                       "noise-free physics, over the periodic response (tpfbook.bounds). Simulated rig.",
         "command": RECOMPUTE_COMMAND,
-        "function": "tpf.analysis.bound.compute_bounds",
+        "function": "tpfbook.bounds.compute_bounds",
         "rig_params_sha256_16": params_digest(params),
         "rig_summary": {"ambient_C": params.ambient_C, "chamber_air_speed_m_per_s": params.chamber_air_speed_m_per_s,
                         "R2_ohm": params.bridge.R2_ohm, "safe_ceiling_C": params.safe_ceiling_C,
@@ -810,7 +686,7 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
 
 
 def load_bounds(path: str | Path | None = None, params: RigParams | None = None, check: bool = True) -> BoundTable:
-    """Read a stored :class:`BoundTable` (default: the shipped ``tpf/data/bounds/bounds.json``).
+    """Read a stored :class:`BoundTable` (default: the stored ``book/data/bounds/bounds.json``).
 
     With ``check`` (default), refuse a table made for a different rig
     (its parameter digest differs from ``params``'s).

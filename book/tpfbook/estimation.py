@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from .. import paper
-from ..control.estimate import EstimatorOptions, ModelEstimator
-from ..control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
-from ..errors import ParameterError, ProvenanceError
-from ..loop import RunResult, tracking_run
-from ..params import AngleModel, Bridge, RigParams, ThermalModel
-from ..rig.virtual import VirtualRig
+from tpf import paper
+from tpf.control.estimate import EstimatorOptions, ModelEstimator
+from tpf.control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
+from tpf.errors import ParameterError, ProvenanceError
+from tpf.loop import RunResult, tracking_run
+from tpf.params import AngleModel, Bridge, RigParams, ThermalModel
+from tpf.rig.virtual import VirtualRig
 
 __all__ = [
     "replay_estimators",

@@ -2,7 +2,7 @@
 
 Timing depends on the machine and on what else it is doing, so the figures
 are medians over repeats, with the spread beside them, and never a pass/fail
-test. ``python -m tpf bench`` (``make bench``) prints them.
+test. ``python -m tpfbook bench`` (``make bench``) prints them.
 """
 
 from __future__ import annotations
@@ -13,16 +13,16 @@ import time
 
 import numpy as np
 
-from ..batch import ControllerSpec, RunSpec, tracking_batch
-from ..data.shipped import data_dir as shipped_data_dir
-from ..experiments import desired_angle_deg
-from ..identify import identify
-from ..control.factory import build_controller
-from ..loop import run
-from ..control.preview import SinusoidReference
-from ..params import AngleModel, ThermalModel
-from ..rig.virtual import VirtualRig
-from ..validate import check_repeats
+from tpf.batch import ControllerSpec, RunSpec, tracking_batch
+from tpf import data_dir as shipped_data_dir
+from tpf.experiments import desired_angle_deg
+from tpf.identify import identify
+from tpf.control.factory import build_controller
+from tpf.loop import run
+from tpf.control.preview import SinusoidReference
+from tpf.params import AngleModel, ThermalModel
+from tpf.rig.virtual import VirtualRig
+from tpf.validate import check_repeats
 
 __all__ = ["bench", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
            "REAL_TIME_BUDGET_S"]
@@ -166,7 +166,7 @@ def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 
                   angle: AngleModel | None = None, frequency_Hz: float = 0.03, workers: int = 1) -> dict[str, float]:
     """Median wall time of ``n_runs`` closed-loop runs of ``duration_s`` each, batched.
 
-    The runs are those of :func:`tpf.analysis.bench.closed_loop_times` (the proposed
+    The runs are those of :func:`tpfbook.bench.closed_loop_times` (the proposed
     controller on the 0.03 Hz trajectory, one noise seed per run), with the
     encoder angle recorded and every run's RMS computed. The models default to
     those identified from the committed data (identification is not timed).

@@ -19,7 +19,7 @@ tracking experiment (5 s rest, three periods of
 
 It reports each controller's RMS, its phase lag (:meth:`RunResult.phase_lag_s`),
 the frequency at which its RMS passes 2 deg (linear interpolation between
-sweep points, :func:`crossing_frequency`), and, when :mod:`tpf.analysis.bound` has
+sweep points, :func:`crossing_frequency`), and, when :mod:`tpfbook.bounds` has
 stored bounds for this rig, the achievable limit and each controller's ratio
 to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 """
@@ -35,22 +35,22 @@ from typing import Any
 
 import numpy as np
 
-from .bound import SWEEP_FREQUENCIES, load_bounds
-from ..batch import ControllerSpec, RunSpec, tracking_batch
-from ..control.antagonistic import make_antagonistic_controller
-from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
-from ..control.kalman import design_kalman, make_kalman_controller
-from ..control.mpc import make_mpc_controller
-from ..control.preview import make_preview_controller
-from ..data.shipped import data_dir as shipped_data_dir
-from ..errors import ParameterError, TPFError
-from ..identify import IdentificationResult, identify
-from ..loop import DEFAULT_PERIODS, tracking_run
-from ..params import AngleModel, RigParams, ThermalModel
-from ..rig.virtual import VirtualRig
-from ..validate import check_frequencies, check_run_request, check_workers
-from ..workers import process_pool
-from ..progress import ProgressLike, open_bar
+from .bounds import SWEEP_FREQUENCIES, load_bounds
+from tpf.batch import ControllerSpec, RunSpec, tracking_batch
+from tpf.control.antagonistic import make_antagonistic_controller
+from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
+from tpf.control.kalman import design_kalman, make_kalman_controller
+from tpf.control.mpc import make_mpc_controller
+from tpf.control.preview import make_preview_controller
+from tpf import data_dir as shipped_data_dir
+from tpf.errors import ParameterError, TPFError
+from tpf.identify import IdentificationResult, identify
+from tpf.loop import DEFAULT_PERIODS, tracking_run
+from tpf.params import AngleModel, RigParams, ThermalModel
+from tpf.rig.virtual import VirtualRig
+from tpf.validate import check_frequencies, check_run_request, check_workers
+from tpf.workers import process_pool
+from tpf.progress import ProgressLike, open_bar
 
 __all__ = [
     "SWEEP_FREQUENCIES",
@@ -181,10 +181,10 @@ def resolve_controllers(controllers: Sequence[str] | Mapping[str, Any] | None,
 
 
 def stored_bounds(frequencies: Sequence[float], params: RigParams | None = None) -> dict[str, np.ndarray]:
-    """The achievable limits stored by :mod:`tpf.analysis.bound` at ``frequencies`` (``nan`` where none).
+    """The achievable limits stored by :mod:`tpfbook.bounds` at ``frequencies`` (``nan`` where none).
 
     Returns ``{"bound": ..., "antagonistic_bound": ...}`` with the keys that
-    have at least one stored value, or ``{}`` when :mod:`tpf.analysis.bound` is missing
+    have at least one stored value, or ``{}`` when :mod:`tpfbook.bounds` is missing
     or has no stored table for this rig.
     """
     try:
@@ -466,7 +466,7 @@ def sweep(thermal: ThermalModel | IdentificationResult, angle: AngleModel | None
 
 def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequence[str] | None = None,
                  progress: ProgressLike = True, data_dir=None, seeds: Sequence[int] = (1,), workers: int | None = None) -> dict[str, Any]:
-    """Identify from the data, run :func:`sweep`, return its JSON (the ``python -m tpf sweep --json`` contract).
+    """Identify from the data, run :func:`sweep`, return its JSON (the ``python -m tpfbook sweep --json`` contract).
 
     ``{"frequency_Hz": [...], "rms_deg": {"feedback": [...], "proposed": [...],
     "kalman": [...], "antagonistic": [...], "bound": [...],

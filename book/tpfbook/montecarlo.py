@@ -23,7 +23,7 @@ the models identified at 25 degC throughout:
   variation a controller identified on one fibre would meet on the next.
 
 Both are batched (:mod:`tpf.batch`); controllers that the batch cannot
-simulate (Kalman, antagonistic) run one at a time (:func:`tpf.analysis.sweep.run_single`).
+simulate (Kalman, antagonistic) run one at a time (:func:`tpfbook.sweep.run_single`).
 The rig is simulated.
 """
 
@@ -41,19 +41,19 @@ from typing import Any
 
 import numpy as np
 
-from ..batch import ControllerSpec, RunSpec, tracking_batch
-from .. import paper
-from ..control.antagonistic import make_antagonistic_controller
-from ..control.kalman import design_kalman, make_kalman_controller
-from ..data.schema import atomic_write_text
-from ..data.shipped import shipped_path
-from ..errors import DataError, MissingFileError, ParameterError, ProvenanceError
-from ..control.estimate import EstimatorOptions
-from ..control.factory import build_controller
-from ..experiments import generate_identification_data
-from ..identify import identify
-from ..params import AngleModel, RigParams, ThermalModel
-from ..progress import ProgressLike, open_bar
+from tpf.batch import ControllerSpec, RunSpec, tracking_batch
+from tpf import paper
+from tpf.control.antagonistic import make_antagonistic_controller
+from tpf.control.kalman import design_kalman, make_kalman_controller
+from tpf.data.schema import atomic_write_text
+from tpf.errors import DataError, MissingFileError, ParameterError, ProvenanceError
+from tpf.control.estimate import EstimatorOptions
+from tpf.control.factory import build_controller
+from tpf.experiments import generate_identification_data
+from tpf.identify import identify
+from tpf.params import AngleModel, RigParams, ThermalModel
+from tpf.progress import ProgressLike, open_bar
+from ._paths import book_data_path
 from .sweep import resolve_controllers, run_single_jobs
 
 __all__ = [
@@ -382,7 +382,7 @@ def ambient_study(thermal: ThermalModel, angle: AngleModel, ambients: Sequence[f
         Chamber temperatures [degC], as ``VirtualRig(ambient=...)``.
     controllers
         ``{name: ControllerSpec | factory | name}`` or names (see
-        :func:`tpf.analysis.sweep.resolve_controllers`); default
+        :func:`tpfbook.sweep.resolve_controllers`); default
         :func:`robustness_controllers` (with ``r_o_ohm``).
     frequencies, seeds
         Trajectory frequencies and noise seeds.
@@ -662,8 +662,8 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
 #: The Monte Carlo of the two single-run controllers (Kalman, antagonistic) on all
 #: 200 rigs takes several minutes, longer than a chapter may: it is stored here,
 #: made by :data:`MC_EXTRAS_COMMAND`, and a test recomputes some rigs and matches.
-MC_EXTRAS_PATH = shipped_path("robustness", "monte_carlo_extras.json")
-MC_EXTRAS_COMMAND = "python -m tpf monte-carlo --force"
+MC_EXTRAS_PATH = book_data_path("robustness", "monte_carlo_extras.json")
+MC_EXTRAS_COMMAND = "python -m tpfbook monte-carlo --force"
 MC_SEED = 2019
 
 
@@ -729,8 +729,8 @@ def extras_monte_carlo(thermal: ThermalModel, angle: AngleModel, data_dir=None, 
 
 #: The Monte Carlo of the predictive controllers (preview, MPC; issue 13), stored, made by
 #: :data:`MC_PREDICTIVE_COMMAND`.
-MC_PREDICTIVE_PATH = shipped_path("robustness", "monte_carlo_predictive.json")
-MC_PREDICTIVE_COMMAND = "python -m tpf monte-carlo --predictive --force"
+MC_PREDICTIVE_PATH = book_data_path("robustness", "monte_carlo_predictive.json")
+MC_PREDICTIVE_COMMAND = "python -m tpfbook monte-carlo --predictive --force"
 
 
 #: The Monte Carlo entry of the MPC built on models identified on each drifted rig itself.

@@ -1,1 +1,0 @@
-"""Studies a user reruns: frequency sweep, achievable bound, robustness, fault scenarios."""
