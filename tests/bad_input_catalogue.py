@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from tpf import models
-from tpf.analysis.faults import Interlock, ReadingDelayed, ReadingLost, ReadingSpikes, Scenario
+from tpf.rig.faults import Interlock, ReadingDelayed, ReadingLost, ReadingSpikes
+from tpfbook.faults import Scenario
 from tpf.control.estimate import EstimatorOptions
 from tpf.control.factory import build_controller
 from tpf.control.pi import EstimatedTemperatureController

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tpf.analysis.sweep import crossing_frequency
+from tpfbook.sweep import crossing_frequency
 from tpf.control.antagonistic import (AntagonisticConfig, AntagonisticController, make_antagonistic_controller,
                                       master_rise)
 from tpf.control import FAULT_CALIBRATING, FAULT_OVERTEMPERATURE, Controller

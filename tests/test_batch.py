@@ -7,8 +7,8 @@ NumPy's SIMD kernels for exp, log and pow round differently on some CPUs
 may differ by an ulp. The instruments quantise what the controller sees (AD
 board, encoder): an ulp of the state crosses a quantiser step with a
 probability of about 1e-13 per sample, so readings, estimates and commands
-agree, and the scores with them. :func:`tpf.analysis.reproducibility.compare_runs` checks
-exactly that, to the tolerances of :data:`tpf.analysis.reproducibility.TOLERANCES`.
+agree, and the scores with them. :func:`tpfbook.reproducibility.compare_runs` checks
+exactly that, to the tolerances of :data:`tpfbook.reproducibility.TOLERANCES`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.analysis.bench import bench_batched
+from tpfbook.bench import bench_batched
 from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, run_open_loop,
                        tracking_batch)
 from tpf.errors import ParameterError
@@ -24,7 +24,7 @@ from tpf.control.estimate import EstimatorOptions
 from tpf.experiments import step_voltage
 from tpf.loop import run, tracking_run
 from tpf.params import ControllerConfig, RigParams
-from tpf.analysis.reproducibility import CONTINUOUS_SIGNALS, QUANTISED_SIGNALS, TOLERANCES, compare_runs
+from tpfbook.reproducibility import CONTINUOUS_SIGNALS, QUANTISED_SIGNALS, TOLERANCES, compare_runs
 from tpf.rig.virtual import VirtualRig
 
 # signals compared between the two paths (RunResult attribute names)

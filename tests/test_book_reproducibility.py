@@ -2,7 +2,7 @@
 
 The full measurement takes minutes (``cd book && python -m tpfbook.reproducibility --force``);
 here one controller at one frequency is measured again and compared with the stored rows, to the
-tolerances the measurement itself justifies (``tpf.analysis.reproducibility.TOLERANCES``).
+tolerances the measurement itself justifies (``tpfbook.reproducibility.TOLERANCES``).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import json
 
 import pytest
 
-from tpf.analysis.reproducibility import TOLERANCES, measure_reproducibility
+from tpfbook.reproducibility import TOLERANCES, measure_reproducibility
 from tpf.data import read_directory
 from tpfbook import reproducibility as book_repro
 

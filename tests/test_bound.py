@@ -1,4 +1,4 @@
-"""The achievable limit (tpf.analysis.bound): its physics is the rig's, its stored values recompute, no controller beats it."""
+"""The achievable limit (tpfbook.bounds): its physics is the rig's, its stored values recompute, no controller beats it."""
 
 from __future__ import annotations
 
@@ -17,12 +17,12 @@ except ImportError:  # pragma: no cover - only where casadi is missing
     pytest.skip("casadi is not installed (pip install casadi==3.8.2)", allow_module_level=True)
 
 from tpf.control.antagonistic import make_antagonistic_controller
-from tpf.analysis.bound import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params,
+from tpfbook.bounds import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params,
                        params_digest, rig_rates_function, solve_bound, validate_on_rig)
 from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
-from tpf.analysis.reproducibility import TOLERANCES
+from tpfbook.reproducibility import TOLERANCES
 from tpf.rig import core as rigcore
 from tpf.rig.virtual import VirtualRig
 

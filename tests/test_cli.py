@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+REPO = Path(__file__).absolute().parent.parent
+#: The book's package from this checkout, whatever else is installed.
+BOOK_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), str(REPO / "book"),
+                                                                    os.environ.get("PYTHONPATH", "")) if p))
 
 PAPER = {"0.03": {"feedback": 1.955, "proposed": 1.286}, "0.06": {"feedback": 2.787, "proposed": 1.262}}
 
@@ -15,6 +22,11 @@ PAPER = {"0.03": {"feedback": 1.955, "proposed": 1.286}, "0.06": {"feedback": 2.
 def tpf(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "tpf", *map(str, args)], capture_output=True, text=True, cwd=cwd,
                           timeout=600)
+
+
+def tpfbook(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "tpfbook", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=BOOK_ENV, timeout=600)
 
 
 def _json(proc):
@@ -67,8 +79,9 @@ def test_track_other_controllers(kind):
 
 
 def test_bench_json_shape():
-    out = _json(tpf("bench", "--json", "--repeats", "1", "--no-batched"))
+    out = _json(tpfbook("bench", "--json", "--repeats", "1", "--no-batched"))
     assert out["closed_loop_100s_median_s"] > 0
+    assert 0 < out["import_median_s"] < 60
     steps = out["controller_step_s"]
     assert set(steps) == {"feedback", "proposed", "kalman", "antagonistic", "preview", "mpc"}
     for st in steps.values():
@@ -130,3 +143,17 @@ def test_bad_input_unknown_controller():
 def test_bad_input_bad_usage():
     _one_line_error(tpf("track", "--frequency", "fast", "--controller", "proposed"), "invalid float")
     _one_line_error(tpf("identify"), "directory")
+
+
+@pytest.mark.parametrize("command", ["sweep", "bounds", "monte-carlo", "faults", "bench"])
+def test_the_studies_are_the_books_commands(command):
+    """``python -m tpf`` runs the library's jobs only; the studies are ``python -m tpfbook COMMAND``."""
+    _one_line_error(tpf(command), "invalid choice", command)
+    assert tpfbook(command, "--help").returncode == 0
+
+
+def test_book_bad_usage_is_one_line(tmp_path):
+    _one_line_error(tpfbook("sweep", "--frequencies", "fast"), "invalid float")
+    _one_line_error(tpfbook("bounds", "--frequencies", "-1", "--output", tmp_path / "b.json"), "> 0 Hz")
+    _one_line_error(tpfbook("nosuch"), "invalid choice")
+    assert list(tmp_path.iterdir()) == []

@@ -2,7 +2,7 @@
 
 The suite runs both of the paper's controllers, with the models identified
 from ``data/identification``, through every scenario of
-:func:`tpf.analysis.faults.default_scenarios`, and checks the issue's requirements in
+:func:`tpfbook.faults.default_scenarios`, and checks the issue's requirements in
 each: no command above V_max, a fault code and V_min for every lost or absurd
 reading, the true fibre temperature under the safe ceiling, and recovery.
 Other tests check the fault models one by one, and that the checks can fail.
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from tpf.errors import FibreDamageError, OverheatWarning
-from tpf.analysis import faults
-from tpf.cli import main
+from tpfbook import faults
+from tpfbook.cli import main
 from tpf.control import FAULT_CALIBRATING, FAULT_NONE, FAULT_READING
 from tpf.control.factory import build_controller
 from tpf.loop import run
@@ -135,8 +135,8 @@ def test_json_report_shape(report):
 
 
 def test_cli_faults_json(ident, monkeypatch, capsys):
-    """``python -m tpf faults --json`` (in-process, on a two-scenario suite to stay fast)."""
-    monkeypatch.setattr("tpf.cli._identify", lambda directory, method="output_error": ident)
+    """``python -m tpfbook faults --json`` (in-process, on a two-scenario suite to stay fast)."""
+    monkeypatch.setattr("tpfbook.cli.identify_directory", lambda directory, method="output_error": ident)
     monkeypatch.setattr(faults, "default_scenarios", lambda: (_scenario("nominal"), _scenario("reading_lost")))
     assert main(["faults", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tpf.analysis.reproducibility import TOLERANCES
+from tpfbook.reproducibility import TOLERANCES
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run
 from tpf.params import RigParams

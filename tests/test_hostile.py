@@ -29,6 +29,7 @@ import pytest
 import bad_input_catalogue as faults
 from tpf import data_dir as default_data_dir
 from tpf.cli import main
+from tpfbook.cli import main as book_main
 from tpf.data.schema import read_directory, write_rig_json, write_trial
 from tpf.errors import (BusyError, DataError, FileAccessError, OverwriteError, ParameterError,
                         SchemaError, TPFError)
@@ -39,7 +40,20 @@ from tpf.params import Bridge, Instruments, ThermalModel
 from tpf.safeio import AtomicDirectory, Terminated, atomic_write_bytes
 
 REPO = Path(__file__).absolute().parent.parent
-ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), str(REPO / "book"),
+                                                               os.environ.get("PYTHONPATH", "")) if p))
+#: The studies' commands: ``python -m tpfbook`` (the book's), the others ``python -m tpf``.
+BOOK_COMMANDS = ("sweep", "bounds", "monte-carlo", "faults", "bench", "reproducibility")
+
+
+def module_of(argv) -> str:
+    """The command line ``argv`` is for: ``tpfbook`` for a study, else ``tpf``."""
+    return "tpfbook" if argv and str(argv[0]) in BOOK_COMMANDS else "tpf"
+
+
+def main_of(argv):
+    """The in-process ``main`` of ``argv``'s command line (:func:`tpf.cli.main` or :func:`tpfbook.cli.main`)."""
+    return book_main if module_of(argv) == "tpfbook" else main
 TRIAL = "step_4.0V_trial1.csv"
 
 
@@ -64,14 +78,14 @@ def _one_line(status: int, out: str, err: str, *fragments: str) -> str:
 
 
 def cli(capsys, *argv, fragments=()):
-    status = main([str(a) for a in argv])
+    status = main_of(argv)([str(a) for a in argv])
     out, err = capsys.readouterr()
     return _one_line(status, out, err, *fragments)
 
 
 def _run(argv, **kw):
-    return subprocess.run([sys.executable, "-m", "tpf", *map(str, argv)], capture_output=True, text=True, env=ENV,
-                          timeout=kw.pop("timeout", 180), **kw)
+    return subprocess.run([sys.executable, "-m", module_of(argv), *map(str, argv)], capture_output=True, text=True,
+                          env=ENV, timeout=kw.pop("timeout", 180), **kw)
 
 
 def _proc_one_line(proc, *fragments) -> str:
@@ -193,7 +207,7 @@ def _default_sigint() -> None:
 
 
 def _start(argv) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "tpf", *map(str, argv)], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", module_of(argv), *map(str, argv)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_default_sigint)
 
 
@@ -498,7 +512,7 @@ TRACK_REQUESTS = {
 @pytest.mark.parametrize("name", list(TRACK_REQUESTS))
 def test_run_requests_refused_before_work(capsys, monkeypatch, name):
     import tpf.cli as tcli
-    import tpf.analysis.sweep as tsweep
+    import tpfbook.sweep as tsweep
 
     def no_work(*a, **k):
         raise AssertionError("work started before the request was checked")

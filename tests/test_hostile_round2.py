@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 import bad_input_catalogue as faults
-from test_hostile import _one_line, cli   # exit 2 and one clean line on stderr: the first round's check
+from test_hostile import _one_line, cli, module_of   # exit 2 and one clean line on stderr: the first round's check
 from tpf.cli import main
 from tpf.data.schema import read_directory, read_trial
 from tpf.errors import BusyError, DataError, FileAccessError, MissingFileError, ParameterError, TPFError
@@ -37,7 +37,8 @@ from tpf.validate import MAX_FREQUENCIES, MAX_REPEATS, MAX_SEED, cpu_count
 
 REPO = Path(__file__).absolute().parent.parent
 # no empty entry: an empty PYTHONPATH entry is the working directory, which one test removes
-ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), str(REPO / "book"),
+                                                               os.environ.get("PYTHONPATH", "")) if p))
 ENV.pop("TPF_DATA_DIR", None)
 ROOT = os.geteuid() == 0
 NOBODY = 65534
@@ -59,7 +60,7 @@ def _unprivileged() -> None:
 
 
 def _run(argv, env=None, unprivileged=False, timeout=180, **kw):  # noqa: D103 - cwd may be given in kw
-    args = [sys.executable, "-m", "tpf", *[a if isinstance(a, bytes) else str(a) for a in argv]]
+    args = [sys.executable, "-m", module_of(argv), *[a if isinstance(a, bytes) else str(a) for a in argv]]
     return subprocess.run(args, capture_output=True, text=True, env=env or ENV, timeout=timeout,
                           preexec_fn=_unprivileged if unprivileged else _sigint_default, **kw)
 
@@ -133,7 +134,7 @@ def _mknod_char(path: Path, like: str = "/dev/null") -> None:
 def test_bounds_output_target_checked_before_solving(tmp_path, capsys, monkeypatch, kind):
     """Before: --force replaced a FIFO or a device node by a regular file, a dangling symlink was replaced
     without --force, and a directory target failed after the solve, leaving ``out.json.tmp``."""
-    import tpf.analysis.bound as bound
+    import tpfbook.bounds as bound
 
     monkeypatch.setattr(bound, "compute_bounds", _fail_if_called)
     out = tmp_path / "out.json"
@@ -162,7 +163,7 @@ def test_bounds_output_over_the_file_size_limit_leaves_nothing(tmp_path):
         _sigint_default()
         resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200))
 
-    proc = subprocess.run([sys.executable, "-m", "tpf", "bounds", "--quiet", "--no-antagonistic", "--frequencies",
+    proc = subprocess.run([sys.executable, "-m", "tpfbook", "bounds", "--quiet", "--no-antagonistic", "--frequencies",
                            "0.1", "--output", str(tmp_path / "out.json")], capture_output=True, text=True, env=ENV,
                           timeout=180, preexec_fn=limit)
     _proc_one_line(proc, "out.json", "file too large")
@@ -170,9 +171,9 @@ def test_bounds_output_over_the_file_size_limit_leaves_nothing(tmp_path):
 
 
 def test_monte_carlo_output_checked_before_the_runs(tmp_path, capsys, monkeypatch):
-    import tpf.cli as tpfcli
+    import tpfbook.cli as bookcli
 
-    monkeypatch.setattr(tpfcli, "_identify", _fail_if_called)
+    monkeypatch.setattr(bookcli, "identify_directory", _fail_if_called)
     out = tmp_path / "mc.json"
     out.write_text("{}\n")
     cli(capsys, "monte-carlo", "--output", out, fragments=("mc.json", "already exists"))
@@ -331,7 +332,7 @@ def test_a_signal_to_the_sweep_ends_its_workers(tmp_path, sig):
     """Before: SIGTERM left two ~170 MB workers owned by PID 1, blocked on a pipe, alive a minute later."""
     if cpu_count() < 2:
         pytest.skip("needs two CPUs for two workers")
-    proc = subprocess.Popen([sys.executable, "-m", "tpf", "sweep", "--workers", "2", "--json", "--frequencies",
+    proc = subprocess.Popen([sys.executable, "-m", "tpfbook", "sweep", "--workers", "2", "--json", "--frequencies",
                              "0.05", "0.06", "0.07", "0.08", "0.09", "0.1"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_sigint_default)
     try:
@@ -406,8 +407,8 @@ def test_numbers_are_bounded(tmp_path, capsys, monkeypatch, argv, expect):
 
 
 def test_library_bounds_the_same_numbers(tmp_path):
-    from tpf.analysis.bench import bench
-    from tpf.analysis.sweep import sweep_report
+    from tpfbook.bench import bench
+    from tpfbook.sweep import sweep_report
     from tpf.experiments import generate_identification_data
 
     with pytest.raises(ParameterError, match="seed must be from 0"):
@@ -698,7 +699,7 @@ def test_import_and_safe_writes_work_without_fcntl(tmp_path):
 ], ids=["tiny_frequency", "inf_interval", "huge_interval", "tiny_interval", "denormal_frequency"])
 def test_bounds_refuses_problems_too_large_to_build(tmp_path, capsys, monkeypatch, extra, expect):
     """Before: OverflowError or "ValueError: Maximum allowed size exceeded" tracebacks from the solver setup."""
-    import tpf.analysis.bound as bound
+    import tpfbook.bounds as bound
 
     monkeypatch.setattr(bound, "compute_bounds", _fail_if_called)
     cli(capsys, "bounds", "--quiet", "--output", tmp_path / "o.json", *extra, fragments=(expect,))

@@ -30,7 +30,7 @@ from tpf.control.kalman import (
     make_kalman_controller,
     process_noise_from_residuals,
 )
-from tpf.analysis.estimation import nis_bounds, readings_of_run, replay
+from tpfbook.estimation import nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments

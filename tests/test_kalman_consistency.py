@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import pytest
 
-from tpf.analysis.estimation import (COVERAGE_FREQUENCIES_HZ, COVERAGE_SEEDS, TUNING_FREQUENCIES_HZ, TUNING_SEEDS,
+from tpfbook.estimation import (COVERAGE_FREQUENCIES_HZ, COVERAGE_SEEDS, TUNING_FREQUENCIES_HZ, TUNING_SEEDS,
                                      coverage_across_seeds, two_sigma_coverage)
 from tpf.control.kalman import FIBRE_NOISE_FACTOR, design_kalman
 from tpf.loop import tracking_run

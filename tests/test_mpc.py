@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.analysis.faults import default_scenarios, run_suite
-from tpf.analysis.sweep import resolve_controllers
+from tpfbook.faults import default_scenarios, run_suite
+from tpfbook.sweep import resolve_controllers
 from tpf.control.factory import (CONTROLLERS, PREDICTIVE_CONTROLLERS, angle_model_for, build_controller,
                                 predictive_angle_model)
 from tpf.control.interface import FAULT_READING
@@ -17,8 +17,8 @@ from tpf.loop import tracking_run
 from tpf.models import simulate_angle
 from tpf.params import COPPER_TCR_PER_K, RigParams
 from tpf.rig.virtual import VirtualRig
-from tpf.analysis.reproducibility import TOLERANCES
-from tpf.analysis.robustness import (MC_PREDICTIVE_PATH, REIDENTIFIED_MPC, identified_on_rig, load_monte_carlo,
+from tpfbook.reproducibility import TOLERANCES
+from tpfbook.montecarlo import (MC_PREDICTIVE_PATH, REIDENTIFIED_MPC, identified_on_rig, load_monte_carlo,
                                     predictive_monte_carlo)
 
 
@@ -124,7 +124,7 @@ def test_predictive_controllers_pass_fault_scenarios(identified):
 def test_stored_predictive_monte_carlo_recomputes(identified, data_dir):
     """tpf/data/robustness holds preview and MPC on the 200 Monte Carlo rigs at 0.06 Hz; recompute two rigs.
 
-    To the measured closed-loop tolerance (tpf.analysis.reproducibility): the stored file may come from
+    To the measured closed-loop tolerance (tpfbook.reproducibility): the stored file may come from
     another machine, where SIMD and BLAS rounding send the loops down other, equally good paths.
     """
 

@@ -3,7 +3,7 @@
 The full study (every rig, controller, frequency and ten seeds) takes minutes;
 this recomputes one rig at one frequency for one seed and two controllers and
 holds the stored numbers to the measured tolerances of
-:data:`tpf.analysis.reproducibility.TOLERANCES`: closed-loop RMS and bound as
+:data:`tpfbook.reproducibility.TOLERANCES`: closed-loop RMS and bound as
 they are; the validation errors to ten times the identification's (they are
 computed from fitted coefficients, each within it).
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tpf.analysis.reproducibility import TOLERANCES
+from tpfbook.reproducibility import TOLERANCES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "book"))
 structures = pytest.importorskip("tpfbook.structures")

@@ -12,7 +12,7 @@ import pytest
 import tpf
 from tpf import cli
 from tpf.progress import open_bar, terminal_bar
-from tpf.analysis.sweep import sweep
+from tpfbook.sweep import sweep
 
 
 class Counter:

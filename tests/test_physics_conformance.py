@@ -4,7 +4,7 @@ The node rates are one plain-arithmetic function used by all backends. The
 convection law, the joint and the instruments have hand-written kernels, one
 per backend: Numba scalars (:mod:`tpf.rig.core`, the single-run rig), NumPy
 arrays (:class:`tpf.batch.BatchedRig`) and CasADi symbols
-(:mod:`tpf.analysis.bound`). This test holds each of them to the readable
+(:mod:`tpf.rig.casadi`). This test holds each of them to the readable
 definition: rates to 1e-12 relative, one integrator step to 1e-12 of its
 increment (plus the rounding of the state itself), quantised instruments to
 the step of their converter.
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tpf import ControllerSpec, desired_angle_deg, run
-from tpf.analysis import bound
+from tpf.rig import casadi as bound
 from tpf.batch import BatchedController
 from tpf.batch import BatchedRig
 from tpf.params import RigParams

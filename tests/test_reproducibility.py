@@ -8,7 +8,7 @@ import pytest
 from tpf.data.schema import read_directory
 from tpf.errors import ParameterError
 from tpf.loop import tracking_run
-from tpf.analysis.reproducibility import TOLERANCES, compare_runs, measure_reproducibility, nudged_identification
+from tpfbook.reproducibility import TOLERANCES, compare_runs, measure_reproducibility, nudged_identification
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ import pytest
 from tpf.batch import ControllerSpec, RunSpec, tracking_batch
 from tpf.errors import ParameterError
 from tpf.params import RigParams
-from tpf.analysis.reproducibility import TOLERANCES
-from tpf.analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
-from tpf.analysis.robustness import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
+from tpfbook.reproducibility import TOLERANCES
+from tpfbook.montecarlo import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
+from tpfbook.montecarlo import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
                             drifted_rigs, monte_carlo, robustness_controllers)
 
 

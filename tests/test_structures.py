@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tpf import RigParams, RigStructure, VirtualRig
-from tpf.analysis import bound
+from tpfbook import bounds as bound
 from tpf.batch import BatchedRig
 from tpf.errors import ParameterError
 from tpf.rig import core, physics

@@ -15,9 +15,9 @@ from tpf.errors import ParameterError
 from tpf.control.factory import build_controller
 from tpf.loop import tracking_run
 from tpf.params import ControllerConfig
-from tpf.analysis.reproducibility import TOLERANCES
+from tpfbook.reproducibility import TOLERANCES
 from tpf.rig.virtual import VirtualRig
-from tpf.analysis.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
+from tpfbook.sweep import SWEEP_FREQUENCIES, crossing_frequency, stored_bounds, sweep
 from tpf.control.variants import VariantController
 
 FREQS = (0.08, 0.11, 0.14)

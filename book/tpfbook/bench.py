@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -24,7 +26,7 @@ from tpf.params import AngleModel, ThermalModel
 from tpf.rig.virtual import VirtualRig
 from tpf.validate import check_repeats
 
-__all__ = ["bench", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
+__all__ = ["bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
            "REAL_TIME_BUDGET_S"]
 
 #: Controllers whose compute per sample ``bench`` measures (``controller_step_s``).
@@ -129,6 +131,19 @@ def _step_summary(times: list[float]) -> dict[str, float]:
             "samples": int(a.size), "real_time": bool(np.percentile(a, 99) < REAL_TIME_BUDGET_S)}
 
 
+def import_times(repeats: int = 9) -> list[float]:
+    """Wall times [s] of ``python -c "import tpf"``, each in a fresh interpreter (its start-up included).
+
+    The interpreter and its environment are this process's (``sys.executable``, ``os.environ``).
+    """
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import tpf"], check=True, capture_output=True, timeout=120)
+        times.append(time.perf_counter() - t0)
+    return times
+
+
 def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> dict[str, float]:
     """The benchmark figures (the ``bench --json`` contract).
 
@@ -139,8 +154,9 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
     ``controller_step_s``: per controller, the median and 99th percentile
     (and maximum) of one sample's compute [s] (:func:`controller_step_times`),
     and whether the 99th percentile is inside :data:`REAL_TIME_BUDGET_S`.
-    ``load_average_1min``: the machine's load when measured (other work
-    slows every figure).
+    ``import_median_s``: median wall time of ``python -c "import tpf"`` in a
+    fresh process (:func:`import_times`). ``load_average_1min``: the
+    machine's load when measured (other work slows every figure).
     """
     check_repeats(repeats)
     check_repeats(batched_repeats, "batched_repeats")
@@ -153,6 +169,7 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "real_time_factor": 100.0 / med,
         "rig_only_100s_median_s": statistics.median(rig_only_times(repeats)),
         "repeats": repeats,
+        "import_median_s": statistics.median(import_times(repeats)),
     }
     out["controller_step_s"] = {name: _step_summary(t) for name, t in controller_step_times().items()}
     out["load_average_1min"] = os.getloadavg()[0]

@@ -35,7 +35,6 @@ cheap part and compares it with the stored file to the measured tolerances.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -58,7 +57,7 @@ from tpf.control.kalman import KalmanDesign, design_kalman, make_kalman_controll
 from tpf.loop import RunResult, tracking_run
 from tpf.params import RigParams
 from tpf.rig.virtual import VirtualRig
-from tpf.safeio import atomic_write_bytes, check_writable_target
+from tpf.safeio import atomic_write_bytes
 
 from ._paths import book_data_path
 from .montecarlo import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
@@ -66,7 +65,7 @@ from .show import Table
 
 __all__ = ["TOLERANCES", "Tolerance", "SpreadRow", "ReproducibilityReport", "RunComparison", "compare_runs",
            "nudged_identification", "measure_reproducibility", "QUANTISED_SIGNALS", "CONTINUOUS_SIGNALS",
-           "DEFAULT_PATH", "COMMAND", "StoredReproducibility", "measure", "load", "main"]
+           "DEFAULT_PATH", "COMMAND", "StoredReproducibility", "measure", "load", "write_measurement", "main"]
 
 
 @dataclass(frozen=True)
@@ -493,21 +492,19 @@ def load(path: str | Path = DEFAULT_PATH) -> StoredReproducibility:
         return StoredReproducibility(json.load(fh))
 
 
+def write_measurement(output: str | Path = DEFAULT_PATH, force: bool = False) -> Path:
+    """Measure (:func:`measure`, a few minutes; progress on stderr) and store the result at ``output``."""
+    result = measure(progress=lambda label: print(label, file=sys.stderr, flush=True))
+    text = json.dumps(result, indent=1, allow_nan=False) + "\n"
+    atomic_write_bytes(Path(output), text.encode(), force=force, make_parents=True)
+    return Path(output)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tpfbook.reproducibility", description=__doc__.split("\n")[0])
-    parser.add_argument("--output", type=Path, default=DEFAULT_PATH, help="where to write the JSON file")
-    parser.add_argument("--force", action="store_true", help="replace an existing file")
-    args = parser.parse_args(argv)
-    try:
-        check_writable_target(args.output, force=args.force, make_parents=True)   # before minutes of work
-        result = measure(progress=lambda label: print(label, file=sys.stderr, flush=True))
-        text = json.dumps(result, indent=1, allow_nan=False) + "\n"
-        atomic_write_bytes(args.output, text.encode(), force=args.force, make_parents=True)
-    except tpf.TPFError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.output}")
-    return 0
+    """``python -m tpfbook.reproducibility [--output PATH] [--force]``: ``python -m tpfbook reproducibility``."""
+    from .cli import main as book_main
+
+    return book_main(["reproducibility", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
