@@ -4,6 +4,9 @@
 #   make lab    install JupyterLab too, and open the book's chapters in it
 #   make test-python   pytest on every Python 3.11, 3.12, 3.13 found (fresh venvs, non-editable)
 #   make test-no-avx512   make test's checks with NumPy's AVX-512 kernels off
+# The book's studies, one command each (python -m tpfbook COMMAND; README "Where the studies live"):
+#   make sweep  make bench  make faults   print the study (BOOK_ARGS=--json for its JSON)
+#   make bounds  make monte-carlo  make book-reproducibility   recompute a stored result in book/data
 # Everything is installed into .venv from requirements.lock (PyPI only);
 # `make lab` adds requirements-lab.lock.
 
@@ -12,7 +15,8 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test pytest nbval book book-cold book-reproducibility check-book bench data clean lab test-python test-no-avx512
+.PHONY: install test pytest nbval book book-cold book-reproducibility check-book bench sweep faults bounds monte-carlo \
+        data clean lab test-python test-no-avx512
 
 install: $(STAMP)
 
@@ -83,17 +87,38 @@ book-cold:
 	rm -rf $(BOOK_CACHE) $(BOOK_HASH)
 	$(MAKE) --no-print-directory book
 
+# The book's studies: python -m tpfbook COMMAND from book/ (tpfbook beside the chapters, whatever is installed).
+TPFBOOK  = cd book && $(abspath $(PY)) -m tpfbook
+BOOK_ARGS ?=
+
 # The stored reproducibility measurement of the appendix (a few minutes; its test recomputes a part).
 book-reproducibility: install
-	cd book && ../$(PY) -m tpfbook.reproducibility --force
+	$(TPFBOOK) reproducibility --force
+
+# The stored achievable bounds, book/data/bounds/bounds.json (CasADi + IPOPT, about 1.5 minutes).
+bounds: install
+	$(TPFBOOK) bounds --force
+
+# The stored Monte Carlo of the single-run and the predictive controllers, book/data/robustness (minutes).
+monte-carlo: install
+	$(TPFBOOK) monte-carlo --force
+	$(TPFBOOK) monte-carlo --predictive --force
+
+# The frequency sweep and the fault-scenario suite, printed.
+sweep: install
+	$(TPFBOOK) sweep $(BOOK_ARGS)
+
+faults: install
+	$(TPFBOOK) faults $(BOOK_ARGS)
 
 check-book: book
 	@command -v chromium >/dev/null || { echo "installing Debian's chromium for the browser check"; \
 	  (apt-get update -qq && apt-get install -y -qq chromium) >/dev/null; }
 	MPLBACKEND=Agg $(PY) -m pytest -q tests/browser
 
+# Median wall times: a 100 s closed loop, a batch of 1,000, the controllers' step, `import tpf`.
 bench: install
-	$(PY) -m tpf bench
+	$(TPFBOOK) bench $(BOOK_ARGS)
 
 data: install
 	$(PY) -m tpf generate-data tpf/data/identification --seed 0 --force

@@ -686,7 +686,8 @@ def load_monte_carlo(path: str | Path = MC_EXTRAS_PATH) -> MonteCarloStudy:
     """Read a study written by :func:`save_monte_carlo` (its drifts must be among :data:`DRIFTABLE`)."""
     path = Path(path)
     if not path.is_file():
-        raise MissingFileError(f"{path}: no stored Monte Carlo (make it with {MC_EXTRAS_COMMAND})")
+        command = MC_PREDICTIVE_COMMAND if path == MC_PREDICTIVE_PATH else MC_EXTRAS_COMMAND
+        raise MissingFileError(f"{path}: no stored Monte Carlo (make it with {command})")
     raw = json.loads(path.read_text())
     by_label = {d.label: d for d in DRIFTABLE}
     try:
