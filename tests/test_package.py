@@ -72,9 +72,9 @@ def test_cli_decides(monkeypatch, json_flag, shown):
     term = FakeTerminal()
     monkeypatch.setattr(sys, "stderr", term)
     args = cli.build_parser().parse_args(["reproduce", *json_flag])
-    assert (cli._progress(args) is not None) is shown
+    assert (cli.progress_bar(args) is not None) is shown
     monkeypatch.setattr(sys, "stderr", io.StringIO())   # not a terminal: never
-    assert cli._progress(args) is None
+    assert cli.progress_bar(args) is None
 
 
 def test_version_is_one_string():

@@ -15,15 +15,9 @@ import time
 
 import numpy as np
 
-from tpf.batch import ControllerSpec, RunSpec, tracking_batch
-from tpf import data_dir as shipped_data_dir
-from tpf.experiments import desired_angle_deg
-from tpf.identify import identify
-from tpf.control.factory import build_controller
-from tpf.loop import run
+from tpf import (AngleModel, ControllerSpec, RunSpec, ThermalModel, VirtualRig, build_controller,
+                 data_dir as shipped_data_dir, desired_angle_deg, identify, run, tracking_batch)
 from tpf.control.preview import SinusoidReference
-from tpf.params import AngleModel, ThermalModel
-from tpf.rig.virtual import VirtualRig
 from tpf.validate import check_repeats
 
 __all__ = ["bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",

@@ -80,13 +80,10 @@ from typing import Any
 
 import numpy as np
 
-from tpf.errors import DataError, MissingFileError, ParameterError
-from tpf import paper
-from tpf.loop import TRAJECTORY_START_S, run
-from tpf.params import RigParams
+from tpf import ParameterError, Reading, RigParams, VirtualRig, paper, run
+from tpf.errors import DataError, MissingFileError
+from tpf.loop import TRAJECTORY_START_S
 from tpf.rig.casadi import noise_free_params, params_digest, rest_state, rig_rates_function, state_size
-from tpf.rig.interface import Reading
-from tpf.rig.virtual import VirtualRig
 from tpf.progress import ProgressLike, open_bar
 from tpf.safeio import atomic_write_bytes
 

@@ -30,12 +30,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from tpf import paper
-from tpf.errors import ParameterError
-from tpf.experiments import generate_identification_data
-from tpf.identify import identify
-from tpf.loop import tracking_run
-from tpf.params import RigParams
+from tpf import ParameterError, RigParams, generate_identification_data, identify, paper, tracking_run
 
 __all__ = ["PAPER_FEEDBACK_RMS", "PAPER_PROPOSED_RMS", "DEFAULT_GRID", "CalibrationPoint", "evaluate_rig",
            "calibrate_rig", "with_fibre", "apply", "steady_angle_at", "cooling_time_constant"]

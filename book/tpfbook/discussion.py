@@ -39,10 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tpf.batch import BatchedRig, BatchResult, ControllerSpec, RunSpec, run_open_loop, tracking_batch
-from tpf.errors import ParameterError
-from tpf.loop import TRAJECTORY_START_S, RunResult
-from tpf.params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from tpf import (AngleModel, ControllerConfig, ControllerSpec, ParameterError, RigParams, RunResult, RunSpec,
+                 ThermalModel, tracking_batch)
+from tpf.batch import BatchedRig, BatchResult, run_open_loop
+from tpf.loop import TRAJECTORY_START_S
 from tpf.control.variants import ANTI_WINDUP
 
 __all__ = [

@@ -14,13 +14,10 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from tpf import paper
-from tpf.control.estimate import EstimatorOptions, ModelEstimator
+from tpf import (AngleModel, Bridge, EstimatorOptions, ModelEstimator, ParameterError, RigParams, RunResult,
+                 ThermalModel, VirtualRig, paper, tracking_run)
 from tpf.control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
-from tpf.errors import ParameterError, ProvenanceError
-from tpf.loop import RunResult, tracking_run
-from tpf.params import AngleModel, Bridge, RigParams, ThermalModel
-from tpf.rig.virtual import VirtualRig
+from tpf.errors import ProvenanceError
 
 __all__ = [
     "replay_estimators",

@@ -48,14 +48,12 @@ from typing import Any
 import numpy as np
 
 from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
-from tpf.control.interface import FAULT_CALIBRATING, FAULT_NONE
-from tpf.errors import ParameterError
-from tpf.loop import TRAJECTORY_START_S, tracking_run
-from tpf.params import AngleModel, ControllerConfig, RigParams, ThermalModel
+from tpf import (AngleModel, ControllerConfig, FAULT_CALIBRATING, FAULT_NONE, ParameterError, RigParams, ThermalModel,
+                 VirtualRig, tracking_run)
+from tpf.loop import TRAJECTORY_START_S
 from tpf.rig.faults import (ABSURD_BAND, NOMINAL_HEATER_OHM, AmbientStep, CameraLost, DASaturated, Fault, FaultyRig,
                             HeaterOpen, HeaterShort, Interlock, ReadingDelayed, ReadingLost, ReadingSpikes,
                             ReadingStuck, absurd_readings)
-from tpf.rig.virtual import VirtualRig
 
 __all__ = [
     # re-exported from tpf.rig.faults

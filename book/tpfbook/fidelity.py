@@ -36,17 +36,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import optimize
 
-from tpf.control import EstimatedTemperatureController
-from tpf.control.factory import ControllerSpec, build_controller
+from tpf import (AngleInverse, AngleModel, ControllerSpec, EstimatedTemperatureController, ParameterError, RigParams,
+                 RunResult, ThermalModel, VirtualRig, build_controller, generate_identification_data, identify,
+                 tracking_run)
 from tpf.control.preview import SinusoidReference
-from tpf.errors import ParameterError
-from tpf.experiments import generate_identification_data
-from tpf.identify import identify
-from tpf.loop import TRAJECTORY_START_S, RunResult, tracking_run
-from tpf.models import AngleInverse
+from tpf.loop import TRAJECTORY_START_S
 from tpf.paper import TABLE_III_RMS_DEG
-from tpf.params import AngleModel, RigParams, ThermalModel
-from tpf.rig import VirtualRig
 
 FREQS = (0.03, 0.06)
 CONTROLLERS = ("feedback", "proposed")

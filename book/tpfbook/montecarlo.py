@@ -41,17 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from tpf.batch import ControllerSpec, RunSpec, tracking_batch
-from tpf import paper
+from tpf import (AngleModel, ControllerSpec, EstimatorOptions, ParameterError, RigParams, RunSpec, ThermalModel,
+                 build_controller, generate_identification_data, identify, paper, tracking_batch)
 from tpf.control.antagonistic import make_antagonistic_controller
 from tpf.control.kalman import design_kalman, make_kalman_controller
-from tpf.data.schema import atomic_write_text
-from tpf.errors import DataError, MissingFileError, ParameterError, ProvenanceError
-from tpf.control.estimate import EstimatorOptions
-from tpf.control.factory import build_controller
-from tpf.experiments import generate_identification_data
-from tpf.identify import identify
-from tpf.params import AngleModel, RigParams, ThermalModel
+from tpf.data import atomic_write_text
+from tpf.errors import DataError, MissingFileError, ProvenanceError
 from tpf.progress import ProgressLike, open_bar
 from ._paths import book_data_path
 from .sweep import resolve_controllers, run_single_jobs

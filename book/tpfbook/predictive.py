@@ -16,10 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tpf.control.factory import build_controller
-from tpf.loop import tracking_run
-from tpf.params import AngleModel, ThermalModel
-from tpf.rig.virtual import VirtualRig
+from tpf import AngleModel, ThermalModel, VirtualRig, build_controller, tracking_run
 
 __all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
 

@@ -49,14 +49,10 @@ import numpy as np
 
 import tpf
 
-from tpf.data.schema import IdentificationData
-from tpf.errors import ParameterError
+from tpf.data import IdentificationData
+from tpf import IdentificationResult, ParameterError, RigParams, RunResult, VirtualRig, identify, tracking_run
 from .bounds import load_bounds, solve_bound
-from tpf.identify import IdentificationResult, identify
 from tpf.control.kalman import KalmanDesign, design_kalman, make_kalman_controller
-from tpf.loop import RunResult, tracking_run
-from tpf.params import RigParams
-from tpf.rig.virtual import VirtualRig
 from tpf.safeio import atomic_write_bytes
 
 from ._paths import book_data_path

@@ -37,8 +37,8 @@ import numpy as np
 
 import tpf
 from .bounds import BoundSolver
-from tpf.errors import TPFError
-from tpf.rig.structures import STRUCTURE_VARIANTS, VARIANT_NAMES, variant_params
+from tpf import TPFError, variant_params
+from tpf.rig.structures import STRUCTURE_VARIANTS, VARIANT_NAMES
 
 __all__ = ["RIGS", "CONTROLLER_KINDS", "SCORED_SEEDS", "FREQUENCIES", "PERIODS", "SCORED_PERIODS", "RECORD_SEED", "GOAL", "STORED_PATH",
            "RECOMPUTE_COMMAND", "rig_study", "run_study", "load_study", "variants_rows", "selection_rows",

@@ -48,21 +48,17 @@ from typing import Any
 import numpy as np
 
 from tpfbook.calibrate import PAPER_FEEDBACK_RMS, CalibrationPoint, apply, evaluate_rig
-from tpf.control.pi import EstimatedTemperatureController
-from tpf.data.schema import IdentificationData, Trial
-from tpf.errors import ParameterError
-from tpf.control.estimate import EstimatorOptions, ModelEstimator
-from tpf.experiments import desired_angle_deg, run_step_experiment
-from tpf.identify import (IdentificationResult, PreparedTrial, fit_thermal_equation_error,
-                       fit_thermal_output_error, prepare_trial)
-from tpf.batch import RunSpec, tracking_batch
-from tpf.control.factory import ControllerSpec
-from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S, RunResult, tracking_run
-from tpf.models import (AngleInverse, angle_inverse_coefficients, bridge_output, bridge_resistance,
-                     power_partials, simulate_angle, simulate_thermal, thermal_model_from_physics)
+from tpf import (AngleInverse, AngleModel, Bridge, ControllerConfig, ControllerSpec, EstimatedTemperatureController,
+                 EstimatorOptions, IdentificationResult, ModelEstimator, ParameterError, RigParams, RunResult, RunSpec,
+                 ThermalModel, VirtualRig, desired_angle_deg, tracking_batch, tracking_run)
+from tpf.data import IdentificationData, Trial
+from tpf.experiments import run_step_experiment
+from tpf.identify import PreparedTrial, fit_thermal_equation_error, fit_thermal_output_error, prepare_trial
+from tpf.loop import CONTROLLERS, DEFAULT_PERIODS, SCORED_PERIODS, TRAJECTORY_START_S
+from tpf.models import (angle_inverse_coefficients, bridge_output, bridge_resistance, power_partials, simulate_angle,
+                        simulate_thermal, thermal_model_from_physics)
 from tpf.rig.physics import FibreConstants, mixed_convection_h, radiative_flux
-from tpf.params import AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, ThermalModel
-from tpf.rig.virtual import VirtualRig
+from tpf.params import FibreParams, Instruments
 
 __all__ = [
     # chapter 4

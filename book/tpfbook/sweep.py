@@ -36,18 +36,14 @@ from typing import Any
 import numpy as np
 
 from .bounds import SWEEP_FREQUENCIES, load_bounds
-from tpf.batch import ControllerSpec, RunSpec, tracking_batch
+from tpf import (AngleModel, ControllerSpec, IdentificationResult, ParameterError, RigParams, RunSpec, TPFError,
+                 ThermalModel, VirtualRig, data_dir as shipped_data_dir, identify, tracking_batch, tracking_run)
 from tpf.control.antagonistic import make_antagonistic_controller
 from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
 from tpf.control.kalman import design_kalman, make_kalman_controller
 from tpf.control.mpc import make_mpc_controller
 from tpf.control.preview import make_preview_controller
-from tpf import data_dir as shipped_data_dir
-from tpf.errors import ParameterError, TPFError
-from tpf.identify import IdentificationResult, identify
-from tpf.loop import DEFAULT_PERIODS, tracking_run
-from tpf.params import AngleModel, RigParams, ThermalModel
-from tpf.rig.virtual import VirtualRig
+from tpf.loop import DEFAULT_PERIODS
 from tpf.validate import check_frequencies, check_run_request, check_workers
 from tpf.workers import process_pool
 from tpf.progress import ProgressLike, open_bar
