@@ -89,6 +89,7 @@ from tpf.safeio import atomic_write_bytes
 
 from ._paths import book_data_path
 
+# rig_rates_function, state_size, noise_free_params and params_digest are tpf.rig.casadi's (imported above).
 __all__ = [
     "BoundSettings",
     "BoundResult",
@@ -96,13 +97,9 @@ __all__ = [
     "BoundSolver",
     "RigValidation",
     "InputSequence",
-    "rig_rates_function",
-    "state_size",
     "solve_bound",
     "compute_bounds",
     "validate_on_rig",
-    "noise_free_params",
-    "params_digest",
     "default_bounds_path",
     "load_bounds",
     "bound_rms",

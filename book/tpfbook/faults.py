@@ -55,27 +55,13 @@ from tpf.rig.faults import (ABSURD_BAND, NOMINAL_HEATER_OHM, AmbientStep, Camera
                             HeaterOpen, HeaterShort, Interlock, ReadingDelayed, ReadingLost, ReadingSpikes,
                             ReadingStuck, absurd_readings)
 
+# The faults, FaultyRig, Interlock, AmbientStep, absurd_readings, ABSURD_BAND and NOMINAL_HEATER_OHM are
+# tpf.rig.faults' (imported above, so that ``from tpfbook.faults import Interlock`` works; documented there).
 __all__ = [
-    # re-exported from tpf.rig.faults
-    "ABSURD_BAND",
-    "NOMINAL_HEATER_OHM",
-    "Fault",
-    "ReadingLost",
-    "ReadingStuck",
-    "ReadingSpikes",
-    "ReadingDelayed",
-    "HeaterOpen",
-    "HeaterShort",
-    "DASaturated",
-    "CameraLost",
-    "AmbientStep",
-    "Interlock",
-    "FaultyRig",
     "Scenario",
     "ScenarioOutcome",
     "FaultReport",
     "default_scenarios",
-    "absurd_readings",
     "recovery_time",
     "RECOVERY_FACTOR",
     "RECOVERY_MARGIN_DEG",
