@@ -130,6 +130,7 @@ def with_book(installed, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("book")
     src = tmp / "src"
     shutil.copytree(REPO / "book" / "tpfbook", src / "tpfbook", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(REPO / "book" / "data", src / "data")   # the stored results, shipped inside tpfbook
     for name in ("pyproject.toml", "calibration_surface.py"):
         shutil.copy2(REPO / "book" / name, src / name)
     build = _run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
@@ -168,5 +169,5 @@ def test_a_chapter_runs_from_a_temporary_directory_after_a_non_editable_install(
     assert Path(executable).parent == with_book.parent, "the kernel is not the fresh environment's python"
     for f in (tpf_file, tpfbook_file):
         assert not Path(f).is_relative_to(REPO), f"the chapter imported the source tree ({f})"
-    assert surface == "True"   # the calibration surface chapter 4 reads is shipped with tpf's data
+    assert surface == "True"   # the calibration surface chapter 4 reads is shipped with tpfbook
     assert (work / "executed.ipynb").stat().st_size > 0

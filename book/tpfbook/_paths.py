@@ -6,8 +6,10 @@ from pathlib import Path
 
 __all__ = ["BOOK_DATA", "book_data_path"]
 
-#: ``book/data``: the stored results of the studies (bounds, Monte Carlo, calibration, reproducibility).
-BOOK_DATA = Path(__file__).resolve().parent.parent / "data"
+_HERE = Path(__file__).resolve().parent
+#: ``book/data``: the stored results of the studies (bounds, Monte Carlo, calibration, reproducibility);
+#: in an installed (non-editable) tpfbook, the copy shipped inside the package (``tpfbook/data``).
+BOOK_DATA = _HERE / "data" if (_HERE / "data").is_dir() else _HERE.parent / "data"
 
 
 def book_data_path(*parts: str) -> Path:
