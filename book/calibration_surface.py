@@ -12,7 +12,7 @@ Run from the repository root::
 
     python book/calibration_surface.py --force
 
-which writes ``data/calibration/surface.json`` (see ``data/README.md``).
+which writes ``book/data/calibration/surface.json`` (see ``book/data/README.md``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The stored calibration surface (data/calibration/surface.json) against a live evaluation."""
+"""The stored calibration surface (book/data/calibration/surface.json) against a live evaluation."""
 
 import json
 from pathlib import Path
@@ -8,7 +8,7 @@ import pytest
 from tpfbook.calibrate import evaluate_rig
 from tpf.params import RigParams
 
-SURFACE = Path(__file__).resolve().parent.parent / "data" / "calibration" / "surface.json"
+SURFACE = Path(__file__).resolve().parent.parent / "book" / "data" / "calibration" / "surface.json"
 
 
 def test_stored_surface_matches_the_calibrated_point():

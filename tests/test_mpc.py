@@ -122,7 +122,7 @@ def test_predictive_controllers_pass_fault_scenarios(identified):
 
 
 def test_stored_predictive_monte_carlo_recomputes(identified, data_dir):
-    """tpf/data/robustness holds preview and MPC on the 200 Monte Carlo rigs at 0.06 Hz; recompute two rigs.
+    """book/data/robustness holds preview and MPC on the 200 Monte Carlo rigs at 0.06 Hz; recompute two rigs.
 
     To the measured closed-loop tolerance (tpfbook.reproducibility): the stored file may come from
     another machine, where SIMD and BLAS rounding send the loops down other, equally good paths.

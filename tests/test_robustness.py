@@ -128,7 +128,7 @@ def test_studies_merge_over_the_same_rigs(identified):
 
 @pytest.mark.parametrize("nudge", [False, True], ids=["as identified", "b1 one ulp larger"])
 def test_stored_monte_carlo_of_the_single_run_controllers_recomputes(identified, data_dir, nudge):
-    """data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs.
+    """book/data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs.
 
     The stored file was made on another machine: the identification fits and
     the Kalman filter's matrix products differ there by ulps, and a closed loop

@@ -308,9 +308,9 @@ def measure_reproducibility(data: IdentificationData, ident: IdentificationResul
     seeds
         Other noise seeds, for the physical spread; ``seed`` is the nominal one.
     stored
-        Also recompute the stored results: the bound at 0.06 Hz (``data/bounds``,
+        Also recompute the stored results: the bound at 0.06 Hz (``book/data/bounds``,
         cold solves on the calibrated and a nudged rig) and the first two rigs
-        of the stored Monte Carlo (``data/robustness``, as identified and with
+        of the stored Monte Carlo (``book/data/robustness``, as identified and with
         ``b1`` one ulp larger). Their spread is the distance to the stored value,
         which was computed on another machine.
     progress
