@@ -349,7 +349,7 @@ def test_a_signal_to_the_sweep_ends_its_workers(tmp_path, sig):
         if proc.poll() is None:
             proc.kill()
     if sig == signal.SIGTERM:
-        assert proc.returncode == 143 and err.strip() == "tpf: terminated; nothing half-written was left", err
+        assert proc.returncode == 143 and err.strip() == "tpfbook: terminated; nothing half-written was left", err
     t0 = time.monotonic()
     while any(_alive(w) for w in workers) and time.monotonic() - t0 < 20:
         time.sleep(0.1)
