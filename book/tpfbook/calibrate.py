@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from tpf import ParameterError, RigParams, generate_identification_data, identify, paper, tracking_run
+from tpf import ParameterError, RigParams, VirtualRig, generate_identification_data, identify, paper, tracking_run
 
 __all__ = ["PAPER_FEEDBACK_RMS", "PAPER_PROPOSED_RMS", "DEFAULT_GRID", "CalibrationPoint", "evaluate_rig",
            "calibrate_rig", "with_fibre", "apply", "steady_angle_at", "cooling_time_constant"]
@@ -90,8 +90,6 @@ def apply(params: RigParams, name: str, value: float) -> RigParams:
 
 def steady_angle_at(params: RigParams, v_in: float) -> tuple[float, float]:
     """Steady true angle [deg] and fibre temperature [degC] under a constant drive (noise-free)."""
-    from tpf.rig.virtual import VirtualRig
-
     rig = VirtualRig(params, seed=0, camera=False)
     rig.reset()
     for _ in range(int(60.0 / params.sample_period_s)):
@@ -102,8 +100,6 @@ def steady_angle_at(params: RigParams, v_in: float) -> tuple[float, float]:
 
 def cooling_time_constant(params: RigParams) -> float:
     """Time for the true fibre rise to fall to 1/e after a 3.0 V step (free cooling at V_min)."""
-    from tpf.rig.virtual import VirtualRig
-
     rig = VirtualRig(params, seed=0, camera=False)
     rig.reset()
     dt = params.sample_period_s
