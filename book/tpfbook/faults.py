@@ -13,7 +13,7 @@ What is checked in every scenario (see :class:`ScenarioOutcome`):
 
 1. the controller never commands more than ``V_max``;
 2. every absurd reading (not a number, or eq. (14) giving a resistance
-   outside :data:`ABSURD_BAND` times the heater's nominal 0.8 ohm) is answered
+   outside :data:`tpf.rig.faults.ABSURD_BAND` times the heater's nominal 0.8 ohm) is answered
    with ``V_min`` and a non-zero fault code (:mod:`tpf.control`);
 3. the true fibre temperature stays below the safe ceiling (150 degC);
 4. the controller recovers: once the fault has cleared (and ``settle_s`` has
@@ -51,11 +51,10 @@ from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
 from tpf import (AngleModel, ControllerConfig, FAULT_CALIBRATING, FAULT_NONE, ParameterError, RigParams, ThermalModel,
                  VirtualRig, tracking_run)
 from tpf.loop import TRAJECTORY_START_S
-from tpf.rig.faults import (ABSURD_BAND, NOMINAL_HEATER_OHM, AmbientStep, CameraLost, DASaturated, Fault, FaultyRig,
-                            HeaterOpen, HeaterShort, Interlock, ReadingDelayed, ReadingLost, ReadingSpikes,
-                            ReadingStuck, absurd_readings)
+from tpf.rig.faults import (AmbientStep, CameraLost, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort,
+                            Interlock, ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck, absurd_readings)
 
-# The faults, FaultyRig, Interlock, AmbientStep, absurd_readings, ABSURD_BAND and NOMINAL_HEATER_OHM are
+# The faults, FaultyRig, Interlock, AmbientStep and absurd_readings are
 # tpf.rig.faults' (imported above, so that ``from tpfbook.faults import Interlock`` works; documented there).
 __all__ = [
     "Scenario",
