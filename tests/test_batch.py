@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tpfbook.bench import bench_batched
+from tpfbook.reproducibility import compare_runs
 
 from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, run_open_loop,
                        tracking_batch)
@@ -111,7 +113,6 @@ def test_batched_agrees_with_single_run(specs, batch, nudge):
 
 def test_a_diverging_loop_is_told_apart(identified):
     """compare_runs can fail: a one-ulp change of the controller's model sends the loop down another path."""
-    from tpf.analysis.reproducibility import compare_runs  # (a study's tool: moves with it)
 
     th, an = identified.thermal, identified.angle
     a = tracking_run("proposed", 0.06, th, an, seed=1)
@@ -212,7 +213,6 @@ def test_bad_batches_are_refused(identified):
 
 
 def test_bench_batched_reports_its_contract(identified):
-    bench_batched = pytest.importorskip("tpf.analysis.bench").bench_batched
     out = bench_batched(n_runs=3, duration_s=2.0, repeats=1, thermal=identified.thermal, angle=identified.angle,
                         workers=1)
     assert out["batched_1000x100s_median_s"] > 0

@@ -21,7 +21,7 @@ from tpf.control.interface import TemperatureEstimator
 from tpf.control.kalman import KalmanDesign, OneNodeKalmanEstimator, TwoNodeEKF, make_estimator, make_kalman_controller
 from tpf.identify import TwoNodeFit, identify_two_node, process_noise_from_residuals
 from tpf.two_node import SensorModel, TwoNodeModel
-from tpf.analysis.estimation import nis_bounds, readings_of_run, replay
+from tpfbook.estimation import nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments

@@ -10,9 +10,9 @@ import pytest
 from tpf.batch import ControllerSpec, RunSpec, tracking_batch
 from tpf.errors import ParameterError
 from tpf.params import RigParams
-from tpf.analysis.reproducibility import TOLERANCES
-from tpf.analysis.robustness import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
-from tpf.analysis.robustness import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
+from tpfbook.reproducibility import TOLERANCES
+from tpfbook.montecarlo import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
+from tpfbook.montecarlo import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
                             drifted_rigs, monte_carlo, robustness_controllers)
 
 
@@ -128,7 +128,7 @@ def test_studies_merge_over_the_same_rigs(identified):
 
 @pytest.mark.parametrize("nudge", [False, True], ids=["as identified", "b1 one ulp larger"])
 def test_stored_monte_carlo_of_the_single_run_controllers_recomputes(identified, data_dir, nudge):
-    """data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs.
+    """book/data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs.
 
     The stored file was made on another machine: the identification fits and
     the Kalman filter's matrix products differ there by ulps, and a closed loop

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tpf import RigParams, RigStructure, VirtualRig
-from tpf.analysis import bound
+from tpfbook import bounds as bound
 from tpf.rig import casadi as rigcasadi
 from tpf.batch import BatchedRig, run_open_loop
 from tpf.errors import ParameterError

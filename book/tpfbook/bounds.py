@@ -58,8 +58,9 @@ open loop on a noise-free rig, they give the bound's RMS.
 The physics is the rig's, in its CasADi form (:mod:`tpf.rig.casadi`);
 ``tests/test_bound.py`` checks it against the rig's step to 1e-9 relative.
 
-The stored bounds of the book's sweep are shipped in ``tpf/data/bounds/bounds.json``,
-made by ``python -m tpf bounds --force`` (which calls :func:`compute_bounds`).
+The stored bounds of the book's sweep are in ``book/data/bounds/bounds.json``,
+made by ``python -m tpfbook bounds --force`` (which calls :func:`compute_bounds`).
+The CasADi form of the physics is :mod:`tpf.rig.casadi`.
 """
 
 from __future__ import annotations
@@ -74,17 +75,16 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DataError, MissingFileError, ParameterError
-from .. import paper
-from ..data.shipped import shipped_path
-from ..loop import TRAJECTORY_START_S, run
-from ..params import RigParams
-from ..rig.casadi import import_casadi, noise_free_params, params_digest, rest_state, rig_rates_function, state_size
-from ..rig.interface import Reading
-from ..rig.virtual import VirtualRig
-from ..progress import ProgressLike, open_bar
-from ..safeio import atomic_write_bytes
+from tpf import ParameterError, Reading, RigParams, VirtualRig, paper, run
+from tpf.errors import DataError, MissingFileError
+from tpf.loop import TRAJECTORY_START_S
+from tpf.rig.casadi import import_casadi, noise_free_params, params_digest, rest_state, rig_rates_function, state_size
+from tpf.progress import ProgressLike, open_bar
+from tpf.safeio import atomic_write_bytes
 
+from ._paths import book_data_path
+
+# rig_rates_function, state_size, noise_free_params and params_digest are tpf.rig.casadi's (imported above).
 __all__ = [
     "BoundSettings",
     "BoundResult",
@@ -107,14 +107,14 @@ _DEG = 180.0 / math.pi
 SWEEP_FREQUENCIES: tuple[float, ...] = tuple(round(0.01 * k, 2) for k in range(1, 16))
 #: Beyond the sweep, where the antagonistic bound passes 2 deg.
 EXTRA_FREQUENCIES: tuple[float, ...] = (0.175, 0.2, 0.25)
-#: The command that recomputes the shipped ``tpf/data/bounds/bounds.json``.
-RECOMPUTE_COMMAND = "python -m tpf bounds --force"
+#: The command that recomputes the stored ``book/data/bounds/bounds.json``.
+RECOMPUTE_COMMAND = "python -m tpfbook bounds --force"
 _SCHEMA = "tpf.bound/1"  # the stored format's name (kept when the module moved)
 
 
 def default_bounds_path() -> Path:
-    """The stored bounds shipped with tpf (``tpf/data/bounds/bounds.json``)."""
-    return shipped_path("bounds", "bounds.json")
+    """The stored bounds of the book (``book/data/bounds/bounds.json``)."""
+    return book_data_path("bounds", "bounds.json")
 
 
 # --------------------------------------------------------------------------- settings
@@ -599,9 +599,9 @@ def _meta(params: RigParams, settings: BoundSettings) -> dict[str, Any]:
 
     return {
         "description": "Lowest RMS tracking error any input in [V_min, V_max] reaches on the virtual rig's "
-                       "noise-free physics, over the periodic response (tpf.analysis.bound). Simulated rig.",
+                       "noise-free physics, over the periodic response (tpfbook.bounds). Simulated rig.",
         "command": RECOMPUTE_COMMAND,
-        "function": "tpf.analysis.bound.compute_bounds",
+        "function": "tpfbook.bounds.compute_bounds",
         "rig_params_sha256_16": params_digest(params),
         "rig_summary": {"ambient_C": params.ambient_C, "chamber_air_speed_m_per_s": params.chamber_air_speed_m_per_s,
                         "R2_ohm": params.bridge.R2_ohm, "safe_ceiling_C": params.safe_ceiling_C,
@@ -667,7 +667,7 @@ def compute_bounds(frequencies: Sequence[float] = SWEEP_FREQUENCIES + EXTRA_FREQ
 
 
 def load_bounds(path: str | Path | None = None, params: RigParams | None = None, check: bool = True) -> BoundTable:
-    """Read a stored :class:`BoundTable` (default: the shipped ``tpf/data/bounds/bounds.json``).
+    """Read a stored :class:`BoundTable` (default: the stored ``book/data/bounds/bounds.json``).
 
     With ``check`` (default), refuse a table made for a different rig
     (its parameter digest differs from ``params``'s).

@@ -1,9 +1,13 @@
-"""Fault injection on a rig, a hardware interlock, and the fault-scenario suite.
+"""The fault-scenario suite: both controllers through every fault, scored (the book's fault appendix).
 
-The faulty rig, the fault classes and the interlock are in :mod:`tpf.rig.faults`;
-this module is the suite around them: :func:`run_suite` runs the controllers
-through every scenario of :func:`default_scenarios` and scores each run; its
-:meth:`FaultReport.to_json` is what the fault command prints.
+The faults, the faulty rig and the interlock are the library's
+(:mod:`tpf.rig.faults`: :class:`~tpf.rig.faults.FaultyRig`, the ``Reading*``,
+``Heater*``, :class:`~tpf.rig.faults.DASaturated`,
+:class:`~tpf.rig.faults.CameraLost` faults, :class:`~tpf.rig.faults.AmbientStep`,
+:class:`~tpf.rig.faults.Interlock`, :func:`~tpf.rig.faults.absurd_readings`);
+they are re-exported here for the chapters. :func:`run_suite` runs the
+controllers through every scenario of :func:`default_scenarios`; its
+:meth:`FaultReport.to_json` is what ``python -m tpfbook faults --json`` prints.
 
 What is checked in every scenario (see :class:`ScenarioOutcome`):
 
@@ -43,15 +47,15 @@ from typing import Any
 
 import numpy as np
 
-from ..control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
-from ..control.interface import FAULT_CALIBRATING, FAULT_NONE
-from ..errors import ParameterError
-from ..loop import TRAJECTORY_START_S, tracking_run
-from ..params import AngleModel, ControllerConfig, RigParams, ThermalModel
-from ..rig.faults import (AmbientStep, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort, Interlock,
-                          ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck, absurd_readings)
-from ..rig.virtual import VirtualRig
+from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
+from tpf import (AngleModel, ControllerConfig, FAULT_CALIBRATING, FAULT_NONE, ParameterError, RigParams, ThermalModel,
+                 VirtualRig, tracking_run)
+from tpf.loop import TRAJECTORY_START_S
+from tpf.rig.faults import (AmbientStep, CameraLost, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort,
+                            Interlock, ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck, absurd_readings)
 
+# The faults, FaultyRig, Interlock, AmbientStep and absurd_readings are
+# tpf.rig.faults' (imported above, so that ``from tpfbook.faults import Interlock`` works; documented there).
 __all__ = [
     "Scenario",
     "ScenarioOutcome",

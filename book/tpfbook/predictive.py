@@ -16,10 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.factory import build_controller
-from ..loop import tracking_run
-from ..params import AngleModel, ThermalModel
-from ..rig.virtual import VirtualRig
+from tpf import AngleModel, ThermalModel, VirtualRig, build_controller, tracking_run
 
 __all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
 
