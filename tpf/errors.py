@@ -33,8 +33,7 @@ def cut(text: object, limit: int = QUOTE_LIMIT) -> str:
 
 
 class TPFError(Exception):
-    """Base class of every error raised by :mod:`tpf` on bad input; its message is one line (control
-    characters escaped)."""
+    """Base class of every error :mod:`tpf` raises on bad input; its message is one line (:func:`one_line`)."""
 
     def __str__(self) -> str:
         return one_line(super().__str__())
@@ -53,8 +52,7 @@ class SchemaError(DataError):
 
 
 class ProvenanceError(TPFError, ValueError):
-    """Something a controller needs from identification is missing (e.g. records for a Kalman design from bare
-    models): the message says what to pass; nothing falls back to the shipped data."""
+    """Something a controller needs from identification is missing (the message says what to pass)."""
 
 
 class FitError(DataError):
@@ -78,8 +76,7 @@ class BusyError(TPFError, BlockingIOError):
 
 
 class FibreDamageError(TPFError, RuntimeError):
-    """A fibre reached its damage temperature (:attr:`tpf.RigParams.damage_C`): the rig stops;
-    :func:`tpf.run` attaches the run up to then as :attr:`result`."""
+    """A fibre reached :attr:`tpf.RigParams.damage_C`: the rig stops; :attr:`result` holds the run up to then."""
 
     result = None
 

@@ -1,10 +1,8 @@
-"""Frozen parameter sets, validated when made: the controller's (:class:`ControllerConfig`), the identified
-models of section II (:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's physics
-and instruments (:class:`Bridge`, :class:`FibreParams`, :class:`Instruments`, :class:`RigStructure`,
-:class:`RigParams`). A controller sees only the bridge resistors, which a real experimenter also knows.
-
-A value not from the paper carries its reason; *calibrated* ones were chosen by
-:func:`tpfbook.calibrate.calibrate_rig` within the range given beside them.
+"""Frozen parameter sets, validated when made: the controller's (:class:`ControllerConfig`), the models of
+section II (:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's (:class:`Bridge`,
+:class:`FibreParams`, :class:`Instruments`, :class:`RigStructure`, :class:`RigParams`). A value not from the
+paper carries its reason; *calibrated* ones were chosen by :func:`tpfbook.calibrate.calibrate_rig` in the range
+given beside them.
 """
 
 from __future__ import annotations
@@ -37,6 +35,7 @@ CONVERTER_BITS = (1, 64)
 MIN_B3 = 1e-12
 #: Largest magnitude of b2..b5: beyond it a milliohm would move the estimate by 1,000 K in one sample.
 MAX_THERMAL_COEFFICIENT = 1e6
+_RESISTORS = ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm")
 
 
 def expect(value: Any, cls: type, name: str) -> Any:
@@ -92,28 +91,17 @@ class _Validated:
 
 @dataclass(frozen=True)
 class Bridge(_Validated):
-    """The sensing module behind eq. (14): heater ``R_TPF`` and ``R2`` in one arm across ``V_e``, two equal
-    ``R1`` in the reference arm, and a difference amplifier of gain ``R4/R3``, so that
-    ``V_out = (R4/R3) V_e (R2/(R_TPF + R2) - 1/2)``, whose inverse is eq. (14). ``R2`` also limits the current.
+    """The sensing module of eq. (14): heater ``R_TPF`` and ``R2`` in one arm across ``V_e``, two ``R1`` in the
+    other, an amplifier of gain ``R4/R3``: ``V_out = (R4/R3) V_e (R2/(R_TPF + R2) - 1/2)``, inverted by eq. (14)."""
 
-    Attributes
-    ----------
-    R1_ohm
-        Reference-arm resistors [ohm]: 1 kohm draws 4 mA at 4 V (no loading, no heating).
-    R2_ohm
-        Series resistor [ohm], *calibrated* among E24 values 5.6-6.8: 6.2 ohm gives 0.26-0.29 W at 4 V.
-    R3_ohm, R4_ohm
-        Amplifier input and feedback resistors [ohm]: gain 5, so 7.7 V at 4 V, inside the AD's +/-10 V.
-    """
-
-    R1_ohm: float = 1000.0
-    R2_ohm: float = 6.2
-    R3_ohm: float = 2000.0
-    R4_ohm: float = 10000.0
+    R1_ohm: float = 1000.0   # reference arm: 4 mA at 4 V (no loading, no heating)
+    R2_ohm: float = 6.2      # series, *calibrated* among E24 5.6-6.8: 0.26-0.29 W at 4 V; limits the current
+    R3_ohm: float = 2000.0   # amplifier input; with R4 gain 5, so 7.7 V at 4 V, inside the AD's +/-10 V
+    R4_ohm: float = 10000.0  # amplifier feedback
 
     def _validate(self) -> None:
         lo, hi = RESISTOR_RANGE_OHM
-        for name in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm"):
+        for name in _RESISTORS:
             self._positive(name)
             if not lo <= getattr(self, name) <= hi:
                 raise ParameterError(f"Bridge.{name} must be a resistor of {lo:g} to {hi:g} ohm, "
@@ -125,62 +113,34 @@ class Bridge(_Validated):
         return self.R4_ohm / self.R3_ohm
 
     def as_dict(self) -> dict[str, float]:
-        return {"R1_ohm": self.R1_ohm, "R2_ohm": self.R2_ohm, "R3_ohm": self.R3_ohm, "R4_ohm": self.R4_ohm}
+        return {k: getattr(self, k) for k in _RESISTORS}
 
 
 @dataclass(frozen=True)
 class FibreParams(_Validated):
     """One twisted fibre with its wound heater: two thermal nodes, the copper winding *w* (what the bridge
-    measures) and the nylon fibre *f* (what twists); the paper lumps them into one.
+    measures) and the nylon fibre *f* (what twists); the paper lumps them into one."""
 
-    Attributes
-    ----------
-    fibre_diameter_m, fibre_length_m, wire_diameter_m, heater_resistance_ohm, heater_reference_C
-        The paper: 0.403 mm nylon, 25 mm long, 0.1 mm copper wire, 0.8 ohm at 25 degC.
-    copper_tcr_per_K, copper_resistivity_ohm_m, copper_heat_capacity_J_per_m3K
-        Annealed copper (handbook): :data:`COPPER_TCR_PER_K`, 1.68e-8 ohm m (fixes the wire's 0.37 m), 3.45 MJ/(m^3 K).
-    nylon_density_kg_per_m3, nylon_specific_heat_J_per_kgK
-        Nylon 6,6 (handbook): 1140 kg/m^3, 1500 J/(kg K) (the middle of 1300-1700).
-    wire_fibre_conductance_W_per_K
-        Chosen: 8 um enamel over a line contact gives ~0.2 W/K, air gaps cut it; 0.03 W/K, a 0.12 s lag.
-    wire_coverage
-        Share of the surface that is winding: 234 turns of 0.1 mm cover 23.4 of 25 mm.
-    surface_factor
-        Chosen: the corrugated winding convects and radiates more than its envelope (up to pi/2): 1.2.
-    emissivity
-        Enamel, an organic coating: 0.9.
-    lead_conductance_W_per_K, end_conductance_W_per_K
-        Two 10 mm copper leads: 6e-4 W/K; 12.5 mm of nylon to each clamp: 1e-5 W/K.
-    shear_modulus_Pa, shear_modulus_tc_per_K
-        Nylon 6 below its glass transition: 0.5 GPa (0.2-0.8); chosen softening 0.4 %/K (the glass
-        transition near 50 degC), a nonlinearity eq. (1) ignores.
-    torque_coefficient_Nm_per_K
-        Chosen: Yip's c; with the pair's stiffness about 0.4 deg/K, so 16 deg needs a 38 K rise (Haines et al.
-        2014, Yip and Niemeyer 2015).
-    viscosity_Nms_per_rad
-        Chosen: internal damping, a mechanical time constant of about 0.3 s.
-    """
-
-    fibre_diameter_m: float = 0.403e-3
+    fibre_diameter_m: float = 0.403e-3             # the paper: 0.403 mm nylon, 25 mm long,
     fibre_length_m: float = 25e-3
-    wire_diameter_m: float = 0.1e-3
+    wire_diameter_m: float = 0.1e-3                # 0.1 mm copper wire, 0.8 ohm at 25 degC
     heater_resistance_ohm: float = 0.8
     heater_reference_C: float = 25.0
-    copper_tcr_per_K: float = COPPER_TCR_PER_K
-    copper_resistivity_ohm_m: float = 1.68e-8
+    copper_tcr_per_K: float = COPPER_TCR_PER_K     # annealed copper (handbook)
+    copper_resistivity_ohm_m: float = 1.68e-8      # fixes the wire's 0.37 m
     copper_heat_capacity_J_per_m3K: float = 3.45e6
-    nylon_density_kg_per_m3: float = 1140.0
-    nylon_specific_heat_J_per_kgK: float = 1500.0
-    wire_fibre_conductance_W_per_K: float = 0.03
-    wire_coverage: float = 0.94
-    surface_factor: float = 1.2
-    emissivity: float = 0.9
-    lead_conductance_W_per_K: float = 6e-4
-    end_conductance_W_per_K: float = 1e-5
-    shear_modulus_Pa: float = 0.5e9
-    shear_modulus_tc_per_K: float = 0.004
-    torque_coefficient_Nm_per_K: float = 7.0e-7
-    viscosity_Nms_per_rad: float = 1.5e-5
+    nylon_density_kg_per_m3: float = 1140.0        # nylon 6,6 (handbook)
+    nylon_specific_heat_J_per_kgK: float = 1500.0  # the middle of 1300-1700
+    wire_fibre_conductance_W_per_K: float = 0.03   # chosen: 8 um enamel, line contact ~0.2 W/K, air gaps: 0.12 s lag
+    wire_coverage: float = 0.94                    # share of the surface that is winding: 234 turns of 0.1 mm
+    surface_factor: float = 1.2                    # chosen: corrugation convects and radiates more (up to pi/2)
+    emissivity: float = 0.9                        # enamel, an organic coating
+    lead_conductance_W_per_K: float = 6e-4         # two 10 mm copper leads
+    end_conductance_W_per_K: float = 1e-5          # 12.5 mm of nylon to each clamp
+    shear_modulus_Pa: float = 0.5e9                # nylon 6 below its glass transition (0.2-0.8 GPa)
+    shear_modulus_tc_per_K: float = 0.004          # chosen softening (glass transition near 50 degC), not in eq. (1)
+    torque_coefficient_Nm_per_K: float = 7.0e-7    # chosen: Yip's c; 16 deg needs a 38 K rise (Haines 2014, Yip 2015)
+    viscosity_Nms_per_rad: float = 1.5e-5          # chosen: a mechanical time constant of about 0.3 s
 
     def _validate(self) -> None:
         self._positive("fibre_diameter_m", "fibre_length_m", "wire_diameter_m", "heater_resistance_ohm",
@@ -226,41 +186,25 @@ class FibreParams(_Validated):
 
 @dataclass(frozen=True)
 class Instruments(_Validated):
-    """Noise, resolution and range of the rig's instruments.
-
-    Attributes
-    ----------
-    adc_range_V, adc_bits, dac_range_V, dac_bits
-        AD board (PEX 321216) and DA board (PEX 340416): 16 bit over +/-10 V (one AD count 0.305 mV).
-    bridge_noise_V, bridge_offset_V
-        Chosen: 0.4 mV rms at the AD input (0.05 K of heater at 4 V, 2 K at 0.1 V); 0.1 mV trimmed offset.
-    amplifier_gain, amplifier_max_V, amplifier_max_A
-        Power supply (PMX35-3A): 0-10 V in for 0-35 V out, at most 3 A; the virtual rig clips a command outside
-        and counts it (:attr:`tpf.RunResult.clipped_samples`).
-    encoder_resolution_deg
-        Chosen: 16,000 counts per turn, 0.0225 deg.
-    camera_noise_K, camera_resolution_K, camera_gain, camera_offset_K
-        Thermographic camera (PI 230 class): 0.1 K noise and resolution; the 0.6 mm target does not fill the
-        pixel (gain 0.98); +0.5 K offset (within its +/-2 K).
-    camera_wire_weight
-        Share of the heater in the camera's reading: the winding covers 94 % of what it sees, so 0.9.
-    """
+    """Noise, resolution and range of the rig's instruments: AD board PEX 321216, DA board PEX 340416 (16 bit over
+    +/-10 V), power supply PMX35-3A (0-10 V in for 0-35 V out, at most 3 A; the virtual rig clips a command outside
+    and counts it, :attr:`tpf.RunResult.clipped_samples`), a thermographic camera of the PI 230 class."""
 
     adc_range_V: float = 10.0
     adc_bits: int = 16
-    bridge_noise_V: float = 0.4e-3
-    bridge_offset_V: float = 0.1e-3
+    bridge_noise_V: float = 0.4e-3   # chosen: rms at the AD input (0.05 K of heater at 4 V, 2 K at 0.1 V)
+    bridge_offset_V: float = 0.1e-3  # trimmed offset
     dac_range_V: float = 10.0
     dac_bits: int = 16
     amplifier_gain: float = 3.5
     amplifier_max_V: float = 35.0
     amplifier_max_A: float = 3.0
-    encoder_resolution_deg: float = 0.0225
+    encoder_resolution_deg: float = 0.0225  # chosen: 16,000 counts per turn
     camera_noise_K: float = 0.1
     camera_resolution_K: float = 0.1
-    camera_gain: float = 0.98
-    camera_offset_K: float = 0.5
-    camera_wire_weight: float = 0.9
+    camera_gain: float = 0.98        # the 0.6 mm target does not fill the pixel
+    camera_offset_K: float = 0.5     # within the camera's +/-2 K
+    camera_wire_weight: float = 0.9  # share of the heater in the reading: the winding covers 94 % of the view
 
     def _validate(self) -> None:
         self._positive("adc_range_V", "adc_bits", "dac_range_V", "dac_bits", "amplifier_gain", "amplifier_max_V",
@@ -292,29 +236,15 @@ CONVECTION_LAWS = ("mixed", "power")
 @dataclass(frozen=True)
 class RigStructure(_Validated):
     """Terms of the virtual rig's physics the calibrated rig does not have (the default: none); the named
-    variants are in :mod:`tpf.rig.structures`.
+    variants are in :mod:`tpf.rig.structures`."""
 
-    Attributes
-    ----------
-    torque_growth_per_K
-        Torque ``c (1 + gamma (T_f - T_0))`` [1/K], in [0, 0.05]; 0 is linear.
-    convection
-        ``"mixed"`` (:func:`tpf.rig.physics.mixed_convection_h`) or ``"power"``
-        (``h = h_ref (|T_w - T_a| / dT_ref)^n``, :func:`tpf.rig.physics.power_law_h`).
-    power_h_ref_W_per_m2K, power_dT_ref_K, power_exponent
-        The power law's coefficient at the reference rise, the rise, and the exponent in [0, 1].
-    creep_fraction, creep_time_s
-        A relaxing (Maxwell) arm beside the springs, as a share of the pair's stiffness in [0, 10] (0: none),
-        and its relaxation time [s].
-    """
-
-    torque_growth_per_K: float = 0.0
-    convection: str = "mixed"
-    power_h_ref_W_per_m2K: float = 106.7
+    torque_growth_per_K: float = 0.0     # torque c (1 + gamma (T_f - T_0)) [1/K], in [0, 0.05]; 0 is linear
+    convection: str = "mixed"            # "mixed" (physics.mixed_convection_h) or "power" (physics.power_law_h):
+    power_h_ref_W_per_m2K: float = 106.7  # h = h_ref (|T_w - T_a| / dT_ref)^n, n in [0, 1]
     power_dT_ref_K: float = 50.0
     power_exponent: float = 0.25
-    creep_fraction: float = 0.0
-    creep_time_s: float = 20.0
+    creep_fraction: float = 0.0          # a relaxing (Maxwell) arm, a share of the pair's stiffness in [0, 10]
+    creep_time_s: float = 20.0           # its relaxation time
 
     def _validate(self) -> None:
         if self.convection not in CONVECTION_LAWS:
@@ -336,38 +266,20 @@ class RigStructure(_Validated):
 
 @dataclass(frozen=True)
 class RigParams(_Validated):
-    """Everything the virtual rig is built from.
-
-    Attributes
-    ----------
-    active, opposing
-        The antagonistic pair: the heated fibre, and the passive spring (unless an antagonistic controller drives it).
-    bridge, instruments
-        Each fibre's sensing module; the sensors' noise and the drive's range.
-    ambient_C
-        Thermostatic chamber: 25 degC (paper), in [-20, 80].
-    chamber_air_speed_m_per_s
-        *Calibrated* (0.05-0.5 m/s): the chamber's fan makes convection mixed, natural and forced.
-    sample_period_s, rest_voltage_V
-        10 ms (paper); the drive before a run starts, V_min.
-    safe_ceiling_C
-        Never to be exceeded: well below the 180 degC heat-set temperature (Haines et al. 2014); the rig warns
-        (:class:`~tpf.errors.OverheatWarning`) and the run is flagged (``over_ceiling``).
-    damage_C
-        180 degC, the heat-set temperature: past it a fibre loses its twist for good (nylon 6,6 melts near
-        265 degC, Kohan 1995); the rig stops with :class:`~tpf.errors.FibreDamageError`.
-    structure
-        :class:`RigStructure`, the terms the calibrated rig does not have.
-    """
+    """Everything the virtual rig is built from: the antagonistic pair (the heated fibre and the passive spring,
+    unless an antagonistic controller drives it), each fibre's bridge, the instruments and :class:`RigStructure`.
+    Above ``safe_ceiling_C`` the rig warns (:class:`~tpf.errors.OverheatWarning`) and flags the run; at ``damage_C``
+    (the heat-set temperature, Haines et al. 2014; nylon 6,6 melts near 265 degC) it stops with
+    :class:`~tpf.errors.FibreDamageError`."""
 
     active: FibreParams = field(default_factory=FibreParams)
     opposing: FibreParams = field(default_factory=FibreParams)
     bridge: Bridge = field(default_factory=Bridge)
     instruments: Instruments = field(default_factory=Instruments)
-    ambient_C: float = 25.0
-    chamber_air_speed_m_per_s: float = 0.5
-    sample_period_s: float = 0.01
-    rest_voltage_V: float = 0.1
+    ambient_C: float = 25.0                 # the thermostatic chamber (paper), in [-20, 80]
+    chamber_air_speed_m_per_s: float = 0.5  # *calibrated* (0.05-0.5): the fan makes convection mixed
+    sample_period_s: float = 0.01           # paper
+    rest_voltage_V: float = 0.1             # the drive before a run starts, V_min
     safe_ceiling_C: float = 150.0
     damage_C: float = 180.0
     structure: RigStructure = field(default_factory=RigStructure)
@@ -409,25 +321,15 @@ class AngleModel(_Validated):
     """The temperature-to-angle model, eq. (1): ``c dT = b dtheta/dt + k_s (1 - s dT) theta`` (radians).
 
     The paper's eq. (1) has every added term 0 (the default). Only ``c/b`` and ``k_s/b`` shape eq. (2);
-    :func:`tpf.identify` fixes the scale by ``k_s``, the pair's passive stiffness.
-
-    Attributes
-    ----------
-    c, b, k_s
-        Temperature coefficient [N m/K], viscosity [N m s/rad], spring constant at ``dT = 0`` [N m/rad].
-    softening_per_K
-        ``s``, the loss of stiffness per kelvin [1/K], at most :data:`MAX_SOFTENING_PER_K`.
-    quadratic_per_K
-        Torque ``c (dT + q dT^2)`` [1/K], in :data:`QUADRATIC_RANGE_PER_K`.
-    slow_gain_rad_per_K, slow_time_s
-        A slow mode ``theta_2``: ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``.
+    :func:`tpf.identify` fixes the scale by ``k_s``, the pair's passive stiffness. A slow mode ``theta_2``:
+    ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``.
     """
 
-    c: float
-    b: float
-    k_s: float
-    softening_per_K: float = 0.0
-    quadratic_per_K: float = 0.0
+    c: float                          # temperature coefficient [N m/K]
+    b: float                          # viscosity [N m s/rad]
+    k_s: float                        # spring constant at dT = 0 [N m/rad]
+    softening_per_K: float = 0.0      # s, at most MAX_SOFTENING_PER_K
+    quadratic_per_K: float = 0.0      # torque c (dT + q dT^2), in QUADRATIC_RANGE_PER_K
     slow_gain_rad_per_K: float = 0.0
     slow_time_s: float = 30.0
 
@@ -493,4 +395,4 @@ class ThermalModel(_Validated):
                                      f"magnitude, got {getattr(self, name)!r}")
 
     def as_dict(self) -> dict[str, float]:
-        return {"b1": self.b1, "b2": self.b2, "b3": self.b3, "b4": self.b4, "b5": self.b5}
+        return {k: getattr(self, k) for k in ("b1", "b2", "b3", "b4", "b5")}

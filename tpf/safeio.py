@@ -1,12 +1,10 @@
 """Safe file input and output: atomic writes, whole data sets, locks, bounded reads.
 
-:func:`atomic_write_bytes` writes a temporary file beside the target (fsynced, mode 0666 less the umask) and
-renames it over the target; :class:`AtomicDirectory` stages a set of files and installs it whole, under a lock.
-A failure raises :class:`~tpf.errors.FileAccessError` naming the file and leaves nothing half-written.
-:func:`write_guard` turns SIGTERM into an exception and ignores SIGXFSZ while writing. ``force`` replaces only
-regular files. Temporaries carry the writer's pid (``.NAME.PID.XXXXXXXX.tmp``) and are removed by a later write
-once that writer is gone. Locks use ``fcntl.flock`` where the platform has it (POSIX); elsewhere (Windows) a
-lock is an exclusively created file, which a crashed run can leave behind (the message names it).
+A file is written to a temporary ``.NAME.PID.XXXXXXXX.tmp`` beside it (fsynced, mode 0666 less the umask) and
+renamed over it; :class:`AtomicDirectory` installs a set of files whole, under a lock. ``force`` replaces only
+regular files. A later write removes the temporaries of a writer that is gone. Locks are ``fcntl.flock`` where
+the platform has it (POSIX), else exclusively created files (a crashed run can leave one; the message names it).
+Every failure is a :class:`~tpf.errors.TPFError` naming the file and leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -24,7 +22,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import BusyError, FileAccessError, MissingFileError, OverwriteError
+from .errors import BusyError, FileAccessError, MissingFileError, OverwriteError, TPFError
 
 try:  # POSIX only; without it, locks are exclusively created files
     import fcntl
@@ -37,6 +35,10 @@ __all__ = ["Terminated", "describe_os_error", "write_guard", "check_writable_tar
 
 #: Free space that must remain beyond a file written after a free-space check [bytes].
 FREE_SPACE_MARGIN_BYTES = 64 * 1024
+#: Room left for a target's name inside the names of its temporary files and lock [bytes].
+_NAME_ROOM = 180
+_O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_O_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
 
 _ERRNO_TEXT = {
     errno.ENOSPC: "no space left on the device (the disk is full)", errno.EDQUOT: "disk quota exceeded",
@@ -63,6 +65,17 @@ def describe_os_error(exc: OSError) -> str:
     return type(exc).__name__
 
 
+@contextmanager
+def _access_errors(what: str) -> Iterator[None]:
+    """Turn an ``OSError`` that is not a :class:`~tpf.errors.TPFError` into ``FileAccessError("what: reason")``."""
+    try:
+        yield
+    except OSError as exc:
+        if isinstance(exc, TPFError):
+            raise
+        raise FileAccessError(f"{what}: {describe_os_error(exc)}") from None
+
+
 def file_kind(mode: int) -> str:
     """What ``stat`` mode ``mode`` is, in words ("a directory", "a FIFO", ...)."""
     for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
@@ -73,7 +86,6 @@ def file_kind(mode: int) -> str:
     return "not a regular file"
 
 
-# --------------------------------------------------------------------------- signals
 @contextmanager
 def write_guard() -> Iterator[None]:
     """While writing: SIGTERM raises :class:`Terminated`, SIGXFSZ is ignored (in the main thread only)."""
@@ -101,19 +113,11 @@ def _signals_held() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-# --------------------------------------------------------------------------- names
-_O_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
-_O_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
-#: Room left for a target's name inside the names of its temporary files and lock [bytes].
-_NAME_ROOM = 180
 
 
 def name_max(directory: str | os.PathLike) -> int:
@@ -139,16 +143,8 @@ def _short(name: str, room: int = _NAME_ROOM) -> str:
     return f"{keep}~{digest}"
 
 
-def _temp_prefix(name: str) -> str:
-    return f".{_short(name)}.{os.getpid()}."
-
-
-def _staging_prefix(name: str | None) -> str:
-    return f".{_short(name)}.tpf-new-{os.getpid()}-" if name is not None else f".tpf-new-{os.getpid()}-"
-
-
-def _lock_name(name: str) -> str:
-    return f".{_short(name)}.tpf-lock"
+def _staging_stem(name: str | None) -> str:
+    return f".{_short(name)}.tpf-new" if name is not None else ".tpf-new"
 
 
 def _pid_alive(pid: int) -> bool:
@@ -159,16 +155,16 @@ def _pid_alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except OSError:
-        return True   # it exists (another user's)
+        pass   # it exists (another user's)
     return True
 
 
 def remove_stale_temporaries(directory: str | os.PathLike, name: str | None, staging: bool = False) -> list[str]:
-    """Remove the temporary files (``staging``: directories) of ``name`` whose writer no longer runs (killed by
-    SIGKILL) and that are this user's and of the expected kind; returns the names removed."""
+    """Remove the temporary files (``staging``: directories) of ``name`` whose writer no longer runs, if they are
+    this user's and of the expected kind; returns the names removed."""
     directory = Path(directory)
     if staging:
-        pattern = re.compile(re.escape(_staging_prefix(name).rsplit("-", 2)[0]) + r"-([0-9]+)-[a-z0-9_]{8}")
+        pattern = re.compile(re.escape(_staging_stem(name)) + r"-([0-9]+)-[a-z0-9_]{8}")
     else:
         pattern = re.compile(re.escape(f".{_short(name)}.") + r"([0-9]+)\.[a-z0-9_]{8}\.tmp")
     euid = os.geteuid() if hasattr(os, "geteuid") else None
@@ -181,24 +177,34 @@ def remove_stale_temporaries(directory: str | os.PathLike, name: str | None, sta
         m = pattern.fullmatch(entry)
         if m is None or _pid_alive(int(m.group(1))):
             continue
-        where = directory / entry
         try:
-            st = os.lstat(where)
-            if euid is not None and st.st_uid != euid:
-                continue
-            if staging and stat.S_ISDIR(st.st_mode):
-                shutil.rmtree(where)
-            elif not staging and stat.S_ISREG(st.st_mode):
-                os.unlink(where)
-            else:
-                continue
+            st = os.lstat(directory / entry)
+            if (euid is None or st.st_uid == euid) and (stat.S_ISDIR if staging else stat.S_ISREG)(st.st_mode):
+                (shutil.rmtree if staging else os.unlink)(directory / entry)
+                removed.append(entry)
         except OSError:
-            continue
-        removed.append(entry)
+            pass
     return removed
 
 
-# --------------------------------------------------------------------------- checks
+def _stat(path: Path, follow: bool = False) -> os.stat_result | None:
+    """``lstat`` (``follow``: ``stat``) of ``path``; ``None`` if absent (``follow``: or under a non-directory)."""
+    try:
+        return os.stat(path, follow_symlinks=follow)
+    except OSError as exc:
+        if isinstance(exc, FileNotFoundError) or (follow and isinstance(exc, NotADirectoryError)):
+            return None
+        raise FileAccessError(f"{path}: cannot inspect: {describe_os_error(exc)}") from None
+
+
+def _check_name(path: Path, pst: os.stat_result | None) -> None:
+    """Refuse a name longer than the file system of ``path.parent`` (stat ``pst``, ``None``: absent) allows."""
+    limit = name_max(path.parent) if pst is not None else 255
+    if _nbytes(path.name) > limit:
+        raise FileAccessError(f"{path}: the name is {_nbytes(path.name)} bytes long, more than the {limit} the "
+                              "file system allows")
+
+
 def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
     """Whether this process may rename over a file ``st`` in the directory ``pst`` (the sticky bit's rule)."""
     if not pst.st_mode & stat.S_ISVTX or not hasattr(os, "geteuid"):
@@ -216,25 +222,13 @@ def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
     return euid == 0
 
 
-def _probe(directory: Path, name: str, shown: Path) -> None:
-    """Create and remove a temporary file as the write will: a read-only or full file system fails here."""
-    _unlink_quietly(_write_temp(directory, name, b"", shown))
-
-
-def _lstat(path: Path) -> os.stat_result | None:
-    try:
-        return os.lstat(path)
-    except FileNotFoundError:
-        return None
-    except OSError as exc:
-        raise FileAccessError(f"{path}: cannot inspect: {describe_os_error(exc)}") from None
-
-
 def check_writable_target(path: str | os.PathLike, force: bool = False, make_parents: bool = False,
                           probe: bool = True) -> Path:
-    """``path`` as a Path, checked before any work: absent (or, with ``force``, a regular file this process may
-    replace, the sticky bit's rule included), a name that fits and does not end in ``/``, in an existing
-    (unless ``make_parents``) writable directory (``probe``: a temporary file is made and removed there).
+    """``path`` as a Path, checked before any work.
+
+    It must be absent (or, with ``force``, a regular file this process may replace, the sticky bit's rule
+    included), have a name that fits and does not end in ``/``, and lie in an existing (unless ``make_parents``)
+    writable directory (``probe``: a temporary file is made and removed there).
 
     Raises
     ------
@@ -253,12 +247,9 @@ def check_writable_target(path: str | os.PathLike, force: bool = False, make_par
     if str(path) in ("", "."):
         raise FileAccessError(f"{str(path)!r}: not a file name")
     parent = path.parent
-    pst = _stat_dir(parent)
-    limit = name_max(parent) if pst is not None else 255
-    if _nbytes(path.name) > limit:
-        raise FileAccessError(f"{path}: the name is {_nbytes(path.name)} bytes long, more than the {limit} the "
-                              "file system allows")
-    st = _lstat(path)
+    pst = _stat(parent, follow=True)
+    _check_name(path, pst)
+    st = _stat(path)
     if st is not None:
         if not stat.S_ISREG(st.st_mode):
             raise FileAccessError(f"{path}: is {file_kind(st.st_mode)}, not a regular file: tpf replaces only "
@@ -276,60 +267,33 @@ def check_writable_target(path: str | os.PathLike, force: bool = False, make_par
         raise FileAccessError(f"{path}: cannot write: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise FileAccessError(f"{path}: cannot write: the directory {parent} is not writable")
-    if probe:
-        _probe(parent, path.name, path)
+    if probe:  # a temporary file made and removed as the write will: a read-only or full file system fails here
+        _unlink_quietly(_write_temp(parent, path.name, b"", path))
     return path
-
-
-def _stat_dir(path: Path) -> os.stat_result | None:
-    try:
-        return os.stat(path)
-    except (FileNotFoundError, NotADirectoryError):
-        return None
-    except OSError as exc:
-        raise FileAccessError(f"{path}: cannot inspect: {describe_os_error(exc)}") from None
 
 
 def check_free_space(path: str | os.PathLike, nbytes: int) -> None:
     """Refuse (before writing) if ``path``'s file system lacks ``nbytes`` plus a margin of free space."""
     path = Path(path)
-    try:
+    with _access_errors(f"{path}: cannot write"):
         free = shutil.disk_usage(path.parent).free   # statvfs's f_bavail * f_frsize on POSIX
-    except OSError as exc:
-        raise FileAccessError(f"{path}: cannot write: {describe_os_error(exc)}") from None
     if free < nbytes + FREE_SPACE_MARGIN_BYTES:
         raise FileAccessError(f"{path}: cannot write: {nbytes:,} bytes needed but only {free:,} free "
                               f"on the device (the disk is full)")
 
 
-# --------------------------------------------------------------------------- writing
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
 
 
-def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:
-    """Write ``data`` to a new temporary file in ``directory`` (mode 0666 less the umask, fsynced)."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(name), suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise FileAccessError(f"{shown}: cannot write: {describe_os_error(exc)}") from None
-    try:
-        if hasattr(os, "fchmod"):
-            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        else:  # pragma: no cover - Windows
-            os.chmod(tmp, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-    except BaseException as exc:
-        _unlink_quietly(Path(tmp))
-        if isinstance(exc, OSError):
-            raise FileAccessError(f"{shown}: cannot write: {describe_os_error(exc)}") from None
-        raise
-    return Path(tmp)
+def _write_fd(fd: int, data: bytes) -> None:
+    """Write ``data`` to ``fd``, fsync and close it."""
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def _unlink_quietly(path: Path) -> None:
@@ -339,44 +303,62 @@ def _unlink_quietly(path: Path) -> None:
         pass
 
 
-def _replace_regular(tmp: Path, path: Path, force: bool) -> None:
-    """Rename ``tmp`` over ``path``, which must be absent or (with ``force``) a regular file."""
-    st = _lstat(path)
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        raise FileAccessError(f"{path}: is {file_kind(st.st_mode)}, not a regular file: not replaced")
-    if st is not None and not force:
-        raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
-    os.replace(tmp, path)
+def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:
+    """Write ``data`` to a new temporary file of ``name`` in ``directory`` (mode 0666 less the umask, fsynced)."""
+    with _access_errors(f"{shown}: cannot write"):
+        fd, tmp = tempfile.mkstemp(prefix=f".{_short(name)}.{os.getpid()}.", suffix=".tmp", dir=directory)
+    try:
+        with _access_errors(f"{shown}: cannot write"):
+            if hasattr(os, "fchmod"):
+                os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
+            else:  # pragma: no cover - Windows
+                os.chmod(tmp, 0o666 & ~_umask())
+            _write_fd(fd, data)
+    except BaseException:
+        _unlink_quietly(Path(tmp))
+        raise
+    return Path(tmp)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False,
                        make_parents: bool = False) -> Path:
-    """Write ``data`` to ``path`` atomically (a temporary file renamed over it); refuse to replace a file unless
-    ``force``. A failure raises :class:`~tpf.errors.FileAccessError` naming ``path`` and changes nothing."""
+    """Write ``data`` to ``path`` atomically (a temporary file renamed over it); replace a file only with ``force``.
+
+    Raises
+    ------
+    OverwriteError, FileAccessError, MissingFileError
+        As :func:`check_writable_target`; a failed write changes nothing.
+    """
     path = check_writable_target(path, force=force, make_parents=make_parents)
     if make_parents:
-        try:
+        with _access_errors(f"{path}: cannot create its directory"):
             path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise FileAccessError(f"{path}: cannot create its directory: {describe_os_error(exc)}") from None
     remove_stale_temporaries(path.parent, path.name)   # left by a writer killed on the spot
     with write_guard():
         tmp = _write_temp(path.parent, path.name, data, path)
         try:
-            _replace_regular(tmp, path, force)
-        except OSError as exc:
-            if isinstance(exc, (FileAccessError, OverwriteError)):
-                raise
-            raise FileAccessError(f"{path}: cannot write: {describe_os_error(exc)}") from None
+            with _access_errors(f"{path}: cannot write"):
+                st = _stat(path)   # again, just before the rename
+                if st is not None and not stat.S_ISREG(st.st_mode):
+                    raise FileAccessError(f"{path}: is {file_kind(st.st_mode)}, not a regular file: not replaced")
+                if st is not None and not force:
+                    raise OverwriteError(f"{path}: already exists (use --force / force=True to overwrite)")
+                os.replace(tmp, path)
         finally:
             _unlink_quietly(tmp)
     return path
 
 
-# --------------------------------------------------------------------------- locks and data sets
 def _busy(what: str, lock: Path | None = None) -> BusyError:
     crashed = f" (or one crashed: if no tpf run is writing it, remove {lock})" if lock is not None else ""
     return BusyError(f"{what}: another tpf run is writing it now{crashed}; wait for it to finish")
+
+
+def _same_file(path: Path, fd: int) -> bool:
+    try:
+        return os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+    except OSError:
+        return False
 
 
 def _open_own_lock(path: Path, what: str, exclusive: bool) -> int:
@@ -385,7 +367,7 @@ def _open_own_lock(path: Path, what: str, exclusive: bool) -> int:
         return FileAccessError(f"{what}: the lock file {path} {reason}: not tpf's lock file; "
                                "remove it if no tpf run is using it")
 
-    st = _lstat(path)
+    st = _stat(path)
     if st is not None and not stat.S_ISREG(st.st_mode):
         raise refuse(f"is {file_kind(st.st_mode)}")
     flags = os.O_RDWR | os.O_CREAT | _O_NOFOLLOW | _O_NONBLOCK | (os.O_EXCL if exclusive else 0)
@@ -398,27 +380,15 @@ def _open_own_lock(path: Path, what: str, exclusive: bool) -> int:
             raise refuse("is a symbolic link") from None
         raise FileAccessError(f"{what}: cannot create the lock file {path.name}: {describe_os_error(exc)}") from None
     fst = os.fstat(fd)
-    problem = None
-    if not stat.S_ISREG(fst.st_mode):
-        problem = f"is {file_kind(fst.st_mode)}"
-    elif fst.st_nlink != 1:
-        problem = f"has {fst.st_nlink} hard links"
-    elif hasattr(os, "geteuid") and fst.st_uid != os.geteuid():
-        problem = f"belongs to another user (uid {fst.st_uid})"
+    problem = (f"is {file_kind(fst.st_mode)}" if not stat.S_ISREG(fst.st_mode)
+               else f"has {fst.st_nlink} hard links" if fst.st_nlink != 1
+               else f"belongs to another user (uid {fst.st_uid})"
+               if hasattr(os, "geteuid") and fst.st_uid != os.geteuid()
+               else None)
     if problem is not None:
         os.close(fd)
         raise refuse(problem)
     return fd
-
-
-def _release_lock_file(path: Path, fd: int) -> None:
-    """Remove the lock file ``path`` if it is still the file ``fd`` holds, then close ``fd``."""
-    try:
-        if os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino:
-            _unlink_quietly(path)
-    except OSError:
-        pass
-    os.close(fd)
 
 
 @contextmanager
@@ -429,10 +399,8 @@ def directory_lock(directory: Path, what: str) -> Iterator[None]:
         with lock_file(directory / ".tpf-lock", what):
             yield
         return
-    try:
+    with _access_errors(f"{directory}: cannot open"):
         fd = os.open(directory, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    except OSError as exc:
-        raise FileAccessError(f"{directory}: cannot open: {describe_os_error(exc)}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -451,33 +419,26 @@ def lock_file(path: Path, what: str) -> Iterator[None]:
     (:class:`~tpf.errors.FileAccessError`). A run that opened the file just before its holder removed it starts
     again, so two runs never both hold the lock. Without ``fcntl``, the lock is the exclusive creation.
     """
-    if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
-        fd = _open_own_lock(path, what, exclusive=True)
-        try:
-            yield
-        finally:
-            _release_lock_file(path, fd)
-        return
     for _ in range(100):
-        fd = _open_own_lock(path, what, exclusive=False)
+        fd = _open_own_lock(path, what, exclusive=fcntl is None)
+        if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
+            break
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
             raise _busy(what) from None
-        try:
-            same = os.fstat(fd).st_ino == os.stat(path, follow_symlinks=False).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
+        if _same_file(path, fd):
             break
         os.close(fd)
     else:  # pragma: no cover - a hundred lost races in a row
         raise BusyError(f"{what}: cannot take the lock {path.name}")
     try:
         yield
-    finally:
-        _release_lock_file(path, fd)  # removed while still holding it
+    finally:  # removed while still holding it, if it is still ours
+        if _same_file(path, fd):
+            _unlink_quietly(path)
+        os.close(fd)
 
 
 class AtomicDirectory:
@@ -507,18 +468,15 @@ class AtomicDirectory:
 
     def _check(self) -> None:
         d = self.directory
-        pst = _stat_dir(d.parent)
-        limit = name_max(d.parent) if pst is not None else 255
-        if _nbytes(d.name) > limit:
-            raise FileAccessError(f"{d}: the name is {_nbytes(d.name)} bytes long, more than the {limit} the "
-                                  "file system allows")
-        st = _lstat(d)
+        pst = _stat(d.parent, follow=True)
+        _check_name(d, pst)
+        st = _stat(d)
+        self._new = st is None
         if st is None:
             if pst is None or not stat.S_ISDIR(pst.st_mode):
                 raise MissingFileError(f"{d}: cannot create: the directory {d.parent} does not exist")
             if not os.access(d.parent, os.W_OK | os.X_OK):
                 raise FileAccessError(f"{d}: cannot create: the directory {d.parent} is not writable")
-            self._new = True
             return
         if stat.S_ISLNK(st.st_mode):
             st = os.stat(d) if os.path.exists(d) else st
@@ -528,14 +486,13 @@ class AtomicDirectory:
             raise FileAccessError(f"{d}: cannot write: the directory is not writable")
         for name in self.names:
             check_writable_target(d / name, force=self.force)
-        self._new = False
 
     def __enter__(self) -> "AtomicDirectory":
+        d = self.directory
         for _ in range(3):
             self._check()
             was_new = self._new
-            lock = (lock_file(self.directory.parent / _lock_name(self.directory.name), str(self.directory))
-                    if was_new else directory_lock(self.directory, str(self.directory)))
+            lock = lock_file(d.parent / f".{_short(d.name)}.tpf-lock", str(d)) if was_new else directory_lock(d, str(d))
             lock.__enter__()
             try:
                 self._check()  # again, under the lock: another run may have finished meanwhile
@@ -547,19 +504,17 @@ class AtomicDirectory:
                 break
             lock.__exit__(None, None, None)  # the directory appeared (or vanished): lock the right one
         else:
-            raise BusyError(f"{self.directory}: keeps appearing and vanishing; is another program writing it?")
+            raise BusyError(f"{d}: keeps appearing and vanishing; is another program writing it?")
         self._guard = write_guard()
         self._guard.__enter__()
         try:
-            where = self.directory.parent if self._new else self.directory
-            own = self.directory.name if self._new else None
-            remove_stale_temporaries(where, own, staging=True)   # of runs killed on the spot (SIGKILL)
-            self.staging = Path(tempfile.mkdtemp(prefix=_staging_prefix(own), dir=where))
-            os.chmod(self.staging, 0o777 & ~_umask())  # mkdtemp makes 0700; a new directory gets the usual mode
-        except BaseException as exc:
+            with _access_errors(f"{d}: cannot write"):
+                where, own = (d.parent, d.name) if self._new else (d, None)
+                remove_stale_temporaries(where, own, staging=True)   # of runs killed on the spot (SIGKILL)
+                self.staging = Path(tempfile.mkdtemp(prefix=f"{_staging_stem(own)}-{os.getpid()}-", dir=where))
+                os.chmod(self.staging, 0o777 & ~_umask())  # mkdtemp makes 0700; a new directory gets the usual mode
+        except BaseException:
             self._release()
-            if isinstance(exc, OSError) and not isinstance(exc, FileAccessError):
-                raise FileAccessError(f"{self.directory}: cannot write: {describe_os_error(exc)}") from None
             raise
         return self
 
@@ -572,21 +527,11 @@ class AtomicDirectory:
 
     def write(self, name: str, data: bytes) -> Path:
         """Write one file of the set into the staging directory; returns its final path."""
-        target = self.directory / name
         if name not in self.names:
             raise ValueError(f"{name} is not one of this set's files")
-        fd = None
-        try:
-            fd = os.open(self.staging / name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        except OSError as exc:
-            raise FileAccessError(f"{target}: cannot write: {describe_os_error(exc)}") from None
-        finally:
-            if fd is not None:
-                os.close(fd)
+        target = self.directory / name
+        with _access_errors(f"{target}: cannot write"):
+            _write_fd(os.open(self.staging / name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), data)
         return target
 
     def _install(self) -> None:
@@ -600,7 +545,7 @@ class AtomicDirectory:
             for name in self.names:   # again, just before replacing: only our own regular files
                 check_writable_target(self.directory / name, force=self.force, probe=False)
             order = [n for n in self.names if n != self.last] + ([self.last] if self.last else [])
-            if self.last is not None and _lstat(self.directory / self.last) is not None:
+            if self.last is not None and _stat(self.directory / self.last) is not None:
                 os.unlink(self.directory / self.last)  # the set is described again only when whole
             for name in order:
                 os.replace(self.staging / name, self.directory / name)
@@ -609,13 +554,8 @@ class AtomicDirectory:
     def __exit__(self, exc_type, exc, tb) -> bool:
         try:
             if exc_type is None:
-                try:
+                with _access_errors(f"{self.directory}: cannot install the new files"):
                     self._install()
-                except OSError as err:
-                    if isinstance(err, (FileAccessError, OverwriteError)):
-                        raise
-                    raise FileAccessError(f"{self.directory}: cannot install the new files: "
-                                          f"{describe_os_error(err)}") from None
         finally:
             if self.staging != self.directory and self.staging.exists():
                 shutil.rmtree(self.staging, ignore_errors=True)
@@ -623,10 +563,9 @@ class AtomicDirectory:
         return False
 
 
-# --------------------------------------------------------------------------- reading
 def read_regular_file(path: str | os.PathLike, limit_bytes: int, what: str = "file") -> bytes:
-    """The bytes of the regular file ``path`` of at most ``limit_bytes`` (a FIFO is never opened for a blocking
-    read; a directory, device or FIFO is named as such; a file over the limit is refused before it is read)."""
+    """The bytes of the regular file ``path`` of at most ``limit_bytes``: a FIFO is never opened for a blocking
+    read, a directory, device or FIFO is named as such, a file over the limit is refused before it is read."""
     path = Path(path)
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
@@ -637,25 +576,19 @@ def read_regular_file(path: str | os.PathLike, limit_bytes: int, what: str = "fi
     except OSError as exc:
         raise FileAccessError(f"{path}: cannot read: {describe_os_error(exc)}") from None
     try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise FileAccessError(f"{path}: is {file_kind(st.st_mode)}, not a {what}")
-        if st.st_size > limit_bytes:
-            raise FileAccessError(f"{path}: {st.st_size:,} bytes, more than the limit of {limit_bytes:,} "
-                                  f"bytes for a {what}")
-        chunks, total = [], 0
-        while True:
-            block = os.read(fd, 1 << 20)
-            if not block:
-                break
-            total += len(block)
-            if total > limit_bytes:
-                raise FileAccessError(f"{path}: more than the limit of {limit_bytes:,} bytes for a {what}")
-            chunks.append(block)
-        return b"".join(chunks)
-    except OSError as exc:
-        if isinstance(exc, FileAccessError):
-            raise
-        raise FileAccessError(f"{path}: cannot read: {describe_os_error(exc)}") from None
+        with _access_errors(f"{path}: cannot read"):
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise FileAccessError(f"{path}: is {file_kind(st.st_mode)}, not a {what}")
+            if st.st_size > limit_bytes:
+                raise FileAccessError(f"{path}: {st.st_size:,} bytes, more than the limit of {limit_bytes:,} "
+                                      f"bytes for a {what}")
+            chunks, total = [], 0
+            while block := os.read(fd, 1 << 20):
+                total += len(block)
+                if total > limit_bytes:
+                    raise FileAccessError(f"{path}: more than the limit of {limit_bytes:,} bytes for a {what}")
+                chunks.append(block)
+            return b"".join(chunks)
     finally:
         os.close(fd)

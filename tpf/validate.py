@@ -1,9 +1,5 @@
-"""Limits on what :mod:`tpf` accepts, checked before any work or allocation starts.
+"""Limits on what :mod:`tpf` accepts (requests, file sizes, JSON), checked before any work or allocation.
 
-Requests: a trajectory frequency is finite, above zero, below the Nyquist limit ``1 / (2 dt)`` and
-:data:`MAX_FREQUENCY_HZ`, and a run (5 s rest plus ``periods / f``) lasts at most :data:`MAX_RUN_S`; seeds,
-periods, repeats and workers are bounded integers. Files (:mod:`tpf.data`): sizes, the number of trial files,
-and JSON whose integers, nesting and non-finite constants are bounded before Python's parser sees them.
 Every refusal is a :class:`~tpf.errors.TPFError` with a one-line message naming the value (and the file).
 """
 
@@ -23,16 +19,14 @@ __all__ = ["MAX_RUN_S", "MAX_PERIODS", "MAX_FREQUENCY_HZ", "MAX_SEED", "MAX_TRIA
            "check_periods", "check_seed", "check_run_request", "check_frequencies", "check_repeats", "check_workers",
            "cpu_count", "MAX_FREQUENCIES", "MAX_REPEATS", "MAX_TOTAL_TRIAL_BYTES", "strict_json_loads"]
 
-#: Longest tracking run accepted [s]: an hour, 360,000 samples at 100 Hz (the default sweep's longest run, at
-#: 0.01 Hz, lasts 305 s; Table III's runs last 55 s and 105 s).
+#: Longest tracking run accepted [s]: an hour, 360,000 samples at 100 Hz (Table III's runs last 55 s and 105 s).
 MAX_RUN_S = 3600.0
 #: Most periods of the trajectory in one run.
 MAX_PERIODS = 1000
-#: Highest trajectory frequency accepted [Hz]. The fibre's thermal time constant is seconds (section III), so
-#: far below this it no longer follows at all; the bound keeps at least 20 samples per period at 10 ms and
-#: sits well under the 50 Hz Nyquist limit of the 10 ms sample, which is checked too.
+#: Highest trajectory frequency accepted [Hz]: far above what the fibre (time constant: seconds) follows, 20 samples
+#: per period at 10 ms (the Nyquist limit is checked too).
 MAX_FREQUENCY_HZ = 5.0
-#: Largest noise seed (NumPy's generators take any non-negative integer; this keeps seeds printable).
+#: Largest noise seed (keeps seeds printable).
 MAX_SEED = 2**63 - 1
 
 #: Largest trial CSV read [bytes]: a 70 s record at 100 Hz is about 0.3 MB; 32 MiB holds a two-hour record.
@@ -41,8 +35,7 @@ MAX_TRIAL_FILE_BYTES = 32 * 1024 * 1024
 MAX_RIG_JSON_BYTES = 1024 * 1024
 #: Most trial files in one directory (Table I has 15).
 MAX_TRIAL_FILES = 200
-#: Largest total size of a directory's trial files [bytes], checked before any is read: the Table I set
-#: (15 files) holds about 4.5 MB; 64 MiB is two two-hour records (200 files of 30 MB would take 13 GB).
+#: Largest total size of a directory's trial files [bytes], checked before any is read (Table I: about 4.5 MB).
 MAX_TOTAL_TRIAL_BYTES = 64 * 1024 * 1024
 #: Most frequencies in one sweep or bounds request (the default sweep has 15, the bounds 17).
 MAX_FREQUENCIES = 200
@@ -83,12 +76,12 @@ def check_frequency(frequency_Hz: Any, dt_s: float = 0.01, name: str = "frequenc
     return f
 
 
-def _whole(value: Any, name: str, lo: int, hi: int, what: str = "") -> int:
+def _whole(value: Any, name: str, lo: int, hi: int, what: str = "", why: str = "") -> int:
     """``value`` as an int from ``lo`` to ``hi``; refuse booleans and non-integers (``what``: the unit)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ParameterError(f"{name} must be a whole number{what}, got {cut(repr(value))}")
     if not lo <= value <= hi:
-        raise ParameterError(f"{name} must be from {lo} to {hi}, got {cut(value)}")
+        raise ParameterError(f"{name} must be from {lo} to {hi}{why}, got {cut(value)}")
     return int(value)
 
 
@@ -105,10 +98,8 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
 
 
 def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_s: float = 5.0) -> float:
-    """Check a tracking run's frequency and periods before anything is allocated; return its duration [s].
-
-    The run lasts ``rest_s + periods / frequency_Hz`` and must not exceed :data:`MAX_RUN_S`.
-    """
+    """Check a tracking run's frequency and periods; return its duration ``rest_s + periods / f`` [s], at most
+    :data:`MAX_RUN_S`."""
     f = check_frequency(frequency_Hz, dt_s)
     n = check_periods(periods)
     duration = rest_s + n / f
@@ -140,18 +131,10 @@ def cpu_count() -> int:
 
 
 def check_workers(workers: Any, name: str = "workers") -> int:
-    """A number of worker processes: an integer from 1 to the CPU count (:func:`cpu_count`).
-
-    ``None`` is the default of the studies: two where there are two CPUs or more, else one.
-    """
+    """A number of worker processes from 1 to :func:`cpu_count` (``None``: two, or one on a single CPU)."""
     if workers is None:
         return min(2, cpu_count())
-    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral):
-        raise ParameterError(f"{name} must be a whole number of processes, got {cut(repr(workers))}")
-    n = cpu_count()
-    if not 1 <= workers <= n:
-        raise ParameterError(f"{name} must be from 1 to {n} (the CPUs available here), got {cut(workers)}")
-    return int(workers)
+    return _whole(workers, name, 1, cpu_count(), " of processes", " (the CPUs available here)")
 
 
 # --------------------------------------------------------------------------- JSON
@@ -168,11 +151,8 @@ def _json_depth(text: str) -> int:
 
 
 def strict_json_loads(text: str, where: str) -> Any:
-    """Parse JSON with bounded nesting and integers and no ``NaN``/``Infinity`` constants.
-
-    ``where`` (the file) starts every message. Raises
-    :class:`~tpf.errors.SchemaError`.
-    """
+    """Parse JSON with bounded nesting and integers and no ``NaN``/``Infinity``; raise
+    :class:`~tpf.errors.SchemaError` starting with ``where`` (the file)."""
     depth = _json_depth(text)
     if depth > MAX_JSON_DEPTH:
         raise SchemaError(f"{where}: JSON nested {depth} levels deep, more than the limit of {MAX_JSON_DEPTH}")

@@ -1,12 +1,8 @@
-"""The recorded-data schema: reading, validating and writing it.
-
-A directory holds one CSV per trial, ``step_{V:.1f}V_trial{n}.csv`` (canonical ASCII names only), with the
-columns ``time_s, v_in_V, v_out_V, temperature_C, angle_deg``, and ``rig.json`` with ``R1_ohm``..``R4_ohm``,
-``ambient_C``, ``v_min_V``, ``sample_period_s`` (other keys kept as metadata). Row ``k``'s readings were taken
-at ``t_k``; ``v_in_V`` is the drive commanded then and held until ``t_{k+1}``, so row ``k``'s bridge reading
-was excited by row ``k-1``'s drive (the first by ``v_min_V``). A record follows eq. (15): rest, heating at its
-name's voltage, cooling, each at least :data:`MIN_PHASE_S`. Sizes, counts and JSON are bounded
-(:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file.
+"""The recorded-data schema: one CSV per trial, ``step_{V:.1f}V_trial{n}.csv``, with :data:`COLUMNS`, and
+``rig.json`` with :data:`RIG_KEYS` (other keys kept as metadata). Row ``k``'s ``v_in_V`` is held until
+``t_{k+1}``, so row ``k``'s bridge reading was excited by row ``k-1``'s drive (the first by ``v_min_V``). A
+record follows eq. (15): rest, heating at its name's voltage, cooling, each at least :data:`MIN_PHASE_S`.
+Sizes are bounded (:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file.
 """
 
 from __future__ import annotations
@@ -129,14 +125,9 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
     """Read and validate ``rig.json``."""
     path = Path(path)
     try:
-        os.lstat(path)
-    except FileNotFoundError:
+        text = read_regular_file(path, MAX_RIG_JSON_BYTES, "rig.json file").decode("utf-8-sig")
+    except MissingFileError:
         raise MissingFileError(f"{path}: rig.json is missing (it must hold {', '.join(RIG_KEYS)})") from None
-    except OSError as exc:
-        raise FileAccessError(f"{path}: cannot read: {describe_os_error(exc)}") from None
-    data = read_regular_file(path, MAX_RIG_JSON_BYTES, "rig.json file")
-    try:
-        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise SchemaError(f"{path}: not valid JSON (not UTF-8 text at byte {exc.start})") from None
     raw = strict_json_loads(text, str(path))
@@ -151,11 +142,10 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise SchemaError(f"{path}: {key} must be a finite number, got {cut(repr(v))}")
         values[key] = float(v)
-    for key in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm", "sample_period_s"):
-        if values[key] <= 0:
-            raise SchemaError(f"{path}: {key} must be > 0, got {values[key]}")
-    if values["v_min_V"] < 0:
-        raise SchemaError(f"{path}: v_min_V must be >= 0, got {values['v_min_V']}")
+    for key in ("R1_ohm", "R2_ohm", "R3_ohm", "R4_ohm", "sample_period_s", "v_min_V"):
+        sign = ">=" if key == "v_min_V" else ">"
+        if not (values[key] >= 0 if sign == ">=" else values[key] > 0):
+            raise SchemaError(f"{path}: {key} must be {sign} 0, got {values[key]}")
     for key, (lo, hi, unit) in _RIG_RANGES.items():
         if not lo <= values[key] <= hi:
             raise SchemaError(f"{path}: {key} = {values[key]:g} is outside {lo:g}..{hi:g} {unit}")
@@ -168,8 +158,7 @@ def read_rig_json(path: str | os.PathLike) -> RigInfo:
 
 
 def read_trial(path: str | os.PathLike, sample_period_s: float | None = None) -> Trial:
-    """Read and validate one trial CSV ``step_{V:.1f}V_trial{n}.csv``; with ``sample_period_s`` its time column
-    must advance by that step (to 1 %)."""
+    """Read and validate one trial CSV; with ``sample_period_s`` its time must advance by that step (to 1 %)."""
     path = Path(path)
     m = TRIAL_PATTERN.match(path.name)
     if not m:
@@ -265,8 +254,7 @@ def _is_float(text: str) -> bool:
 
 
 def read_directory(directory: str | os.PathLike) -> IdentificationData:
-    """Read and validate every trial of a directory and its ``rig.json``; every failure (an unreadable or
-    vanishing directory too) is a :class:`~tpf.errors.TPFError` naming the path."""
+    """Read and validate every trial of a directory and its ``rig.json`` (every failure a TPFError naming the path)."""
     directory = Path(directory)
     try:
         return _read_directory(directory)
@@ -381,8 +369,7 @@ def _check_ambient(path: Path, trial: Trial, rig: RigInfo) -> None:
 
 # --------------------------------------------------------------------------- writing
 def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -> Path:
-    """Write ``text`` to ``path`` atomically (:func:`tpf.safeio.atomic_write_bytes`, parents created); refuse to
-    replace a file unless ``force``."""
+    """Write ``text`` to ``path`` atomically (:func:`tpf.safeio.atomic_write_bytes`, parents created)."""
     return atomic_write_bytes(path, text.encode("utf-8"), force=force, make_parents=True)
 
 
@@ -396,8 +383,7 @@ def trial_csv_text(time_s, v_in_V, v_out_V, temperature_C, angle_deg) -> str:
     """The text of one trial CSV (what :func:`write_trial` writes)."""
     buf = io.StringIO()
     buf.write(",".join(COLUMNS) + "\n")
-    for row in zip(time_s, v_in_V, v_out_V, temperature_C, angle_deg):
-        t, vi, vo, tc, ang = row
+    for t, vi, vo, tc, ang in zip(time_s, v_in_V, v_out_V, temperature_C, angle_deg):
         buf.write(f"{t:.2f},{vi:.6f},{vo:.6f},{tc:.2f},{ang:.4f}\n")
     return buf.getvalue()
 

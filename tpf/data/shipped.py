@@ -1,11 +1,5 @@
-"""Where the shipped data are: package data, found with :mod:`importlib.resources`.
-
-The identification experiments, the stored bounds and the stored Monte Carlo
-are installed with the package, so :func:`data_dir` finds them after a plain
-``pip install`` as well as in a source tree. Set the environment variable
-``TPF_DATA_DIR`` to a directory in the data schema to use other
-identification data instead (for example those of a real rig).
-"""
+"""The shipped identification data (package data, found with :mod:`importlib.resources`, so a plain ``pip
+install`` has them); ``TPF_DATA_DIR`` names a directory in the data schema to use instead (a real rig's)."""
 
 from __future__ import annotations
 
@@ -30,11 +24,8 @@ def shipped_path(*parts: str) -> Path:
 
 
 def data_dir() -> Path:
-    """The identification data: ``$TPF_DATA_DIR`` if set, else the shipped ``identification`` directory.
-
-    ``TPF_DATA_DIR`` set but empty (``TPF_DATA_DIR=$DIR`` with ``DIR`` unset) is refused
-    (:class:`~tpf.errors.ParameterError`), never read as "use the shipped data".
-    """
+    """``$TPF_DATA_DIR`` if set, else the shipped ``identification`` directory; set but empty (``$DIR`` unset) is
+    a :class:`~tpf.errors.ParameterError`, never read as "use the shipped data"."""
     override = os.environ.get(DATA_DIR_ENV)
     if override is not None:
         if not override.strip():
