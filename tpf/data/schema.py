@@ -238,9 +238,9 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
         line = int(np.argmax(np.abs(d - step))) + 3
         raise DataError(f"{path}: uneven sampling: time step {d[line - 3]:.6g} s at line {line}, expected {step:.6g} s")
     for j, col in enumerate(COLUMNS[1:], start=1):
-        lo, hi, hint = _RANGES[col]
-        if arr[:, j].min() < lo or arr[:, j].max() > hi:
-            raise DataError(f"{path}: {col} spans {arr[:, j].min():.4g}..{arr[:, j].max():.4g}, outside {lo}..{hi}: expected {hint}")
+        (lo, hi, hint), a, b = _RANGES[col], arr[:, j].min(), arr[:, j].max()
+        if a < lo or b > hi:
+            raise DataError(f"{path}: {col} spans {a:.4g}..{b:.4g}, outside {lo}..{hi}: expected {hint}")
     return Trial(name=path.name, v_ref=float(f"{m.group(1)}.{m.group(2)}"), trial=int(m.group(3)),
                  time_s=t, v_in_V=arr[:, 1], v_out_V=arr[:, 2], temperature_C=arr[:, 3], angle_deg=arr[:, 4])
 
