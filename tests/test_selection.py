@@ -21,6 +21,7 @@ from tpf.params import AngleModel
 from tpf.rig.structures import variant_params
 from tpf.rig.virtual import VirtualRig
 from tpf.selection import CANDIDATES, select_angle_model
+from tpfbook.identification import selection_table
 
 DT = 0.01
 BASE = dict(c=7.0e-7, b=4.6e-5, k_s=1.036e-4)
@@ -132,7 +133,7 @@ def test_selection_chooses_what_the_records_support(torque_records):
     assert sel.choice == "quadratic"
     assert sel.validation_rmse_deg["eq1"] > 3 * sel.validation_rmse_deg["quadratic"]
     assert set(sel.per_voltage_rmse_deg["eq1"]) == set(sel.voltages) and len(sel.voltages) == 5
-    assert "quadratic" in sel.table() and sel.to_json()["choice"] == "quadratic"
+    assert "quadratic" in selection_table(sel) and sel.to_json()["choice"] == "quadratic"
     assert sel.model == sel.models["quadratic"]
 
 

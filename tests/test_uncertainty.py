@@ -12,6 +12,7 @@ import tpf
 from bad_input_catalogue import make_valid_directory   # the catalogue's small two-voltage directory
 from tpf.identify import fit_angle, fit_thermal_output_error
 from tpf import uncertainty as U
+from tpfbook import identification as B
 
 
 def test_standard_errors_cover_the_truth_on_synthetic_data(identified):
@@ -21,7 +22,7 @@ def test_standard_errors_cover_the_truth_on_synthetic_data(identified):
     at = np.array([truth_A.gain_rad_per_K, truth_A.time_constant_s])
     z = []
     for seed in range(8):
-        trials = U.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
+        trials = B.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
                                     encoder_noise_deg=0.02, seed=seed)
         th = fit_thermal_output_error(trials)
         an = fit_angle(trials, k_s=truth_A.k_s)
@@ -42,7 +43,7 @@ def test_reported_standard_errors_cover_the_truth_on_synthetic_data(identified):
     truth = np.array([truth_T.b1, truth_T.b2, truth_T.b3, truth_T.b4, truth_T.b5,
                       truth_A.gain_rad_per_K, truth_A.time_constant_s])
     for seed in (11, 12, 13):
-        trials = U.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
+        trials = B.synthetic_trials(identified.trials, truth_T, truth_A, camera_noise_K=0.12,
                                     encoder_noise_deg=0.02, seed=seed)
         th = fit_thermal_output_error(trials)
         an = fit_angle(trials, k_s=truth_A.k_s)
@@ -69,7 +70,7 @@ def test_white_standard_errors_are_too_small_for_the_angle_fit(identified):
 
 def test_profile_b1_has_its_minimum_at_the_fit(identified):
     b1 = identified.thermal.b1
-    prof = U.profile_b1(identified.trials, b1 + np.array([-4e-5, 0.0, 4e-5]))
+    prof = B.profile_b1(identified.trials, b1 + np.array([-4e-5, 0.0, 4e-5]))
     assert prof["rmse_K"][1] <= prof["rmse_K"].min() + 1e-6
     assert prof["coefficients"][1, 0] == pytest.approx(identified.thermal.b2, rel=1e-3)
     # along the valley b2 moves against b1 (the trade-off)
@@ -77,7 +78,7 @@ def test_profile_b1_has_its_minimum_at_the_fit(identified):
 
 
 def test_combinations_are_sorted_and_unit(identified):
-    combos = U.combination_errors(U.thermal_standard_errors(identified.thermal, identified.trials))
+    combos = B.combination_errors(U.thermal_standard_errors(identified.thermal, identified.trials))
     errs = [e for _, e in combos]
     assert errs == sorted(errs)
     for d, _ in combos:

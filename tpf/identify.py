@@ -1,9 +1,7 @@
-"""Identification from step records (section III.B): eq. (7), eq. (1), and the Kalman filters' models.
+"""Identification from step records (section III.B): eq. (7), eq. (1), and the Kalman filters' two-node model.
 
-Eq. (7) by output error (run recursively, as the controller runs it) or equation
-error (linear, biased by the camera's noise); eq. (1) by output error, camera rise to
-encoder, its scale fixed by :func:`nominal_pair_stiffness`; the two-node model and
-the filters' process noise by :func:`identify_two_node` and the functions after it.
+Eq. (7) by output error (as the controller runs it) or equation error; eq. (1) by output error, camera rise to
+encoder, its scale fixed by :func:`nominal_pair_stiffness`.
 """
 
 from __future__ import annotations
@@ -25,7 +23,7 @@ from .two_node import SensorModel, TwoNodeModel
 __all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
            "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
            "fit_angle", "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate",
-           "IdentificationResult", "identify", "holdout_validation", "TwoNodeFit", "trial_signals", "identify_two_node",
+           "IdentificationResult", "identify", "TwoNodeFit", "trial_signals", "identify_two_node",
            "process_noise_from_residuals", "one_node_process_noise"]
 
 
@@ -42,17 +40,8 @@ def nominal_pair_stiffness(fibre: FibreParams | None = None) -> float:
 
 @dataclass(frozen=True)
 class PreparedTrial:
-    """One trial turned into the signals of eqs. (1) and (7).
-
-    Attributes
-    ----------
-    dR, dV2
-        ``R_k - R_o`` [ohm] (eq. 14) and ``V_k^2 - V_o^2`` [V^2], V across R2.
-    dT, theta
-        Camera rise [K] and encoder angle [rad] above their rest means.
-    R_o, V_o, T_o
-        Rest values (means over :func:`rest_rows`).
-    """
+    """One trial as the signals of eqs. (1) and (7): ``dR = R - R_o`` [ohm] (eq. 14), ``dV2 = V^2 - V_o^2``
+    [V^2] across R2, camera rise ``dT`` [K] and encoder ``theta`` [rad] above their rest means."""
 
     name: str
     v_ref: float
@@ -76,13 +65,7 @@ def rest_rows(v_in: np.ndarray) -> int:
 
 
 def prepare_trial(trial: Trial, bridge: Bridge, v_rest: float, dt: float) -> PreparedTrial:
-    """``dR, dV2, dT, theta`` of one trial (:class:`PreparedTrial`).
-
-    Raises
-    ------
-    DataError
-        The bridge is not driven, or eq. (14) gives no positive resistance.
-    """
+    """:class:`PreparedTrial` of one trial; DataError if the bridge is not driven or eq. (14) gives R <= 0."""
     v_e = trial.excitation(v_rest)
     if (v_e <= 0).any():
         raise DataError(f"{trial.name}: the bridge must be driven at every sample (v_in > 0), "
@@ -112,7 +95,6 @@ def regressors(p: PreparedTrial) -> np.ndarray:
     return np.column_stack([p.dR, p.dV2, p.dR * p.dR, p.dR * p.dV2])
 
 
-# --------------------------------------------------------------------------- thermal fits
 def fit_thermal_equation_error(trials: list[PreparedTrial]) -> ThermalModel:
     """Least-squares fit of eq. (7) with the measured ``dT_{k-1}`` as a regressor."""
     return ThermalModel(*map(float, _equation_error_coefficients(trials)), dt_s=trials[0].dt)
@@ -152,18 +134,8 @@ def output_error_residuals(x: np.ndarray, trials: list[PreparedTrial], regs: lis
 
 
 def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel | None = None) -> ThermalModel:
-    """Output-error fit of eq. (7): minimise ``sum (sim_k - dT_k)^2`` over all trials.
-
-    Simulated from ``dT = 0`` with the measured ``dR, dV2``; bounded Gauss-Newton
-    (trust-region reflective) with the exact Jacobian (:func:`output_error_residuals`),
-    from ``initial``, the equation-error estimate and a physical start
-    (``tau = 3 s``, power only); the best is kept.
-
-    Raises
-    ------
-    DataError
-        No trials, or the fit gives no valid model.
-    """
+    """Output-error fit of eq. (7), simulated from ``dT = 0``: bounded Gauss-Newton with the exact Jacobian from
+    ``initial``, the equation-error fit and a physical start; the best is kept. DataError: no (valid) fit."""
     from scipy import optimize
 
     if not trials:
@@ -205,15 +177,8 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
         raise DataError(f"the output-error fit of eq. (7) gives no valid model ({exc})") from None
 
 
-# --------------------------------------------------------------------------- angle fit
 def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleModel:
-    """Output-error fit of eq. (1), camera rise to encoder angle: ``c/b``, ``k_s/b``, scaled by ``k_s``.
-
-    Raises
-    ------
-    DataError
-        No trials, or the angle does not rise with temperature.
-    """
+    """Output-error fit of eq. (1), camera rise to encoder angle, scaled by ``k_s``; DataError if no rise."""
     from scipy import optimize
 
     if not trials:
@@ -245,12 +210,7 @@ def fit_angle(trials: list[PreparedTrial], k_s: float | None = None) -> AngleMod
 
 def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
                         start: AngleModel | None = None) -> AngleModel:
-    """Output-error fit of eq. (1) with a softening spring ``k_s (1 - beta dT)``, camera rise to encoder angle.
-
-    The static gain ``c / (k_s (1 - beta dT))`` grows with the rise; the five voltages
-    fix ``beta`` with ``c/b`` and ``k_s/b``. Started from ``start`` (default
-    :func:`fit_angle`); ``k_s`` sets the scale.
-    """
+    """Eq. (1) with a softening spring ``k_s (1 - beta dT)`` by output error, from ``start`` (:func:`fit_angle`)."""
     from scipy import optimize
 
     k_s = nominal_pair_stiffness() if k_s is None else float(k_s)
@@ -269,22 +229,9 @@ def fit_angle_softening(trials: list[PreparedTrial], k_s: float | None = None,
     return AngleModel(c=gain * k_s, b=tau * k_s, k_s=k_s, softening_per_K=float(sol.x[2]))
 
 
-# --------------------------------------------------------------------------- evaluation
 @dataclass(frozen=True)
 class FitQuality:
-    """How well the models reproduce records: RMS errors.
-
-    Attributes
-    ----------
-    temperature_rmse_K
-        Eq. (7) simulated from the measured ``dR, dV2``, against the camera.
-    angle_rmse_deg
-        Eq. (7) then eq. (1), against the encoder.
-    angle_from_camera_rmse_deg
-        Eq. (1) from the camera's rise, against the encoder.
-    per_trial
-        The three figures per trial file.
-    """
+    """RMS errors: eq. (7) against the camera, eqs. (7)+(1) and eq. (1) from the camera against the encoder."""
 
     temperature_rmse_K: float
     angle_rmse_deg: float
@@ -298,42 +245,25 @@ def _rms(x: np.ndarray) -> float:
 
 def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTrial]) -> FitQuality:
     """Simulate the models on each trial: the RMS errors of :class:`FitQuality`."""
-    t_res, a_res, c_res, per = [], [], [], {}
+    names = ("temperature_rmse_K", "angle_rmse_deg", "angle_from_camera_rmse_deg")
+    pooled: tuple[list, list, list] = ([], [], [])
+    per = {}
     for p in trials:
         sim_T = simulate_thermal(thermal, p.dR, p.dV2)
-        sim_th = simulate_angle(angle, sim_T, p.dt)
-        cam_th = simulate_angle(angle, p.dT, p.dt)
-        rt, ra, rc = sim_T - p.dT, np.degrees(sim_th - p.theta), np.degrees(cam_th - p.theta)
-        t_res.append(rt)
-        a_res.append(ra)
-        c_res.append(rc)
-        per[p.name] = {"temperature_rmse_K": _rms(rt), "angle_rmse_deg": _rms(ra),
-                       "angle_from_camera_rmse_deg": _rms(rc)}
-    return FitQuality(_rms(np.concatenate(t_res)), _rms(np.concatenate(a_res)), _rms(np.concatenate(c_res)), per)
+        res = (sim_T - p.dT, np.degrees(simulate_angle(angle, sim_T, p.dt) - p.theta),
+               np.degrees(simulate_angle(angle, p.dT, p.dt) - p.theta))
+        for acc, r in zip(pooled, res):
+            acc.append(r)
+        per[p.name] = {n: _rms(r) for n, r in zip(names, res)}
+    return FitQuality(*(_rms(np.concatenate(acc)) for acc in pooled), per)
 
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """Identified models, their fit, and the records they came from (provenance).
+    """Eq. (7), eq. (1) (and with softening), their fit, the prepared trials and the records (provenance).
 
-    Attributes
-    ----------
-    thermal, angle, fit
-        Eq. (7), the paper's eq. (1), and how well they reproduce the records.
-    method
-        The thermal fit, ``"output_error"`` or ``"equation_error"``.
-    R_o_ohm
-        Mean rest resistance of the trials.
-    trials
-        The prepared trials the models were fitted to.
-    angle_softening, fit_softening
-        Eq. (1) with a softening spring fitted to the same records, and its fit.
-    data
-        The records (``None`` only for a result built by hand: no Kalman design then).
-    memo
-        What the layers above derive from :attr:`data` with their defaults (the
-        Kalman design, the angle-model selection), made once per identification; a
-        :func:`dataclasses.replace` copy starts empty.
+    ``data`` is ``None`` only for a result built by hand; ``memo`` keeps what the layers above derive from it
+    with their defaults (Kalman design, angle-model selection); a :func:`dataclasses.replace` copy starts empty.
     """
 
     thermal: ThermalModel
@@ -349,11 +279,9 @@ class IdentificationResult:
 
     @property
     def directory(self) -> Path | None:
-        """The directory the records were read from (``None`` if unknown)."""
         return None if self.data is None else self.data.directory
 
     def require_data(self, purpose: str) -> IdentificationData:
-        """:attr:`data`, or :class:`~tpf.errors.ProvenanceError` saying ``purpose`` needs the records."""
         if self.data is None:
             raise ProvenanceError(f"{purpose} needs the records this identification came from, and this "
                                   f"IdentificationResult has none: identify with tpf.identify(directory)")
@@ -370,8 +298,7 @@ class IdentificationResult:
             out["angle_softening"] = {"c": a.c, "b": a.b, "k_s": a.k_s, "softening_per_K": a.softening_per_K,
                                       "fit": {"angle_rmse_deg": f.angle_rmse_deg,
                                               "angle_from_camera_rmse_deg": f.angle_from_camera_rmse_deg}}
-        out["method"] = self.method
-        out["R_o_ohm"] = self.R_o_ohm
+        out.update(method=self.method, R_o_ohm=self.R_o_ohm)
         if self.directory is not None:
             out["directory"] = str(self.directory)
         out["units"] = {"c": "N m/K", "b": "N m s/rad", "k_s": "N m/rad", "b1": "1", "b2": "K/ohm",
@@ -380,15 +307,8 @@ class IdentificationResult:
 
 
 def identify(source: IdentificationData | str | os.PathLike, method: str = "output_error") -> IdentificationResult:
-    """Identify ``b1..b5`` and ``c, b, k_s`` (and eq. 1 with softening) from records.
-
-    Parameters
-    ----------
-    source
-        A directory in the data schema (:mod:`tpf.data`) or data already read.
-    method
-        ``"output_error"`` (default) or ``"equation_error"``.
-    """
+    """Identify eq. (7) (``method``: ``"output_error"`` or ``"equation_error"``), eq. (1) and eq. (1) with
+    softening from a directory in the data schema (:mod:`tpf.data`) or data already read."""
     data = read_records(source)
     trials = prepare_all(data)
     if method == "output_error":
@@ -412,38 +332,10 @@ def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> 
     return fit_angle_softening(prepare_all(data))
 
 
-def holdout_validation(source: IdentificationData | str | os.PathLike, held_out: int = 3,
-                       method: str = "output_error") -> dict[str, Any]:
-    """Fit on all trials but number ``held_out`` of each voltage and evaluate on those held out.
-
-    Returns ``{"thermal", "angle"}`` of the training fit and ``{"train", "test"}`` :class:`FitQuality`.
-    """
-    data = read_records(source)
-    numbers = sorted({t.trial for t in data.trials})
-    if held_out not in numbers or len(numbers) < 2:
-        raise DataError(f"{data.directory}: hold-out needs trial {held_out} and at least one other trial")
-    train = data.select([n for n in numbers if n != held_out])
-    test = data.select([held_out])
-    result = identify(train, method=method)
-    test_trials = prepare_all(test)
-    return {"thermal": result.thermal, "angle": result.angle, "train": result.fit,
-            "test": evaluate(result.thermal, result.angle, test_trials)}
-
-
-# --------------------------------------------------------------------------- the Kalman filters' models
 @dataclass(frozen=True)
 class TwoNodeFit:
-    """The two-node model identified from step trials, and its residuals per trial.
-
-    Attributes
-    ----------
-    model, offset_V
-        The :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset [V].
-    residual_K, sigma_K, fibre_K, excitation_V
-        Winding residual [K], its specified standard deviation [K], fibre rise [K], applied drive [V].
-    names, chi2_per_sample, reference_error_K
-        Trial names; mean ``(residual/sigma)^2``; each trial's fitted ``R_o`` error [K].
-    """
+    """The two-node model and amplifier offset [V] fitted to step trials; per trial the winding residual, its
+    specified sigma, the fibre rise [K], the drive [V] and the ``R_o`` error [K]."""
 
     model: TwoNodeModel
     offset_V: float
@@ -462,12 +354,8 @@ class TwoNodeFit:
 
 
 def trial_signals(trial: Trial, sensor: SensorModel, v_rest: float):
-    """One trial's signals for :func:`identify_two_node`.
-
-    Power above rest ``V_e^2 R/(R + R2)^2`` [W], bridge-measured winding rise [K], its
-    specified standard deviation [K], applied drive [V], and the sensitivities ``d, e``
-    to an amplifier offset ``b``: the rise becomes ``(rise + b d) / (1 + b e)``.
-    """
+    """Power above rest [W], bridge winding rise [K], its sigma [K], applied drive [V], and ``d, e``: under an
+    amplifier offset ``b`` the rise becomes ``(rise + b d) / (1 + b e)``."""
     v_cmd = trial.excitation(v_rest)
     R = sensor.resistance(trial.v_out_V, v_cmd)
     if not np.isfinite(R).all() or (R <= 0).any():
@@ -497,26 +385,11 @@ def _projected(d: np.ndarray, w2: np.ndarray) -> tuple[np.ndarray, float]:
 
 def identify_two_node(source: IdentificationData | str | os.PathLike, instruments: Instruments | None = None,
                       initial: TwoNodeModel | None = None) -> TwoNodeFit:
-    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to step trials (output error).
+    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to the bridge's winding rise (eq. 14).
 
-    The winding's rise is read by eq. (14); the model's winding node is fitted to it
-    with the specification's inverse-variance weights over ``log C_w, G_w, G_wf, C_f``
-    and the offset (a jump ``~ 1/V_e`` at each change of drive); each trial's ``R_o``
-    error is projected out.
-
-    Parameters
-    ----------
-    source
-        A directory in the data schema or data already read.
-    instruments
-        The specification (default the nominal one).
-    initial
-        Start (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K).
-
-    Raises
-    ------
-    FitError
-        No fit, no explained rise at drives >= 1 V, or a slow time constant beyond ten records.
+    Output error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error
+    projected out, from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained
+    rise at drives >= 1 V, or a slow time constant beyond ten records.
     """
     from scipy import optimize
 
@@ -576,17 +449,8 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
 
 
 def process_noise_from_residuals(fit: TwoNodeFit) -> float:
-    """Variance ``q_P`` [W^2 per step] of white noise on the two-node power input.
-
-    ``gamma(1) = q_P c A Sigma c^T``, ``Sigma = A Sigma A^T + B B^T``, ``c = [1, 0]``:
-    the lag-one autocovariance of the winding residual, which white measurement noise
-    leaves unbiased (pooled with weights ``1/(sigma_k sigma_{k-1})^2``).
-
-    Raises
-    ------
-    DataError
-        ``gamma(1) <= 0``.
-    """
+    """Variance ``q_P`` [W^2 per step] of white power noise: ``gamma(1) = q_P c A Sigma c^T``, from the winding
+    residual's lag-one autocovariance (unbiased by white measurement noise). DataError if ``gamma(1) <= 0``."""
     from scipy import linalg
 
     a, b = fit.model.discrete()
@@ -603,13 +467,7 @@ def process_noise_from_residuals(fit: TwoNodeFit) -> float:
 
 
 def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
-    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``.
-
-    Raises
-    ------
-    DataError
-        ``gamma(1) <= 0`` of eq. (7)'s residual against the camera.
-    """
+    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``."""
     num = den = 0.0
     for p in trials:
         e = simulate_thermal(thermal, p.dR, p.dV2) - p.dT

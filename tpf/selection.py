@@ -1,13 +1,8 @@
-"""The angle model's structure chosen from the records: leave-one-voltage-out validation.
+"""The angle model's structure chosen from the records by leave-one-voltage-out validation.
 
-The predictive controllers invert or predict the angle model exactly, so its
-structure is chosen from the records: every candidate of :data:`CANDIDATES`
-(terms of :class:`~tpf.params.AngleModel`) is fitted by output error, camera
-rise to encoder angle, on all voltages but one and scored on the one left out.
-Among the candidates within :data:`SELECTION_TOLERANCE` of the lowest pooled
-error, the one with the fewest parameters (the first on a tie) is chosen and
-fitted on every record. The scale of ``c, b, k_s`` is fixed as in
-:func:`tpf.identify.fit_angle`.
+Every candidate of :data:`CANDIDATES` is fitted by output error on all voltages but one and scored on the one
+left out; among those within :data:`SELECTION_TOLERANCE` of the lowest pooled error the fewest-parameter one
+(the first on a tie) is chosen and fitted on every record.
 """
 
 from __future__ import annotations
@@ -26,11 +21,10 @@ from .models import simulate_angle
 from .params import MAX_SOFTENING_PER_K, QUADRATIC_RANGE_PER_K, AngleModel
 
 __all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelection", "select_angle_model",
-           "fit_candidate"]
+           "fit_candidate", "n_parameters"]
 
-#: The terms each candidate adds to eq. (1): ``softening`` (a spring that softens with the rise),
-#: ``quadratic`` (a static nonlinearity of the torque, ``c (dT + q dT^2)``), ``slow`` (a second, slow
-#: time constant added to the angle). See :class:`~tpf.params.AngleModel`.
+#: The terms each candidate adds to eq. (1) (:class:`~tpf.params.AngleModel`): a softening spring, a quadratic
+#: torque ``c (dT + q dT^2)``, a second, slow time constant.
 CANDIDATE_TERMS: dict[str, tuple[str, ...]] = {
     "eq1": (),
     "softening": ("softening",),
@@ -43,8 +37,7 @@ CANDIDATE_TERMS: dict[str, tuple[str, ...]] = {
 CANDIDATES: tuple[str, ...] = tuple(CANDIDATE_TERMS)
 #: Relative margin of the validation error within which the simpler candidate is preferred.
 SELECTION_TOLERANCE = 0.02
-#: Range of the slow mode's time constant a fit may take [s]: from ten times eq. (1)'s lag (below, the two
-#: modes are not told apart by step records) to about four times the 70 s record.
+#: Range of the slow mode's time constant [s]: ten times eq. (1)'s lag to about four times the 70 s record.
 SLOW_TIME_RANGE_S = (3.0, 300.0)
 
 
@@ -66,12 +59,8 @@ def _model(x: np.ndarray, terms: tuple[str, ...], k_s: float) -> AngleModel:
 
 def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = None,
                   linear: AngleModel | None = None) -> AngleModel:
-    """Output-error fit of candidate ``name`` (:data:`CANDIDATES`), camera rise to encoder angle.
-
-    Started from eq. (1)'s fit to the same ``trials`` (``linear``, default
-    :func:`tpf.identify.fit_angle`) with every added term at zero (the slow mode
-    at a tenth of the gain and 20 s).
-    """
+    """Output-error fit of candidate ``name``, from eq. (1)'s fit ``linear`` with added terms at zero
+    (the slow mode at a tenth of the gain and 20 s)."""
     from scipy import optimize
 
     if name not in CANDIDATE_TERMS:
@@ -107,7 +96,8 @@ def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = No
     return _model(sol.x, terms, k_s)
 
 
-def _n_parameters(name: str) -> int:
+def n_parameters(name: str) -> int:
+    """Free parameters of candidate ``name`` (eq. 1: ``c/b``, ``k_s/b``)."""
     return 2 + sum(2 if t == "slow" else 1 for t in CANDIDATE_TERMS[name])
 
 
@@ -118,22 +108,8 @@ def _rms_deg(model: AngleModel, trials: list[PreparedTrial]) -> float:
 
 @dataclass(frozen=True)
 class ModelSelection:
-    """The candidates, their leave-one-voltage-out errors [deg] and the choice.
-
-    Attributes
-    ----------
-    candidates
-        Names, simplest first.
-    validation_rmse_deg, per_voltage_rmse_deg
-        Per candidate: the error on the voltages left out, pooled and per voltage.
-    fit_rmse_deg
-        Per candidate: the error of the fit to every record.
-    choice, model
-        The fewest-parameter candidate within :data:`SELECTION_TOLERANCE` of the lowest
-        validation error, and its fit on every record.
-    models, voltages
-        Every candidate fitted on every record; the voltages (one fold each).
-    """
+    """Per candidate the validation error [deg] (pooled and per voltage left out) and the fit error on every
+    record; the ``choice``, its ``model``, and every candidate's fit on every record."""
 
     candidates: tuple[str, ...]
     validation_rmse_deg: dict[str, float]
@@ -143,23 +119,6 @@ class ModelSelection:
     model: AngleModel
     models: dict[str, AngleModel] = field(repr=False)
     voltages: tuple[float, ...] = ()
-
-    def n_parameters(self, name: str) -> int:
-        """Free parameters of candidate ``name`` (eq. 1: ``c/b``, ``k_s/b``)."""
-        return _n_parameters(name)
-
-    def rows(self) -> list[dict[str, Any]]:
-        """One row per candidate: parameters, validation and fit errors, chosen."""
-        return [{"candidate": n, "parameters": self.n_parameters(n), "validation_rmse_deg": self.validation_rmse_deg[n],
-                 "fit_rmse_deg": self.fit_rmse_deg[n], "chosen": n == self.choice} for n in self.candidates]
-
-    def table(self, digits: int = 4) -> str:
-        """The rows as a plain-text table."""
-        lines = [f"{'candidate':<16}{'params':>7}{'LOVO RMS [deg]':>16}{'fit RMS [deg]':>15}  chosen"]
-        for r in self.rows():
-            lines.append(f"{r['candidate']:<16}{r['parameters']:>7}{r['validation_rmse_deg']:>16.{digits}f}"
-                         f"{r['fit_rmse_deg']:>15.{digits}f}  {'*' if r['chosen'] else ''}")
-        return "\n".join(lines)
 
     def to_json(self) -> dict[str, Any]:
         m = self.model
@@ -174,21 +133,9 @@ class ModelSelection:
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
-    """Choose the angle model's structure by leave-one-voltage-out validation on records only.
+    """Choose the angle model's structure from records (a directory or data read) by leave-one-voltage-out.
 
-    Parameters
-    ----------
-    source
-        A directory in the data schema or data already read.
-    candidates
-        Names from :data:`CANDIDATES` (default all).
-
-    Raises
-    ------
-    ParameterError
-        An unknown candidate.
-    DataError
-        Records at fewer than three voltages.
+    ParameterError for an unknown candidate; DataError for records at fewer than three voltages.
     """
     data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
@@ -218,6 +165,6 @@ def select_angle_model(source: IdentificationData | str | os.PathLike,
     fit = {n: _rms_deg(m, trials) for n, m in models.items()}
     best = min(pooled.values())
     near = [n for n in candidates if pooled[n] <= best * (1.0 + SELECTION_TOLERANCE)]
-    choice = min(near, key=lambda n: (_n_parameters(n), candidates.index(n)))
+    choice = min(near, key=lambda n: (n_parameters(n), candidates.index(n)))
     return ModelSelection(candidates=tuple(candidates), validation_rmse_deg=pooled, per_voltage_rmse_deg=per,
                           fit_rmse_deg=fit, choice=choice, model=models[choice], models=models, voltages=voltages)

@@ -1,7 +1,4 @@
-"""The Kalman filters' models: a bridge reading (eq. 14 with the specification) and two thermal nodes.
-
-Identified by :func:`tpf.identify.identify_two_node`.
-"""
+"""The Kalman filters' models: a bridge reading (eq. 14 with the specification) and two thermal nodes."""
 
 from __future__ import annotations
 
@@ -20,21 +17,8 @@ __all__ = ["SensorModel", "TwoNodeModel"]
 
 @dataclass(frozen=True)
 class SensorModel:
-    """One bridge reading: eq. (14) with the instruments' specification.
-
-    Attributes
-    ----------
-    bridge
-        The sensing module's resistors (eq. 14).
-    noise_V, adc_lsb_V
-        Bridge noise at the AD input [V rms]; one AD count [V] (``lsb^2/12`` of variance).
-    dac_lsb_V
-        One DA count at the amplifier output [V]: the applied drive is the command rounded to it.
-    offset_V
-        Amplifier offset [V], subtracted from ``V_out`` before eq. (14).
-    tcr_per_K, ambient_C
-        Copper's coefficient at 20 degC [1/K]; the temperature of ``R_o`` [degC].
-    """
+    """One bridge reading, eq. (14), with the specification: noise at the AD input [V rms], AD and DA counts [V],
+    amplifier offset [V] (subtracted from ``V_out``), copper's TCR at 20 degC [1/K], ``R_o``'s temperature [degC]."""
 
     bridge: Bridge
     noise_V: float
@@ -54,7 +38,6 @@ class SensorModel:
     @classmethod
     def from_instruments(cls, bridge: Bridge, instruments: Instruments | None = None, offset_V: float = 0.0,
                          ambient_C: float = 25.0, tcr_per_K: float = COPPER_TCR_PER_K) -> SensorModel:
-        """From a specification sheet (default the nominal :class:`~tpf.params.Instruments`)."""
         ins = instruments if instruments is not None else Instruments()
         return cls(bridge=bridge, noise_V=ins.bridge_noise_V, adc_lsb_V=ins.adc_lsb_V, dac_lsb_V=ins.dac_lsb_V,
                    offset_V=offset_V, tcr_per_K=tcr_per_K, ambient_C=ambient_C)
@@ -85,7 +68,7 @@ class SensorModel:
         return b.R3_ohm * s * s / (b.R2_ohm * b.R4_ohm * v_e)
 
     def resistance_variance(self, v_out, v_cmd):
-        """Variance of :meth:`resistance`, ``(dR/dV_out)^2 sigma_V^2`` [ohm^2]."""
+        """Variance of :meth:`resistance` [ohm^2]."""
         slope = self.resistance_slope(self.resistance(v_out, v_cmd), self.applied_drive(v_cmd))
         return slope * slope * self.voltage_variance_V2
 
@@ -97,11 +80,9 @@ class SensorModel:
 
 @dataclass(frozen=True)
 class TwoNodeModel:
-    """Winding and fibre as two thermal nodes, eq. (5) split in two.
+    """Winding and fibre as two thermal nodes, eq. (5) split in two (capacities [J/K], conductances [W/K]).
 
-    ``C_w dT_w/dt = P - G_w dT_w - G_wf (dT_w - dT_f)``, ``C_f dT_f/dt = G_wf (dT_w - dT_f)``:
-    rises and power above rest, every loss lumped into ``G_w``; one node with ``C_v =
-    C_w + C_f``, ``alpha S_c = G_w`` is eq. (5). Capacities [J/K], conductances [W/K].
+    ``C_w dT_w' = P - G_w dT_w - G_wf (dT_w - dT_f)``, ``C_f dT_f' = G_wf (dT_w - dT_f)``, above rest.
     """
 
     C_w_J_per_K: float
@@ -122,13 +103,7 @@ class TwoNodeModel:
         return np.array([[-(gw + gwf) / cw, gwf / cw], [gwf / cf, -gwf / cf]]), np.array([1.0 / cw, 0.0])
 
     def discrete(self) -> tuple[np.ndarray, np.ndarray]:
-        """Zero-order hold ``x_k = A x_{k-1} + B P_k``, from one exponential of ``[[A_c, B_c], [0, 0]] dt``.
-
-        Raises
-        ------
-        FitError
-            No finite discretisation.
-        """
+        """Zero-order hold ``x_k = A x_{k-1} + B P_k``; FitError if not finite."""
         from scipy import linalg
 
         a, b = self.continuous()
@@ -142,7 +117,7 @@ class TwoNodeModel:
         return ad, bd
 
     def time_constants_s(self) -> tuple[float, float]:
-        """The two time constants [s], slow (cooling) first."""
+        """Slow (cooling) and fast time constants [s]."""
         lam = np.sort(np.abs(np.linalg.eigvals(self.continuous()[0])))
         return float(1.0 / lam[0]), float(1.0 / lam[1])
 

@@ -1,25 +1,14 @@
 """How certain the identified coefficients are (section III.B, eqs. 1 and 7).
 
-* :func:`thermal_standard_errors`, :func:`angle_standard_errors`: the linearised
-  covariance ``s^2 (J^T J)^-1`` (white residuals) and the cluster sandwich (one
-  cluster per trial, or per voltage, :func:`voltage_clustered`);
-* :func:`bootstrap_over_trials`: whole trials resampled and refitted;
-* :func:`leave_one_voltage_out`: fit on four voltages, test on the fifth, and
-  :func:`voltage_jackknife`, the spread of those five fits.
-
-**Reported** (``identify --json`` ``std_error``, :func:`identify_report`): the
-jackknife over voltages. A voltage's trials share one model error, so the
-independent units are the five voltages (clustered by trial the errors come out
-1.6-1.9 times smaller); with five clusters a sandwich is biased low and misses
-how far a refit moves. The delete-one-voltage jackknife ``Var = (G-1)/G sum_g
-(x_(g) - x_bar)^2`` is conservative; a 95 % interval is ``x +/- t_(0.975, G-1) se``
-(:data:`T_CRITICAL_95`, 2.78 for ``G = 5``). Eq. (1)'s uncertainties are given for
+Linearised covariance ``s^2 (J^T J)^-1`` and cluster sandwich (per trial or per voltage); leave-one-voltage-out
+fits and their jackknife, ``Var = (G-1)/G sum_g (x_(g) - x_bar)^2``, the reported ``std_error``: a voltage's
+trials share one model error, so the five voltages are the independent units. Eq. (1)'s uncertainties are for
 ``c/k_s`` [rad/K] and ``b/k_s`` [s] (the scale is not identifiable).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -27,14 +16,13 @@ import numpy as np
 from .errors import DataError, ParameterError
 from .identify import (IdentificationResult, PreparedTrial, evaluate, fit_angle, fit_thermal_equation_error,
                        fit_thermal_output_error, output_error_residuals, regressors)
-from .models import simulate_angle, simulate_thermal
+from .models import simulate_angle
 from .params import AngleModel, ThermalModel
 
 __all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors",
            "thermal_standard_errors_equation_error", "angle_standard_errors", "identification_uncertainty",
-           "bootstrap_over_trials", "leave_one_voltage_out", "synthetic_trials", "combination_errors", "profile_b1",
-           "identify_report", "voltage_jackknife", "leave_one_voltage_out_fits", "JackknifeResult",
-           "voltage_clustered", "T_CRITICAL_95"]
+           "leave_one_voltage_out", "identify_report", "voltage_jackknife", "leave_one_voltage_out_fits",
+           "JackknifeResult", "voltage_clustered", "T_CRITICAL_95"]
 
 THERMAL_NAMES = ("b1", "b2", "b3", "b4", "b5")
 ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
@@ -42,19 +30,10 @@ ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
 
 @dataclass(frozen=True)
 class Uncertainty:
-    """Values, standard errors and correlations of some fitted coefficients.
+    """Values, standard errors and correlations of fitted coefficients.
 
-    Attributes
-    ----------
-    names, values
-        Coefficient names and fitted values.
-    covariance
-        ``s^2 (J^T J)^-1`` (white residuals).
-    robust_covariance
-        Cluster sandwich ``(J^T J)^-1 (sum_g J_g^T r_g r_g^T J_g) (J^T J)^-1`` with the
-        small-sample factor (one cluster per trial unless ``clusters`` said otherwise).
-    residual_std, n_samples
-        ``s`` (corrected for the degrees of freedom) and the number of residuals.
+    ``covariance`` is ``s^2 (J^T J)^-1`` (white residuals); ``robust_covariance`` the cluster sandwich with the
+    small-sample factor (one cluster per trial unless ``clusters`` said otherwise); ``residual_std`` is ``s``.
     """
 
     names: tuple[str, ...]
@@ -66,16 +45,13 @@ class Uncertainty:
 
     @property
     def std_error(self) -> np.ndarray:
-        """Standard errors from :attr:`covariance`."""
         return np.sqrt(np.diag(self.covariance))
 
     @property
     def robust_std_error(self) -> np.ndarray:
-        """Standard errors from :attr:`robust_covariance`."""
         return np.sqrt(np.diag(self.robust_covariance))
 
     def correlation(self, robust: bool = True) -> np.ndarray:
-        """Correlation matrix from :attr:`robust_covariance` (or :attr:`covariance`)."""
         cov = self.robust_covariance if robust else self.covariance
         se = np.sqrt(np.diag(cov))
         return cov / np.outer(se, se)
@@ -124,11 +100,7 @@ def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial],
 
 def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial],
                             clusters: Sequence | None = None) -> Uncertainty:
-    """Uncertainty of ``b1..b5`` of the output-error fit of eq. (7), with its exact Jacobian.
-
-    ``clusters`` labels each trial's cluster (default one per trial; ``[p.v_ref for
-    p in trials]`` clusters by voltage).
-    """
+    """Uncertainty of ``b1..b5`` of the output-error fit of eq. (7) (``clusters``: a label per trial)."""
     return _thermal_uncertainty(thermal, trials, lambda x, p: output_error_residuals(x, [p], [regressors(p)]),
                                 clusters)
 
@@ -150,13 +122,7 @@ def _angle_sim(gain: float, tau: float, p: PreparedTrial) -> np.ndarray:
 
 def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
                           clusters: Sequence | None = None) -> Uncertainty:
-    """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1) (central differences, step 1e-6).
-
-    Raises
-    ------
-    ParameterError
-        An angle model with a structure beyond eq. (1).
-    """
+    """Uncertainty of ``c/k_s`` [rad/K] and ``b/k_s`` [s] of the fit of eq. (1); ParameterError beyond eq. (1)."""
     trials = list(trials)
     if not trials:
         raise DataError("no trials")
@@ -174,48 +140,10 @@ def angle_standard_errors(angle: AngleModel, trials: Sequence[PreparedTrial],
     return Uncertainty(ANGLE_NAMES, np.array([gain, tau]), cov, rob, s, n)
 
 
-def combination_errors(unc: Uncertainty, robust: bool = True) -> list[tuple[np.ndarray, float]]:
-    """The independent combinations of the standardised coefficients, best determined first.
-
-    With ``z_i = (x_i - x_i^hat) / se_i``, the eigenvectors ``d`` of the correlation
-    matrix are the combinations ``sum_i d_i z_i`` the data determine independently;
-    the square root of each eigenvalue is its standard error in the same units.
-    Returns ``(d, standard error)`` pairs, ``d`` of unit norm, largest entry positive.
-    """
-    w, v = np.linalg.eigh(unc.correlation(robust))
-    out = []
-    for k in np.argsort(w):
-        d = v[:, k] * np.sign(v[np.argmax(np.abs(v[:, k])), k])
-        out.append((d, float(np.sqrt(max(w[k], 0.0)))))
-    return out
-
-
-def profile_b1(trials: Sequence[PreparedTrial], b1_values: Sequence[float]) -> dict[str, np.ndarray]:
-    """The output-error fit of eq. (7) with ``b1`` held at each of ``b1_values`` (then linear in ``b2..b5``).
-
-    Returns ``{"b1", "coefficients": (n, 4) b2..b5, "rmse_K"}``: the valley along which b1 and b2 trade off.
-    """
-    from scipy import signal
-
-    trials = list(trials)
-    regs = [regressors(p) for p in trials]
-    y = np.concatenate([p.dT for p in trials])
-    coefs, rmse = [], []
-    for b1 in b1_values:
-        A = np.vstack([signal.lfilter([1.0], [1.0, -float(b1)], r, axis=0) for r in regs])
-        x, *_ = np.linalg.lstsq(A, y, rcond=None)
-        coefs.append(x)
-        rmse.append(float(np.sqrt(np.mean((A @ x - y) ** 2))))
-    return {"b1": np.asarray(b1_values, float), "coefficients": np.array(coefs), "rmse_K": np.array(rmse)}
-
-
 def identification_uncertainty(thermal: ThermalModel, angle: AngleModel, trials: Sequence[PreparedTrial],
                                method: str = "output_error", clusters: Sequence | None = None
                                ) -> dict[str, Uncertainty]:
-    """Both uncertainties: ``{"thermal": ..., "angle": ...}``, for the fit ``method`` made.
-
-    ``clusters`` as for :func:`thermal_standard_errors` (default one per trial).
-    """
+    """``{"thermal": ..., "angle": ...}`` uncertainties of the fit ``method`` made."""
     th = (thermal_standard_errors_equation_error if method == "equation_error" else thermal_standard_errors)
     return {"thermal": th(thermal, trials, clusters), "angle": angle_standard_errors(angle, trials, clusters)}
 
@@ -227,28 +155,6 @@ def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | No
     else:
         thermal = fit_thermal_output_error(list(trials), initial=initial)
     return thermal, fit_angle(list(trials), k_s=k_s)
-
-
-def bootstrap_over_trials(trials: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
-                          n_resamples: int = 50, seed: int = 0) -> dict[str, np.ndarray]:
-    """Refit on resamples of whole trials, stratified by voltage (drawn with replacement).
-
-    Returns ``{"thermal": (n, 5) b1..b5, "angle": (n, 2) c/k_s, b/k_s}``.
-    """
-    trials = list(trials)
-    rng = np.random.default_rng(seed)
-    by_v: dict[float, list[PreparedTrial]] = {}
-    for p in trials:
-        by_v.setdefault(p.v_ref, []).append(p)
-    th_rows, an_rows = [], []
-    for _ in range(int(n_resamples)):
-        sample = []
-        for group in by_v.values():
-            sample.extend(group[i] for i in rng.integers(0, len(group), len(group)))
-        th, an = _fit(sample, angle.k_s, initial=thermal)
-        th_rows.append([th.b1, th.b2, th.b3, th.b4, th.b5])
-        an_rows.append([an.gain_rad_per_K, an.time_constant_s])
-    return {"thermal": np.array(th_rows), "angle": np.array(an_rows)}
 
 
 def _voltages(trials: Sequence[PreparedTrial]) -> list[float]:
@@ -277,12 +183,8 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
                           method: str = "output_error",
                           fits: dict[float, tuple[ThermalModel, AngleModel]] | None = None
                           ) -> dict[str, dict[str, Any]]:
-    """Fit on all voltages but one and evaluate on that one, for each voltage.
-
-    Returns ``{"4.0": {"temperature_rmse_K", "angle_rmse_deg", "angle_from_camera_rmse_deg",
-    "coefficients": {b1..b5, c_over_k_s, b_over_k_s, c, b, k_s}}, ...}`` (the ``identify
-    --json`` contract); ``fits`` reuses :func:`leave_one_voltage_out_fits`.
-    """
+    """``{"4.0": {"temperature_rmse_K", "angle_rmse_deg", "angle_from_camera_rmse_deg", "coefficients"}, ...}``:
+    each voltage evaluated with the fit on the others (``fits`` from :func:`leave_one_voltage_out_fits`)."""
     trials = list(trials)
     fits = fits if fits is not None else leave_one_voltage_out_fits(trials, k_s, initial=initial, method=method)
     out: dict[str, dict[str, Any]] = {}
@@ -300,19 +202,8 @@ T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4)
 
 @dataclass(frozen=True)
 class JackknifeResult:
-    """The delete-one-voltage jackknife of ``b1..b5``, ``c_over_k_s``, ``b_over_k_s``.
-
-    Attributes
-    ----------
-    names, values
-        The coefficients and the full fit's values.
-    std_error
-        ``sqrt((G-1)/G sum_g (x_(g) - x_bar)^2)`` over the ``G`` leave-one-voltage-out fits.
-    n_clusters, t_critical_95
-        ``G`` and ``t_(0.975, G-1)`` (95 %: ``values +/- t_critical_95 * std_error``).
-    shifts
-        ``{voltage: (x_(g) - x) / std_error}``.
-    """
+    """Delete-one-voltage jackknife: ``std_error``, ``G = n_clusters``, ``t_(0.975, G-1)``, and the ``shifts``
+    ``{voltage: (x_(g) - x) / std_error}``."""
 
     names: tuple[str, ...]
     values: np.ndarray
@@ -322,13 +213,12 @@ class JackknifeResult:
     shifts: dict[float, np.ndarray]
 
     def as_dict(self) -> dict[str, float]:
-        """``{name: standard error}``."""
         return {n: float(s) for n, s in zip(self.names, self.std_error)}
 
 
 def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
                       fits: dict[float, tuple[ThermalModel, AngleModel]]) -> JackknifeResult:
-    """Jackknife standard errors over voltage clusters from the leave-one-voltage-out fits."""
+    """Jackknife standard errors over voltages from :func:`leave_one_voltage_out_fits`."""
     from scipy import stats
 
     if len(fits) < 3:
@@ -343,31 +233,9 @@ def voltage_jackknife(thermal: ThermalModel, angle: AngleModel,
                            {v: (r - full) / se for v, r in rows.items()})
 
 
-def synthetic_trials(template: Sequence[PreparedTrial], thermal: ThermalModel, angle: AngleModel,
-                     camera_noise_K: float, encoder_noise_deg: float, seed: int) -> list[PreparedTrial]:
-    """Records of the drive of ``template`` with eq. (7) and eq. (1) of known coefficients plus white noise.
-
-    The rise is ``thermal`` simulated plus ``camera_noise_K``; the angle is eq. (1) of
-    the noise-free rise plus ``encoder_noise_deg``.
-    """
-    rng = np.random.default_rng(seed)
-    out = []
-    for p in template:
-        dT = simulate_thermal(thermal, p.dR, p.dV2)
-        theta = simulate_angle(angle, dT, p.dt)
-        out.append(replace(p, dT=dT + camera_noise_K * rng.standard_normal(dT.size),
-                           theta=theta + np.radians(encoder_noise_deg) * rng.standard_normal(dT.size)))
-    return out
-
-
 def identify_report(result: IdentificationResult) -> dict[str, Any]:
-    """The ``identify --json`` object: :meth:`~tpf.identify.IdentificationResult.to_json` plus uncertainty.
-
-    ``std_error`` (the jackknife over voltages, ``std_error_method``, ``t_critical_95``;
-    with two voltages the trial-clustered sandwich), ``std_error_voltage_clustered``,
-    ``std_error_trial_clustered``, ``std_error_white``, ``correlation`` (of ``b1..b5``,
-    trial-clustered) and ``leave_one_voltage_out``.
-    """
+    """The ``identify --json`` object: ``to_json()`` plus ``std_error`` (jackknife over voltages; with two
+    voltages the trial-clustered sandwich) and the comparison errors, ``correlation``, ``leave_one_voltage_out``."""
     from scipy import stats
 
     _voltages(result.trials)   # before any computation (one voltage leaves the correlations undefined)
@@ -388,8 +256,7 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
         out["std_error_method"] = (f"trial-clustered sandwich: records at {len(fits)} voltages, the jackknife over "
                                    "voltages needs three or more; too small where a voltage's trials share a model "
                                    "error")
-        n_trials = len(result.trials)
-        out["t_critical_95"] = float(stats.t.ppf(0.975, n_trials - 1))
+        out["t_critical_95"] = float(stats.t.ppf(0.975, len(result.trials) - 1))
     out["std_error_voltage_clustered"] = by_v
     out["std_error_trial_clustered"] = by_trial
     out["std_error_white"] = {**unc["thermal"].as_dict(robust=False), **unc["angle"].as_dict(robust=False)}

@@ -1,12 +1,6 @@
-"""The one controller factory: :class:`ControllerSpec` and :func:`build_controller` by name.
-
-A :class:`ControllerSpec` defines one of the paper's controllers (feedback, or
-proposed: eqs. 8-13) and its variants; single runs (:meth:`ControllerSpec.build`)
-and the batch read the same spec. :func:`build_controller` makes every name of
-:data:`CONTROLLERS` from an :class:`~tpf.identify.IdentificationResult` (its eq. 7,
-eq. 1, predictive angle model and Kalman design) or from explicit models; what is
-missing raises :class:`~tpf.errors.ProvenanceError`, nothing falls back to the
-shipped data.
+"""The one controller factory: :class:`ControllerSpec` (the paper's two, eqs. 8-13, and variants) and
+:func:`build_controller` for every name of :data:`CONTROLLERS`, from an IdentificationResult or explicit models;
+what is missing raises ProvenanceError, nothing falls back to the shipped data.
 """
 
 from __future__ import annotations
@@ -40,26 +34,15 @@ CONTROLLERS = PAPER_CONTROLLERS + ("kalman", "antagonistic") + PREDICTIVE_CONTRO
 
 
 def angle_model_for(kind: str, identified) -> AngleModel:
-    """The angle model controller ``kind`` (:data:`CONTROLLERS`) is built on, from an identification result.
-
-    :func:`predictive_angle_model` for the predictive controllers, the paper's
-    eq. (1) (``identified.angle``, the form eq. 4 inverts) for every other.
-    """
+    """:func:`predictive_angle_model` for the predictive controllers, else eq. (1) (``identified.angle``)."""
     return predictive_angle_model(identified) if kind in PREDICTIVE_CONTROLLERS else identified.angle
 
 
 def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=None) -> AngleModel:
-    """The angle model of the predictive controllers.
+    """The predictive controllers' angle model: the structure chosen from the records (:func:`select_angle_model`).
 
-    From an :class:`~tpf.identify.IdentificationResult`: the structure chosen from
-    its records (:func:`tpf.selection.select_angle_model`), kept in its ``memo``.
-    From an ``angle``: itself if it has a structure beyond eq. (1), else the choice
-    from the records of ``data_dir`` (kept while its files are unchanged).
-
-    Raises
-    ------
-    ProvenanceError
-        A linear ``angle`` without ``data_dir``.
+    From an IdentificationResult, kept in its ``memo``; from an ``angle``, itself if beyond eq. (1), else the
+    choice from ``data_dir`` (kept while its files are unchanged; ProvenanceError without it).
     """
     if isinstance(angle, IdentificationResult):
         if "angle_selection" not in angle.memo:
@@ -75,7 +58,6 @@ def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=No
 
 
 def _records_key(directory) -> tuple[str, tuple]:
-    """A directory and the names, sizes and times of its files: the selection's cache key."""
     d = Path(directory).resolve()
     files = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in d.iterdir() if p.is_file())) \
         if d.is_dir() else ()
@@ -84,19 +66,12 @@ def _records_key(directory) -> tuple[str, tuple]:
 
 @lru_cache(maxsize=16)
 def _selected_model(directory: str, files: tuple) -> AngleModel:  # noqa: ARG001 - files: part of the key
-    """The selection for one set of records, kept while its files are unchanged (a pure function's memo)."""
     return select_angle_model(directory).model
 
 
 def split_models(identified: IdentificationResult | ThermalModel, angle: AngleModel | None = None
                  ) -> tuple[ThermalModel, AngleModel, IdentificationResult | None]:
-    """``(thermal, angle, ident)`` from ``f(ident, ...)`` or ``f(thermal, angle, ...)`` (then ``ident`` None).
-
-    Raises
-    ------
-    ParameterError
-        Both forms at once, or neither.
-    """
+    """``(thermal, angle, ident)`` from ``(ident,)`` or ``(thermal, angle)``; ParameterError for both or neither."""
     if isinstance(identified, IdentificationResult):
         if angle is not None:
             raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
@@ -111,32 +86,17 @@ def split_models(identified: IdentificationResult | ThermalModel, angle: AngleMo
 
 
 def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
-    """``make(thermal, angle, rig, **kwargs)``, ignoring the angle model given.
-
-    ``functools.partial(with_angle_model, make, angle)`` is a picklable factory
-    ``f(thermal, angle, rig)`` whose angle model is fixed in advance.
-    """
+    """``make(thermal, angle, rig, **kwargs)`` ignoring the angle given: ``partial(with_angle_model, make, angle)``
+    is a picklable factory whose angle model is fixed."""
     return make(thermal, angle, rig, **kwargs)
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """Everything that defines one of the paper's controllers or a variant (the batch reads it per run).
+    """One of the paper's controllers (``feedforward``: proposed, eqs. 8 and 11) or a variant, read by the batch.
 
-    Attributes
-    ----------
-    thermal, angle, config
-        Eqs. (7) and (1); gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (eqs. 4, 9, 13).
-    feedforward
-        ``True``: proposed (eqs. 8, 11 added); ``False``: feedback only.
-    ff_previous, max_rise_K, u_ff_limit
-        As for :class:`~tpf.control.EstimatedTemperatureController`.
-    estimator_options, plausible_dR
-        Of the :class:`~tpf.control.estimate.ModelEstimator` (eqs. 14 and 7).
-    anti_windup, tracking_time_s, ff_resistance, ff_reference_C
-        Of :class:`~tpf.control.variants.VariantController`.
-    name
-        Label in results (default from the kind and the variant).
+    The fields are those of :class:`~tpf.control.EstimatedTemperatureController`, the
+    :class:`~tpf.control.estimate.ModelEstimator` and :class:`~tpf.control.variants.VariantController`.
     """
 
     thermal: ThermalModel
@@ -168,13 +128,12 @@ class ControllerSpec:
 
     @classmethod
     def of(cls, kind: str, thermal: ThermalModel, angle: AngleModel, **changes: Any) -> ControllerSpec:
-        """``"feedback"`` or ``"proposed"`` (the paper's two), with optional changes."""
+        """``"feedback"`` or ``"proposed"``, with ``changes``."""
         if kind not in PAPER_CONTROLLERS:
             raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(PAPER_CONTROLLERS)}")
         return cls(thermal, angle, feedforward=(kind == "proposed"), **changes)
 
     def replace(self, **changes: Any) -> ControllerSpec:
-        """A copy with ``changes`` applied."""
         return replace(self, **changes)
 
     @property
@@ -214,20 +173,9 @@ def build_controller(kind: str, identified: IdentificationResult | ThermalModel,
                      **kwargs: Any):
     """One of :data:`CONTROLLERS`: ``(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``.
 
-    From an identification result every model comes from it (:func:`angle_model_for`,
-    the Kalman design by :func:`~tpf.control.kalman.design_kalman`); from explicit
-    models the Kalman controller needs ``design=`` or ``data=``. ``kwargs`` are the
-    fields of :class:`ControllerSpec` for the paper's two, else those of the
-    ``make_*_controller`` function; ``config`` defaults to each one's own.
-
-    Raises
-    ------
-    ParameterError
-        An unknown ``kind`` or a wrong call.
-    ProvenanceError
-        The Kalman controller from bare models without ``design=``/``data=``.
-    FitError
-        The Kalman controller from records the two-node model cannot fit.
+    From explicit models the Kalman controller needs ``design=`` or ``data=`` (else ProvenanceError); ``kwargs``
+    are the fields of :class:`ControllerSpec` for the paper's two, else the ``make_*_controller``'s. Raises
+    ParameterError (unknown kind, wrong call) and FitError (records the two-node model cannot fit).
     """
     if kind not in CONTROLLERS:
         raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")

@@ -1,9 +1,7 @@
-"""Kalman-filter temperature estimators (:mod:`filterpy`), their design, and the controller using them.
+"""Kalman-filter temperature estimators (:mod:`filterpy`), their design, and the proposed controller with one.
 
-:class:`OneNodeKalmanEstimator` corrects eq. (7) by the bridge; :class:`TwoNodeEKF`
-estimates the fibre on :class:`~tpf.two_node.TwoNodeModel`. :func:`design_kalman`
-fits what they need to the identification records; :func:`make_kalman_controller`
-is the proposed controller (eqs. 8-13) with a filter as its estimator.
+:class:`OneNodeKalmanEstimator` corrects eq. (7) by the bridge; :class:`TwoNodeEKF` estimates the fibre on
+:class:`~tpf.two_node.TwoNodeModel`.
 """
 
 from __future__ import annotations
@@ -35,31 +33,16 @@ FILTERS = ("ekf", "kf")
 #: Median of |N(0, 1)|: the median normalised error of a consistent estimate.
 _MEDIAN_ABS_NORMAL = 0.6744897501960817
 
-#: Factor on the median rule of :func:`fibre_process_noise`, chosen on unscored runs (0.04, 0.08 Hz, seeds 101-110):
-#: the smallest of 1, 1.4, 2 whose 2-sigma band holds the fibre in >= 0.95 of samples, >= 0.90 on every run
-#: (1: 0.94/0.96, lowest 0.88; 1.4: 0.98/0.99, lowest 0.95; 2: 0.99/1.00).
+#: Factor on the median rule of :func:`fibre_process_noise`: the smallest of 1, 1.4, 2 whose 2-sigma band holds
+#: the fibre in >= 0.95 of samples (>= 0.90 on every run) on unscored runs (0.04, 0.08 Hz, seeds 101-110).
 FIBRE_NOISE_FACTOR = 1.4
 
 
 @dataclass(frozen=True)
 class KalmanDesign:
-    """Everything the filters are built from.
-
-    Attributes
-    ----------
-    thermal
-        Eq. (7) (the one-node prediction; eq. 8's feed-forward).
-    two_node, sensor
-        The identified two-node model; the sensor with the identified offset.
-    q_power_W2, q_one_node_K2, q_fibre_K2
-        White process noise per step: two-node power input [W^2], eq. (7)'s state [K^2], fibre node [K^2].
-    angle_fibre
-        Eq. (1) refitted with the two-node fibre rise as its input.
-    v_rest_V
-        The rest drive (V_min) that defines ``R_o``.
-    two_node_rms_K, two_node_rms_high_K, chi2_per_sample
-        The two-node fit's residual RMS (all; drive >= 1 V), mean squared normalised residual.
-    """
+    """Everything the filters are built from: eq. (7), the two-node model, the sensor with the identified offset,
+    white process noise per step (power [W^2], eq. 7's state [K^2], fibre [K^2]), eq. (1) refitted on the
+    two-node fibre rise, the rest drive ``V_min``, and the two-node fit's residual RMS (all; >= 1 V) and chi^2."""
 
     thermal: ThermalModel
     two_node: TwoNodeModel
@@ -79,18 +62,6 @@ class KalmanDesign:
         return replace(self, sensor=SensorModel.from_instruments(s.bridge, instruments, offset_V=s.offset_V,
                                                                  ambient_C=s.ambient_C, tcr_per_K=s.tcr_per_K))
 
-    def summary(self) -> dict[str, float]:
-        """Key numbers of the design, for tables and JSON."""
-        m = self.two_node
-        slow, fast = m.time_constants_s()
-        return {"C_w_J_per_K": m.C_w_J_per_K, "G_w_W_per_K": m.G_w_W_per_K, "G_wf_W_per_K": m.G_wf_W_per_K,
-                "C_f_J_per_K": m.C_f_J_per_K, "tau_slow_s": slow, "tau_fast_s": fast,
-                "offset_mV": 1e3 * self.sensor.offset_V, "q_power_W2": self.q_power_W2,
-                "q_one_node_K2": self.q_one_node_K2, "q_fibre_K2": self.q_fibre_K2,
-                "two_node_rms_K": self.two_node_rms_K,
-                "two_node_rms_high_K": self.two_node_rms_high_K, "chi2_per_sample": self.chi2_per_sample,
-                "angle_fibre_tau_s": self.angle_fibre.time_constant_s,
-                "angle_fibre_gain_deg_per_K": math.degrees(self.angle_fibre.gain_rad_per_K)}
 
 
 def design_kalman(thermal: ThermalModel | IdentificationResult,
@@ -98,32 +69,12 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
                   instruments: Instruments | None = None, trials: list[PreparedTrial] | None = None,
                   fit: TwoNodeFit | None = None, fibre_noise: bool = True,
                   fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
-    """Identify everything the filters need from the identification records.
+    """Identify everything the filters need from the records of an IdentificationResult (the default design is
+    kept in its ``memo``) or of ``source`` for eq. (7) ``thermal``.
 
-    The fibre's process noise is :func:`fibre_process_noise` times ``fibre_noise_factor``
-    (the rule alone covered 0.78-0.90 of tracking samples: the fibre estimate's error
-    is not centred; :data:`FIBRE_NOISE_FACTOR`).
-
-    Parameters
-    ----------
-    thermal
-        An :class:`~tpf.identify.IdentificationResult` (its eq. 7, records and trials;
-        the default design is kept in its ``memo``), or eq. (7) with ``source``.
-    source
-        The identification directory or data read.
-    instruments
-        The specification the filters assume (default the nominal one).
-    trials, fit
-        Eq. (7)'s prepared trials and a two-node fit already made (else made here).
-    fibre_noise
-        Size the fibre's process noise (``False``: none).
-
-    Raises
-    ------
-    ProvenanceError
-        No records to design from.
-    FitError
-        The two-node model cannot be fitted to the records.
+    ``instruments``: the specification the filters assume; ``trials, fit``: eq. (7)'s prepared trials and a
+    two-node fit already made; the fibre's noise is :func:`fibre_process_noise` times ``fibre_noise_factor``.
+    ProvenanceError without records; FitError if the two-node model cannot be fitted to them.
     """
     if isinstance(thermal, IdentificationResult):
         ident = thermal
@@ -170,16 +121,9 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
                         trial_number: int | None = None, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
     """Process noise ``q_f`` [K^2 per step] on the fibre node, sized with the records' encoder.
 
-    The encoder, through ``design.angle_fibre``, reads the fibre: ``e_k = (theta_k -
-    theta_hat_k) / (c/k_s)`` [K]. ``q_f`` is bisected in ``log q_f`` until the median of
-    ``|e_k| / sigma_k`` over the replayed EKF is 0.674, that of ``|N(0, 1)|`` (the
-    median: eq. 1's own error has heavy tails). Every trial at ``voltages`` is used, or
-    trial ``trial_number`` of each.
-
-    Raises
-    ------
-    DataError
-        No record at ``voltages``.
+    ``q_f`` is bisected in ``log q_f`` until the median of ``|e_k| / sigma_k`` of the replayed EKF is 0.674
+    (that of ``|N(0, 1)|``), ``e_k = (theta_k - theta_hat_k) / (c/k_s)`` [K] through ``design.angle_fibre``, over
+    the trials at ``voltages`` (or trial ``trial_number`` of each). DataError: no record at ``voltages``.
     """
     from scipy import optimize
 
@@ -216,12 +160,8 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
 
 
 class _KalmanEstimatorBase:
-    """Shared plumbing: two :class:`~tpf.control.estimate.ModelEstimator` s and the history.
-
-    ``_conv`` is the paper's estimator, whose ``R, dR, ready, valid`` are reported (eq.
-    8 sees the resistance it was identified with); ``_meas`` gives the filter's
-    measurement on the offset-corrected reading and the applied drive.
-    """
+    """Shared plumbing: ``_conv``, the paper's estimator (its ``R, dR, ready, valid`` are reported), and
+    ``_meas``, the filter's measurement on the offset-corrected reading and applied drive; the history."""
 
     name = "kalman"
 
@@ -232,22 +172,19 @@ class _KalmanEstimatorBase:
         self.design = design
         self.dt_s = float(dt_s)
         self.record = bool(record)
-        s = design.sensor
-        self._sensor = s
+        self._sensor = s = design.sensor
         self._conv = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._meas = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._offset = s.offset_V
         self._r2 = s.bridge.R2_ohm
         self._var_v = s.voltage_variance_V2
         self.R = self.dR = self.estimate = 0.0
-        self.ready = False
-        self.valid = True
+        self.ready, self.valid = False, True
         self.sigma = self.nis = float("nan")
         self._initialised = False
         self._hist: dict[str, list[float]] = {}
 
     def _r_variance(self, R: float, v_e: float) -> float:
-        """Variance of the eq. (14) reading ``R`` at drive ``v_e`` [ohm^2]."""
         slope = self._sensor.resistance_slope(R, v_e)
         return slope * slope * self._var_v
 
@@ -297,7 +234,7 @@ class _KalmanEstimatorBase:
         return {k: np.asarray(v, dtype=float) for k, v in self._hist.items()}
 
     def _reference_variance_K2(self, k_ohm_per_K: float) -> float:
-        """Variance of the rest-mean ``R_o`` [K^2], ``sigma_R^2(V_min) / n_rest`` by the specification."""
+        """Variance of the rest-mean ``R_o`` [K^2], ``sigma_R^2(V_min) / n_rest``."""
         m = self._meas
         n = max(1, int(round(m.options.rest_s / self.dt_s))) if m.options.r_o_method == "rest_mean" else 1
         v_rest = self._sensor.applied_drive(self.design.v_rest_V)
@@ -305,12 +242,7 @@ class _KalmanEstimatorBase:
 
 
 class OneNodeKalmanEstimator(_KalmanEstimatorBase):
-    """Eq. (7) corrected by the bridge: a linear :class:`filterpy.kalman.KalmanFilter` on one state.
-
-    Prediction eq. (7), ``dT_k = b1 dT_{k-1} + [b2..b5] [dR, dV2, dR^2, dR dV2]_k``;
-    measurement ``z_k = R_o alpha' dT_k + v_k``, ``Var v_k = sigma_R^2(V_e)`` by the
-    specification; process noise :attr:`KalmanDesign.q_one_node_K2`.
-    """
+    """Eq. (7) corrected by the bridge, ``z_k = R_o alpha' dT_k + v_k``: a linear Kalman filter on one state."""
 
     name = "kalman-1node"
 
@@ -358,19 +290,11 @@ class OneNodeKalmanEstimator(_KalmanEstimatorBase):
 
 
 class TwoNodeEKF(_KalmanEstimatorBase):
-    """:class:`filterpy.kalman.ExtendedKalmanFilter` on the two-node model; estimates the fibre's rise.
+    """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]).
 
-    State ``[dT_w, dT_f, beta]`` (``beta``: the rest-mean ``R_o``'s error [K]). Prediction
-    ``[dT_w, dT_f]_k = A [.]_{k-1} + B (P(V_e^2, R(dT_w)) - P_rest)``, ``P = V_e^2 R/(R +
-    R2)^2``, linearised as ``F = A + B dP/dT_w [1, 0]``; measurement ``z_k = R_o alpha'
-    (dT_w + beta) + v_k``; noise ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
-
-    Parameters
-    ----------
-    design, dt_s, options, record
-        The design, sampling period, estimator options, keep :meth:`history`.
-    reference_state
-        Estimate ``beta`` (default); ``False`` pins it at zero.
+    Prediction ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
+    ``z_k = R_o alpha' (dT_w + beta) + v_k``; ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
+    ``reference_state=False`` pins ``beta`` at zero.
     """
 
     name = "kalman-ekf"
@@ -381,14 +305,12 @@ class TwoNodeEKF(_KalmanEstimatorBase):
         self.reference_state = bool(reference_state)
 
     def _power_and_slope(self, dTw: float) -> tuple[float, float]:
-        """``P(V_e^2, R(dT_w)) - P_rest`` [W] and its derivative in ``dT_w`` [W/K]."""
         R = self._r_o + self._k * dTw
         s = R + self._r2
         v2 = self._v_e * self._v_e
         return v2 * R / (s * s) - self._p_rest, v2 * self._k * (self._r2 - R) / (s * s * s)
 
     def _predict_x(self, u=0) -> None:
-        """filterpy's hook for the state prediction: the nonlinear two-node step (``beta`` constant)."""
         x = self._ekf.x
         p, _ = self._power_and_slope(x[0, 0])
         a, b = self._a, self._b
@@ -454,7 +376,6 @@ class TwoNodeEKF(_KalmanEstimatorBase):
 
     @property
     def reference_error_K(self) -> float:
-        """The filter's estimate of ``beta``, the rest reference's error [K]."""
         return float(self._ekf.x[2, 0]) if self._initialised else float("nan")
 
 
@@ -475,27 +396,9 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
                            **kwargs) -> EstimatedTemperatureController:
     """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator.
 
-    Parameters
-    ----------
-    thermal, angle
-        Identified eq. (7) (also eq. 8's feed-forward) and eq. (1).
-    rig, config
-        The rig; gains and limits (default the paper's at its period).
-    design, data
-        A :class:`KalmanDesign`, or the records to make one from; one is required.
-    filter
-        ``"ekf"`` (default) or ``"kf"``.
-    angle_model
-        ``"given"`` (``angle``, default) or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, EKF only).
-    instruments
-        The specification the filter assumes (default the design's).
-    **kwargs
-        Passed to :class:`~tpf.control.EstimatedTemperatureController`.
-
-    Raises
-    ------
-    ProvenanceError
-        Neither ``design`` nor ``data``.
+    ``design`` or the records ``data`` to make one from (else ProvenanceError); ``filter`` ``"ekf"`` or ``"kf"``;
+    ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, EKF only); ``instruments`` the
+    specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`.
     """
     expect(thermal, ThermalModel, "thermal (eq. 7)")
     expect(angle, AngleModel, "angle (eq. 1)")
@@ -524,10 +427,9 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
     return ctrl
 
 
-# --------------------------------------------------------------------------- replay
 @dataclass(frozen=True)
 class EstimatorTrace:
-    """One estimator replayed over a record, per sample: ``estimate_K, sigma_K, wire_K`` [K], ``nis``, ``ready``."""
+    """One estimator replayed over a record, per sample (:func:`replay`)."""
 
     estimate_K: np.ndarray
     sigma_K: np.ndarray
@@ -536,20 +438,9 @@ class EstimatorTrace:
     wire_K: np.ndarray | None = None
     history: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
-    def rms(self, truth_K: np.ndarray, mask: np.ndarray | None = None) -> float:
-        """RMS of estimate minus ``truth_K`` where ``mask`` (default: wherever the estimator is ready)."""
-        m = self.ready if mask is None else (np.asarray(mask, dtype=bool) & self.ready)
-        if not m.any():
-            raise ParameterError("no samples to score")
-        return float(np.sqrt(np.mean((self.estimate_K[m] - truth_K[m]) ** 2)))
-
 
 def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
-    """Feed a record to an estimator as a controller would: ``start(v_out[0], v_e[0])``, then every ``update``.
-
-    ``v_e[k]`` is the drive that excited reading ``k`` (the command of row ``k - 1``,
-    the rest drive for ``k = 0``).
-    """
+    """Feed a record to an estimator as a controller would; ``v_e[k]`` is the drive that excited reading ``k``."""
     v_out = np.asarray(v_out, dtype=float).tolist()
     v_e = np.asarray(v_e, dtype=float).tolist()
     if len(v_out) != len(v_e):
