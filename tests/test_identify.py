@@ -8,11 +8,11 @@ import pytest
 from tpf.errors import ParameterError
 from tpf import data_dir as tpf_data_dir
 from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_angle_softening, fit_thermal_equation_error,
-                          fit_thermal_output_error, identify, identify_angle_softening,
+                          fit_thermal_output_error, identify,
                           nominal_pair_stiffness)
 from tpf.models import AngleInverse, angle_transfer_function, simulate_angle, simulate_thermal
 from tpf.uncertainty import angle_standard_errors
-from tpfbook.identification import holdout_validation
+from tpfbook.identification import holdout_validation, identify_angle_softening
 from tpf.params import AngleModel, ThermalModel
 
 TRUE_THERMAL = ThermalModel(b1=0.996, b2=0.004, b3=0.012, b4=-0.15, b5=0.015)

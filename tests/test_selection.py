@@ -15,13 +15,12 @@ import tpf.selection
 from tpf.control.factory import build_controller, predictive_angle_model
 from tpf.control.preview import PreviewInverse, SinusoidReference
 from tpf.errors import DataError, ParameterError
-from tpf.identify import identify_angle_softening
 from tpf.models import AngleDynamics, simulate_angle
 from tpf.params import AngleModel
 from tpf.rig.structures import variant_params
 from tpf.rig.virtual import VirtualRig
 from tpf.selection import CANDIDATES, select_angle_model
-from tpfbook.identification import selection_table
+from tpfbook.identification import identify_angle_softening, selection_table
 
 DT = 0.01
 BASE = dict(c=7.0e-7, b=4.6e-5, k_s=1.036e-4)

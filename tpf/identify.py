@@ -1,8 +1,5 @@
-"""Identification from step records (section III.B): eq. (7), eq. (1), and the Kalman filters' two-node model.
-
-Eq. (7) by output error (as the controller runs it) or equation error; eq. (1) by output error, camera rise to
-encoder, its scale fixed by :func:`nominal_pair_stiffness`.
-"""
+"""Identification from step records (section III.B): eq. (7) by output or equation error, eq. (1) by output error
+(camera rise to encoder, scale fixed by :func:`nominal_pair_stiffness`), and the Kalman filters' two-node model."""
 
 from __future__ import annotations
 
@@ -22,7 +19,7 @@ from .two_node import SensorModel, TwoNodeModel
 
 __all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
            "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
-           "fit_angle", "fit_angle_softening", "identify_angle_softening", "FitQuality", "evaluate",
+           "fit_angle", "fit_angle_softening", "FitQuality", "evaluate",
            "IdentificationResult", "identify", "TwoNodeFit", "trial_signals", "identify_two_node",
            "process_noise_from_residuals", "one_node_process_noise"]
 
@@ -324,12 +321,6 @@ def identify(source: IdentificationData | str | os.PathLike, method: str = "outp
     return IdentificationResult(thermal=thermal, angle=angle, fit=fit, method=method, R_o_ohm=R_o,
                                 trials=tuple(trials), angle_softening=softening,
                                 fit_softening=evaluate(thermal, softening, trials), data=data)
-
-
-def identify_angle_softening(source: IdentificationData | str | os.PathLike) -> AngleModel:
-    """``identify(source).angle_softening`` without the thermal fit."""
-    data = read_records(source)
-    return fit_angle_softening(prepare_all(data))
 
 
 @dataclass(frozen=True)

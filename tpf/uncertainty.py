@@ -150,11 +150,10 @@ def identification_uncertainty(thermal: ThermalModel, angle: AngleModel, trials:
 
 def _fit(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
          method: str = "output_error"):
-    if method == "equation_error":
-        thermal = fit_thermal_equation_error(list(trials))
-    else:
-        thermal = fit_thermal_output_error(list(trials), initial=initial)
-    return thermal, fit_angle(list(trials), k_s=k_s)
+    trials = list(trials)
+    thermal = (fit_thermal_equation_error(trials) if method == "equation_error"
+               else fit_thermal_output_error(trials, initial=initial))
+    return thermal, fit_angle(trials, k_s=k_s)
 
 
 def _voltages(trials: Sequence[PreparedTrial]) -> list[float]:
@@ -169,8 +168,7 @@ def leave_one_voltage_out_fits(trials: Sequence[PreparedTrial], k_s: float, init
                                method: str = "output_error") -> dict[float, tuple[ThermalModel, AngleModel]]:
     """The fits on all voltages but one, for each voltage: ``{held-out voltage: (thermal, angle)}``."""
     trials = list(trials)
-    voltages = _voltages(trials)
-    return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial=initial, method=method) for v in voltages}
+    return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial=initial, method=method) for v in _voltages(trials)}
 
 
 def _coefficients(thermal: ThermalModel, angle: AngleModel) -> dict[str, float]:

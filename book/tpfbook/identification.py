@@ -12,15 +12,20 @@ import numpy as np
 
 from tpf.data import IdentificationData
 from tpf.errors import DataError
-from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_thermal_output_error, identify, prepare_all,
-                          read_records, regressors)
+from tpf.identify import (PreparedTrial, evaluate, fit_angle, fit_angle_softening, fit_thermal_output_error, identify,
+                          prepare_all, read_records, regressors)
 from tpf.models import simulate_angle, simulate_thermal
 from tpf.params import AngleModel, ThermalModel
 from tpf.selection import ModelSelection, n_parameters
 from tpf.uncertainty import Uncertainty
 
-__all__ = ["holdout_validation", "bootstrap_over_trials", "profile_b1", "combination_errors", "synthetic_trials",
-           "selection_rows", "selection_table"]
+__all__ = ["identify_angle_softening", "holdout_validation", "bootstrap_over_trials", "profile_b1",
+           "combination_errors", "synthetic_trials", "selection_rows", "selection_table"]
+
+
+def identify_angle_softening(source: IdentificationData | str) -> AngleModel:
+    """``identify(source).angle_softening`` without the thermal fit."""
+    return fit_angle_softening(prepare_all(read_records(source)))
 
 
 def holdout_validation(source: IdentificationData | str, held_out: int = 3,

@@ -1,8 +1,5 @@
-"""Kalman-filter temperature estimators (:mod:`filterpy`), their design, and the proposed controller with one.
-
-:class:`OneNodeKalmanEstimator` corrects eq. (7) by the bridge; :class:`TwoNodeEKF` estimates the fibre on
-:class:`~tpf.two_node.TwoNodeModel`.
-"""
+"""Kalman-filter temperature estimators (:mod:`filterpy`): the one-node filter of eq. (7), the two-node EKF of the
+fibre (:class:`~tpf.two_node.TwoNodeModel`), their design from the records, and the proposed controller with one."""
 
 from __future__ import annotations
 
@@ -118,22 +115,17 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
 
 def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str | Path,
                         trials: list[PreparedTrial], voltages: tuple[float, ...] = (4.0, 3.6, 3.0, 2.4, 1.8),
-                        trial_number: int | None = None, bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
-    """Process noise ``q_f`` [K^2 per step] on the fibre node, sized with the records' encoder.
-
-    ``q_f`` is bisected in ``log q_f`` until the median of ``|e_k| / sigma_k`` of the replayed EKF is 0.674
-    (that of ``|N(0, 1)|``), ``e_k = (theta_k - theta_hat_k) / (c/k_s)`` [K] through ``design.angle_fibre``, over
-    the trials at ``voltages`` (or trial ``trial_number`` of each). DataError: no record at ``voltages``.
-    """
+                        bounds_K2: tuple[float, float] = (1e-6, 1e-1)) -> float:
+    """Process noise ``q_f`` [K^2 per step] on the fibre node: bisected in ``log q_f`` until the median of
+    ``|e_k| / sigma_k`` of the replayed EKF over the trials at ``voltages`` is 0.674 (that of ``|N(0, 1)|``),
+    ``e_k = (theta_k - theta_hat_k) / (c/k_s)`` [K] through ``design.angle_fibre``. DataError: no such trial."""
     from scipy import optimize
 
     data = read_records(source)
     by_name = {p.name: p for p in trials}
-    records = [t for t in data.trials if (trial_number is None or t.trial == trial_number)
-               and t.v_ref in voltages and t.name in by_name]
+    records = [t for t in data.trials if t.v_ref in voltages and t.name in by_name]
     if not records:
-        which = "any trial" if trial_number is None else f"trial {trial_number}"
-        raise DataError(f"{data.directory}: no {which} at {list(voltages)} V to size the fibre's process noise")
+        raise DataError(f"{data.directory}: no trial at {list(voltages)} V to size the fibre's process noise")
     gain = design.angle_fibre.gain_rad_per_K
     dt = design.thermal.dt_s
     seen: dict[float, float] = {}  # brentq evaluates the bracket's ends again: each log q once
