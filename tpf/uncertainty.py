@@ -168,7 +168,7 @@ def leave_one_voltage_out_fits(trials: Sequence[PreparedTrial], k_s: float, init
                                method: str = "output_error") -> dict[float, tuple[ThermalModel, AngleModel]]:
     """The fits on all voltages but one, for each voltage: ``{held-out voltage: (thermal, angle)}``."""
     trials = list(trials)
-    return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial=initial, method=method) for v in _voltages(trials)}
+    return {v: _fit([p for p in trials if p.v_ref != v], k_s, initial, method) for v in _voltages(trials)}
 
 
 def _coefficients(thermal: ThermalModel, angle: AngleModel) -> dict[str, float]:
