@@ -257,11 +257,8 @@ def evaluate(thermal: ThermalModel, angle: AngleModel, trials: list[PreparedTria
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """Eq. (7), eq. (1) (and with softening), their fit, the prepared trials and the records (provenance).
-
-    ``data`` is ``None`` only for a result built by hand; ``memo`` keeps what the layers above derive from it
-    with their defaults (Kalman design, angle-model selection); a :func:`dataclasses.replace` copy starts empty.
-    """
+    """Eq. (7), eq. (1) (and with softening), their fit, the prepared trials and the records (``data``, None only
+    by hand); ``memo`` keeps the Kalman design and angle-model selection made from them (empty in a copy)."""
 
     thermal: ThermalModel
     angle: AngleModel

@@ -80,10 +80,8 @@ class SensorModel:
 
 @dataclass(frozen=True)
 class TwoNodeModel:
-    """Winding and fibre as two thermal nodes, eq. (5) split in two (capacities [J/K], conductances [W/K]).
-
-    ``C_w dT_w' = P - G_w dT_w - G_wf (dT_w - dT_f)``, ``C_f dT_f' = G_wf (dT_w - dT_f)``, above rest.
-    """
+    """Eq. (5) split in two nodes: ``C_w dT_w' = P - G_w dT_w - G_wf (dT_w - dT_f)``, ``C_f dT_f' = G_wf (dT_w -
+    dT_f)``, above rest (capacities [J/K], conductances [W/K])."""
 
     C_w_J_per_K: float
     G_w_W_per_K: float

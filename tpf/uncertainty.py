@@ -30,11 +30,8 @@ ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
 
 @dataclass(frozen=True)
 class Uncertainty:
-    """Values, standard errors and correlations of fitted coefficients.
-
-    ``covariance`` is ``s^2 (J^T J)^-1`` (white residuals); ``robust_covariance`` the cluster sandwich with the
-    small-sample factor (one cluster per trial unless ``clusters`` said otherwise); ``residual_std`` is ``s``.
-    """
+    """Fitted values, ``s^2 (J^T J)^-1`` (white residuals) and the cluster sandwich with its small-sample factor
+    (one cluster per trial unless ``clusters`` said otherwise); ``residual_std`` is ``s``."""
 
     names: tuple[str, ...]
     values: np.ndarray

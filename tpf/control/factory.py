@@ -39,11 +39,8 @@ def angle_model_for(kind: str, identified) -> AngleModel:
 
 
 def predictive_angle_model(angle: AngleModel | IdentificationResult, data_dir=None) -> AngleModel:
-    """The predictive controllers' angle model: the structure chosen from the records (:func:`select_angle_model`).
-
-    From an IdentificationResult, kept in its ``memo``; from an ``angle``, itself if beyond eq. (1), else the
-    choice from ``data_dir`` (kept while its files are unchanged; ProvenanceError without it).
-    """
+    """The predictive controllers' angle model, chosen from the records (:func:`select_angle_model`) of an
+    IdentificationResult (kept in its ``memo``) or of ``data_dir``; an ``angle`` beyond eq. (1) is kept."""
     if isinstance(angle, IdentificationResult):
         if "angle_selection" not in angle.memo:
             data = angle.require_data("the predictive controllers' angle model")
@@ -93,11 +90,8 @@ def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_give
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """One of the paper's controllers (``feedforward``: proposed, eqs. 8 and 11) or a variant, read by the batch.
-
-    The fields are those of :class:`~tpf.control.EstimatedTemperatureController`, the
-    :class:`~tpf.control.estimate.ModelEstimator` and :class:`~tpf.control.variants.VariantController`.
-    """
+    """One of the paper's controllers (``feedforward``: proposed, eqs. 8 and 11) or a variant, read by the batch;
+    fields of EstimatedTemperatureController, ModelEstimator and VariantController."""
 
     thermal: ThermalModel
     angle: AngleModel
