@@ -22,7 +22,7 @@ from .params import AngleModel, ThermalModel
 __all__ = ["THERMAL_NAMES", "ANGLE_NAMES", "Uncertainty", "thermal_standard_errors",
            "thermal_standard_errors_equation_error", "angle_standard_errors", "identification_uncertainty",
            "leave_one_voltage_out", "identify_report", "voltage_jackknife", "leave_one_voltage_out_fits",
-           "JackknifeResult", "voltage_clustered", "T_CRITICAL_95"]
+           "JackknifeResult", "voltage_clustered"]
 
 THERMAL_NAMES = ("b1", "b2", "b3", "b4", "b5")
 ANGLE_NAMES = ("c_over_k_s", "b_over_k_s")
@@ -189,10 +189,6 @@ def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: 
                            "angle_from_camera_rmse_deg": q.angle_from_camera_rmse_deg,
                            "coefficients": _coefficients(th, an)}
     return out
-
-
-#: Two-sided 95 % critical value of Student's t with 4 degrees of freedom (five voltage clusters).
-T_CRITICAL_95 = 2.7764451051977934  # scipy.stats.t.ppf(0.975, 4)
 
 
 @dataclass(frozen=True)
