@@ -7,7 +7,8 @@ import pytest
 
 from tpf.errors import OverwriteError
 from tpf.loop import tracking_run
-from tpf.record import SERIES, groups_of, read_rrd_counts, read_rrd_views, save_rrd
+from tpf.record import SERIES, groups_of, save_rrd
+from tpfbook.runs import read_rrd_counts, read_rrd_views
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,6 @@
-"""tpf: models, controllers and a virtual rig for a twisted polymeric fibre actuator.
+"""tpf: models, controllers and a virtual rig for a twisted polymeric fibre actuator (Hayashi et al., RA-L 2019).
 
-An executable reproduction of Hayashi et al., IEEE RA-L 2019. The names in
-:data:`__all__` are the public API; the subpackages :mod:`tpf.models`,
-:mod:`tpf.rig`, :mod:`tpf.control`, :mod:`tpf.data` and :mod:`tpf.paper` hold the rest::
+:data:`__all__` is the public API, with the subpackages ``models``, ``rig``, ``control``, ``data``, ``paper``::
 
     import tpf
     ident = tpf.identify(tpf.data_dir())
@@ -17,7 +15,7 @@ from __future__ import annotations
 import importlib
 import sys
 import types
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import _startup
 from ._version import __version__
@@ -42,7 +40,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".models": ("AngleInverse", "feedforward_input", "saturate"),
     ".params": ("AngleModel", "Bridge", "ControllerConfig", "FibreParams", "Instruments", "RigParams", "RigStructure",
                 "ThermalModel"),
-    ".record": ("notebook_viewer", "read_rrd_counts", "save_rrd"),
+    ".record": ("notebook_viewer", "save_rrd"),
     ".rig": ("Reading", "Rig", "VirtualRig"),
     ".rig.structures": ("variant_params",),
     ".selection": ("ModelSelection", "select_angle_model"),
@@ -50,28 +48,6 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 #: the public subpackages, loaded on first use too
 _SUBPACKAGES = ("models", "rig", "control", "data", "paper")
-
-if TYPE_CHECKING:  # the same names for static type checkers
-    from . import control, data, models, paper, rig
-    from .batch import RunSpec, tracking_batch
-    from .control import Controller, EstimatedTemperatureController
-    from .control.estimate import EstimatorOptions, ModelEstimator
-    from .control.factory import ControllerSpec, build_controller
-    from .control.interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_KEYS,
-                                    TemperatureEstimator, interlock_fault)
-    from .data import data_dir, read_directory
-    from .errors import FibreDamageError, OverheatWarning, ParameterError, TPFError
-    from .experiments import (desired_angle_deg, generate_identification_data, run_step_experiment, step_voltage,
-                              trial_seed)
-    from .identify import IdentificationResult, identify
-    from .loop import DEFAULT_PERIODS, SCORED_PERIODS, RunResult, plot_runs, run, tracking_run
-    from .models import AngleInverse, feedforward_input, saturate
-    from .params import (AngleModel, Bridge, ControllerConfig, FibreParams, Instruments, RigParams, RigStructure,
-                         ThermalModel)
-    from .record import notebook_viewer, read_rrd_counts, save_rrd
-    from .rig import Reading, Rig, VirtualRig
-    from .rig.structures import variant_params
-    from .selection import ModelSelection, select_angle_model
 
 __all__ = [*_WHERE, "paper", "__version__"]
 

@@ -1,7 +1,5 @@
-"""The command line's first second: until :func:`tpf.cli.main` reports failures itself (and calls
-:func:`loaded`), :func:`loading` makes Ctrl-C print ``tpf: interrupted`` (exit 130), an exception while importing
-print one line (exit 2), and a removed working directory be refused. Only ``python -m tpf`` calls it.
-"""
+"""``python -m tpf``'s first second: until :func:`loaded`, Ctrl-C prints ``tpf: interrupted`` (exit 130), an
+exception while importing one line (exit 2), and a removed working directory is refused."""
 
 from __future__ import annotations
 
@@ -39,7 +37,7 @@ def _failed(exc_type, exc, tb) -> None:  # pragma: no cover - runs in a subproce
 
 
 def loading() -> None:
-    """Until :func:`loaded`: Ctrl-C and failures while importing end in one line (see the module docstring)."""
+    """Until :func:`loaded`: Ctrl-C and failures while importing end in one line."""
     global _saved_hook
     try:
         os.getcwd()
@@ -53,7 +51,7 @@ def loading() -> None:
 
 
 def loaded() -> None:
-    """Python's own SIGINT handler (``KeyboardInterrupt``) and excepthook again, if :func:`loading` replaced them."""
+    """Python's own SIGINT handler and excepthook again, if :func:`loading` replaced them."""
     global _saved_hook
     if signal.getsignal(signal.SIGINT) is _interrupted:
         signal.signal(signal.SIGINT, signal.default_int_handler)

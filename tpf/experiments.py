@@ -1,5 +1,5 @@
-"""The paper's experiments: the identification steps (eq. 15, Table I) and the tracking trajectory (section IV);
-:func:`generate_identification_data` (``python -m tpf generate-data``) made the shipped data."""
+"""The paper's experiments: the identification steps (eq. 15, Table I), the tracking trajectory (section IV) and
+:func:`generate_identification_data` (``python -m tpf generate-data``), which made the shipped data."""
 
 from __future__ import annotations
 
@@ -25,8 +25,7 @@ TABLE_I_VOLTAGES = paper.TABLE_I_VOLTAGES_V
 TRIALS_PER_VOLTAGE = paper.TRIALS_PER_VOLTAGE
 STEP_ON_S = paper.STEP_ON_S
 STEP_OFF_S = paper.STEP_OFF_S
-#: Record length: 5 s of rest, 35 s of heating, then 30 s of cooling (about twelve of the virtual
-#: rig's 2.4 s cooling time constants).
+#: Record length [s]: 5 s of rest, 35 s of heating, 30 s of cooling (about twelve 2.4 s time constants).
 STEP_RECORD_S = 70.0
 
 
@@ -68,47 +67,26 @@ class StepRecord:
 
 def run_step_experiment(rig: Rig, v_ref: float, v_min: float = 0.1, duration_s: float = STEP_RECORD_S) -> StepRecord:
     """Apply eq. (15) open loop to one fibre (the other is a passive spring) and record it."""
-    dt = rig.sample_period_s
-    n = int(round(duration_s / dt)) + 1
-    t = np.arange(n) * dt
+    n = int(round(duration_s / rig.sample_period_s)) + 1
+    t = np.arange(n) * rig.sample_period_s
     v_cmd = step_voltage(t, v_ref, v_min)
-    v_out = np.empty(n)
-    cam = np.empty(n)
-    ang = np.empty(n)
-    fib = np.empty(n)
-    wire = np.empty(n)
-    reading = rig.reset()
-    truth = getattr(rig, "state", None)
+    reading, rows = rig.reset(), []
+    truth = getattr(rig, "state", None) is not None
     for k in range(n):
-        v_out[k], cam[k], ang[k] = reading.v_out, reading.camera_C, reading.angle_deg
-        if truth is not None:
-            s = rig.state
-            fib[k], wire[k] = s.fibre_C, s.wire_C
+        s = rig.state if truth else None
+        rows.append((reading.v_out, reading.camera_C, reading.angle_deg, s.fibre_C if s is not None else np.nan,
+                     s.wire_C if s is not None else np.nan))
         if k < n - 1:
             reading = rig.step(float(v_cmd[k]), 0.0)
-    if truth is None:
-        fib[:] = np.nan
-        wire[:] = np.nan
-    return StepRecord(t, v_cmd, v_out, cam, ang, fib, wire)
+    return StepRecord(t, v_cmd, *np.array(rows, dtype=float).T)
 
 
 def generate_identification_data(directory: str | os.PathLike, seed: int = 0, params: RigParams | None = None,
                                  force: bool = False, voltages=TABLE_I_VOLTAGES,
                                  trials: int = TRIALS_PER_VOLTAGE) -> list[Path]:
-    """Record the Table I protocol on the virtual rig and write it in the data schema; returns the files.
-
-    Parameters
-    ----------
-    directory
-        Where ``step_*.csv`` and ``rig.json`` go, whole or not at all (:class:`tpf.safeio.AtomicDirectory`;
-        a second concurrent run is a :class:`~tpf.errors.BusyError`).
-    seed
-        Base seed; each trial uses :func:`trial_seed`.
-    params
-        The rig (default the calibrated :class:`~tpf.params.RigParams`).
-    force
-        Replace the set's own files (regular files only); without it nothing is written if one exists.
-    """
+    """Record the Table I protocol on the virtual rig (``params``; each trial seeded by :func:`trial_seed`) and
+    write ``step_*.csv`` and ``rig.json`` to ``directory``, whole or not at all (a concurrent run is a
+    :class:`~tpf.errors.BusyError`); ``force`` replaces the set's own files. Returns the files."""
     if str(directory) == "":
         raise ParameterError("generate_identification_data: an empty directory name ('') is not a directory")
     seed = check_seed(seed)   # the limit every command uses (a longer seed would not be read back)

@@ -139,36 +139,41 @@ class RunResult:
     def plot(self, axes=None, title: str | None = None, label: str | None = None, color=None):
         """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure.
 
-        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (as
-        :func:`plot_runs` draws them): one colour per run, the references once, one legend.
-        Legends sit outside the panels, so they never cover data.
+        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (:func:`plot_runs`):
+        one colour per run, the references once, one legend. Legends sit outside the panels.
         """
-        import matplotlib.pyplot as plt
-
         if axes is None:
-            fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True,
-                                     gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
-        else:
-            if len(axes) != 3:
-                raise ParameterError(f"axes must be the three panels (angle, temperature, input), got {len(axes)}")
-            fig = axes[0].figure
-        if label is not None or color is not None:
-            self._plot_overlay(axes, label if label is not None else self.label, color)
+            axes = _three_panels()
+        elif len(axes) != 3:
+            raise ParameterError(f"axes must be the three panels (angle, temperature, input), got {len(axes)}")
+        fig, t = axes[0].figure, self.time_s
+        overlay = label is not None or color is not None
+        if overlay:
+            color = color if color is not None else axes[0]._get_lines.get_next_color()
+            first = not any(line.get_gid() == "tpf-desired" for line in axes[0].lines)
+        if not overlay or first:
+            axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
+            axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
+            axes[0].axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
+            axes[0].set_ylabel("angle [deg]")
+        if overlay:
+            axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label if label is not None else self.label)
+            axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
+            axes[2].plot(t, self.v_in_V**2, color=color, lw=0.8)
+            axes[1].set_ylabel("estimated rise [K]")
+            self._input_panel(axes[2], in_legend=False)
+            for ax in axes[1:]:
+                if ax.get_legend() is not None:
+                    ax.get_legend().remove()
+            _legend_outside(axes[0])
             fig.tight_layout()
             return fig
-        t = self.time_s
-        ax = axes[0]
-        ax.plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired")
-        ax.plot(t, self.angle_deg, color="C0", lw=1.0, label="measured (encoder)")
-        ax.axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
-        ax.set_ylabel("angle [deg]")
-        ax.set_title(title or f"{self.controller}" + (f", f = {self.frequency_Hz:g} Hz" if self.frequency_Hz else "")
-                     + f": RMS {self.rms():.3f} deg")
-        ax = axes[1]
-        ax.plot(t, self.dT_d_K, color="k", lw=1.0, label="desired")
-        ax.plot(t, self.dT_est_K, color="C1", lw=0.8, label="estimated")
-        ax.plot(t, self.dT_true_K, color="C3", lw=0.8, ls="--", label="true (fibre)")
-        ax.set_ylabel("temperature rise [K]")
+        axes[0].plot(t, self.angle_deg, color="C0", lw=1.0, label="measured (encoder)")
+        axes[0].set_title(title or f"{self.controller}" + (f", f = {self.frequency_Hz:g} Hz" if self.frequency_Hz
+                                                          else "") + f": RMS {self.rms():.3f} deg")
+        axes[1].plot(t, self.dT_est_K, color="C1", lw=0.8, label="estimated")
+        axes[1].plot(t, self.dT_true_K, color="C3", lw=0.8, ls="--", label="true (fibre)")
+        axes[1].set_ylabel("temperature rise [K]")
         ax = axes[2]
         ax.plot(t, self.v_in_V**2, color="C2", lw=0.8, label="$u = V_{in}^2$")
         ax.plot(t, self.u_fb, color="C4", lw=0.8, label="$u_{FB}$")
@@ -182,8 +187,8 @@ class RunResult:
         return fig
 
     def _input_panel(self, ax, in_legend: bool = True) -> float:
-        """Label the input panel and draw its labelled ``V_max^2`` line (in the legend, or beside the panel if it
-        has none); returns the ``V_max`` drawn."""
+        """Label the input panel and draw its ``V_max^2`` line once (in the legend, or beside the panel);
+        returns the ``V_max`` drawn."""
         vmax = self.v_max_V if np.isfinite(self.v_max_V) else float(np.nanmax(np.abs(self.v_in_V), initial=1.0))
         if not any(line.get_gid() == "tpf-vmax" for line in ax.lines):
             text = f"$V_{{max}}^2$ = {vmax**2:g} V$^2$"
@@ -195,55 +200,36 @@ class RunResult:
             ax.set_xlabel("time [s]")
         return vmax
 
-    def _plot_overlay(self, axes, label: str, color) -> None:
-        """This run as one of several on ``axes``: its own colour, the references once, one legend."""
-        t = self.time_s
-        if color is None:  # the next colour of the angle panel's cycle
-            color = axes[0]._get_lines.get_next_color()
-        if not any(line.get_gid() == "tpf-desired" for line in axes[0].lines):
-            axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
-            axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
-            axes[0].axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
-            axes[0].set_ylabel("angle [deg]")
-            axes[1].set_ylabel("estimated rise [K]")
-        axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label)
-        axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
-        axes[2].plot(t, self.v_in_V**2, color=color, lw=0.8)
-        self._input_panel(axes[2], in_legend=False)
-        for ax in axes[1:]:
-            if ax.get_legend() is not None:
-                ax.get_legend().remove()
-        _legend_outside(axes[0])
-
     def to_rerun(self, path, force: bool = False, recording_id: str | None = None):
-        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`; ``force`` to replace); returns its path."""
+        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`); returns its path."""
         return save_rrd(self, path, recording_id=recording_id, force=force)
 
 
+def _three_panels():
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})[1]
+
+
 def _legend_outside(ax) -> None:
-    """The panel's legend to the right of it, where it covers no data."""
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
 
 
 def plot_runs(runs: Sequence[RunResult], labels: Sequence[str] | None = None, axes=None, title: str | None = None):
     """Several runs on :meth:`RunResult.plot`'s three panels, one colour and one legend entry (``labels[i]`` or
     :attr:`RunResult.label`) each; returns the figure."""
-    import matplotlib.pyplot as plt
-
     runs = list(runs)
     if not runs or not all(isinstance(r, RunResult) for r in runs):
         raise ParameterError("plot_runs needs a sequence of tpf.RunResult, one or more")
     if labels is not None and len(labels) != len(runs):
         raise ParameterError(f"plot_runs: {len(labels)} labels for {len(runs)} runs")
-    if axes is None:
-        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
+    axes = _three_panels() if axes is None else axes
     for i, r in enumerate(runs):
         r.plot(axes=axes, label=labels[i] if labels is not None else r.label, color=f"C{i % 10}")
-    fig = axes[0].figure
     if title is not None:
         axes[0].set_title(title)
-    fig.tight_layout()
-    return fig
+    axes[0].figure.tight_layout()
+    return axes[0].figure
 
 
 def _check_run_parts(rig, controller) -> None:

@@ -1,16 +1,10 @@
-"""The numbers Hayashi et al. (IEEE RA-L 2019) publish, each stated once.
-
-Everything else in :mod:`tpf` that means one of these imports it from here:
-the controller's defaults (:class:`tpf.params.ControllerConfig`), the
-identification protocol (:mod:`tpf.experiments`), the trajectory and the
-comparison with Table III (``python -m tpf reproduce``).
-"""
+"""The numbers Hayashi et al. (IEEE RA-L 2019) publish, each stated once (the rest of :mod:`tpf` imports them)."""
 
 from __future__ import annotations
 
-__all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "STEP_ON_S", "STEP_OFF_S", "TABLE_III_RMS_DEG", "TABLE_III_FREQUENCIES_HZ", "KP", "KI",
-           "TAU_S", "DT_S", "V_MIN_V", "V_MAX_V", "AMBIENT_C", "TRAJECTORY_START_S", "TRAJECTORY_AMPLITUDE_DEG",
-           "TRAJECTORY_FREQUENCIES_HZ"]
+__all__ = ["TABLE_I_VOLTAGES_V", "TRIALS_PER_VOLTAGE", "STEP_ON_S", "STEP_OFF_S", "TABLE_III_RMS_DEG",
+           "TABLE_III_FREQUENCIES_HZ", "KP", "KI", "TAU_S", "DT_S", "V_MIN_V", "V_MAX_V", "AMBIENT_C",
+           "TRAJECTORY_START_S", "TRAJECTORY_AMPLITUDE_DEG", "TRAJECTORY_FREQUENCIES_HZ"]
 
 #: Table I: the reference voltages of the identification step experiments [V] (section III).
 TABLE_I_VOLTAGES_V: tuple[float, ...] = (4.0, 3.6, 3.0, 2.4, 1.8)

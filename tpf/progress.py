@@ -1,9 +1,5 @@
-"""Progress of long computations, reported without deciding how it is shown.
-
-A ``progress`` argument is ``None``/``False`` (silent), ``True`` (a ``tqdm.auto`` bar on stderr) or a factory
-``progress(total=N, desc="...")`` returning a :class:`Bar` (``tqdm.tqdm`` is one). The command line shows a bar
-only on a terminal and never with ``--json`` (:func:`terminal_bar`).
-"""
+"""Progress of long computations: a ``progress`` argument (:data:`ProgressLike`) is ``None``/``False`` (silent),
+``True`` (a ``tqdm.auto`` bar on stderr) or a factory ``progress(total=N, desc="...")`` returning a :class:`Bar`."""
 
 from __future__ import annotations
 
@@ -32,14 +28,11 @@ ProgressLike = bool | Callable[..., Bar] | None
 class _Silent:
     """A bar that shows nothing."""
 
-    def update(self, n: int = 1) -> None:
-        pass
+    def update(self, n: int = 1) -> None: ...
 
-    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
-        pass
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None: ...
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None: ...
 
 
 def open_bar(progress: ProgressLike, total: int, desc: str, **options: Any) -> Bar:

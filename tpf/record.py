@@ -1,9 +1,5 @@
-"""Rerun recordings of closed-loop runs: one ``send_columns`` per signal on the duration timeline ``time`` [s].
-
-Series are grouped (one plot each in the viewer, by :func:`blueprint`): ``angle/*`` (desired, measured, true
-[deg]), ``temperature/*`` (desired, estimated, true rise [K]), ``input/*`` (``v_in`` [V], ``u_ff``, ``u_fb``
-[V^2]) and ``sensor/r_tpf`` (eq. 14 [ohm]). Open a recording with ``rerun FILE.rrd``.
-"""
+"""Rerun recordings of closed-loop runs: one ``send_columns`` per signal on the timeline ``time`` [s], one
+plot per group of :data:`SERIES` (:func:`blueprint`). Open one with ``rerun FILE.rrd``."""
 
 from __future__ import annotations
 
@@ -17,8 +13,8 @@ import numpy as np
 from .errors import ParameterError
 from .safeio import atomic_write_bytes, check_free_space, check_writable_target
 
-__all__ = ["Recordable", "SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer", "save_rrd",
-           "read_rrd_counts", "read_rrd_views"]
+__all__ = ["Recordable", "SERIES", "GROUPS", "series_of", "groups_of", "blueprint", "recording_of", "notebook_viewer",
+           "save_rrd"]
 
 APPLICATION_ID = "tpf"
 
@@ -38,8 +34,7 @@ SERIES: dict[str, tuple[str, str, tuple[int, int, int]]] = {
 
 
 class Recordable(Protocol):
-    """What a recording reads of a run (a :class:`tpf.RunResult` is one): its name, times and the
-    arrays named in :data:`SERIES`."""
+    """What a recording reads of a run (a :class:`tpf.RunResult` is one), with the arrays of :data:`SERIES`."""
 
     controller: str
     frequency_Hz: float | None
@@ -87,8 +82,7 @@ def series_of(result: Recordable) -> dict[str, np.ndarray]:
 
 def recording_of(result: Recordable, recording_id: str | None = None,
                  extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None):
-    """``(stream, series)``: ``result`` logged into a new unconnected rerun stream held in memory, and every
-    entity path logged (arguments as :func:`save_rrd`)."""
+    """``(stream, series)``: ``result`` logged into a new in-memory rerun stream (arguments as :func:`save_rrd`)."""
     import rerun as rr
 
     if recording_id is None:
@@ -121,17 +115,11 @@ def notebook_viewer(result: Recordable, width: int | str = "auto", height: int =
 def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
-    """Write ``result`` to a rerun ``.rrd`` file; returns its path.
+    """Write ``result`` to a rerun ``.rrd`` file at ``path`` (replaced only with ``force``); returns the path.
 
-    Parameters
-    ----------
-    path
-        Target; an existing regular file is replaced only with ``force``. Encoded in memory, the free space
-        checked, then :func:`tpf.safeio.atomic_write_bytes` (rerun's file sink can hang on a full disk).
-    recording_id
-        Default: derived from the controller, frequency and seed (the same run, the same id).
-    extra
-        More series: entity path -> (values, display name, RGB colour).
+    Encoded in memory, the free space checked, then written atomically (rerun's file sink can hang on a
+    full disk). ``recording_id`` defaults to one derived from controller, frequency and seed; ``extra``
+    adds series: entity path -> (values, display name, RGB colour).
     """
     path = check_writable_target(path, force=force, make_parents=True)
     rec, series = recording_of(result, recording_id, extra)
@@ -143,36 +131,3 @@ def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | No
         check_free_space(path, len(data))
     return atomic_write_bytes(path, data, force=force, make_parents=True)
 
-
-def read_rrd_counts(path: str | os.PathLike) -> dict[str, int]:
-    """Read a recording back with rerun's own reader: entity path -> number of scalar samples on ``time``."""
-    from rerun.chunk import RrdReader
-
-    counts: dict[str, int] = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        if chunk.is_static or "time" not in chunk.timeline_names:
-            continue
-        if "Scalars:scalars" not in chunk.to_record_batch().schema.names:
-            continue
-        entity = str(chunk.entity_path).lstrip("/")
-        counts[entity] = counts.get(entity, 0) + int(chunk.num_rows)
-    return counts
-
-
-def read_rrd_views(path: str | os.PathLike) -> dict[str, str]:
-    """The views of a recording's blueprint, read back with rerun's reader: space origin -> view class."""
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(str(path))
-    views: dict[str, str] = {}
-    for store in reader.blueprints():
-        for chunk in reader.stream(store=store).to_chunks():
-            batch = chunk.to_record_batch()
-            names = batch.schema.names
-            if "ViewBlueprint:space_origin" not in names or "ViewBlueprint:class_identifier" not in names:
-                continue
-            for origin, kind in zip(batch.column("ViewBlueprint:space_origin").to_pylist(),
-                                    batch.column("ViewBlueprint:class_identifier").to_pylist()):
-                if origin and kind:
-                    views[str(origin[0]).strip("/")] = str(kind[0])
-    return views

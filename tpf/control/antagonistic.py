@@ -1,24 +1,16 @@
-"""Antagonistic drive: both fibres heated, each one's temperature estimated from its own bridge.
+"""Antagonistic drive (the paper's future work, sections IV, V): both fibres heated, each estimated from its
+own bridge.
 
-The paper heats one fibre only, so the angle falls only as fast as that fibre cools, and names driving
-the opposing fibre as future work (sections IV, V). This is that controller:
+1. Eq. (4) on the pair, ``c (dT_A - dT_B) = b dtheta/dt + k_s theta``, gives a desired differential rise ``D_d``.
+2. The fibre pulling towards ``theta_d`` (the *master*, A while ``D_d >= 0``) is kept hot at
+   :func:`master_rise`; the *slave* is asked for the master's estimated rise minus ``|D_d|``. Roles swap when
+   ``D_d`` changes sign by more than a hysteresis.
+3. While the slave is saturated against its error, the master's desired rise takes up that error through a
+   first-order lag.
+4. Per fibre, the paper's controller (eqs. 7-13) with optional conditional integration; fibre B is held at
+   V_min from the start, while its ``R_o`` is calibrated.
 
-1. **Desired differential rise.** For nominally identical fibres eq. (1) holds with the difference of
-   the rises, ``c (dT_A - dT_B) = b dtheta/dt + k_s theta``, so eq. (4) turns ``theta_d`` into a
-   desired differential rise ``D_d``.
-2. **Split.** As the antagonistic bound suggests, the fibre pulling towards ``theta_d`` (the *master*,
-   A while ``D_d >= 0``) is kept hot, at :func:`master_rise`, and the angle is moved by the other (the
-   *slave*), whose desired rise is the master's *estimated* rise minus ``|D_d|``; neither fibre must
-   cool to ambient. The roles swap when ``D_d`` changes sign by more than a hysteresis.
-3. **Cross-compensation.** While the slave's drive is saturated against its error, the master's
-   desired rise is moved by that error through a first-order lag (without it the loops chatter).
-4. **Per fibre, the paper's controller**: its own eq. (7) estimator on its own bridge, PI on the
-   estimated rise (eqs. 9, 10), the feed-forward of eqs. (8), (11) and the limits of eq. (13), with
-   conditional integration (an anti-windup, optional). The opposing fibre is held at V_min from the
-   start, when its ``R_o`` is calibrated.
-
-Safety: both commands stay in ``[V_min, V_max]``; a fibre whose estimated rise reaches ``max_rise_K`` is
-held at V_min.
+Safety: both commands in ``[V_min, V_max]``; a fibre whose estimated rise reaches ``max_rise_K`` gets V_min.
 """
 
 from __future__ import annotations
@@ -46,26 +38,12 @@ _LOG_KEYS = ("dT_d", "dT_est", "u_ff", "u_fb", "R", "fault", "D_d", "D_est", "dT
 
 @dataclass(frozen=True)
 class AntagonisticConfig:
-    """Parameters of the antagonistic split (gains, tau and limits are in :class:`~tpf.params.ControllerConfig`).
+    """The antagonistic split (gains, tau and limits are in :class:`~tpf.params.ControllerConfig`).
 
-    Attributes
-    ----------
-    bias_K
-        The master's desired rise, the common mode [K]; below what V_max holds (about 41 K). 36 K is
-        chosen by the book's scan at 0.06 Hz.
-    floor_K
-        Least desired rise of the slave [K] (beyond, the master is asked for more).
-    cross_compensation, compensate_both_ways
-        Step 3 of the module's design while the slave is at V_min and too hot; and also at V_max and
-        too cold.
-    compensation_tau_s
-        Time constant of the compensation's first-order lag [s].
-    anti_windup
-        Hold a fibre's integral while its drive is saturated in the direction of its error.
-    role_hysteresis_K
-        The roles swap when ``D_d`` passes ``-role_hysteresis_K`` (to B) or ``+role_hysteresis_K`` (to A) [K].
-    max_rise_K
-        Interlock: a fibre whose estimated rise reaches this gets V_min [K].
+    ``bias_K``: the master's desired rise [K] (below V_max's about 41 K); ``floor_K``: the slave's least desired
+    rise [K]; ``cross_compensation``: step 3 while the slave is at V_min and too hot, ``compensate_both_ways``:
+    also at V_max and too cold, through a lag of ``compensation_tau_s`` [s]; ``anti_windup``: hold a saturated
+    fibre's integral; ``role_hysteresis_K`` [K]; ``max_rise_K``: the interlock [K].
 
     Raises
     ------
@@ -83,9 +61,9 @@ class AntagonisticConfig:
     max_rise_K: float = 115.0
 
     def __post_init__(self) -> None:
-        for name in ("bias_K", "floor_K", "max_rise_K", "role_hysteresis_K", "compensation_tau_s"):
-            if not math.isfinite(getattr(self, name)):
-                raise ParameterError(f"AntagonisticConfig.{name} must be finite")
+        if bad := [n for n in ("bias_K", "floor_K", "max_rise_K", "role_hysteresis_K", "compensation_tau_s")
+                   if not math.isfinite(getattr(self, n))]:
+            raise ParameterError(f"AntagonisticConfig.{bad[0]} must be finite")
         if not self.floor_K >= 0 or not self.bias_K >= self.floor_K:
             raise ParameterError("AntagonisticConfig: need 0 <= floor_K <= bias_K")
         if not self.role_hysteresis_K >= 0 or not self.compensation_tau_s >= 0:
@@ -99,42 +77,23 @@ def master_rise(D_abs_K: float, bias_K: float, floor_K: float) -> float:
     return max(bias_K, D_abs_K + floor_K)
 
 
+@dataclass(slots=True)
 class _Fibre:
     """One fibre's loop state: estimator, integral, last command, eq. (8) memory."""
 
-    __slots__ = ("est", "v_last", "integral", "dT_d_prev", "fault")
-
-    def __init__(self, est: ModelEstimator) -> None:
-        self.est = est
-        self.v_last = 0.0
-        self.integral = 0.0
-        self.dT_d_prev = 0.0
-        self.fault = FAULT_NONE
+    est: ModelEstimator
+    v_last: float = 0.0
+    integral: float = 0.0
+    dT_d_prev: float = 0.0
+    fault: int = FAULT_NONE
 
 
 class AntagonisticController:
     """Angle control of the antagonistic pair by heating both fibres (see the module docstring).
 
-    Parameters
-    ----------
-    thermal, angle
-        Identified models (eqs. 7 and 1); the fibres are nominally identical,
-        so one thermal model serves both estimators.
-    bridge
-        The sensing module's resistors (both fibres have the same).
-    config
-        Gains, ``tau``, ``dt``, ``V_min``, ``V_max`` (paper's values by default).
-    antagonistic
-        The split and its options (:class:`AntagonisticConfig`).
-    estimator_options
-        For both :class:`~tpf.control.estimate.ModelEstimator` s.
-    u_ff_limit
-        Bound on ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``).
-
-    Notes
-    -----
-    ``command`` returns ``(v_in, v_in_opposing)``; :meth:`trace` logs per fibre the desired and
-    estimated rises and the two parts of the command (``*_opposing`` for B).
+    One identified eq. (7) ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and
+    their ``bridge``; ``u_ff_limit`` bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace`
+    logs per fibre the desired and estimated rises and the command's two parts (``*_opposing`` for B).
     """
 
     name = "antagonistic"
@@ -243,13 +202,11 @@ class AntagonisticController:
 
 def make_antagonistic_controller(thermal: ThermalModel, angle: AngleModel, rig: Rig,
                                  config: ControllerConfig | None = None, **kw) -> AntagonisticController:
-    """Build an :class:`AntagonisticController` for ``rig`` (its bridge and sampling period).
+    """An :class:`AntagonisticController` for ``rig`` (its bridge and sampling period).
 
-    The default ``config`` is the paper's except eq. (3)'s filter constant, :data:`DEFAULT_TAU_S` = 0.1 s
-    instead of 0.7 s, whose low-pass alone sets an error floor (1.44 deg RMS at 0.06 Hz) that a pair
-    driving the angle both ways need not have; ``config=ControllerConfig()`` gives the paper's. Keyword
-    arguments go to :class:`AntagonisticController`; fields of :class:`AntagonisticConfig` may be given
-    directly (``bias_K=30.0``), or as ``antagonistic=``, not both (:class:`ParameterError`).
+    The default ``config`` is the paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error
+    floor a pair driving both ways need not have). Fields of :class:`AntagonisticConfig` may be given
+    directly (``bias_K=30.0``) or as ``antagonistic=``, not both (:class:`ParameterError`).
     """
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s, tau_s=DEFAULT_TAU_S)
     fields = {k: kw.pop(k) for k in list(kw) if k in AntagonisticConfig.__dataclass_fields__}

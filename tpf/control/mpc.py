@@ -1,13 +1,7 @@
-"""Model-predictive control on the identified models over the known trajectory (a receding horizon).
-
-Every ``resolve_every`` samples a convex QP plans ``u = V_in^2`` over ``horizon_s``. Model: eq. (7)
-with ``dR ~ dR_k + alpha R_o (dT - dT_k)`` linearised at the estimate, and the angle model
-(:class:`tpf.models.AngleDynamics`) linearised along the previous plan; eq. (11) makes it affine in
-``u``. State: the estimator's rise and the angle predicted from it (never the encoder). Cost: squared
-angle error against the trajectory (:mod:`tpf.control.preview`) plus ``move_weight`` times the squared
-change of ``u``; bounds ``V_min^2 <= u <= V_max^2`` (eq. 13); the proposed controller's interlock is
-kept. The plan is move-blocked (``resolve_every`` samples over ``fine_s``, then ``coarse_every``);
-DAQP solves it through CasADi's ``conic`` (CasADi imported when a controller is built).
+"""Model-predictive control over the known trajectory: every ``resolve_every`` samples a convex QP plans
+``u = V_in^2`` over ``horizon_s`` on eq. (7) (``dR ~ dR_k + alpha R_o (dT - dT_k)``) and the angle model
+linearised along the last plan, from the estimate (never the encoder). Cost: squared angle error plus
+``move_weight`` x squared change of ``u``; bounds of eq. (13); the interlock kept. DAQP via CasADi's ``conic``.
 """
 
 from __future__ import annotations
@@ -28,9 +22,8 @@ from .preview import PreviewInverse, as_reference
 __all__ = ["MPCController", "make_mpc_controller", "DEFAULT_HORIZON_S", "DEFAULT_RESOLVE_EVERY",
            "DEFAULT_MOVE_WEIGHT", "DEFAULT_FINE_S", "DEFAULT_COARSE_EVERY"]
 
-#: Defaults chosen by the book's predictive study on runs the sweep does not score: the shortest horizon
-#: within its tolerance of the best score, a move weight where the score is flat, and move blocking (the
-#: first second in blocks of ``resolve_every`` samples, the rest in quarter seconds).
+#: Defaults chosen by the book's predictive study (move blocking: the first second in blocks of
+#: ``resolve_every`` samples, the rest in quarter seconds).
 DEFAULT_HORIZON_S = 5.0
 DEFAULT_FINE_S = 1.0
 DEFAULT_COARSE_EVERY = 25
@@ -43,22 +36,14 @@ class MPCController:
 
     Parameters
     ----------
-    thermal, angle, bridge
-        Identified eqs. (7) and (1); the sensing module's resistors (eqs. 11, 14).
     config
         ``dt``, ``V_min``, ``V_max`` (the PI gains and ``tau`` are unused).
-    estimator
-        Temperature estimator (default the paper's eq. (7) estimator).
     horizon_s
         Length of the plan [s].
-    resolve_every
-        Samples per block over the first ``fine_s`` [s]; the QP is solved once per such block.
-    fine_s, coarse_every
-        Move blocking: after ``fine_s`` the blocks are ``coarse_every`` samples long.
+    resolve_every, fine_s, coarse_every
+        Samples per block over the first ``fine_s`` [s] (one QP per such block), then ``coarse_every``.
     move_weight
         Weight of the squared change of ``u`` [V^4] between blocks, against the angle error [deg^2].
-    max_rise_K
-        Interlock, as in the proposed controller [K].
 
     Raises
     ------

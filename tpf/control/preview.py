@@ -1,9 +1,5 @@
-"""Preview feed-forward: the proposed controller with the exact inverse of eq. (1) on the known trajectory.
-
-Section IV's trajectory is known in advance, so eq. (1) can be inverted exactly (not through eq. 3's
-low-pass), ``lead_s`` ahead: :meth:`tpf.models.AngleDynamics.inverse_rise`. :func:`tpf.loop.run` gives
-the trajectory (``set_reference``) as a :class:`Reference`, the angle and its rate at any time.
-"""
+"""Preview feed-forward: the proposed controller with eq. (1) inverted exactly (not through eq. 3's low-pass),
+``lead_s`` ahead, on the trajectory known in advance (:func:`tpf.loop.run` calls ``set_reference``)."""
 
 from __future__ import annotations
 
@@ -160,16 +156,8 @@ class PreviewInverse:
 
 
 class PreviewController(EstimatedTemperatureController):
-    """The proposed controller (eqs. 7-13) with :class:`PreviewInverse` in place of eq. (4) (the parent's is
-    built on the angle model's linear part, :meth:`~tpf.params.AngleModel.eq1_part`, and unused).
-
-    Parameters
-    ----------
-    thermal, angle, bridge, config, estimator, max_rise_K, u_ff_limit
-        As for :class:`~tpf.control.pi.EstimatedTemperatureController`.
-    lead_s
-        How far ahead of the sample the inverse of eq. (1) is evaluated [s].
-    """
+    """The proposed controller (eqs. 7-13) with :class:`PreviewInverse`, ``lead_s`` [s] ahead, in place of
+    eq. (4); other arguments as :class:`~tpf.control.pi.EstimatedTemperatureController`."""
 
     def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
                  config: ControllerConfig | None = None, lead_s: float = DEFAULT_LEAD_S, **kwargs) -> None:
@@ -190,8 +178,7 @@ class PreviewController(EstimatedTemperatureController):
 def make_preview_controller(thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,
                             *, lead_s: float = DEFAULT_LEAD_S, estimator_options: EstimatorOptions | None = None,
                             estimator=None, **kwargs) -> PreviewController:
-    """The preview controller for ``rig`` (its bridge, sampling period), by default with the paper's eq. (7)
-    estimator (``estimator`` replaces it, e.g. a Kalman filter); ``kwargs`` go to :class:`PreviewController`."""
+    """The preview controller for ``rig`` (its bridge, sampling period), by default with the eq. (7) estimator."""
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
     if estimator is None:
         estimator = ModelEstimator(thermal, rig.bridge, config.v_min_V, config.dt_s, options=estimator_options)

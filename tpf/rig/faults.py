@@ -1,9 +1,5 @@
-"""The faulty rig: faults injected around any :class:`~tpf.rig.Rig`, and the hardware interlock.
-
-:class:`FaultyRig` alters commands and readings, and acts on the inner rig's physics for a physical fault;
-:class:`Interlock` keeps the true fibre below :attr:`tpf.params.RigParams.safe_ceiling_C` even when the
-drive stage ignores its command. Simulated only: nothing here has been run on hardware.
-"""
+"""The faulty rig (:class:`FaultyRig`: faults injected around any :class:`~tpf.rig.Rig`) and the hardware
+:class:`Interlock`, which keeps the fibre below the safe ceiling even when the drive ignores its command."""
 
 from __future__ import annotations
 
@@ -27,8 +23,8 @@ __all__ = ["ABSURD_BAND", "NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "Reading
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
-#: A reading is *absurd* when eq. (14) gives ``nan`` or ``R`` outside this band x the nominal (copper below
-#: -200 or above about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside, so catches them all.
+#: Eq. (14) giving ``R`` outside this band x the nominal (or ``nan``) is absurd (copper below -200 or above
+#: about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside.
 ABSURD_BAND = (0.25, 2.0)
 
 
@@ -42,16 +38,17 @@ def _check(obj: Any, finite: tuple[str, ...] = (), positive: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class Fault:
-    """A fault active over ``start_s <= t < end_s`` [s] (``end_s`` may be ``inf``), timed by the command
-    for a drive fault and by the reading for a reading fault."""
+    """A fault active over ``start_s <= t < end_s`` [s] (``end_s`` may be ``inf``)."""
 
     start_s: float
     end_s: float
+    _positive = ()  # (class attribute) fields that must be finite and > 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.start_s) and 0 <= self.start_s < self.end_s):
             raise ParameterError(f"{type(self).__name__}: need a finite start_s >= 0 and end_s after it, got "
                                  f"start_s={self.start_s!r}, end_s={self.end_s!r}")
+        _check(self, positive=self._positive)
 
 
 @dataclass(frozen=True)
@@ -73,10 +70,10 @@ class ReadingSpikes(Fault):
     amplitude_V: float = 5.0
     probability: float = 0.05
     seed: int = 0
+    _positive = ("amplitude_V",)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check(self, positive=("amplitude_V",))
         if not 0.0 < self.probability <= 1.0:
             raise ParameterError(f"ReadingSpikes.probability must be in (0, 1], got {self.probability!r}")
 
@@ -108,10 +105,7 @@ class DASaturated(Fault):
     """The drive stage rails at ``full_scale_V`` [V] whatever the command: only an :class:`Interlock` helps."""
 
     full_scale_V: float = 35.0
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        _check(self, positive=("full_scale_V",))
+    _positive = ("full_scale_V",)
 
 
 @dataclass(frozen=True)
@@ -121,9 +115,8 @@ class CameraLost(Fault):
 
 @dataclass(frozen=True)
 class AmbientStep:
-    """Chamber temperature [degC], ``base_C`` until ``at_s`` [s], then ``base_C + delta_K`` (-20..80 degC).
-
-    A function of time, for ``VirtualRig(ambient=...)``."""
+    """Chamber temperature [degC] for ``VirtualRig(ambient=...)``: ``base_C`` until ``at_s`` [s], then
+    ``base_C + delta_K`` (within -20..80 degC)."""
 
     at_s: float
     delta_K: float
@@ -144,17 +137,9 @@ class AmbientStep:
 class Interlock:
     """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``.
 
-    It fires when the winding's resistance exceeds :attr:`trip_ohm` (an open heater trips it) and opens
-    a relay in the drive for ``hold_s``; the undriven bridge then reads as absurd to the estimator. The
-    comparator is evaluated once per sample (conservative: a real one is faster).
-
-    Attributes
-    ----------
-    trip_C, hold_s
-        Winding temperature that trips it [degC] (20 K under the 150 degC ceiling, above normal use);
-        how long the relay stays open after a trip [s].
-    heater_resistance_ohm, reference_C, tcr_per_K
-        The heater's nominal data that set the threshold [ohm, degC, 1/K].
+    Fires once per sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at
+    ``trip_C`` [degC], 20 K under the ceiling; an open heater trips it) and opens the drive's relay for
+    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold.
     """
 
     trip_C: float = 130.0
@@ -170,7 +155,7 @@ class Interlock:
 
     @property
     def trip_ohm(self) -> float:
-        """Heater resistance at which the comparator fires [ohm] (the copper law at ``trip_C``)."""
+        """Heater resistance at which the comparator fires [ohm]."""
         return copper_resistance(self.heater_resistance_ohm, self.reference_C, self.trip_C, self.tcr_per_K,
                                  self.reference_C)
 
@@ -188,19 +173,11 @@ _LOG_KEYS = ("v_out_V", "v_arm_V", "interlock_open", "fault_active")
 
 
 class FaultyRig:
-    """A :class:`~tpf.rig.Rig` with injected faults and an optional :class:`Interlock`, around another rig.
+    """A :class:`~tpf.rig.Rig` with injected :class:`Fault` s and an optional :class:`Interlock` around ``rig``.
 
     Per :meth:`step`: :class:`DASaturated` sets full scale, an open relay 0 V; a faulty heater gets 0 V
-    and its reading is rebuilt for ``R`` = inf or 0 (eq. 14's forward model); the interlock looks at
-    the inner rig's ``state.R_ohm`` (else eq. 14); then the reading faults apply, the camera last.
-
-    Parameters
-    ----------
-    rig
-        The inner rig; its ``snapshot()`` (if any) is passed on, so :func:`tpf.loop.run` records the truth.
-    faults, interlock
-        The :class:`Fault` s to inject (anything else raises :class:`~tpf.errors.ParameterError`); the
-        cut-out, or ``None``.
+    and its reading is rebuilt for ``R`` = inf or 0 (eq. 14); the interlock looks at the inner rig's
+    ``state.R_ohm`` (else eq. 14); then the reading faults apply. The inner ``snapshot()`` is passed on.
 
     Examples
     --------
@@ -248,8 +225,7 @@ class FaultyRig:
         return float(models.bridge_resistance(reading.v_out, v_e, self.bridge))
 
     def log(self) -> dict[str, np.ndarray]:
-        """Per reading since reset: ``v_out_V`` delivered, ``v_arm_V`` (drive on the heater arm before
-        it, ``nan`` first), ``interlock_open``, ``fault_active``."""
+        """Per reading since reset: ``v_out_V``, ``v_arm_V`` (drive before it), ``interlock_open``, ``fault_active``."""
         return {k: np.asarray(v, dtype=float if k.startswith("v_") else bool) for k, v in self._log.items()}
 
     @property
@@ -321,7 +297,7 @@ class FaultyRig:
 
     @property
     def protection(self):
-        """The inner rig's protection record (:attr:`tpf.rig.VirtualRig.protection`), ``None`` if none."""
+        """The inner rig's protection record, ``None`` if none."""
         return getattr(self.inner, "protection", None)
 
     @property
@@ -337,11 +313,8 @@ class FaultyRig:
 
 def absurd_readings(v_out: np.ndarray, v_excitation: np.ndarray, bridge: Bridge,
                     nominal_ohm: float = NOMINAL_HEATER_OHM) -> np.ndarray:
-    """Which readings are absurd: eq. (14) gives ``nan`` or ``R`` outside :data:`ABSURD_BAND` x ``nominal_ohm``.
-
-    ``v_out`` are the readings delivered [V], ``v_excitation`` the drive the controller believes
-    excited each (its previous command) [V]. Returns a boolean array.
-    """
+    """Boolean mask of absurd readings ``v_out`` [V] (eq. 14 outside :data:`ABSURD_BAND` x ``nominal_ohm``), each
+    excited by ``v_excitation`` [V] (the controller's previous command)."""
     v_e = np.asarray(v_excitation, dtype=float)
     lo, hi = ABSURD_BAND
     with np.errstate(all="ignore"):
