@@ -83,17 +83,18 @@ class RunResult:
             raise ParameterError(f"RMS window {t0}..{t1} s holds no samples")
         return mask
 
+    def _rms(self, a: np.ndarray, b: np.ndarray, window) -> float:
+        m = self.scored_mask(window)
+        return float(np.sqrt(np.mean((a[m] - b[m]) ** 2)))
+
     def rms(self, window: tuple[float, float] | None = None, true_angle: bool = False) -> float:
         """RMS of measured (or, ``true_angle``, true) minus desired angle [deg] over the window (default: the
         last :data:`SCORED_PERIODS` periods, the paper's "periodic response")."""
-        m = self.scored_mask(window)
-        ang = self.angle_true_deg if true_angle else self.angle_deg
-        return float(np.sqrt(np.mean((ang[m] - self.theta_d_deg[m]) ** 2)))
+        return self._rms(self.angle_true_deg if true_angle else self.angle_deg, self.theta_d_deg, window)
 
     def estimation_rms(self, window: tuple[float, float] | None = None) -> float:
         """RMS of estimated minus true fibre temperature rise [K] over the window."""
-        m = self.scored_mask(window)
-        return float(np.sqrt(np.mean((self.dT_est_K[m] - self.dT_true_K[m]) ** 2)))
+        return self._rms(self.dT_est_K, self.dT_true_K, window)
 
     @property
     def max_fibre_temperature_C(self) -> float:
@@ -267,22 +268,15 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         meta: dict[str, Any] | None = None) -> RunResult:
     """Run ``controller`` against ``rig`` for ``duration_s`` (``round(duration_s / dt)`` commands).
 
-    Parameters
-    ----------
-    rig
-        Any :class:`~tpf.rig.Rig`; with ``snapshot()`` its true state is recorded (else ``nan``), with
-        ``protection`` the clipped commands and the safe-ceiling crossing.
-    controller
-        Any :class:`~tpf.control.Controller`; a NaN or infinite command is a :class:`ParameterError`.
-    trajectory
-        Desired angle [deg]: a vectorised function of time or one value per sample.
-    rms_window_s
-        Scoring window (default the whole run).
-    v_max_V
-        The V_max of :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``).
+    ``trajectory`` is the desired angle [deg], a vectorised function of time or one value per sample;
+    ``rms_window_s`` the scoring window (default the whole run); ``v_max_V`` that of
+    :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``). A rig's ``snapshot()``
+    is recorded as the truth (else ``nan``), its ``protection`` as the clipped commands and ceiling crossing.
 
     Raises
     ------
+    ParameterError
+        For a rig or controller that is not one, a bad trajectory, or a NaN or infinite command.
     FibreDamageError
         A fibre reached its damage temperature; its ``result`` is the run up to then.
     """
@@ -304,14 +298,10 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     name = getattr(controller, "name", type(controller).__name__)
     reading = rig.reset()
     controller.reset(reading)
-    angle = [0.0] * n
-    cmd_a = [0.0] * n
-    cmd_b = [0.0] * n
+    angle, cmd_a, cmd_b = [0.0] * n, [0.0] * n, [0.0] * n
     truth = [None] * (n + 1) if snap is not None else None
-    command = controller.command
-    step = rig.step
-    thd_list = thd.tolist()
-    done = n
+    command, step, thd_list = controller.command, rig.step, thd.tolist()
+    parts = (rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_window_s, frequency_Hz, v_max_V, meta)
     try:
         for k in range(n):
             angle[k] = reading.angle_deg
@@ -330,20 +320,16 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
             cmd_b[k] = vb
             reading = step(va, vb)
     except FibreDamageError as err:
-        # sample k's command was applied and took a fibre to its damage temperature: the partial result ends
-        # with the state it reached (sample k + 1: truth only, no reading or command)
-        done = k + 2
+        # sample k's command took a fibre to its damage temperature: the partial result ends with the state
+        # it reached (sample k + 1: truth only, no reading or command)
         for lst in (angle, cmd_a, cmd_b):
             lst[k + 1:] = [math.nan]
         if truth is not None:
             truth[k + 1:] = [snap(), None]
-        t = np.arange(done) * dt
-        thd = np.append(thd[: k + 1], thd[k + 1] if k + 1 < n else thd[k])
-        err.result = _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
-                               frequency_Hz, v_max_V, meta, damaged=True)
+        thd = np.append(thd[: k + 1], thd[min(k + 1, n - 1)])
+        err.result = _assemble(*parts, np.arange(k + 2) * dt, thd, k + 2, damaged=True)
         raise
-    return _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
-                     frequency_Hz, v_max_V, meta)
+    return _assemble(*parts, t, thd, n)
 
 
 def _command_volts(out, name: str, k: int, dt: float) -> tuple[float, float]:
@@ -371,8 +357,8 @@ def _command_volts(out, name: str, k: int, dt: float) -> tuple[float, float]:
     return volts[0], volts[1]
 
 
-def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n, rms_window_s, frequency_Hz,
-              v_max_V, meta, damaged: bool = False) -> RunResult:
+def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_window_s, frequency_Hz, v_max_V, meta,
+              t, thd, n, damaged: bool = False) -> RunResult:
     """The :class:`RunResult` of the first ``n`` samples of a run."""
     if truth is not None:
         truth[n] = snap()
@@ -384,21 +370,14 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
         wire = fibre = ang_true = v_applied = np.full(n, np.nan)
         extra = {}
     tr_c = _trace_of(controller, name)
+    if damaged:  # no command at the last sample
+        tr_c = {key: np.concatenate([v, np.full((1,) + v.shape[1:], np.nan)]) if v.shape[:1] == (n - 1,) else v
+                for key, v in tr_c.items()}
     nanv = np.full(n, np.nan)
-
-    def col(key: str) -> np.ndarray:
-        v = tr_c.get(key)
-        if v is not None and damaged and v.shape == (n - 1,):  # no command at the last sample
-            v = np.append(v, np.nan)
-        return v if v is not None and v.shape == (n,) else nanv
-
+    cols = {f: tr_c[key] if key in tr_c and tr_c[key].shape == (n,) else nanv for key, f in TRACE_FIELDS.items()}
+    extra.update({key: v for key, v in tr_c.items() if key not in TRACE_FIELDS and v.shape[:1] == (n,)})
     cfg = getattr(controller, "config", None)
     vmax = v_max_V if v_max_V is not None else getattr(cfg, "v_max_V", float("nan"))
-    for key, val in tr_c.items():
-        if damaged and val.shape[:1] == (n - 1,):
-            val = np.concatenate([val, np.full((1,) + val.shape[1:], np.nan)])
-        if key not in TRACE_FIELDS and val.shape[:1] == (n,):
-            extra[key] = val
     prot = getattr(rig, "protection", None)
     t = t[:n]
     window = rms_window_s or (0.0, float(t[-1]))
@@ -408,7 +387,7 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
         dT_true_K=fibre - fibre[0],
         fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a[:n], dtype=float),
         v_in_opposing_V=np.asarray(cmd_b[:n], dtype=float),
-        v_applied_V=v_applied, **{field: col(key) for key, field in TRACE_FIELDS.items()},
+        v_applied_V=v_applied, **cols,
         v_max_V=float(vmax), rms_window_s=window, extra=extra,
         meta=dict(meta or {}, **({"stopped_by_damage_at_s": float(t[-1])} if damaged else {})),  # noqa: E501
         clipped_samples=None if prot is None else int(prot.clipped_samples),
@@ -423,18 +402,11 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: Identific
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                  amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
     """The paper's tracking experiment (section IV): 5 s rest, then ``periods`` periods of
-    ``8 - 8 cos(2 pi f (t - 5))`` deg, scored over the last ``scored_periods``.
+    ``8 - 8 cos(2 pi f (t - 5))`` deg at ``frequency_Hz``, scored over the last ``scored_periods``.
 
-    Parameters
-    ----------
-    kind
-        A name of :data:`tpf.control.factory.CONTROLLERS`, or a controller object.
-    frequency_Hz
-        Trajectory frequency (0.03 and 0.06 Hz in the paper).
-    thermal, angle
-        An :class:`~tpf.identify.IdentificationResult` alone, or eq. (7) and eq. (1) models.
-    rig, rig_params, seed
-        The rig, or the parameters and noise seed of a virtual one (camera off).
+    ``kind`` is a name of :data:`tpf.control.factory.CONTROLLERS` or a controller; ``thermal`` an
+    :class:`~tpf.identify.IdentificationResult` alone, or with ``angle`` the eq. (7) and eq. (1) models;
+    ``rig``, or the ``rig_params`` and noise ``seed`` of a virtual one (camera off).
     """
     dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
     check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated

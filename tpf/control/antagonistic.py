@@ -116,9 +116,7 @@ class AntagonisticController:
         self._fibres = (_Fibre(self.estimators[0]), _Fibre(self.estimators[1]))
         ac = self.antagonistic
         self._comp_gain = c.dt_s / (ac.compensation_tau_s + c.dt_s)  # backward-difference first-order lag
-        self._comp, self._a_master = 0.0, True
-        self.fault = FAULT_NONE
-        self._log: dict[str, list] = {}
+        self.fault, self._log = FAULT_NONE, {}
 
     def reset(self, first: Reading) -> None:
         """Start a run. Fibre A rested at V_min; fibre B was undriven, so its first reading is void."""
@@ -143,14 +141,9 @@ class AntagonisticController:
         dTb = b.est.update(reading.v_out_opposing, b.v_last)
         D_d = self._inverse.step(math.radians(theta_d_deg))  # eq. (4), on the pair
         # the roles swap only when D_d has clearly changed sign (hysteresis), not at every dip near zero
-        if self._a_master and D_d < -ac.role_hysteresis_K:
-            self._a_master, self._comp = False, 0.0
-        elif not self._a_master and D_d > ac.role_hysteresis_K:
-            self._a_master, self._comp = True, 0.0
-        if self._a_master:
-            master, slave, dT_m, dT_s, D_ms = a, b, dTa, dTb, D_d
-        else:
-            master, slave, dT_m, dT_s, D_ms = b, a, dTb, dTa, -D_d
+        if (D_d < -ac.role_hysteresis_K) if self._a_master else (D_d > ac.role_hysteresis_K):
+            self._a_master, self._comp = not self._a_master, 0.0
+        master, slave, dT_m, dT_s, D_ms = (a, b, dTa, dTb, D_d) if self._a_master else (b, a, dTb, dTa, -D_d)
         m_ff = master_rise(D_ms, ac.bias_K, ac.floor_K)  # the master's desired rise (step 2)
         s_d = dT_m - D_ms  # the slave follows the master's estimate, so dT_m - dT_s tracks |D_d|
         if ac.cross_compensation:

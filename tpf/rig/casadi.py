@@ -1,13 +1,6 @@
-"""The rig's physics as CasADi expressions: the continuous-time rates the optimal-control bound uses.
-
-The same laws as :mod:`tpf.rig.physics`, on CasADi symbols: the convection law is
-:func:`tpf.rig.physics.convection_h` itself, given a smoothed ``|T_w - T_a|``;
-the node rates are :func:`tpf.rig.physics.node_rates`; only the joint's
-stiffness floor is written with ``fmax``. The rig's step freezes the
-convection coefficient over a 10 ms step; these rates evaluate it at the
-current winding temperature, which is what the step converges to. CasADi is
-imported when a function first needs it.
-"""
+"""The rig's continuous-time physics as CasADi expressions: the laws of :mod:`tpf.rig.physics` on symbols
+(``|T_w - T_a|`` smoothed, the stiffness floor as ``fmax``; convection at the present winding temperature,
+which the rig's 10 ms step converges to). CasADi is imported when a function first needs it."""
 
 from __future__ import annotations
 
@@ -34,11 +27,7 @@ def import_casadi():
 
 
 def _h_conv(ca, tw, ta, f: FibreConstants, air_speed: float, smooth: float, structure: RigStructure | None = None):
-    """The convection coefficient [W/(m^2 K)] of :func:`~tpf.rig.physics.convection_h` on symbols.
-
-    ``|T_w - T_a|`` is replaced by ``sqrt((T_w - T_a)^2 + smooth^2)`` (finite derivative at ambient):
-    the law is given the surface and air temperatures with that difference and the same film mean.
-    """
+    """:func:`~tpf.rig.physics.convection_h` [W/(m^2 K)] with ``|T_w - T_a|`` as ``sqrt((T_w - T_a)^2 + smooth^2)``."""
     mean = 0.5 * (tw + ta)
     half = 0.5 * ca.sqrt((tw - ta) * (tw - ta) + smooth * smooth)
     return convection_h(mean + half, mean - half, f.d_out, air_speed, structure)
@@ -66,22 +55,10 @@ def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b,
 
 
 def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
-    """The virtual rig's continuous-time physics as a CasADi function.
+    """The virtual rig's physics as ``casadi.Function`` ``rates(x, u, ta) -> dx`` [K/s, rad/s].
 
-    Parameters
-    ----------
-    params
-        The rig (default: the calibrated :class:`~tpf.params.RigParams`).
-    smooth_K
-        Smoothing of ``|T_w - T_a|`` in the convection law [K] (0 is the rig exactly, with an infinite
-        derivative at ambient).
-
-    Returns
-    -------
-    casadi.Function
-        ``rates(x, u, ta) -> dx``: ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` [degC, rad] (and the creep
-        arm's ``phi`` [rad] sixth when the structure has one), ``u = [V_A^2, V_B^2]`` [V^2], ``ta`` the
-        ambient [degC]; ``dx`` in K/s and rad/s. The torque-free temperature is ``params.ambient_C``.
+    ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` [degC, rad] (a creep arm's ``phi`` [rad] sixth), ``u = [V_A^2,
+    V_B^2]`` [V^2], ``ta`` the ambient [degC]; ``smooth_K`` smooths ``|T_w - T_a|`` [K] (0: the rig exactly).
     """
     ca = import_casadi()
     params = params if params is not None else RigParams()
@@ -115,11 +92,8 @@ def noise_free_params(params: RigParams | None = None) -> RigParams:
 
 
 def params_digest(params: RigParams | None = None) -> str:
-    """SHA-256 (first 16 hex digits) of the rig's parameters, to tie stored results to a rig.
-
-    The damage temperature is left out (a bound held below the safe ceiling never reaches it), and so
-    is the structure when it is the calibrated one (the digest of the rig before structures existed).
-    """
+    """SHA-256 (16 hex digits) of the rig's parameters, to tie stored results to a rig; without the damage
+    temperature, and without the structure when it is the calibrated one."""
     params = params if params is not None else RigParams()
     values = asdict(params)
     values.pop("damage_C")
@@ -129,11 +103,8 @@ def params_digest(params: RigParams | None = None) -> str:
 
 
 def rest_state(params: RigParams | None = None) -> tuple[np.ndarray, float]:
-    """The rig's state after ``reset()`` (:func:`rig_rates_function`'s ``x``) and its rest angle [deg].
-
-    The temperatures are the virtual rig's; the absolute angle is where the joint's rate vanishes (the
-    creep arm relaxed, ``phi = theta``). The rest angle is the encoder's zero.
-    """
+    """The rig's state after ``reset()`` (:func:`rig_rates_function`'s ``x``; the angle where the joint's rate
+    vanishes, ``phi = theta``) and that rest angle [deg], the encoder's zero."""
     params = params if params is not None else RigParams()
     rig = VirtualRig(params, camera=False)
     rig.reset()
