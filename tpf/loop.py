@@ -39,14 +39,10 @@ SCORED_PERIODS = 2
 class RunResult:
     """One closed-loop run: the controller's view, the rig's truth, and scores.
 
-    Row ``k`` is the sample at ``time_s[k]``: readings and truth then, and the command chosen then (held
-    until the next row). ``theta_d_deg``, ``angle_deg``, ``angle_true_deg``: desired, measured (encoder)
-    and true angle; ``dT_d_K``, ``dT_est_K``, ``dT_true_K``: desired rise (eq. 4), estimate and true rise;
-    ``fibre_true_C``, ``wire_true_C``: true node temperatures; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb``
-    [V^2]; ``v_applied_V``: the amplifier's drive; ``R_ohm``: eq. (14); ``fault``: fault codes;
-    ``v_max_V``: the controller's V_max (``nan`` if unknown); ``rms_window_s``: the scoring window [s];
-    ``clipped_samples``, ``max_clip_V``: what the amplifier clipped (``None`` if the rig does not say);
-    ``over_ceiling_s``: when a fibre first crossed the safe ceiling (``None`` if never).
+    Row ``k``: readings and truth at ``time_s[k]`` and the command chosen then. Angles [deg] desired,
+    measured, true; rises [K] desired (eq. 4), estimated, true; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb`` [V^2];
+    ``R_ohm`` eq. (14); ``fault`` codes; ``v_max_V`` (``nan`` if unknown); ``clipped_samples``, ``max_clip_V``
+    (``None`` if the rig does not say); ``over_ceiling_s``: first crossing of the safe ceiling (``None``: never).
     """
 
     controller: str
@@ -110,7 +106,7 @@ class RunResult:
 
     @property
     def over_ceiling(self) -> bool:
-        """Whether a fibre crossed the rig's safe ceiling during the run (the rig also warned)."""
+        """Whether a fibre crossed the rig's safe ceiling during the run."""
         return self.over_ceiling_s is not None
 
     def phase_lag_s(self) -> float:
@@ -396,7 +392,8 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_windo
     )
 
 
-def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: IdentificationResult | ThermalModel | None = None,
+def tracking_run(kind: str | Controller, frequency_Hz: float,
+                 thermal: IdentificationResult | ThermalModel | None = None,
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
@@ -418,28 +415,22 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: Identific
                                           and callable(getattr(kind, "reset", None))):
         raise ParameterError(f"kind must be a controller name ({', '.join(CONTROLLERS)}) or a controller object, "
                              f"got {kind!r}")
-    if rig is None:
-        rig = VirtualRig(rig_params, seed=seed, camera=False)
+    ident = isinstance(thermal, IdentificationResult)
     if isinstance(kind, str):
         if kind not in CONTROLLERS:
             raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
-        if isinstance(thermal, IdentificationResult):
-            if angle is not None:
-                raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
-            models: tuple = (thermal,)
-        elif thermal is None or angle is None:
+        if ident and angle is not None:
+            raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
+        if not ident and (thermal is None or angle is None):
             raise ParameterError("tracking_run needs an IdentificationResult, or the identified thermal and "
                                  "angle models")
-        else:
-            models = (thermal, angle)
-        controller = build_controller(kind, *models, rig, config=config,
-                                      estimator_options=estimator_options, **controller_kwargs)
-    else:
-        controller = kind
+    rig = rig if rig is not None else VirtualRig(rig_params, seed=seed, camera=False)
+    controller = kind if not isinstance(kind, str) else build_controller(
+        kind, *((thermal,) if ident else (thermal, angle)), rig, config=config, estimator_options=estimator_options,
+        **controller_kwargs)
     period = 1.0 / frequency_Hz
     duration = TRAJECTORY_START_S + periods * period
     window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - rig.sample_period_s)
-
     trajectory = SinusoidReference(frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
     return run(rig, controller, trajectory, duration, rms_window_s=window, frequency_Hz=frequency_Hz,
                meta={"seed": seed, "periods": periods, "scored_periods": scored_periods})
