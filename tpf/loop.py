@@ -39,14 +39,10 @@ SCORED_PERIODS = 2
 class RunResult:
     """One closed-loop run: the controller's view, the rig's truth, and scores.
 
-    Row ``k`` is the sample at ``time_s[k]``: readings and truth then, and the command chosen then (held
-    until the next row). ``theta_d_deg``, ``angle_deg``, ``angle_true_deg``: desired, measured (encoder)
-    and true angle; ``dT_d_K``, ``dT_est_K``, ``dT_true_K``: desired rise (eq. 4), estimate and true rise;
-    ``fibre_true_C``, ``wire_true_C``: true node temperatures; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb``
-    [V^2]; ``v_applied_V``: the amplifier's drive; ``R_ohm``: eq. (14); ``fault``: fault codes;
-    ``v_max_V``: the controller's V_max (``nan`` if unknown); ``rms_window_s``: the scoring window [s];
-    ``clipped_samples``, ``max_clip_V``: what the amplifier clipped (``None`` if the rig does not say);
-    ``over_ceiling_s``: when a fibre first crossed the safe ceiling (``None`` if never).
+    Row ``k``: readings and truth at ``time_s[k]`` and the command chosen then. Angles [deg] desired,
+    measured, true; rises [K] desired (eq. 4), estimated, true; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb`` [V^2];
+    ``R_ohm`` eq. (14); ``fault`` codes; ``v_max_V`` (``nan`` if unknown); ``clipped_samples``, ``max_clip_V``
+    (``None`` if the rig does not say); ``over_ceiling_s``: first crossing of the safe ceiling (``None``: never).
     """
 
     controller: str
@@ -83,17 +79,18 @@ class RunResult:
             raise ParameterError(f"RMS window {t0}..{t1} s holds no samples")
         return mask
 
+    def _rms(self, a: np.ndarray, b: np.ndarray, window) -> float:
+        m = self.scored_mask(window)
+        return float(np.sqrt(np.mean((a[m] - b[m]) ** 2)))
+
     def rms(self, window: tuple[float, float] | None = None, true_angle: bool = False) -> float:
         """RMS of measured (or, ``true_angle``, true) minus desired angle [deg] over the window (default: the
         last :data:`SCORED_PERIODS` periods, the paper's "periodic response")."""
-        m = self.scored_mask(window)
-        ang = self.angle_true_deg if true_angle else self.angle_deg
-        return float(np.sqrt(np.mean((ang[m] - self.theta_d_deg[m]) ** 2)))
+        return self._rms(self.angle_true_deg if true_angle else self.angle_deg, self.theta_d_deg, window)
 
     def estimation_rms(self, window: tuple[float, float] | None = None) -> float:
         """RMS of estimated minus true fibre temperature rise [K] over the window."""
-        m = self.scored_mask(window)
-        return float(np.sqrt(np.mean((self.dT_est_K[m] - self.dT_true_K[m]) ** 2)))
+        return self._rms(self.dT_est_K, self.dT_true_K, window)
 
     @property
     def max_fibre_temperature_C(self) -> float:
@@ -109,7 +106,7 @@ class RunResult:
 
     @property
     def over_ceiling(self) -> bool:
-        """Whether a fibre crossed the rig's safe ceiling during the run (the rig also warned)."""
+        """Whether a fibre crossed the rig's safe ceiling during the run."""
         return self.over_ceiling_s is not None
 
     def phase_lag_s(self) -> float:
@@ -139,36 +136,41 @@ class RunResult:
     def plot(self, axes=None, title: str | None = None, label: str | None = None, color=None):
         """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure.
 
-        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (as
-        :func:`plot_runs` draws them): one colour per run, the references once, one legend.
-        Legends sit outside the panels, so they never cover data.
+        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (:func:`plot_runs`):
+        one colour per run, the references once, one legend. Legends sit outside the panels.
         """
-        import matplotlib.pyplot as plt
-
         if axes is None:
-            fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True,
-                                     gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
-        else:
-            if len(axes) != 3:
-                raise ParameterError(f"axes must be the three panels (angle, temperature, input), got {len(axes)}")
-            fig = axes[0].figure
-        if label is not None or color is not None:
-            self._plot_overlay(axes, label if label is not None else self.label, color)
+            axes = _three_panels()
+        elif len(axes) != 3:
+            raise ParameterError(f"axes must be the three panels (angle, temperature, input), got {len(axes)}")
+        fig, t = axes[0].figure, self.time_s
+        overlay = label is not None or color is not None
+        if overlay:
+            color = color if color is not None else axes[0]._get_lines.get_next_color()
+            first = not any(line.get_gid() == "tpf-desired" for line in axes[0].lines)
+        if not overlay or first:
+            axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
+            axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
+            axes[0].axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
+            axes[0].set_ylabel("angle [deg]")
+        if overlay:
+            axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label if label is not None else self.label)
+            axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
+            axes[2].plot(t, self.v_in_V**2, color=color, lw=0.8)
+            axes[1].set_ylabel("estimated rise [K]")
+            self._input_panel(axes[2], in_legend=False)
+            for ax in axes[1:]:
+                if ax.get_legend() is not None:
+                    ax.get_legend().remove()
+            _legend_outside(axes[0])
             fig.tight_layout()
             return fig
-        t = self.time_s
-        ax = axes[0]
-        ax.plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired")
-        ax.plot(t, self.angle_deg, color="C0", lw=1.0, label="measured (encoder)")
-        ax.axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
-        ax.set_ylabel("angle [deg]")
-        ax.set_title(title or f"{self.controller}" + (f", f = {self.frequency_Hz:g} Hz" if self.frequency_Hz else "")
-                     + f": RMS {self.rms():.3f} deg")
-        ax = axes[1]
-        ax.plot(t, self.dT_d_K, color="k", lw=1.0, label="desired")
-        ax.plot(t, self.dT_est_K, color="C1", lw=0.8, label="estimated")
-        ax.plot(t, self.dT_true_K, color="C3", lw=0.8, ls="--", label="true (fibre)")
-        ax.set_ylabel("temperature rise [K]")
+        axes[0].plot(t, self.angle_deg, color="C0", lw=1.0, label="measured (encoder)")
+        axes[0].set_title(title or f"{self.controller}" + (f", f = {self.frequency_Hz:g} Hz" if self.frequency_Hz
+                                                          else "") + f": RMS {self.rms():.3f} deg")
+        axes[1].plot(t, self.dT_est_K, color="C1", lw=0.8, label="estimated")
+        axes[1].plot(t, self.dT_true_K, color="C3", lw=0.8, ls="--", label="true (fibre)")
+        axes[1].set_ylabel("temperature rise [K]")
         ax = axes[2]
         ax.plot(t, self.v_in_V**2, color="C2", lw=0.8, label="$u = V_{in}^2$")
         ax.plot(t, self.u_fb, color="C4", lw=0.8, label="$u_{FB}$")
@@ -182,8 +184,8 @@ class RunResult:
         return fig
 
     def _input_panel(self, ax, in_legend: bool = True) -> float:
-        """Label the input panel and draw its labelled ``V_max^2`` line (in the legend, or beside the panel if it
-        has none); returns the ``V_max`` drawn."""
+        """Label the input panel and draw its ``V_max^2`` line once (in the legend, or beside the panel);
+        returns the ``V_max`` drawn."""
         vmax = self.v_max_V if np.isfinite(self.v_max_V) else float(np.nanmax(np.abs(self.v_in_V), initial=1.0))
         if not any(line.get_gid() == "tpf-vmax" for line in ax.lines):
             text = f"$V_{{max}}^2$ = {vmax**2:g} V$^2$"
@@ -195,55 +197,36 @@ class RunResult:
             ax.set_xlabel("time [s]")
         return vmax
 
-    def _plot_overlay(self, axes, label: str, color) -> None:
-        """This run as one of several on ``axes``: its own colour, the references once, one legend."""
-        t = self.time_s
-        if color is None:  # the next colour of the angle panel's cycle
-            color = axes[0]._get_lines.get_next_color()
-        if not any(line.get_gid() == "tpf-desired" for line in axes[0].lines):
-            axes[0].plot(t, self.theta_d_deg, color="k", lw=1.2, label="desired", gid="tpf-desired")
-            axes[1].plot(t, self.dT_d_K, color="k", lw=1.0, label="desired", gid="tpf-desired")
-            axes[0].axvspan(*self.rms_window_s, color="0.92", zorder=0, label="scored window")
-            axes[0].set_ylabel("angle [deg]")
-            axes[1].set_ylabel("estimated rise [K]")
-        axes[0].plot(t, self.angle_deg, color=color, lw=1.0, label=label)
-        axes[1].plot(t, self.dT_est_K, color=color, lw=0.8)
-        axes[2].plot(t, self.v_in_V**2, color=color, lw=0.8)
-        self._input_panel(axes[2], in_legend=False)
-        for ax in axes[1:]:
-            if ax.get_legend() is not None:
-                ax.get_legend().remove()
-        _legend_outside(axes[0])
-
     def to_rerun(self, path, force: bool = False, recording_id: str | None = None):
-        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`; ``force`` to replace); returns its path."""
+        """Write this run as a rerun recording (:func:`tpf.record.save_rrd`); returns its path."""
         return save_rrd(self, path, recording_id=recording_id, force=force)
 
 
+def _three_panels():
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})[1]
+
+
 def _legend_outside(ax) -> None:
-    """The panel's legend to the right of it, where it covers no data."""
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
 
 
 def plot_runs(runs: Sequence[RunResult], labels: Sequence[str] | None = None, axes=None, title: str | None = None):
     """Several runs on :meth:`RunResult.plot`'s three panels, one colour and one legend entry (``labels[i]`` or
     :attr:`RunResult.label`) each; returns the figure."""
-    import matplotlib.pyplot as plt
-
     runs = list(runs)
     if not runs or not all(isinstance(r, RunResult) for r in runs):
         raise ParameterError("plot_runs needs a sequence of tpf.RunResult, one or more")
     if labels is not None and len(labels) != len(runs):
         raise ParameterError(f"plot_runs: {len(labels)} labels for {len(runs)} runs")
-    if axes is None:
-        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, gridspec_kw={"height_ratios": [2, 1.4, 1.2]})
+    axes = _three_panels() if axes is None else axes
     for i, r in enumerate(runs):
         r.plot(axes=axes, label=labels[i] if labels is not None else r.label, color=f"C{i % 10}")
-    fig = axes[0].figure
     if title is not None:
         axes[0].set_title(title)
-    fig.tight_layout()
-    return fig
+    axes[0].figure.tight_layout()
+    return axes[0].figure
 
 
 def _check_run_parts(rig, controller) -> None:
@@ -281,22 +264,15 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         meta: dict[str, Any] | None = None) -> RunResult:
     """Run ``controller`` against ``rig`` for ``duration_s`` (``round(duration_s / dt)`` commands).
 
-    Parameters
-    ----------
-    rig
-        Any :class:`~tpf.rig.Rig`; with ``snapshot()`` its true state is recorded (else ``nan``), with
-        ``protection`` the clipped commands and the safe-ceiling crossing.
-    controller
-        Any :class:`~tpf.control.Controller`; a NaN or infinite command is a :class:`ParameterError`.
-    trajectory
-        Desired angle [deg]: a vectorised function of time or one value per sample.
-    rms_window_s
-        Scoring window (default the whole run).
-    v_max_V
-        The V_max of :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``).
+    ``trajectory`` is the desired angle [deg], a vectorised function of time or one value per sample;
+    ``rms_window_s`` the scoring window (default the whole run); ``v_max_V`` that of
+    :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``). A rig's ``snapshot()``
+    is recorded as the truth (else ``nan``), its ``protection`` as the clipped commands and ceiling crossing.
 
     Raises
     ------
+    ParameterError
+        For a rig or controller that is not one, a bad trajectory, or a NaN or infinite command.
     FibreDamageError
         A fibre reached its damage temperature; its ``result`` is the run up to then.
     """
@@ -318,14 +294,10 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
     name = getattr(controller, "name", type(controller).__name__)
     reading = rig.reset()
     controller.reset(reading)
-    angle = [0.0] * n
-    cmd_a = [0.0] * n
-    cmd_b = [0.0] * n
+    angle, cmd_a, cmd_b = [0.0] * n, [0.0] * n, [0.0] * n
     truth = [None] * (n + 1) if snap is not None else None
-    command = controller.command
-    step = rig.step
-    thd_list = thd.tolist()
-    done = n
+    command, step, thd_list = controller.command, rig.step, thd.tolist()
+    parts = (rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_window_s, frequency_Hz, v_max_V, meta)
     try:
         for k in range(n):
             angle[k] = reading.angle_deg
@@ -344,20 +316,16 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
             cmd_b[k] = vb
             reading = step(va, vb)
     except FibreDamageError as err:
-        # sample k's command was applied and took a fibre to its damage temperature: the partial result ends
-        # with the state it reached (sample k + 1: truth only, no reading or command)
-        done = k + 2
+        # sample k's command took a fibre to its damage temperature: the partial result ends with the state
+        # it reached (sample k + 1: truth only, no reading or command)
         for lst in (angle, cmd_a, cmd_b):
             lst[k + 1:] = [math.nan]
         if truth is not None:
             truth[k + 1:] = [snap(), None]
-        t = np.arange(done) * dt
-        thd = np.append(thd[: k + 1], thd[k + 1] if k + 1 < n else thd[k])
-        err.result = _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
-                               frequency_Hz, v_max_V, meta, damaged=True)
+        thd = np.append(thd[: k + 1], thd[min(k + 1, n - 1)])
+        err.result = _assemble(*parts, np.arange(k + 2) * dt, thd, k + 2, damaged=True)
         raise
-    return _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, done, rms_window_s,
-                     frequency_Hz, v_max_V, meta)
+    return _assemble(*parts, t, thd, n)
 
 
 def _command_volts(out, name: str, k: int, dt: float) -> tuple[float, float]:
@@ -385,8 +353,8 @@ def _command_volts(out, name: str, k: int, dt: float) -> tuple[float, float]:
     return volts[0], volts[1]
 
 
-def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n, rms_window_s, frequency_Hz,
-              v_max_V, meta, damaged: bool = False) -> RunResult:
+def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_window_s, frequency_Hz, v_max_V, meta,
+              t, thd, n, damaged: bool = False) -> RunResult:
     """The :class:`RunResult` of the first ``n`` samples of a run."""
     if truth is not None:
         truth[n] = snap()
@@ -398,21 +366,14 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
         wire = fibre = ang_true = v_applied = np.full(n, np.nan)
         extra = {}
     tr_c = _trace_of(controller, name)
+    if damaged:  # no command at the last sample
+        tr_c = {key: np.concatenate([v, np.full((1,) + v.shape[1:], np.nan)]) if v.shape[:1] == (n - 1,) else v
+                for key, v in tr_c.items()}
     nanv = np.full(n, np.nan)
-
-    def col(key: str) -> np.ndarray:
-        v = tr_c.get(key)
-        if v is not None and damaged and v.shape == (n - 1,):  # no command at the last sample
-            v = np.append(v, np.nan)
-        return v if v is not None and v.shape == (n,) else nanv
-
+    cols = {f: tr_c[key] if key in tr_c and tr_c[key].shape == (n,) else nanv for key, f in TRACE_FIELDS.items()}
+    extra.update({key: v for key, v in tr_c.items() if key not in TRACE_FIELDS and v.shape[:1] == (n,)})
     cfg = getattr(controller, "config", None)
     vmax = v_max_V if v_max_V is not None else getattr(cfg, "v_max_V", float("nan"))
-    for key, val in tr_c.items():
-        if damaged and val.shape[:1] == (n - 1,):
-            val = np.concatenate([val, np.full((1,) + val.shape[1:], np.nan)])
-        if key not in TRACE_FIELDS and val.shape[:1] == (n,):
-            extra[key] = val
     prot = getattr(rig, "protection", None)
     t = t[:n]
     window = rms_window_s or (0.0, float(t[-1]))
@@ -422,7 +383,7 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
         dT_true_K=fibre - fibre[0],
         fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a[:n], dtype=float),
         v_in_opposing_V=np.asarray(cmd_b[:n], dtype=float),
-        v_applied_V=v_applied, **{field: col(key) for key, field in TRACE_FIELDS.items()},
+        v_applied_V=v_applied, **cols,
         v_max_V=float(vmax), rms_window_s=window, extra=extra,
         meta=dict(meta or {}, **({"stopped_by_damage_at_s": float(t[-1])} if damaged else {})),  # noqa: E501
         clipped_samples=None if prot is None else int(prot.clipped_samples),
@@ -431,24 +392,18 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, t, thd, n
     )
 
 
-def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: IdentificationResult | ThermalModel | None = None,
+def tracking_run(kind: str | Controller, frequency_Hz: float,
+                 thermal: IdentificationResult | ThermalModel | None = None,
                  angle: AngleModel | None = None, rig: Rig | None = None, rig_params: RigParams | None = None,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                  amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
     """The paper's tracking experiment (section IV): 5 s rest, then ``periods`` periods of
-    ``8 - 8 cos(2 pi f (t - 5))`` deg, scored over the last ``scored_periods``.
+    ``8 - 8 cos(2 pi f (t - 5))`` deg at ``frequency_Hz``, scored over the last ``scored_periods``.
 
-    Parameters
-    ----------
-    kind
-        A name of :data:`tpf.control.factory.CONTROLLERS`, or a controller object.
-    frequency_Hz
-        Trajectory frequency (0.03 and 0.06 Hz in the paper).
-    thermal, angle
-        An :class:`~tpf.identify.IdentificationResult` alone, or eq. (7) and eq. (1) models.
-    rig, rig_params, seed
-        The rig, or the parameters and noise seed of a virtual one (camera off).
+    ``kind`` is a name of :data:`tpf.control.factory.CONTROLLERS` or a controller; ``thermal`` an
+    :class:`~tpf.identify.IdentificationResult` alone, or with ``angle`` the eq. (7) and eq. (1) models;
+    ``rig``, or the ``rig_params`` and noise ``seed`` of a virtual one (camera off).
     """
     dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
     check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated
@@ -460,28 +415,22 @@ def tracking_run(kind: str | Controller, frequency_Hz: float, thermal: Identific
                                           and callable(getattr(kind, "reset", None))):
         raise ParameterError(f"kind must be a controller name ({', '.join(CONTROLLERS)}) or a controller object, "
                              f"got {kind!r}")
-    if rig is None:
-        rig = VirtualRig(rig_params, seed=seed, camera=False)
+    ident = isinstance(thermal, IdentificationResult)
     if isinstance(kind, str):
         if kind not in CONTROLLERS:
             raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
-        if isinstance(thermal, IdentificationResult):
-            if angle is not None:
-                raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
-            models: tuple = (thermal,)
-        elif thermal is None or angle is None:
+        if ident and angle is not None:
+            raise ParameterError("pass either an IdentificationResult or (thermal, angle), not both")
+        if not ident and (thermal is None or angle is None):
             raise ParameterError("tracking_run needs an IdentificationResult, or the identified thermal and "
                                  "angle models")
-        else:
-            models = (thermal, angle)
-        controller = build_controller(kind, *models, rig, config=config,
-                                      estimator_options=estimator_options, **controller_kwargs)
-    else:
-        controller = kind
+    rig = rig if rig is not None else VirtualRig(rig_params, seed=seed, camera=False)
+    controller = kind if not isinstance(kind, str) else build_controller(
+        kind, *((thermal,) if ident else (thermal, angle)), rig, config=config, estimator_options=estimator_options,
+        **controller_kwargs)
     period = 1.0 / frequency_Hz
     duration = TRAJECTORY_START_S + periods * period
     window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - rig.sample_period_s)
-
     trajectory = SinusoidReference(frequency_Hz, amplitude_deg, TRAJECTORY_START_S)
     return run(rig, controller, trajectory, duration, rms_window_s=window, frequency_Hz=frequency_Hz,
                meta={"seed": seed, "periods": periods, "scored_periods": scored_periods})
