@@ -1,10 +1,7 @@
-"""Numba compilation with the on-disk cache where one can be written, without it elsewhere.
+"""Numba compilation with the on-disk cache where one can be written, uncached elsewhere.
 
-``numba.njit(cache=True)`` raises ``RuntimeError: cannot cache function`` where it finds no writable cache
-location (a system-wide install, no writable ``HOME``); then the same function is compiled uncached. (The
-cache is keyed on each function's own source file: after editing a kernel that another module's compiled
-loop inlines, e.g. :mod:`tpf.control.pi` under :mod:`tpf.batch`, delete the ``*.nbi``/``*.nbc`` files.)
-"""
+The cache is keyed on each function's own file: after editing a kernel another module's compiled loop
+inlines, delete the ``*.nbi``/``*.nbc`` files."""
 
 from __future__ import annotations
 

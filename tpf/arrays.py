@@ -11,8 +11,6 @@ __all__ = ["rows_array"]
 
 
 def rows_array(rows: Sequence[Sequence[float]], width: int) -> np.ndarray:
-    """``rows`` (each ``width`` numbers) as a ``(len(rows), width)`` float array: ``np.array(rows, dtype=float)``
-    in two-thirds of the time (runs record one row per sample).
-    """
+    """``rows`` as a ``(len(rows), width)`` float array, faster than ``np.array(rows, dtype=float)``."""
     flat = np.fromiter(chain.from_iterable(rows), dtype=float, count=len(rows) * width)
     return flat.reshape(len(rows), width)

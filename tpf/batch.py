@@ -1,25 +1,7 @@
-"""Batched simulation: many closed loops, the rig's and the controller's compiled kernels looped over the runs.
+"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs.
 
-A sweep, a Monte Carlo or a benchmark needs hundreds of closed-loop runs.
-:func:`tracking_batch` runs them with the single run's own code: the rig core
-(:func:`tpf.rig.core.step`) and, for the paper's controllers and their
-variants, the controller kernel (:func:`tpf.control.pi.controller_step`),
-called in one compiled loop over runs and samples. Each run draws its noise
-from its own ``np.random.default_rng(seed)`` in chunks of 4096 normals, two
-per reading, as :class:`~tpf.rig.VirtualRig` does with its camera off. Any
-other controller (Kalman, antagonistic, preview, MPC, a user's) runs run by
-run through :func:`tpf.loop.run`.
-
-Examples
---------
->>> from tpf.batch import ControllerSpec, RunSpec, tracking_batch
->>> from tpf.params import AngleModel, ThermalModel
->>> th = ThermalModel(0.9955, 0.0022, 0.013, -0.19, 0.016)
->>> an = AngleModel(7.56e-7, 4.79e-5, 1.036e-4)
->>> runs = [RunSpec(ControllerSpec.of(k, th, an), 0.06, seed=s) for k in ("feedback", "proposed") for s in (1, 2)]
->>> res = tracking_batch(runs)
->>> res.rms().shape
-(4,)
+Each run is that of :func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own
+``np.random.default_rng(seed)``; controllers without a compiled kernel run one by one.
 """
 
 from __future__ import annotations
@@ -57,9 +39,7 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 # =========================================================================== specifications
 def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                     dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
-    """Duration and scoring window of the paper's tracking run (the 5 s rest and ``periods`` periods, scored over
-    the last ``scored_periods``), as :func:`tpf.loop.tracking_run` sets them.
-    """
+    """Duration and scoring window of the paper's tracking run, as :func:`tpf.loop.tracking_run` sets them."""
     if not frequency_Hz > 0:
         raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")
     if not 1 <= scored_periods <= periods:
@@ -72,16 +52,9 @@ def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One closed-loop tracking run of a batch (section IV's experiment).
-
-    ``controller``: a :class:`~tpf.control.factory.ControllerSpec` (``build(bridge)``), or any callable that
-    builds a :class:`~tpf.control.Controller` for a rig (``make(rig)``). ``frequency_Hz`` of
-    ``theta_d = -A cos(2 pi f (t - 5)) + A``; ``seed`` of the rig's noise; ``rig_params`` (default the
-    calibrated rig); ``ambient_C`` the chamber's temperature (default ``rig_params.ambient_C``);
-    ``periods``, ``scored_periods``, ``amplitude_deg`` as :func:`tpf.loop.tracking_run`. ``duration_s``: the
-    run's length instead of the rest and ``periods`` periods (scored over its last ``scored_periods``);
-    ``trajectory_deg``: the desired angle as a vectorised function of time [deg] (needs ``duration_s``;
-    scored from ``TRAJECTORY_START_S`` to the end).
+    """One tracking run of a batch (section IV): ``controller`` a ``ControllerSpec`` or ``make(rig)``;
+    the rest as :func:`tpf.loop.tracking_run`. ``duration_s`` replaces the rest and ``periods`` periods;
+    ``trajectory_deg(t)`` [deg] replaces the paper's trajectory (needs ``duration_s``).
     """
 
     controller: ControllerSpec | Callable[[Any], Any]
@@ -136,12 +109,7 @@ _PER_CHUNK = _CHUNK // 2  # readings per chunk of normals
 
 
 class BatchedRig:
-    """``n_runs`` virtual rigs (:class:`~tpf.rig.VirtualRig`, camera off, constant ambient) as one array.
-
-    Row ``j`` of :attr:`arrays` is run ``j``'s core array (:func:`tpf.rig.core.pack`); ``params`` one
-    :class:`~tpf.params.RigParams` per run (one sample period), ``seeds`` their noise seeds, ``ambient_C``
-    their chamber temperatures (``None``: ``params.ambient_C``).
-    """
+    """``n_runs`` virtual rigs (camera off, constant ambient) as one array, row ``j`` run ``j``'s core array."""
 
     def __init__(self, params: Sequence[RigParams], seeds: Sequence[int],
                  ambient_C: Sequence[float | None] | None = None) -> None:
@@ -245,11 +213,8 @@ def _blocks(n_steps: int):
 
 def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.ndarray | None = None
                   ) -> dict[str, np.ndarray]:
-    """Drive every run of ``rig`` open loop after a reset, as ``VirtualRig.step(commands[k])`` would.
-
-    ``commands``, ``commands_opposing`` are ``(n_steps, n_runs)`` [V]; the result's ``(n_runs, n_steps + 1)``
-    arrays (column ``k`` at ``t_k``) are ``v_out_V``, ``v_out_opposing_V``, ``angle_deg``, ``angle_true_deg``,
-    ``wire_C``, ``fibre_C``, ``wire_opposing_C``, ``fibre_opposing_C``.
+    """Drive every run open loop after a reset: ``commands`` ``(n_steps, n_runs)`` [V] -> ``(n_runs, n_steps + 1)``
+    arrays of readings and true state (column ``k`` at ``t_k``).
     """
     cmd = np.ascontiguousarray(commands, dtype=float)
     n_steps, n_runs = cmd.shape
@@ -273,9 +238,8 @@ def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.n
 # =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of a batch: ``runs``, ``labels``, ``time_s`` (of the longest run), ``n_samples`` (shorter runs are
-    padded with ``nan``), ``windows`` ``(n_runs, 2)``, ``signals`` (:data:`RECORDABLE` and ``theta_d_deg``, each
-    ``(n_runs, n_max)``), ``v_max_V``, ``wall_s``, and ``single``: the results of runs that ran one by one.
+    """The runs of a batch; ``signals`` ``(n_runs, n_max)``, shorter runs padded with ``nan``; ``single`` the
+    results of runs that ran one by one.
     """
 
     runs: tuple[RunSpec, ...]
@@ -334,28 +298,6 @@ class BatchResult:
     def max_fibre_temperature_C(self) -> np.ndarray:
         """Highest true fibre temperature of every run [degC]."""
         return np.array([float(np.max(self.signal("fibre_C", i))) for i in range(self.n_runs)])
-
-    def plot(self, ax=None, runs: Sequence[int] | None = None, signal: str = "angle_deg"):
-        """Overlay ``signal`` of some runs (default up to 8) with their desired angles."""
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            _, ax = plt.subplots(figsize=(9, 4))
-        idx = list(range(min(self.n_runs, 8))) if runs is None else list(runs)
-        for j, i in enumerate(idx):
-            n = int(self.n_samples[i])
-            t = self.time_s[:n]
-            spec = self.runs[i]
-            ax.plot(t, self.signal(signal, i), lw=0.9, color=f"C{j % 10}",
-                    label=f"{self.labels[i]}, {spec.frequency_Hz:g} Hz, seed {spec.seed}")
-            if signal.startswith("angle"):
-                ax.plot(t, self.signal("theta_d_deg", i), lw=0.7, ls="--", color=f"C{j % 10}")
-        ax.set_xlabel("time [s]")
-        units = {"angle_deg": "angle [deg]", "angle_true_deg": "true angle [deg]", "fibre_C": "fibre [degC]",
-                 "wire_C": "winding [degC]", "v_in_V": "command [V]", "dT_est_K": "estimated rise [K]"}
-        ax.set_ylabel(units.get(signal, signal))
-        ax.legend(fontsize=7, loc="upper right")
-        return ax.figure
 
 
 # =========================================================================== the loop
@@ -444,13 +386,10 @@ def _batch_worker(bounds: tuple[int, int]) -> tuple:
 
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                    progress: ProgressLike = False, workers: int = 1) -> BatchResult:
-    """Run the paper's tracking experiment (section IV) for every :class:`RunSpec`.
+    """The paper's tracking experiment (section IV) for every :class:`RunSpec`.
 
-    Each run's result is that of :func:`tpf.loop.run` with ``VirtualRig(rig_params, seed, ambient=ambient_C,
-    camera=False)``: the paper's controllers and variants in one compiled loop, any other controller run by run.
-    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle, enough for
-    :meth:`BatchResult.rms` and :meth:`BatchResult.phase_lag_s`) or names; ``progress`` a bar over the steps
-    (:mod:`tpf.progress`, one process); ``workers`` processes share the runs (the result does not depend on it).
+    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names; ``workers``
+    processes share the runs (the result does not depend on it).
     """
     runs = tuple(runs)
     if not runs:

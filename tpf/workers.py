@@ -1,8 +1,5 @@
-"""Worker processes that end with their parent (:func:`process_pool`, the one place :mod:`tpf` starts them).
-
-Workers ignore SIGINT (the parent reports Ctrl-C), are terminated if the parent leaves the ``with`` block by
-an exception, and on Linux get SIGTERM when the parent dies by any means (``prctl(PR_SET_PDEATHSIG)``).
-"""
+"""Worker processes that end with their parent: they ignore SIGINT, are terminated when the ``with`` block
+raises, and on Linux get SIGTERM when the parent dies."""
 
 from __future__ import annotations
 
@@ -63,9 +60,7 @@ def _end(pool: ProcessPoolExecutor) -> None:
 
 @contextmanager
 def process_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
-    """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes (bounded by the CPUs,
-    :func:`tpf.validate.check_workers`) that end with the caller; forked where the platform can, else spawned.
-    """
+    """A ``ProcessPoolExecutor`` of ``workers`` processes that end with the caller (forked where possible)."""
     workers = check_workers(workers)
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),

@@ -1,9 +1,5 @@
-"""The paper's temperature estimator (eq. 14, then eq. 7 run recursively) and the choices the paper leaves open.
-
-The sample's arithmetic is compiled (:func:`estimator_update` over a parameter vector and a state vector,
-:data:`EST_PARAMS`, :data:`EST_STATE`); :class:`ModelEstimator` wraps it for single runs and
-:mod:`tpf.batch` loops it over runs. Another estimator (a Kalman filter) implements
-:class:`~tpf.control.TemperatureEstimator`.
+"""The paper's temperature estimator (eq. 14, then eq. 7 run recursively), compiled over parameter and state
+vectors (:data:`EST_PARAMS`, :data:`EST_STATE`) for single runs and batches.
 """
 
 from __future__ import annotations
@@ -36,12 +32,9 @@ EST_STATE = ("R", "dR", "R_o", "ready", "valid", "estimate", "prev", "lag", "v_o
 class EstimatorOptions:
     """Choices the paper leaves open.
 
-    ``r_o_method``: how ``R_o`` is taken: ``"rest_mean"`` (default) the mean of eq. (14) over the first
-    ``rest_s`` seconds at V_min (eq. 14 gets the commanded drive, one DA count low at 0.1 V: a constant
-    0.014 ohm offset that ``dR`` cancels); ``"first_sample"`` the first reading (noisy, about 2 K);
-    ``"given"``: ``r_o_ohm``. ``input_alignment``: the input eq. (7) sees at step ``k``: ``"previous"``
-    (default) the drive over ``[t_{k-1}, t_k]``, which heated the fibre and excited ``R_k``; ``"lagged"`` the
-    estimate one sample old.
+    ``r_o_method``: ``"rest_mean"`` the mean of eq. (14) over the first ``rest_s`` s at V_min, ``"first_sample"``
+    (noisy, about 2 K) or ``"given"`` (``r_o_ohm``). ``input_alignment``: eq. (7)'s input at step ``k``,
+    ``"previous"`` the drive over ``[t_{k-1}, t_k]`` that excited ``R_k``, or ``"lagged"`` (one sample old).
     """
 
     r_o_method: str = "rest_mean"
@@ -131,12 +124,8 @@ def estimator_update(p, s, v_out, v_e):
 class ModelEstimator:
     """The paper's estimator: eq. (14), then eq. (7) run recursively (:func:`estimator_update`).
 
-    ``start(first.v_out, v_min)``, then ``dT = update(reading.v_out, v_prev)`` [K] with ``v_prev`` the drive
-    that excited the bridge. After ``update``: ``R``, ``dR``, ``R_o`` [ohm]; ``ready`` false while ``R_o`` is
-    measured; ``valid`` false for a lost or absurd reading (the estimate is held). ``thermal`` (``b1..b5``),
-    ``bridge``, ``v_rest`` (V_min, defines ``V_o``) [V], ``dt_s`` [s], ``options``
-    (:class:`EstimatorOptions`); ``plausible_dR``: ``|dR| > plausible_dR R_o``, ``R <= 0`` or ``nan`` is
-    absurd (0.6 covers +/-150 K of copper); ``adc_range_V``: a reading within 0.1 % of a rail is absurd too.
+    ``plausible_dR``: ``|dR| > plausible_dR R_o``, ``R <= 0`` or ``nan`` is absurd (0.6 covers +/-150 K of copper),
+    as is a reading within 0.1 % of an AD rail (``adc_range_V``); the estimate is then held (``valid`` false).
     """
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,

@@ -1,10 +1,4 @@
-"""What controllers and estimators promise: the protocols, the trace every controller keeps, the fault codes.
-
-The closed loop (:func:`tpf.loop.run`) needs nothing from a controller but
-:class:`Controller`; a controller of the paper's kind needs nothing from its
-estimator but :class:`TemperatureEstimator`. A student's own controller
-implements the first, a Kalman filter the second.
-"""
+"""What controllers and estimators promise: the protocols, the trace every controller keeps, the fault codes."""
 
 from __future__ import annotations
 
@@ -43,14 +37,8 @@ def interlock(ready, valid, dT_est, max_rise_K):
 
 
 def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
-    """The interlock's verdict: a fault code, :data:`FAULT_NONE` when the control law may act.
-
-    ``estimator`` is a :class:`TemperatureEstimator` after its ``update``,
-    ``dT_est`` its estimate [K], ``max_rise_K`` the largest rise allowed [K].
-    In this order: still calibrating (:data:`FAULT_CALIBRATING`), a lost or
-    absurd reading (:data:`FAULT_READING`), the rise at or above
-    ``max_rise_K`` (:data:`FAULT_OVERTEMPERATURE`). On any fault every
-    controller commands ``V_min``.
+    """The interlock's fault code for ``estimator`` after its ``update``: calibrating, a lost or absurd reading,
+    the rise at or above ``max_rise_K``; :data:`FAULT_NONE` when the control law may act (else ``V_min``).
     """
     return interlock(bool(estimator.ready), bool(estimator.valid), float(dT_est), float(max_rise_K))
 
@@ -59,13 +47,9 @@ def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
 class Controller(Protocol):
     """The interface between the closed-loop runner and any controller.
 
-    ``reset(first)`` starts a run with the reading at ``t_0``; ``command(reading, theta_d_deg)`` returns
-    ``(v_in, v_in_opposing)`` [V], finite, held until the next sample; ``trace()`` a dict of per-command
-    signals (``{}`` if none). A controller may read ``v_out`` and ``v_out_opposing`` of each
-    :class:`~tpf.rig.Reading` (``angle_deg`` only if it says it uses angle feedback: in the paper the
-    controller never sees the angle; never the camera) and, of its rig, ``rig.bridge`` and
-    ``sample_period_s``; never the true state. Trace keys (:data:`TRACE_FIELDS`): ``dT_d``, ``dT_est``,
-    ``u_ff``, ``u_fb``, ``R``, ``fault``; any other key of one value per command goes to ``extra``.
+    ``reset(first)``, ``command(reading, theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (keys of
+    :data:`TRACE_FIELDS`; others go to ``extra``). A controller may read the bridges of each reading (the angle
+    only if it says so), ``rig.bridge`` and ``sample_period_s``; never the true state.
     """
 
     name: str
@@ -79,12 +63,8 @@ class Controller(Protocol):
 
 @runtime_checkable
 class TemperatureEstimator(Protocol):
-    """What a controller needs from a temperature estimator.
-
-    ``start(v_out, v_e)`` with the first reading, ``update(v_out, v_e)`` with every later one (``v_e`` the
-    drive that excited the bridge, the previous command) returns the rise estimate [K]. ``ready`` is false
-    while calibrating; after ``update``, ``R`` and ``dR`` are the measured resistance and its change (for
-    eq. 8) and ``valid`` says whether the reading was plausible.
+    """What a controller needs from a temperature estimator: ``start(v_out, v_e)``, ``update(v_out, v_e)``
+    (the rise [K]; ``v_e`` the drive that excited the bridge), ``ready``, ``valid``, ``R``, ``dR`` (eq. 8).
     """
 
     R: float

@@ -1,11 +1,7 @@
 """The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward.
 
-Feedback only (``feedforward=False``): eqs. (4), (7), (9), (10), (12) with ``u_FF = 0``, (13); the proposed
-controller adds eqs. (8) and (11). The command never exceeds ``V_max``; while the estimator calibrates, on a
-lost or absurd reading, or at an estimated rise of ``max_rise_K``, it is ``V_min`` and ``fault`` says why.
-
-A sample is compiled once (:func:`controller_step` over parameter and state vectors, :data:`CTRL_PARAMS`,
-:data:`CTRL_STATE`) and serves single runs and :func:`tpf.tracking_batch` alike.
+Eqs. (4), (7), (9), (10), (12), (13), and (8), (11) for the proposed one; never above ``V_max``, ``V_min`` on
+a fault. One compiled sample (:func:`controller_step`) serves single runs and :func:`tpf.tracking_batch`.
 """
 
 from __future__ import annotations
@@ -42,11 +38,8 @@ _NAN = float("nan")
 
 @njit_cached
 def pi_step(p, s, e, u_ff):
-    """Eq. (9) for the error ``e`` of eq. (10) with the anti-windup rule ``p[AW]``; advances the integral.
-
-    0: the paper's plain PI; 1: conditional integration (the integral held while eq. 12's ``V_d^2`` lies outside
-    ``[V_min^2, V_max^2]`` and ``e`` drives it further out); 2: back-calculation, ``I += dt (V_sat^2 - V_d^2) /
-    (K_i T_t)``.
+    """Eq. (9) for the error ``e`` (eq. 10), advancing the integral; anti-windup ``p[AW]``: 0 none,
+    1 conditional integration, 2 back-calculation ``I += dt (V_sat^2 - V_d^2) / (K_i T_t)``.
     """
     dt, kp, ki = p[DT], p[KP], p[KI]
     integral = s[INTEG] + e * dt
@@ -67,10 +60,8 @@ def pi_step(p, s, e, u_ff):
 
 @njit_cached
 def feedforward_term(p, s, dT_d, dT_est, dR, R, R_o):
-    """Eqs. (8) and (11), bounded by ``u_ff_limit``, with the resistance ``p[FFR]`` chooses.
-
-    0: the measured ``R``, ``dR`` (the paper's); 1: ``dR = 0``, ``R = R_o``; 2: the copper law's
-    ``dR = R_o alpha dT_d / (1 + alpha (T_ref - 20))``, ``R = R_o + dR``.
+    """Eqs. (8) and (11), bounded by ``u_ff_limit``; resistance ``p[FFR]``: 0 measured (the paper's),
+    1 ``dR = 0``, 2 the copper law on ``dT_d``.
     """
     if p[FFR] == 1.0:
         dR, R = 0.0, R_o
@@ -121,13 +112,9 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 class EstimatedTemperatureController:
     """PI control of the estimated temperature (eqs. 9-13), with optional model-inverse feed-forward (8, 11).
 
-    A sample runs compiled (:func:`controller_step`) with the paper's estimator; a subclass, another estimator
-    or another angle inverse goes through :meth:`_feedforward` and :meth:`_pi` (the same kernels), which it
-    may override. ``thermal``, ``angle`` (eqs. 7, 1), ``bridge`` (eqs. 11, 14), ``config`` (gains, ``tau``,
-    ``dt``, ``V_min``, ``V_max``), ``feedforward`` (the proposed controller), ``estimator`` (a
-    :class:`~tpf.control.TemperatureEstimator`, default :class:`~tpf.control.estimate.ModelEstimator`),
-    ``ff_previous`` (eq. 8's ``dT_{k-1}``: ``"desired"`` or the ``"estimated"`` rise), ``max_rise_K``
-    (interlock, default 115 K), ``u_ff_limit`` (bound on ``|u_FF|`` [V^2], default ``4 V_max^2``).
+    The sample runs compiled (:func:`controller_step`); a subclass or another estimator goes through
+    :meth:`_feedforward` and :meth:`_pi`. ``ff_previous``: eq. (8)'s ``dT_{k-1}``, ``"desired"`` or
+    ``"estimated"``; ``max_rise_K``: the interlock; ``u_ff_limit``: bound on ``|u_FF|`` [V^2] (default ``4 V_max^2``).
     """
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).

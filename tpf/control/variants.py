@@ -1,20 +1,7 @@
-"""Controller variants beyond the paper: anti-windup and other feed-forward resistances.
+"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances.
 
-:class:`VariantController` is :class:`~tpf.control.EstimatedTemperatureController`
-with two choices, both off by default (then it is its parent):
-
-* ``anti_windup``: what the integral of eq. (9) does while eq. (13) saturates
-  (section V.B discusses windup; the paper's gain needs no cure):
-  ``"none"``, ``"conditional"`` (clamping) or ``"back_calculation"`` with
-  tracking time ``T_t`` (default ``K_p / K_i``);
-* ``ff_resistance``: the resistance of eqs. (8) and (11): ``"measured"``
-  (the paper's ``R_k``, section II.C), ``"zero"`` (``dR = 0``, ``R = R_o``)
-  or ``"predicted"`` (the copper law on the desired rise,
-  :func:`predicted_dR_per_K`).
-
-The arithmetic is that of the compiled kernels (:func:`tpf.control.pi.pi_step`,
-:func:`tpf.control.pi.feedforward_term`); the choices are entries of the
-controller's parameter vector, so batches run them too.
+Entries of the compiled controller's parameter vector (:func:`tpf.control.pi.pi_step`,
+:func:`tpf.control.pi.feedforward_term`), so batches run them too; both off, it is its parent.
 """
 
 from __future__ import annotations

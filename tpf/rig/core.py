@@ -1,10 +1,7 @@
-"""The virtual rig's hot path, compiled: DA board and amplifier, one Heun step, bridges, AD board, encoder.
+"""The virtual rig's hot path, compiled (the one implementation): drive, a Heun step, bridges, AD board, encoder.
 
-These functions are the rig's physics (:class:`tpf.rig.VirtualRig` and :mod:`tpf.batch` run them; there is
-no other implementation). The node rates, the convection law and the power law are the plain-arithmetic
-definitions of :mod:`tpf.rig.physics` compiled unchanged; the joint and the instruments are written here
-for Numba and held to the readable definitions by ``tests/test_physics_conformance.py``. A rig's state and
-constants live in one float array laid out by :func:`pack` (offsets below).
+The plain-arithmetic laws of :mod:`tpf.rig.physics` are compiled unchanged; the joint and the instruments are
+written for Numba and held to that module by tests. A rig lives in one float array laid out by :func:`pack`.
 """
 
 from __future__ import annotations
@@ -54,9 +51,9 @@ _power = njit_cached(power_law)
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
          dt_s: float, structure=None) -> np.ndarray:
-    """A rig's array with its constants: fibres ``a``, ``b`` (:class:`~tpf.rig.physics.FibreConstants`), bridge,
-    instruments, the constant ambient and ``dt`` of :func:`step`, a :class:`~tpf.params.RigStructure`'s terms.
-    The rig's ``reset`` sets state and noise."""
+    """A rig's array with the constants of fibres ``a``, ``b``, bridge, instruments, ambient, ``dt`` and structure
+    (state and noise are set by the rig's ``reset``).
+    """
     c = np.zeros(_N)
     for off, f in ((FIBRE_A, a), (FIBRE_B, b)):  # in the order R0 ... CT; RE is the Reynolds number at 0 degC
         r20a = f.r20 * f.alpha
@@ -121,8 +118,9 @@ def drive(c, f, v_cmd, tw):
 
 @njit_cached
 def count_clip(c, v_cmd, v):
-    """Count ``v_cmd`` as clipped (``c[CLIPS]``, largest ``|v_cmd - v|`` in ``c[CLIP_MAX]``) if the applied ``v``
-    differs from it by more than one DA step (outside the supply range or the current limit)."""
+    """Count ``v_cmd`` as clipped (``c[CLIPS]``, largest difference ``c[CLIP_MAX]``) if the applied ``v`` differs
+    by more than one DA step.
+    """
     d = v_cmd - v
     if d < 0.0:
         d = -d
@@ -146,10 +144,7 @@ def _heun_fibre(c, f, tw, tf, v, ta, tak4, h):
 
 @njit_cached
 def advance(c, va, vb, ta, h):
-    """One Heun step of both fibres and the joint over ``h`` s, in place (:func:`tpf.rig.physics.heun_step`).
-
-    Drives ``va``, ``vb`` held, ambient ``ta``; each fibre's convection coefficient at the start of the step.
-    """
+    """One Heun step of both fibres and the joint over ``h`` s, in place (:func:`tpf.rig.physics.heun_step`)."""
     tw_a, tf_a, tw_b, tf_b, th = c[TW_A], c[TF_A], c[TW_B], c[TF_B], c[TH]
     t0 = c[T0]
     tak = ta + K_C
@@ -209,8 +204,7 @@ def _bridge(c, f, v_e, tw, normal):
 
 @njit_cached
 def read(c, i, v_a, v_b):
-    """``(v_out, v_out_opposing, angle_deg)``: the bridges with the normals ``c[NOISE + i]``, ``c[NOISE + i + 1]``,
-    and the encoder, quantised and zeroed at ``c[ENCODER_ZERO]``."""
+    """``(v_out, v_out_opposing, angle_deg)``: bridges with normals ``c[NOISE + i]``, ``c[NOISE + i + 1]``; the encoder."""
     va = _bridge(c, FIBRE_A, v_a, c[TW_A], c[NOISE + i])
     vb = _bridge(c, FIBRE_B, v_b, c[TW_B], c[NOISE + i + 1])
     theta_deg = c[TH] * _DEG

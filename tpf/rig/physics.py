@@ -1,13 +1,8 @@
-"""The definition of the virtual rig's physics: heat-transfer laws, node rates, joint, instruments.
+"""The virtual rig's physics, defined once: heat-transfer laws, node rates, joint, instruments.
 
-Textbook relations, not the paper's model: the paper's one-node linearised model (eqs. 5-7) is a genuine
-approximation of them, with a genuine mismatch. This module is the one definition: :func:`node_rates`,
-:func:`convection_law` and :func:`power_law` are plain arithmetic that the compiled core (:mod:`tpf.rig.core`)
-runs unchanged and the CasADi form calls on symbols (with ``abs`` smoothed there); the joint and the
-instruments, which need branches, are written again for Numba and held to :func:`joint_rate`,
-:func:`applied_voltage` and :func:`bridge_reading` by ``tests/test_physics_conformance.py``.
-
-All temperatures are in degrees Celsius unless the name says kelvin.
+Textbook relations, of which the paper's eqs. (5)-(7) are an approximation. The plain-arithmetic functions
+run unchanged in the compiled core and the CasADi form; the branching ones are held to :mod:`tpf.rig.core`
+by ``tests/test_physics_conformance.py``. Temperatures in degC unless the name says kelvin.
 """
 
 from __future__ import annotations
@@ -37,13 +32,10 @@ CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2
 
 
 def convection_law(d, film_k, ra_k, kd, re_k, forced):
-    """The mixed convection coefficient [W/(m^2 K)] in plain arithmetic: floats, arrays, Numba, CasADi.
+    """Mixed convection coefficient [W/(m^2 K)] in plain arithmetic (floats, arrays, Numba, CasADi).
 
-    ``d = |T_s - T_a|`` [K], ``film_k`` the film temperature [K], ``ra_k = RA_CONST D^3``, ``kd = 0.0241 / D``,
-    ``re_k = u D / NU0`` (the Reynolds number at 0 degC), ``forced`` 1 with moving air, else 0. With
-    ``x = film_k / 273.15``: Churchill-Chu ``Nu_N = (0.60 + CC_NUM Ra^(1/6))^2`` with
-    ``Ra = ra_k d / (film_k x^3.5)``, Churchill-Bernstein ``Nu_F = 0.3 + CB_FACTOR (re_k / x^1.75)^(1/2)``,
-    combined ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)``, and ``h = Nu kd x^0.81``.
+    ``d = |T_s - T_a|`` [K], ``film_k`` [K], ``ra_k = RA_CONST D^3``, ``kd = 0.0241 / D``, ``re_k = u D / NU0``,
+    ``forced`` 0 or 1: ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)`` (Churchill-Chu, Churchill-Bernstein), ``h = Nu kd x^0.81``.
     """
     x = film_k / KELVIN
     root = 0.60 + CC_NUM * (ra_k * d / (film_k * x**3.5)) ** (1.0 / 6.0)
@@ -68,29 +60,17 @@ def air_kinematic_viscosity(film_C: float) -> float:
 
 
 def churchill_chu_h(surface_C: float, ambient_C: float, diameter_m: float) -> float:
-    """Natural-convection coefficient of a long horizontal cylinder [W/(m^2 K)] (Churchill and Chu, 1975).
-
-    ``Nu = {0.60 + 0.387 Ra^(1/6) / [1 + (0.559/Pr)^(9/16)]^(8/27)}^2`` (valid for ``Ra <= 1e12``; a 0.6 mm
-    fibre sees 0.01 to 2), air properties at the film temperature (:func:`air_conductivity`,
-    :func:`air_kinematic_viscosity`), expansion coefficient ``1/T_film``. Tends to ``0.36 k / D`` at no difference.
-    """
+    """Natural convection of a long horizontal cylinder [W/(m^2 K)] (Churchill and Chu, 1975)."""
     return mixed_convection_h(surface_C, ambient_C, diameter_m, 0.0)
 
 
 def churchill_bernstein_nu(reynolds: float) -> float:
-    """Forced-convection Nusselt number of a cylinder in cross flow (Churchill and Bernstein, 1977).
-
-    ``Nu = 0.3 + 0.62 Re^(1/2) Pr^(1/3) / [1 + (0.4/Pr)^(2/3)]^(1/4)`` (the factor
-    ``[1 + (Re/282000)^(5/8)]^(4/5)`` is 1 to 1e-4 for Re < 50 and dropped).
-    """
+    """Forced-convection Nusselt number of a cylinder in cross flow (Churchill and Bernstein, 1977; Re < 50)."""
     return 0.3 + CB_FACTOR * reynolds**0.5
 
 
 def mixed_convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float) -> float:
-    """Natural and forced convection combined, ``Nu^3 = Nu_N^3 + Nu_F^3`` [W/(m^2 K)] (:func:`convection_law`).
-
-    The chamber's fan moves the air slowly past the fibre; with no air speed this is :func:`churchill_chu_h`.
-    """
+    """Natural and forced convection, ``Nu^3 = Nu_N^3 + Nu_F^3`` [W/(m^2 K)] (:func:`convection_law`)."""
     forced = 1.0 if air_speed_m_per_s > 0.0 else 0.0
     return convection_law(abs(surface_C - ambient_C), 0.5 * (surface_C + ambient_C) + KELVIN,
                           RA_CONST * diameter_m**3, 0.0241 / diameter_m, air_speed_m_per_s * diameter_m / NU0, forced)
@@ -128,12 +108,7 @@ def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_
 
 # --------------------------------------------------------------------------- the rig, defined
 class FibreConstants:
-    """One fibre's constants as the rig's equations use them, from its :class:`~tpf.params.FibreParams`.
-
-    ``cw``, ``cf`` [J/K]; ``gwf``, ``g_lead``, ``g_end`` [W/K]; areas ``aw``, ``af`` [m^2]; ``eps_sigma_*``
-    (emissivity x Stefan-Boltzmann x area) [W/K^4]; ``d_out`` [m]; copper ``r20`` [ohm], ``alpha`` [1/K];
-    stiffness ``k0`` [N m/rad] and ``beta_k`` [1/K]; torque ``c`` [N m/K]; damping ``b`` [N m s/rad].
-    """
+    """One fibre's constants (SI units) as the rig's equations use them, from its :class:`~tpf.params.FibreParams`."""
 
     __slots__ = ("cw", "cf", "gwf", "aw", "af", "g_lead", "g_end", "eps_sigma_w", "eps_sigma_f",
                  "d_out", "r20", "alpha", "k0", "beta_k", "c", "b")
@@ -170,8 +145,7 @@ def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw
     """Rates [K/s] of one fibre's winding and fibre nodes, in plain arithmetic (floats, Numba, arrays, CasADi).
 
     ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w``,
-    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, with ``P = V^2 R / (R + R2)^2`` for the
-    squared drive ``v2``, ``R = r0 + r20a T_w``, loss conductances ``gw``, ``gf``, ``tak4 = (T_a + 273.15)^4``.
+    ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, ``P = V^2 R / (R + R2)^2``, ``R = r0 + r20a T_w``.
     """
     R = r0 + r20a * tw
     s = R + r2
@@ -187,10 +161,7 @@ def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw
 
 def fibre_rates(f: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, tw: float, tf: float, v: float,
                 ta: float, h: float | None = None, structure: RigStructure | None = None) -> tuple[float, float]:
-    """One fibre's node rates [K/s] under drive ``v`` [V] at ambient ``ta``: :func:`node_rates` with its constants.
-
-    ``h`` is the convection coefficient [W/(m^2 K)], default :func:`convection_h` at the winding's temperature.
-    """
+    """One fibre's node rates [K/s] under drive ``v`` [V]: :func:`node_rates` (``h`` default :func:`convection_h`)."""
     if h is None:
         h = convection_h(tw, ta, f.d_out, air_speed_m_per_s, structure)
     r20a = f.r20 * f.alpha
@@ -206,11 +177,9 @@ def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructur
 
 def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float,
                structure: RigStructure | None = None, creep_angle: float = 0.0) -> float:
-    """Angle rate [rad/s] of the light, overdamped joint both fibres act on.
+    """Angle rate [rad/s] of the overdamped joint both fibres act on.
 
-    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A(T_f,A) + k_B(T_f,B)) theta``; a
-    :class:`~tpf.params.RigStructure` adds a torque growing as ``(1 + gamma (T_f - T_0))`` and a relaxing arm
-    ``-k_c (theta - phi)`` (:func:`creep_stiffness`, ``phi = creep_angle``, :func:`creep_rate`).
+    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) (1 + gamma dT_A) - c_B (...) - (k_A + k_B) theta - k_c (theta - phi)``.
     """
     g = 0.0 if structure is None else structure.torque_growth_per_K
     da, db = tf_a - t0, tf_b - t0
@@ -232,8 +201,7 @@ def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_p
               dt: float, structure: RigStructure | None = None) -> tuple[float, ...]:
     """One Heun step over ``dt`` with the drives held: the readable form of :func:`tpf.rig.core.advance`.
 
-    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])`` (``phi`` with creep); the convection coefficients are
-    taken at the start of the step, everything else at both stages; ``t0`` is the torque-free temperature.
+    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])``; convection taken at the start of the step.
     """
     ha = convection_h(x[0], ta, a.d_out, air_speed_m_per_s, structure)
     hb = convection_h(x[2], ta, b.d_out, air_speed_m_per_s, structure)
@@ -253,8 +221,8 @@ def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_p
 
 def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r1_ohm: float, dac_lsb_V: float,
                     amplifier_max_V: float, amplifier_max_A: float) -> float:
-    """The drive [V] the DA board and amplifier apply for ``v_cmd``: 0 V for a non-positive or ``nan`` command,
-    rounded to the DA step, limited to the supply and to the current into both bridge arms.
+    """The drive [V] the DA board and amplifier apply for ``v_cmd`` (0 V for a non-positive or ``nan`` command,
+    rounded to the DA step, limited by the supply voltage and current).
     """
     if not v_cmd > 0.0:
         return 0.0
@@ -268,9 +236,7 @@ def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r
 
 def bridge_reading(v_e: float, f: FibreConstants, tw: float, r2_ohm: float, gain: float, offset_V: float,
                    noise_V: float, adc_range_V: float, adc_lsb_V: float) -> float:
-    """The AD board's reading [V] of the bridge amplifier: eq. (14)'s forward model plus offset and noise
-    (no signal while undriven), clipped to the AD range, rounded to its step.
-    """
+    """The AD board's reading [V]: eq. (14)'s forward model, offset and noise, clipped and rounded."""
     v = noise_V
     if v_e > 0.0:
         v += gain * v_e * (r2_ohm / (f.resistance(tw) + r2_ohm) - 0.5) + offset_V

@@ -1,16 +1,7 @@
-"""Virtual rigs of other structures: the calibrated rig with one term its physics does not have.
+"""Virtual rigs of other structures: the calibrated rig with one :class:`~tpf.params.RigStructure` term.
 
-A model identified on a simulator of its own structure proves little, so these rigs differ in the joint or
-the heat transfer (one :class:`~tpf.params.RigStructure` term each, run by the same physics):
-
-* ``"creep"``: a relaxing (Maxwell) arm in the joint, a quarter of the pair's stiffness, 20 s (nylon is
-  viscoelastic); a torque step moves the joint to 80 % at once and creeps over 25 s, the order of a period.
-* ``"torque"``: the torque coefficient grows with the rise, ``c (1 + 0.005 dT)``, the stiffness constant
-  (thermal expansion above the glass transition): the static gain of the calibrated softening to 2 % up to
-  40 K, but a time constant ``b / k`` that no longer falls as the fibre warms.
-* ``"convection"``: laminar natural convection ``h = 106.7 (dT / 50 K)^(1/4)`` W/(m^2 K) instead of the
-  nearly constant mixed law (equal at 50 K; 44 % less at 5 K, 19 % more at 100 K), a heat transfer that
-  eq. (7), linear in the rise, does not have.
+``"creep"``: a relaxing arm in the joint (0.25 of the stiffness, 20 s); ``"torque"``: torque growing with the
+rise, constant stiffness; ``"convection"``: laminar ``h = 106.7 (dT / 50 K)^(1/4)`` instead of mixed convection.
 """
 
 from __future__ import annotations

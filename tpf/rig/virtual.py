@@ -1,18 +1,9 @@
-"""The virtual rig: the paper's set-up (section III) simulated from physics, behind the :class:`~tpf.rig.Rig` protocol.
+"""The virtual rig: the paper's set-up (section III) simulated from physics (:mod:`tpf.rig.physics`, run by
+:mod:`tpf.rig.core`), behind the :class:`~tpf.rig.Rig` protocol.
 
-Each fibre has two thermal nodes, winding and fibre (:func:`tpf.rig.physics.node_rates`: Joule power through
-``R2``, the copper law, mixed convection, conduction, grey-body radiation); the light, overdamped joint
-obeys ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A + k_B) theta`` with stiffnesses
-softening with temperature (:func:`tpf.rig.physics.joint_rate`). The drive is held over a sample and the
-state advances by Heun's method (:mod:`tpf.rig.core`, compiled). A :class:`~tpf.params.RigStructure` adds
-terms (:mod:`tpf.rig.structures`).
-
-Instruments: DA board and amplifier (0..35 V, 3 A: a command outside is clipped and counted, a NaN or
-infinite one refused), bridges with noise, offset and a 16-bit AD board, a quantised encoder zeroed at
-reset, an optional camera. All noise comes from ``np.random.default_rng(seed)`` in chunks of
-:data:`tpf.rig.core.NOISE_CHUNK` normals. A fibre over ``RigParams.safe_ceiling_C`` warns
-(:class:`~tpf.errors.OverheatWarning`) once per run; at ``RigParams.damage_C`` the rig stops
-(:class:`~tpf.errors.FibreDamageError`). The true state (:attr:`VirtualRig.state`) is for evaluation only.
+Amplifier 0..35 V, 3 A (clipped and counted; NaN refused), noisy quantised bridges, encoder zeroed at reset,
+optional camera; noise from ``np.random.default_rng(seed)``. Over ``safe_ceiling_C`` it warns
+(:class:`~tpf.errors.OverheatWarning`), at ``damage_C`` it stops (:class:`~tpf.errors.FibreDamageError`).
 """
 
 from __future__ import annotations
@@ -40,12 +31,10 @@ _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __n
 
 
 class VirtualRig:
-    """Simulation of the paper's rig (the module docstring has the physics).
+    """Simulation of the paper's rig (section III) from physics, behind the :class:`~tpf.rig.Rig` protocol.
 
-    ``params`` (default the calibrated rig); ``seed`` of ``np.random.default_rng``; ``ambient`` [degC], a
-    constant or a function of time [s] (default ``params.ambient_C``); ``camera`` fitted or not
-    (identification only); ``substeps`` per sample (1 is accurate to 0.01 K and 0.01 deg). A controller may use
-    ``sample_period_s`` and ``bridge`` (:class:`tpf.params.Bridge`, eq. 14), never ``params`` or ``state``.
+    ``ambient`` [degC] a constant or a function of time; ``camera`` for identification only; ``substeps`` per
+    sample. A controller may use ``sample_period_s`` and ``bridge``, never ``params`` or ``state``.
 
     Examples
     --------
@@ -127,9 +116,7 @@ class VirtualRig:
         return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
     def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
-        """One Heun step (:func:`tpf.rig.core.advance`) of ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` in place, on a
-        copy of the rig's array (for analyses that probe the integrator; the rig is untouched).
-        """
+        """One Heun step of ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` in place, on a copy of the rig's array."""
         c = self._c.copy()
         idx = [rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH]
         c[idx] = x[:5]
@@ -189,11 +176,10 @@ class VirtualRig:
         return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
-        """Apply the drives [V] for one sample period; return the reading at its end.
+        """Apply the drives [V] for one sample; return the reading at its end.
 
-        A NaN or infinite drive raises :class:`~tpf.errors.ParameterError`; one outside the supply range is
-        clipped and counted (:attr:`protection`); damage raises :class:`~tpf.errors.FibreDamageError` and
-        the rig refuses to step until :meth:`reset`. (Each rig binds the closure of :meth:`_make_step` here.)
+        NaN or infinite: :class:`~tpf.errors.ParameterError`; outside the supply: clipped and counted; damage:
+        :class:`~tpf.errors.FibreDamageError` until :meth:`reset`.
         """
         return self._make_step()(v_in, v_in_opposing)
 
@@ -226,8 +212,7 @@ class VirtualRig:
         return f"the amplifier clipped {n} command{'s' * (n != 1)} so far; " if n else ""
 
     def _volts(self, value, name: str) -> float:
-        """A command that ``float()`` refused: a whole number too large for a float is the largest float
-        (finite: the amplifier clips it); anything else is refused."""
+        """A command ``float()`` refused: a huge integer is the largest float (clipped), anything else refused."""
         if isinstance(value, numbers.Integral):
             return sys.float_info.max if value > 0 else -sys.float_info.max
         try:
