@@ -14,8 +14,8 @@ import pytest
 from tpfbook.bench import bench_batched
 from tpfbook.reproducibility import compare_runs
 
-from tpf.batch import (RECORDABLE, BatchedRig, ControllerSpec, RunSpec, run_open_loop,
-                       tracking_batch)
+from tpf.batch import RECORDABLE, BatchedRig, ControllerSpec, RunSpec, tracking_batch
+from tpfbook.batchtools import run_open_loop
 from tpf.errors import ParameterError
 from tpf.control.estimate import EstimatorOptions
 from tpf.experiments import step_voltage

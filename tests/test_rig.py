@@ -12,8 +12,8 @@ from tpf.control.factory import build_controller
 from tpf.loop import run
 from tpf.models import bridge_resistance
 from tpf.params import RigParams
-from tpf.rig.physics import (air_conductivity, air_kinematic_viscosity, churchill_chu_h, mixed_convection_h,
-                         AIR_PRANDTL, GRAVITY)
+from tpf.rig.physics import AIR_PRANDTL, GRAVITY, mixed_convection_h
+from tpfbook.batchtools import air_conductivity, air_kinematic_viscosity, churchill_chu_h
 from tpf.rig import Rig, VirtualRig
 
 

@@ -17,7 +17,8 @@ import pytest
 from tpf import RigParams, RigStructure, VirtualRig
 from tpfbook import bounds as bound
 from tpf.rig import casadi as rigcasadi
-from tpf.batch import BatchedRig, run_open_loop
+from tpf.batch import BatchedRig
+from tpfbook.batchtools import run_open_loop
 from tpf.errors import ParameterError
 from tpf.rig import core, physics
 from tpf.rig.physics import FibreConstants

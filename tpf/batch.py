@@ -29,7 +29,7 @@ from .rig.virtual import VirtualRig
 from .validate import check_workers
 from .workers import process_pool
 
-__all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "run_open_loop", "tracking_batch", "tracking_window"]
+__all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "noise_blocks", "tracking_batch"]
 
 #: Signals a batch can record, one value per run and sample.
 RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C",
@@ -37,19 +37,6 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 
 
 # =========================================================================== specifications
-def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
-                    dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
-    """Duration and scoring window of the paper's tracking run, as :func:`tpf.loop.tracking_run` sets them."""
-    if not frequency_Hz > 0:
-        raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")
-    if not 1 <= scored_periods <= periods:
-        raise ParameterError("need 1 <= scored_periods <= periods")
-    period = 1.0 / frequency_Hz
-    duration = TRAJECTORY_START_S + periods * period
-    window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - dt_s)
-    return duration, window
-
-
 @dataclass(frozen=True)
 class RunSpec:
     """One tracking run of a batch (section IV): ``controller`` a ``ControllerSpec`` or ``make(rig)``;
@@ -79,7 +66,13 @@ class RunSpec:
             if n < 2:
                 raise ParameterError(f"a run must cover at least two samples, got {self.duration_s} s")
             return n, (min(TRAJECTORY_START_S, (n - 1) * dt_s), (n - 1) * dt_s)
-        duration, window = tracking_window(self.frequency_Hz, self.periods, self.scored_periods, dt_s)
+        if not self.frequency_Hz > 0:
+            raise ParameterError(f"frequency must be > 0 Hz, got {self.frequency_Hz}")
+        if not 1 <= self.scored_periods <= self.periods:
+            raise ParameterError("need 1 <= scored_periods <= periods")
+        period = 1.0 / self.frequency_Hz   # the rest, then periods periods, scored over the last scored_periods
+        duration = TRAJECTORY_START_S + self.periods * period
+        window = (TRAJECTORY_START_S + (self.periods - self.scored_periods) * period, duration - dt_s)
         if self.duration_s is not None:
             duration = float(self.duration_s)
             start = max(TRAJECTORY_START_S, duration - self.scored_periods / self.frequency_Hz)
@@ -191,48 +184,12 @@ def _closed_block(C, P, S, EP, ES, thd, n_samples, k0, k1, state, rec, slots):  
         state[0, j], state[1, j] = v_out, angle
 
 
-@njit_cached
-def _open_block(C, cmd, opp, k0, k1, rec):  # pragma: no cover - compiled
-    deg = 180.0 / math.pi
-    for j in range(C.shape[0]):
-        c = C[j]
-        for k in range(k0, k1):
-            va, vb, angle = core.step(c, 2 * ((k + 1) % 2048), cmd[k, j], opp[k, j])
-            vals = (va, vb, angle, c[core.ANGLE] * deg, c[core.TW_A], c[core.TF_A], c[core.TW_B], c[core.TF_B])
-            for f in range(8):
-                rec[f, j, k + 1] = vals[f]
-
-
-def _blocks(n_steps: int):
+def noise_blocks(n_steps: int):
     """``(chunk, k0, k1)``: the steps ``k`` whose reading ``k + 1`` uses noise chunk ``chunk``."""
     for m in range((n_steps + _PER_CHUNK) // _PER_CHUNK + 1):
         k0, k1 = max(0, m * _PER_CHUNK - 1), min(n_steps, (m + 1) * _PER_CHUNK - 1)
         if k0 < k1:
             yield m, k0, k1
-
-
-def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.ndarray | None = None
-                  ) -> dict[str, np.ndarray]:
-    """Drive every run open loop after a reset: ``commands`` ``(n_steps, n_runs)`` [V] -> ``(n_runs, n_steps + 1)``
-    arrays of readings and true state (column ``k`` at ``t_k``).
-    """
-    cmd = np.ascontiguousarray(commands, dtype=float)
-    n_steps, n_runs = cmd.shape
-    if n_runs != rig.n_runs:
-        raise ParameterError(f"commands are for {n_runs} runs, the rig has {rig.n_runs}")
-    opp = np.zeros_like(cmd) if commands_opposing is None else np.ascontiguousarray(commands_opposing, dtype=float)
-    if opp.shape != cmd.shape:
-        raise ParameterError("commands_opposing must have the shape of commands")
-    names = ("v_out_V", "v_out_opposing_V", "angle_deg", "angle_true_deg", "wire_C", "fibre_C",
-             "wire_opposing_C", "fibre_opposing_C")
-    rec = np.empty((8, n_runs, n_steps + 1))
-    rec[:3, :, 0] = rig.reset()
-    c = rig.arrays
-    rec[3:, :, 0] = np.degrees(c[:, core.ANGLE]), c[:, core.TW_A], c[:, core.TF_A], c[:, core.TW_B], c[:, core.TF_B]
-    for m, k0, k1 in _blocks(n_steps):
-        rig.refill(m)
-        _open_block(rig.arrays, cmd, opp, k0, k1, rec)
-    return dict(zip(names, rec))
 
 
 # =========================================================================== results
@@ -366,7 +323,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
         sub = rec if len(fast) == len(runs) else np.ascontiguousarray(rec[:, sel])
         t_thd, n_fast = np.ascontiguousarray(thd[sel]), n_samples[sel]
         bar = open_bar(progress, n_max, f"{len(fast)} runs", unit="step", leave=False, mininterval=0.5)
-        for m, k0, k1 in _blocks(n_max):
+        for m, k0, k1 in noise_blocks(n_max):
             rig.refill(m)
             _closed_block(rig.arrays, P, S, EP, ES, t_thd, n_fast, k0, k1, state, sub, slots)
             bar.update(k1 - k0)

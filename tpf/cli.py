@@ -1,9 +1,7 @@
-"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` runs the book's.
+"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` also runs the book's.
 
-A summary, or with ``--json`` one JSON object (its keys a public contract: added, never renamed). Bad input: exit 2,
-one line, no traceback. Targets are checked before any work, written atomically, replaced only with ``--force``
-(:mod:`tpf.safeio`); requests bounded first (:mod:`tpf.validate`). Ctrl-C 130, SIGTERM 143, a closed pipe 141;
-a failing stdout is an error (2). Warnings on the way to an error are not shown.
+Text, or with ``--json`` one JSON object (keys a stable contract). Bad input: exit 2, one line; targets written
+atomically, replaced only with ``--force``. Ctrl-C 130, SIGTERM 143, a closed pipe 141.
 """
 
 from __future__ import annotations
@@ -26,15 +24,13 @@ from .data import data_dir, read_directory
 from ._startup import loaded
 from .errors import FileAccessError, TPFError, cut, one_line
 from .safeio import Terminated, check_writable_target, describe_os_error
-from .validate import MAX_REPEATS, MAX_SEED, check_run_request, check_seed, cpu_count
+from .validate import MAX_SEED, check_run_request, check_seed
 from ._version import __version__
 from .progress import open_bar, terminal_bar
 
 __all__ = ["main", "build_parser", "run_cli", "Parser", "UsageError", "emit", "dump", "progress_bar",
-           "identify_directory", "add_command", "int_at_least", "seed_arg", "repeats_arg", "workers_arg", "file_name_arg",
-           "DEFAULT_WORKERS", "JSON_HELP", "DATA_HELP", "PAPER_TABLE_III"]
+           "identify_directory", "add_command", "int_at_least", "seed_arg", "file_name_arg", "JSON_HELP", "DATA_HELP"]
 
-PAPER_TABLE_III = paper.TABLE_III_RMS_DEG
 JSON_HELP = "print one JSON object instead of text (its keys are a stable contract)"
 DATA_HELP = "identification directory (default: the shipped data, or $TPF_DATA_DIR)"
 
@@ -170,7 +166,7 @@ def cmd_reproduce(args) -> int:
             rms[f][kind] = res.rms()
             runs.get(kind, []).append(res)
     ident, design = runner.ident, design_kalman(runner.ident)
-    out = {"rms_deg": rms, "paper_rms_deg": PAPER_TABLE_III, "parameters": ident.to_json(),
+    out = {"rms_deg": rms, "paper_rms_deg": paper.TABLE_III_RMS_DEG, "parameters": ident.to_json(),
            "estimation_rms_K": {"model": _pooled_rms(runs["proposed"]), "kalman": _pooled_rms(runs["kalman"])}}
     rig_info = read_directory(Path(args.data)).rig
     out["kalman_2sigma_coverage"] = float(np.mean(_band(design, runs["kalman"], rig_info.bridge, rig_info.v_min_V)))
@@ -190,7 +186,8 @@ def cmd_reproduce(args) -> int:
     emit(f"{'':18s}{'f = 0.03 Hz':>20s}{'f = 0.06 Hz':>20s}")
     for kind in kinds:
         # two decimals: what is reproducible on every machine (the book's reproducibility appendix)
-        cells = [f"{rms[f][kind]:.2f}" + (f" ({PAPER_TABLE_III[f][kind]:.3f})" if kind in PAPER_TABLE_III[f] else "")
+        table = paper.TABLE_III_RMS_DEG
+        cells = [f"{rms[f][kind]:.2f}" + (f" ({table[f][kind]:.3f})" if kind in table[f] else "")
                  for f in paper.TABLE_III_FREQUENCIES_HZ]
         emit(f"{kind:18s}{cells[0]:>20s}{cells[1]:>20s}")
     e = out["estimation_rms_K"]
@@ -283,9 +280,6 @@ def int_at_least(minimum: int, label: str = "", maximum: int | None = None):
 
 
 seed_arg = int_at_least(0, "seed ", MAX_SEED)            # a noise seed: the same limit everywhere (tpf.validate)
-repeats_arg = int_at_least(1, "repeats ", MAX_REPEATS)
-workers_arg = int_at_least(1, "workers ", cpu_count())    # at most the CPUs this process may use
-DEFAULT_WORKERS = min(2, cpu_count())
 
 
 def file_name_arg(text: str, directory: bool = False) -> Path:
@@ -328,9 +322,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_cli(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse ``argv`` with ``parser``, run ``args.func(args)``: bad input is one line (``parser.prog: ...``), status 2.
-
-    As the module says for signals and pipes; ``args.data`` left ``None`` becomes :func:`tpf.data_dir`.
+    """Parse ``argv`` with ``parser`` and run ``args.func(args)``; bad input is one line, status 2 (``args.data``
+    left ``None`` becomes :func:`tpf.data_dir`).
     """
     loaded()   # Ctrl-C is KeyboardInterrupt again from here, tracebacks Python's (see tpf._startup)
     for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError

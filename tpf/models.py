@@ -1,14 +1,7 @@
 """The paper's equations, section II and eq. (14), each written once.
 
-Conventions: ``theta`` in radians inside the models (degrees in files and results); ``dT`` the rise [K]
-above the start of a record or run (drive at V_min, fibre at ambient); ``R`` the heater resistance [ohm],
-``dR = R - R_o``; ``V`` in eqs. (6)-(8) the voltage across ``R2``, ``V = V_in R2 / (R + R2)``, so the Joule
-power is ``V^2 R / R2^2`` and eq. (11)'s ``((R + R2)/R2)^2`` turns a squared R2 voltage into a squared drive;
-``dV2 = V^2 - V_o^2``. ``R_k`` is measured at ``t_k`` while the drive chosen at ``t_{k-1}`` is applied, so
-``V_k`` of eq. (7) is the input that produced ``dT_k``.
-
-The scalar equations are plain arithmetic (floats and arrays); their ``_jit`` twins are the same source
-compiled by Numba for the controllers' kernels (:mod:`tpf.control.pi`).
+``theta`` in radians, ``dT`` the rise [K] above the start, ``dR = R - R_o``, ``V`` in eqs. (6)-(8) the voltage
+across R2 and ``dV2 = V^2 - V_o^2``. The ``_jit`` twins are the same source compiled for the kernels.
 """
 
 from __future__ import annotations
@@ -31,8 +24,6 @@ __all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInvers
 
 
 # --------------------------------------------------------------------------- the equations, once
-# Pure arithmetic: each works on floats and NumPy arrays; its ``_jit`` twin is the same source compiled by
-# Numba, which the compiled controllers (tpf.control.pi) and the rig call.
 def angle_inverse_step(a1, a2, a3, dT_prev, theta, theta_prev):
     """Eq. (4): ``dT_k = a1 dT_{k-1} + a2 theta_k - a3 theta_{k-1}``."""
     return a1 * dT_prev + a2 * theta - a3 * theta_prev
@@ -89,11 +80,7 @@ def angle_transfer_function(model: AngleModel):
 
 
 def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> tuple[float, float, float]:
-    """``a1, a2, a3`` of eq. (4): eq. (3) discretised by backward difference.
-
-    ``a1 = tau/(tau + dt)``, ``a2 = (b + k_s dt)/(c (tau + dt))``, ``a3 = b/(c (tau + dt))`` for the linear
-    eq. (1) ``model``, low-pass ``tau_s`` [s] and period ``dt_s`` [s] (both > 0).
-    """
+    """``a1, a2, a3`` of eq. (4), eq. (3) discretised by backward difference, for the linear eq. (1)."""
     expect(model, AngleModel, "the angle model (eq. 1)")
     if not tau_s > 0 or not dt_s > 0:
         raise ParameterError(f"tau_s and dt_s must be > 0, got tau_s={tau_s}, dt_s={dt_s}")
@@ -107,17 +94,14 @@ def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> 
     return a1, a2, a3
 
 
-#: Largest desired angle :class:`AngleInverse` accepts [rad], half a turn: the paper's joint turns by 16 deg, no
-#: twisted-fibre joint of its kind by half a turn, and a larger value is what degrees passed as radians look like.
+#: Largest desired angle :class:`AngleInverse` accepts [rad]: half a turn (more is degrees passed as radians).
 MAX_DESIRED_ANGLE_RAD = math.pi
 _DEG = math.pi / 180.0
 
 
 class AngleInverse:
-    """Eq. (4) as a running filter: desired angle in (radians: :meth:`step`, :meth:`run`; degrees: :meth:`step_deg`,
-    :meth:`run_deg`), desired rise [K] out.
-
-    A desired angle beyond :data:`MAX_DESIRED_ANGLE_RAD` (half a turn) is refused: degrees given as radians.
+    """Eq. (4) as a running filter: desired angle in (radians: :meth:`step`, :meth:`run`; degrees:
+    :meth:`step_deg`, :meth:`run_deg`), desired rise [K] out; beyond half a turn is refused.
 
     Examples
     --------
@@ -178,10 +162,8 @@ def _refuse_angle(theta_rad: float, method: str) -> None:
 
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
-    """Angle [rad] of eq. (1) under a rise sequence, by backward difference from ``theta_{-1} = theta0``.
-
-    ``theta_k = (b theta_{k-1} + c dt dT_k) / (b + k_s dt s_k)`` with ``s_k = 1`` (eq. 1) or the softening
-    ``1 - softening dT_k``; the quadratic torque and the slow mode of :class:`~tpf.params.AngleModel` are added.
+    """Angle [rad] of eq. (1) under a rise sequence, by backward difference from ``theta_{-1} = theta0``
+    (with the softening, quadratic torque and slow mode of a nonlinear :class:`~tpf.params.AngleModel`).
     """
     dT = np.asarray(dT_K, dtype=float)
     if not model.is_linear:
@@ -204,11 +186,9 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
 
 
 class AngleDynamics:
-    """An :class:`~tpf.params.AngleModel` in discrete time, in degrees, for the predictive controllers.
+    """An :class:`~tpf.params.AngleModel` in discrete time [deg] for the predictive controllers (preview, MPC).
 
-    :meth:`step` one sample (as :func:`simulate_angle`), :meth:`predict` the angle along a planned rise and its
-    linearisation (MPC), :meth:`inverse_rise` the rise that holds a trajectory (preview). The state is
-    ``(theta_1, theta_2)`` [deg], eq. (1)'s angle and the slow mode's; the angle is their sum.
+    The state is ``(theta_1, theta_2)``, eq. (1)'s angle and the slow mode's; the angle is their sum.
     """
 
     def __init__(self, model: AngleModel, dt_s: float) -> None:
@@ -235,8 +215,8 @@ class AngleDynamics:
         return (th1, pole * state[1] + gain * dT)
 
     def predict(self, state: tuple[float, float], dT_bar: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The angle ``theta_bar`` (n,) [deg] along the planned rise ``dT_bar`` from ``state``, and ``G = d theta / d u``
-        (n, M) for ``S`` (n, M), the rise per unit of each of the plan's inputs (one Gauss-Newton step).
+        """The angle (n,) [deg] along the planned rise ``dT_bar`` and ``G = d theta / d u`` (n, M) for the rise
+        per unit input ``S`` (n, M): one Gauss-Newton linearisation.
         """
         b, cdt, kdt, beta, q = self._ang
         den = b + kdt * (1.0 - beta * dT_bar)
@@ -252,9 +232,7 @@ class AngleDynamics:
         return theta_bar, G
 
     def inverse_rise(self, theta_d_rad, rate_rad_s, slow_rad=0.0):
-        """The rise [K] at which the model follows ``theta_d`` [rad] at ``rate`` [rad/s]: eq. (1) solved for ``dT``
-        (the positive root with the quadratic torque; with the slow mode at ``slow_rad``, its share removed).
-        """
+        """The rise [K] that holds ``theta_d`` [rad] at ``rate`` [rad/s]: eq. (1) solved for ``dT``."""
         m = self.model
         th, dth = theta_d_rad, rate_rad_s
         if m.quadratic_per_K == 0.0 and not m.has_slow_mode:
@@ -275,10 +253,7 @@ class AngleDynamics:
 
 
 def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.ndarray:
-    """``y_k = pole_k y_{k-1} + drive_k`` from ``y_{-1} = y0`` (compiled): a first-order filter whose pole varies.
-
-    ``pole`` (n,), ``drive`` (n,) or (n, m) with ``y0`` a scalar or (m,).
-    """
+    """``y_k = pole_k y_{k-1} + drive_k`` from ``y_{-1} = y0`` (compiled); ``drive`` (n,) or (n, m)."""
     a = np.ascontiguousarray(pole, dtype=float)
     x = np.asarray(drive, dtype=float)
     if a.ndim != 1 or x.shape[:1] != a.shape or x.ndim not in (1, 2):
@@ -301,11 +276,7 @@ def _recursion(a, x, y):  # pragma: no cover - compiled
 
 # --------------------------------------------------------------------------- eqs. (5)-(8)
 def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, float, float]:
-    """Partial derivatives of ``f(V^2, R) = V^2 R / R2^2`` at ``(V_o^2, R_o)`` for eq. (6).
-
-    Returns ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2) = (V_o^2/R2^2, R_o/R2^2, 0, 1/R2^2)``: f is bilinear, so
-    eq. (6) is exact apart from its constant.
-    """
+    """Partials ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2)`` of ``f = V^2 R / R2^2`` at ``(V_o^2, R_o)`` (eq. 6)."""
     for name, value in (("R_o", R_o), ("V_o", V_o), ("R2", R2)):
         if not math.isfinite(value):
             raise ParameterError(f"power_partials: {name} must be finite, got {value!r}")
@@ -317,11 +288,8 @@ def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, flo
 
 def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_per_K: float,
                                partials: tuple[float, float, float, float], dt_s: float) -> ThermalModel:
-    """``b1..b5`` of eq. (7) from eqs. (5)-(6): ``b1 = C_v / (C_v + alpha S_c dt)``, ``b_{2..5} = dt / (C_v + alpha S_c dt)``
-    times the four ``partials`` (e.g. :func:`power_partials`).
-
-    Raises :class:`~tpf.errors.ParameterError` unless heat capacity [J/K], loss conductance [W/K] and
-    ``dt_s`` are finite and > 0 and ``df/dV2 > 0``.
+    """``b1..b5`` of eq. (7) from eqs. (5)-(6): ``b1 = C_v / (C_v + alpha S_c dt)``, the others
+    ``dt / (C_v + alpha S_c dt)`` times ``partials``. Raises ``ParameterError`` for non-positive inputs.
     """
     checked = []
     for name, value in (("heat capacity", heat_capacity_J_per_K), ("loss conductance", loss_conductance_W_per_K),
@@ -365,10 +333,8 @@ def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: 
 
 
 def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
-    """Eq. (8): the ``dV2_k`` [V^2 across R2] that takes eq. (7) from ``dT_prev`` to ``dT_k`` given ``dR_k``.
-
-    Where the input sensitivity ``b3 + b5 dR`` is not positive no input reaches ``dT_k``: scalars raise
-    :class:`~tpf.errors.ParameterError`, arrays give ``nan``.
+    """Eq. (8): the ``dV2_k`` that takes eq. (7) from ``dT_prev`` to ``dT_k``; no solution (``b3 + b5 dR <= 0``):
+    ``ParameterError`` for scalars, ``nan`` in arrays.
     """
     expect(model, ThermalModel, "the thermal model (eq. 7)")
     num, den = inverse_terms(model.b1, model.b2, model.b3, model.b4, model.b5, dT_K, dT_prev_K, dR_ohm)
@@ -386,9 +352,7 @@ def feedforward_input(model: ThermalModel, dT_K, dT_prev_K, dR_ohm, R_ohm, R2_oh
 
 
 def saturate(vd2, v_min: float, v_max: float):
-    """Eq. (13): ``V_max`` if ``V_d^2 > V_max^2``, ``sqrt(V_d^2)`` above ``V_min^2``, else ``V_min`` (also for a
-    negative or ``nan`` demand). Needs ``0 <= v_min < v_max`` finite.
-    """
+    """Eq. (13): ``V_max`` above ``V_max^2``, ``sqrt(V_d^2)`` above ``V_min^2``, else ``V_min`` (also ``nan``)."""
     if not 0.0 <= v_min < v_max < math.inf:
         raise ParameterError(f"saturate needs 0 <= v_min < v_max (finite), got v_min={v_min!r}, v_max={v_max!r}")
     if np.ndim(vd2) == 0:
@@ -416,9 +380,7 @@ def bridge_output(R_tpf, v_e, bridge: Bridge):
 
 
 def bridge_resistance(v_out, v_e, bridge: Bridge):
-    """Eq. (14) for a :class:`~tpf.params.Bridge`: ``nan`` where the bridge is not driven (arrays), a
-    :class:`~tpf.errors.ParameterError` for scalars.
-    """
+    """Eq. (14) for a :class:`~tpf.params.Bridge`; an undriven bridge: ``nan`` (arrays) or ``ParameterError``."""
     den = 2.0 * bridge.R3_ohm * v_out + bridge.R4_ohm * v_e
     if np.ndim(den) == 0:
         if den == 0:

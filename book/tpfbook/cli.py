@@ -12,8 +12,8 @@ import math
 import sys
 from pathlib import Path
 
-from tpf.cli import (DEFAULT_WORKERS, Parser, UsageError, add_command, dump, emit, file_name_arg,
-                     identify_directory, progress_bar, repeats_arg, run_cli, workers_arg)
+from tpf.cli import (Parser, UsageError, add_command, dump, emit, file_name_arg, identify_directory, int_at_least,
+                     progress_bar, run_cli)
 from tpf.control.factory import predictive_angle_model
 from tpf.progress import terminal_bar
 from tpf.safeio import check_writable_target
@@ -22,6 +22,9 @@ from tpf.validate import MAX_REPEATS, check_frequencies, check_workers, cpu_coun
 __all__ = ["main", "build_parser", "MAX_BOUND_INTERVALS", "MAX_BOUND_STEPS"]
 
 PROG = "tpfbook"
+repeats_arg = int_at_least(1, "repeats ", MAX_REPEATS)
+workers_arg = int_at_least(1, "workers ", cpu_count())    # at most the CPUs this process may use
+DEFAULT_WORKERS = min(2, cpu_count())
 
 #: Largest optimal-control problem ``bounds`` sets up: input intervals per period, RK4 steps per period.
 MAX_BOUND_INTERVALS = 20_000

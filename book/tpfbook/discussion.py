@@ -41,7 +41,8 @@ import numpy as np
 
 from tpf import (AngleModel, ControllerConfig, ControllerSpec, ParameterError, RigParams, RunResult, RunSpec,
                  ThermalModel, tracking_batch)
-from tpf.batch import BatchedRig, BatchResult, run_open_loop
+from tpf.batch import BatchedRig, BatchResult
+from tpfbook.batchtools import run_open_loop
 from tpf.loop import TRAJECTORY_START_S
 from tpf.control.variants import ANTI_WINDUP
 

@@ -94,7 +94,7 @@ class DelayedCommand:
 
     def command(self, reading, theta_d_deg: float):
         # the controller knows which drive excited this reading (the one it sent a sample earlier)
-        self.inner._v_last = self._applied[0]
+        self.inner.v_last = self._applied[0]
         out, self._pending = self._pending, self.inner.command(reading, theta_d_deg)
         self._applied = out
         return out
@@ -161,7 +161,7 @@ def run_variant(thermal: ThermalModel, angle: AngleModel, frequency: float, seed
     rig = VirtualRig(seed=seed, camera=False)
     ctrl = build_controller("proposed", thermal, angle, rig, ff_previous=ff_previous)
     if ff_thermal is not None:  # a different eq. (7) in the feed-forward only
-        ctrl._b = (ff_thermal.b1, ff_thermal.b2, ff_thermal.b3, ff_thermal.b4, ff_thermal.b5)
+        ctrl.ff_coefficients = (ff_thermal.b1, ff_thermal.b2, ff_thermal.b3, ff_thermal.b4, ff_thermal.b5)
     if tustin:
         ctrl._inverse = TustinInverse(angle, ctrl.config.tau_s, ctrl.config.dt_s)
     c = DelayedCommand(ctrl, ctrl.config.v_min_V) if delay else ctrl
@@ -247,7 +247,7 @@ class FeedForwardVariant(EstimatedTemperatureController):
         if ff_shift_s != 0.0 and frequency_Hz is None:
             raise ParameterError("ff_shift_s needs the trajectory's frequency_Hz")
         th = scaled_cooling(thermal, ff_time_constant) if ff_time_constant != 1.0 else thermal
-        self._b = (th.b1, th.b2, th.b3 / ff_gain, th.b4 * ff_nonlinear, th.b5 * ff_nonlinear / ff_gain)
+        self.ff_coefficients = (th.b1, th.b2, th.b3 / ff_gain, th.b4 * ff_nonlinear, th.b5 * ff_nonlinear / ff_gain)
         c = self.config
         separate = ff_shift_s != 0.0 or (ff_tau_s is not None and ff_tau_s != c.tau_s)
         tau = c.tau_s if ff_tau_s is None else float(ff_tau_s)
@@ -280,14 +280,14 @@ class FeedForwardVariant(EstimatedTemperatureController):
         """Eqs. (8) and (11) with this variant's coefficients and, if it has one, its own desired rise."""
         if self._ff_inverse is None:
             return super()._feedforward(dT_d, dT_est, dR, R)
-        b1, b2, b3, b4, b5 = self._b
-        prev = self._dT_ff_prev if self._ff_desired else dT_est
+        b1, b2, b3, b4, b5 = self.ff_coefficients
+        prev = self._dT_ff_prev if self.ff_previous == "desired" else dT_est
         den = b3 + b5 * dR
         num = self._dT_ff - b1 * prev - dR * (b2 + b4 * dR)
         lim = self.u_ff_limit
         if den <= 1e-9:
             return lim if num > 0 else -lim
-        scale = (R + self._r2) / self._r2
+        scale = (R + self.bridge.R2_ohm) / self.bridge.R2_ohm
         u = scale * scale * num / den
         return lim if u > lim else (-lim if u < -lim else u)
 

@@ -168,12 +168,6 @@ class EstimatedTemperatureController:
     def v_last(self, v: float) -> None:
         self.state[VLAST] = v
 
-    # the names tpfbook.fidelity still uses (to be replaced there by ff_coefficients, v_last, params)
-    _b = ff_coefficients
-    _v_last = v_last
-    _r2 = property(lambda self: float(self.params[CR2]))
-    _ff_desired = property(lambda self: bool(self.params[FFDES]))
-
     @property
     def fault(self) -> int:
         """Fault code of the latest command (:data:`~tpf.control.FAULT_NONE` ...)."""

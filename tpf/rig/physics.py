@@ -11,9 +11,8 @@ import math
 
 from ..params import FibreParams, RigStructure
 
-__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "air_conductivity", "air_kinematic_viscosity",
-           "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law",
-           "churchill_chu_h", "churchill_bernstein_nu", "mixed_convection_h", "power_law_h", "convection_h",
+__all__ = ["STEFAN_BOLTZMANN", "GRAVITY", "KELVIN", "AIR_PRANDTL", "CC_NUM", "CB_FACTOR", "NU0", "RA_CONST", "convection_law", "power_law",
+           "mixed_convection_h", "power_law_h", "convection_h",
            "radiative_flux", "copper_resistance", "FibreConstants", "node_rates", "fibre_rates", "joint_rate",
            "creep_rate", "creep_stiffness", "heun_step", "applied_voltage", "bridge_reading"]
 
@@ -47,26 +46,6 @@ def convection_law(d, film_k, ra_k, kd, re_k, forced):
 def power_law(d, h_ref, inv_dT_ref, exponent):
     """The power law ``h = h_ref (d / dT_ref)^n`` [W/(m^2 K)] in plain arithmetic (``d = |T_s - T_a|``)."""
     return h_ref * (d * inv_dT_ref) ** exponent
-
-
-def air_conductivity(film_C: float) -> float:
-    """Thermal conductivity of air [W/(m K)] at the film temperature (fit: 0.0241 at 0 degC, 0.0314 at 100)."""
-    return 0.0241 * ((film_C + KELVIN) / KELVIN) ** 0.81
-
-
-def air_kinematic_viscosity(film_C: float) -> float:
-    """Kinematic viscosity of air [m^2/s] at the film temperature (fit: 1.33e-5 at 0 degC, 2.30e-5 at 100)."""
-    return NU0 * ((film_C + KELVIN) / KELVIN) ** 1.75
-
-
-def churchill_chu_h(surface_C: float, ambient_C: float, diameter_m: float) -> float:
-    """Natural convection of a long horizontal cylinder [W/(m^2 K)] (Churchill and Chu, 1975)."""
-    return mixed_convection_h(surface_C, ambient_C, diameter_m, 0.0)
-
-
-def churchill_bernstein_nu(reynolds: float) -> float:
-    """Forced-convection Nusselt number of a cylinder in cross flow (Churchill and Bernstein, 1977; Re < 50)."""
-    return 0.3 + CB_FACTOR * reynolds**0.5
 
 
 def mixed_convection_h(surface_C: float, ambient_C: float, diameter_m: float, air_speed_m_per_s: float) -> float:

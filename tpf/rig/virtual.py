@@ -280,12 +280,8 @@ class VirtualRig:
 
         return step
 
-    #: Names of the values :meth:`snapshot` returns, in order.
-    SNAPSHOT_FIELDS = ("wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C", "angle_rad",
-                       "v_applied_V", "v_applied_opposing_V")
-
     def snapshot(self) -> list[float]:
-        """The true state as a plain list (:attr:`SNAPSHOT_FIELDS`), cheap (each rig binds its state's ``tolist``)."""
+        """The true state as a plain list (wire, fibre, opposing wire and fibre [degC], angle [rad], drives [V]), cheap (each rig binds its state's ``tolist``)."""
         return self._state.tolist()
 
     @property
