@@ -15,7 +15,7 @@ from tpfbook.bench import bench_batched
 from tpfbook.reproducibility import compare_runs
 
 from tpf.batch import RECORDABLE, BatchedRig, ControllerSpec, RunSpec, tracking_batch
-from tpfbook.batchtools import run_open_loop
+from tpfbook.batchtools import parallel_batch, run_open_loop
 from tpf.errors import ParameterError
 from tpf.control.estimate import EstimatorOptions
 from tpf.experiments import step_voltage
@@ -184,7 +184,7 @@ def test_workers_do_not_change_the_result(identified):
     runs = [RunSpec(ControllerSpec.of(k, th, an), f, seed=s, duration_s=8.0)
             for k in ("feedback", "proposed") for f, s in ((0.1, 1), (0.12, 2))]
     one = tracking_batch(runs, record="score")
-    two = tracking_batch(runs, record="score", workers=2)
+    two = parallel_batch(runs, record="score", workers=2)
     np.testing.assert_array_equal(one.signals["angle_deg"], two.signals["angle_deg"])
     assert one.labels == two.labels
 
@@ -246,7 +246,7 @@ def test_a_users_controller_runs_through_the_batch(identified):
     runs = [RunSpec(_Bang, 0.1, seed=3, duration_s=12.0),
             RunSpec(ControllerSpec.of("proposed", th, an), 0.1, seed=3, duration_s=12.0)]
     for workers in (1, 2):
-        res = tracking_batch(runs + runs, workers=workers)
+        res = parallel_batch(runs + runs, workers=workers)
         assert res.labels[:2] == ("bang-bang", "proposed")
         mine = res.run_result(0)
         single = run(VirtualRig(seed=3, camera=False), _Bang(None), runs[0].trajectory(1200, 0.01), 12.0,

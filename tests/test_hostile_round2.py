@@ -357,7 +357,7 @@ def test_a_signal_to_the_sweep_ends_its_workers(tmp_path, sig):
 
 
 def test_process_pool_ends_its_workers_on_an_exception():
-    from tpf.workers import process_pool
+    from tpfbook.batchtools import process_pool
 
     with pytest.raises(KeyboardInterrupt):
         with process_pool(min(2, cpu_count())) as pool:

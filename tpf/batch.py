@@ -26,8 +26,6 @@ from .progress import ProgressLike, open_bar
 from .rig import core
 from .rig.interface import Reading
 from .rig.virtual import VirtualRig
-from .validate import check_workers
-from .workers import process_pool
 
 __all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "noise_blocks", "tracking_batch"]
 
@@ -332,21 +330,11 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
     return dict(zip(record, rec)), thd, n_samples, np.array([w for _, w in timing]), tuple(labels), vmax, single, dt
 
 
-_PENDING: list = []  # the runs handed to forked workers (read, not pickled)
-
-
-def _batch_worker(bounds: tuple[int, int]) -> tuple:
-    runs, record = _PENDING[0]
-    out = _simulate(runs[bounds[0]:bounds[1]], record, False)
-    return out[:6] + ({k + bounds[0]: v for k, v in out[6].items()}, out[7])
-
-
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
-                   progress: ProgressLike = False, workers: int = 1) -> BatchResult:
-    """The paper's tracking experiment (section IV) for every :class:`RunSpec`.
+                   progress: ProgressLike = False) -> BatchResult:
+    """The paper's tracking experiment (section IV) for every :class:`RunSpec`, in this process.
 
-    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names; ``workers``
-    processes share the runs (the result does not depend on it).
+    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
     """
     runs = tuple(runs)
     if not runs:
@@ -355,29 +343,8 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
     unknown = set(record) - set(RECORDABLE)
     if unknown:
         raise ParameterError(f"cannot record {sorted(unknown)}; choose from {', '.join(RECORDABLE)}")
-    workers = check_workers(workers)
     t_start = time.perf_counter()
-    if workers > 1 and len(runs) >= 2 * workers:
-        edges = np.linspace(0, len(runs), workers + 1).round().astype(int)
-        _PENDING[:] = [(runs, record)]
-        try:
-            with process_pool(workers) as pool:   # its workers end with this process (SIGTERM, Ctrl-C)
-                parts = list(pool.map(_batch_worker, list(zip(edges[:-1].tolist(), edges[1:].tolist()))))
-        finally:
-            _PENDING.clear()
-        n_max = max(p[1].shape[1] for p in parts)
-
-        def pad(a):
-            return np.concatenate([a, np.full(a.shape[:-1] + (n_max - a.shape[-1],), np.nan)], axis=-1)
-
-        signals = {k: np.concatenate([pad(p[0][k]) for p in parts]) for k in record}
-        thd = np.concatenate([pad(p[1]) for p in parts])
-        n_samples, windows, vmax = (np.concatenate([p[i] for p in parts]) for i in (2, 3, 5))
-        labels = tuple(lb for p in parts for lb in p[4])
-        single = {k: v for p in parts for k, v in p[6].items()}
-        dt = parts[0][7]
-    else:
-        signals, thd, n_samples, windows, labels, vmax, single, dt = _simulate(runs, record, progress)
+    signals, thd, n_samples, windows, labels, vmax, single, dt = _simulate(runs, record, progress)
     signals["theta_d_deg"] = thd
     for j, n in enumerate(n_samples):
         for a in signals.values():

@@ -1,20 +1,130 @@
-"""Helpers only the book uses: open-loop batches, a batch's plot, the textbook convection relations."""
+"""Helpers only the book uses: batches over worker processes, open-loop batches, a batch's plot, the textbook
+convection relations."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
-from collections.abc import Sequence
+import multiprocessing as mp
+import os
+import signal
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from dataclasses import replace
 
 import numpy as np
 from numba import njit
 
-from tpf.batch import BatchedRig, noise_blocks
+from tpf.batch import BatchedRig, BatchResult, RunSpec, noise_blocks, tracking_batch
 from tpf.errors import ParameterError
 from tpf.rig import core as rigcore
 from tpf.rig.physics import CB_FACTOR, KELVIN, NU0, mixed_convection_h
+from tpf.validate import check_workers
 
-__all__ = ["run_open_loop", "plot_batch", "air_conductivity", "air_kinematic_viscosity", "churchill_chu_h",
+__all__ = ["parallel_batch", "process_pool", "run_open_loop", "plot_batch", "air_conductivity",
+           "air_kinematic_viscosity", "churchill_chu_h",
            "churchill_bernstein_nu"]
+
+
+_PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    """Linux: have the kernel send this process SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no libc to ask
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(143)
+
+
+def _worker_start(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the parent reports Ctrl-C and ends its workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)   # a fork inherits the command line's handler
+    _die_with_parent(parent)
+
+
+def _end(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's workers at once (pending work is cancelled), then reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        try:
+            p.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=5)
+        except (OSError, ValueError, AttributeError, AssertionError):
+            pass
+
+
+@contextmanager
+def process_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """A ``ProcessPoolExecutor`` of ``workers`` processes that end with the caller (forked where possible).
+
+    Workers ignore SIGINT, are terminated when the ``with`` block raises, and on Linux get SIGTERM when the
+    parent dies (``prctl(PR_SET_PDEATHSIG)``).
+    """
+    workers = check_workers(workers)
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
+                               initializer=_worker_start, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        _end(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+_PENDING: list = []  # the runs handed to forked workers (read, not pickled)
+
+
+def _batch_part(bounds: tuple[int, int]) -> BatchResult:
+    runs, record = _PENDING[0]
+    return replace(tracking_batch(runs[bounds[0]:bounds[1]], record=record), runs=())
+
+
+def parallel_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all", progress=False,
+                   workers: int = 1) -> BatchResult:
+    """:func:`tpf.tracking_batch` with ``workers`` processes sharing the runs (the result does not depend on it)."""
+    runs = tuple(runs)
+    workers = check_workers(workers)
+    if workers == 1 or len(runs) < 2 * workers:
+        return tracking_batch(runs, record=record, progress=progress)
+    t_start = time.perf_counter()
+    edges = np.linspace(0, len(runs), workers + 1).round().astype(int).tolist()
+    _PENDING[:] = [(runs, record)]
+    try:
+        with process_pool(workers) as pool:   # its workers end with this process (SIGTERM, Ctrl-C)
+            parts = list(pool.map(_batch_part, list(zip(edges[:-1], edges[1:]))))
+    finally:
+        _PENDING.clear()
+    longest = max(parts, key=lambda p: p.time_s.size)
+    n_max = longest.time_s.size
+
+    def pad(a):
+        return np.concatenate([a, np.full(a.shape[:-1] + (n_max - a.shape[-1],), np.nan)], axis=-1)
+
+    return BatchResult(
+        runs=runs, labels=tuple(lb for p in parts for lb in p.labels), time_s=longest.time_s,
+        n_samples=np.concatenate([p.n_samples for p in parts]), windows=np.concatenate([p.windows for p in parts]),
+        signals={k: np.concatenate([pad(p.signals[k]) for p in parts]) for k in parts[0].signals},
+        v_max_V=np.concatenate([p.v_max_V for p in parts]), wall_s=time.perf_counter() - t_start,
+        single={k + lo: v for p, lo in zip(parts, edges) for k, v in p.single.items()})
 
 
 @njit(cache=True)

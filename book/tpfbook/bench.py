@@ -16,8 +16,9 @@ import time
 import numpy as np
 
 from tpf import (AngleModel, ControllerSpec, RunSpec, ThermalModel, VirtualRig, build_controller,
-                 data_dir as shipped_data_dir, desired_angle_deg, identify, run, tracking_batch)
+                 data_dir as shipped_data_dir, desired_angle_deg, identify, run)
 from tpf.control.preview import SinusoidReference
+from tpfbook.batchtools import parallel_batch
 from tpf.validate import check_repeats
 
 __all__ = ["bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
@@ -204,7 +205,7 @@ def bench_batched(n_runs: int = 1000, duration_s: float = 100.0, repeats: int = 
     for _ in range(repeats):
         c0 = os.times()
         t0 = time.perf_counter()
-        res = tracking_batch(runs, record="score", workers=workers)
+        res = parallel_batch(runs, record="score", workers=workers)
         res.rms()
         times.append(time.perf_counter() - t0)
         c1 = os.times()

@@ -42,13 +42,14 @@ from typing import Any
 import numpy as np
 
 from tpf import (AngleModel, ControllerSpec, EstimatorOptions, ParameterError, RigParams, RunSpec, ThermalModel,
-                 build_controller, generate_identification_data, identify, paper, tracking_batch)
+                 build_controller, generate_identification_data, identify, paper)
 from tpf.control.antagonistic import make_antagonistic_controller
 from tpf.control.kalman import design_kalman, make_kalman_controller
 from tpf.data import atomic_write_text
 from tpf.errors import DataError, MissingFileError, ProvenanceError
 from tpf.progress import ProgressLike, open_bar
 from ._paths import book_data_path
+from .batchtools import parallel_batch
 from .sweep import resolve_controllers, run_single_jobs
 
 __all__ = [
@@ -409,7 +410,7 @@ def ambient_study(thermal: ThermalModel, angle: AngleModel, ambients: Sequence[f
                     runs.append(RunSpec(spec, f, seed=s, rig_params=params, ambient_C=float(ta)))
                     where.append((n, a, j, k))
     if runs:
-        res = tracking_batch(runs, record=("angle_deg", "fibre_C", "dT_est_K"), workers=workers)
+        res = parallel_batch(runs, record=("angle_deg", "fibre_C", "dT_est_K"), workers=workers)
         for idx, (n, a, j, k) in enumerate(where):
             r = res.run_result(idx)
             rms[n][a, j, k] = r.rms()
@@ -632,7 +633,7 @@ def monte_carlo(thermal: ThermalModel, angle: AngleModel, n_rigs: int = 200,
              for j, f in enumerate(freqs)]
     bar = open_bar(progress, (1 if runs else 0) + len(jobs), "Monte Carlo", unit="job")
     if runs:
-        res = tracking_batch(runs, record=("angle_deg", "fibre_C"), workers=workers)
+        res = parallel_batch(runs, record=("angle_deg", "fibre_C"), workers=workers)
         bar.set_postfix_str(f"batched {len(runs)} runs")
         bar.update(1)
         r_rms, r_max = res.rms(), res.max_fibre_temperature_C()

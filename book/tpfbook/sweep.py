@@ -37,7 +37,7 @@ import numpy as np
 
 from .bounds import SWEEP_FREQUENCIES, load_bounds
 from tpf import (AngleModel, ControllerSpec, IdentificationResult, ParameterError, RigParams, RunSpec, TPFError,
-                 ThermalModel, VirtualRig, data_dir as shipped_data_dir, identify, tracking_batch, tracking_run)
+                 ThermalModel, VirtualRig, data_dir as shipped_data_dir, identify, tracking_run)
 from tpf.control.antagonistic import make_antagonistic_controller
 from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
 from tpf.control.kalman import design_kalman, make_kalman_controller
@@ -45,7 +45,7 @@ from tpf.control.mpc import make_mpc_controller
 from tpf.control.preview import make_preview_controller
 from tpf.loop import DEFAULT_PERIODS
 from tpf.validate import check_frequencies, check_run_request, check_workers
-from tpf.workers import process_pool
+from tpfbook.batchtools import parallel_batch, process_pool
 from tpf.progress import ProgressLike, open_bar
 
 __all__ = [
@@ -442,7 +442,7 @@ def sweep(thermal: ThermalModel | IdentificationResult, angle: AngleModel | None
                 for j, s in enumerate(seeds):
                     runs.append(RunSpec(spec, float(f), seed=s, rig_params=params))
                     where.append((n, i, j))
-        res = tracking_batch(runs, record=("angle_deg", "fibre_C"), workers=workers)
+        res = parallel_batch(runs, record=("angle_deg", "fibre_C"), workers=workers)
         r_rms, r_lag, r_max = res.rms(), res.phase_lag_s(), res.max_fibre_temperature_C()
         for k, (n, i, j) in enumerate(where):
             rms[n][i, j], lag[n][i, j], tmax[n][i, j] = r_rms[k], r_lag[k], r_max[k]
