@@ -95,8 +95,7 @@ class RunSpec:
 
 
 # =========================================================================== the batched rig
-_CHUNK = core.NOISE_CHUNK
-_PER_CHUNK = _CHUNK // 2  # readings per chunk of normals
+_PER_CHUNK = core.NOISE_CHUNK // 2  # readings per chunk of normals
 
 
 class BatchedRig:

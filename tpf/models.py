@@ -88,10 +88,7 @@ def angle_inverse_coefficients(model: AngleModel, tau_s: float, dt_s: float) -> 
         raise ParameterError("eq. (4) inverts the paper's linear eq. (1); an AngleModel with softening_per_K > 0 "
                              "is for simulate_angle and the predictive controllers (preview, mpc)")
     denom = tau_s + dt_s
-    a1 = tau_s / denom
-    a2 = (model.b + model.k_s * dt_s) / (model.c * denom)
-    a3 = model.b / (model.c * denom)
-    return a1, a2, a3
+    return tau_s / denom, (model.b + model.k_s * dt_s) / (model.c * denom), model.b / (model.c * denom)
 
 
 #: Largest desired angle :class:`AngleInverse` accepts [rad]: half a turn (more is degrees passed as radians).
@@ -121,15 +118,13 @@ class AngleInverse:
 
     def reset(self, theta0_rad: float = 0.0, dT0_K: float = 0.0) -> None:
         """Start from ``theta_{-1} = theta0`` and ``dT_{-1} = dT0``."""
-        self._theta = theta0_rad
-        self._dT = dT0_K
+        self._theta, self._dT = theta0_rad, dT0_K
 
     def step(self, theta_rad: float) -> float:
         """Advance one sample with the desired angle ``theta_k`` [rad]; return ``dT_k`` [K]."""
         if not -MAX_DESIRED_ANGLE_RAD <= theta_rad <= MAX_DESIRED_ANGLE_RAD:
             _refuse_angle(theta_rad, "step")
-        dT = angle_inverse_step(self.a1, self.a2, self.a3, self._dT, theta_rad, self._theta)
-        self._dT = dT
+        self._dT = dT = angle_inverse_step(self.a1, self.a2, self.a3, self._dT, theta_rad, self._theta)
         self._theta = theta_rad
         return dT
 
@@ -176,13 +171,10 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
                                               (model.slow_gain_rad_per_K * dt_s / (tau + dt_s)) * dT)
         return out
     den = model.b + model.k_s * dt_s
-    num_gain = model.c * dt_s / den
     pole = model.b / den
     from scipy import signal
 
-    zi = np.array([pole * theta0_rad])
-    out, _ = signal.lfilter([num_gain], [1.0, -pole], dT, zi=zi)
-    return out
+    return signal.lfilter([model.c * dt_s / den], [1.0, -pole], dT, zi=np.array([pole * theta0_rad]))[0]
 
 
 class AngleDynamics:
@@ -259,9 +251,7 @@ def first_order_recursion(pole: np.ndarray, drive: np.ndarray, y0=0.0) -> np.nda
     if a.ndim != 1 or x.shape[:1] != a.shape or x.ndim not in (1, 2):
         raise ParameterError(f"pole must be (n,) and drive (n,) or (n, m); got {a.shape} and {x.shape}")
     x2 = np.ascontiguousarray(x.reshape(len(a), -1))
-    start = np.broadcast_to(np.asarray(y0, dtype=float), x2.shape[1:]).copy()
-    out = _recursion(a, x2, start)
-    return out.reshape(x.shape)
+    return _recursion(a, x2, np.broadcast_to(np.asarray(y0, dtype=float), x2.shape[1:]).copy()).reshape(x.shape)
 
 
 @njit_cached
@@ -312,8 +302,7 @@ def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_
         raise ParameterError(f"partials must be finite with df/dV2 > 0 (more drive, more heat), got {partials!r}")
     den = heat_capacity_J_per_K + loss_conductance_W_per_K * dt_s
     g = dt_s / den
-    return ThermalModel(b1=heat_capacity_J_per_K / den, b2=g * d_r, b3=g * d_v2,
-                        b4=g * d_rr, b5=g * d_rv2, dt_s=dt_s)
+    return ThermalModel(b1=heat_capacity_J_per_K / den, b2=g * d_r, b3=g * d_v2, b4=g * d_rr, b5=g * d_rv2, dt_s=dt_s)
 
 
 def thermal_step(model: ThermalModel, dT_prev: float, dR: float, dV2: float) -> float:
@@ -323,13 +312,11 @@ def thermal_step(model: ThermalModel, dT_prev: float, dR: float, dV2: float) -> 
 
 def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: float = 0.0) -> np.ndarray:
     """Eq. (7) run recursively over a record from ``dT_{-1} = dT0`` (the output-error simulation)."""
-    dR = np.asarray(dR, dtype=float)
-    dV2 = np.asarray(dV2, dtype=float)
     from scipy import signal
 
-    drive = thermal_rise(0.0, model.b2, model.b3, model.b4, model.b5, 0.0, dR, dV2)
-    out, _ = signal.lfilter([1.0], [1.0, -model.b1], drive, zi=np.array([model.b1 * dT0]))
-    return out
+    drive = thermal_rise(0.0, model.b2, model.b3, model.b4, model.b5, 0.0, np.asarray(dR, dtype=float),
+                         np.asarray(dV2, dtype=float))
+    return signal.lfilter([1.0], [1.0, -model.b1], drive, zi=np.array([model.b1 * dT0]))[0]
 
 
 def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):

@@ -146,10 +146,7 @@ class ModelEstimator:
                                  f"runs at {dt_s} s (rig.sample_period_s)")
         if not adc_range_V > 0:
             raise ParameterError(f"adc_range_V must be > 0, got {adc_range_V}")
-        self.thermal = thermal
-        self.bridge = bridge
-        self.v_rest = float(v_rest)
-        self.dt_s = float(dt_s)
+        self.thermal, self.bridge, self.v_rest, self.dt_s = thermal, bridge, float(v_rest), float(dt_s)
         self.options = opt = options if options is not None else EstimatorOptions()
         self.plausible_dR = plausible_dR
         n_rest = int(round(opt.rest_s / self.dt_s)) if opt.r_o_method == "rest_mean" else 0
@@ -169,9 +166,7 @@ class ModelEstimator:
     estimate = property(lambda self: float(self.state[EST]), doc="The latest estimate [K].")
 
     def start(self, v_out: float, v_e: float) -> None:
-        """Begin a run with its first reading."""
         estimator_start(self.params, self.state, float(v_out), float(v_e))
 
     def update(self, v_out: float, v_e: float) -> float:
-        """Process one reading; return the temperature-rise estimate ``dT_k`` [K]."""
         return estimator_update(self.params, self.state, float(v_out), float(v_e))

@@ -135,9 +135,7 @@ class EstimatedTemperatureController:
         if abs(thermal.dt_s - c.dt_s) > 1e-12:
             raise ParameterError(f"thermal model is for dt = {thermal.dt_s} s, controller runs at {c.dt_s} s")
         self.thermal, self.angle, self.bridge = thermal, angle, bridge
-        self.feedforward = bool(feedforward)
-        self.ff_previous = ff_previous
-        self.max_rise_K = float(max_rise_K)
+        self.feedforward, self.ff_previous, self.max_rise_K = bool(feedforward), ff_previous, float(max_rise_K)
         self.u_ff_limit = 4.0 * c.v_max_V**2 if u_ff_limit is None else float(u_ff_limit)
         self.estimator = estimator if estimator is not None else ModelEstimator(thermal, bridge, c.v_min_V, c.dt_s)
         self.name = "proposed" if self.feedforward else "feedback"
@@ -216,7 +214,7 @@ class EstimatedTemperatureController:
         return out[0], 0.0
 
     def _pi(self, e: float, u_ff: float) -> float:
-        """Eq. (9) for the error ``e`` (eq. 10), advancing the integral (:func:`pi_step`)."""
+        """Eq. (9) (:func:`pi_step`)."""
         return pi_step(self.params, self.state, float(e), float(u_ff))
 
     def _feedforward(self, dT_d: float, dT_est: float, dR: float, R: float) -> float:

@@ -25,8 +25,6 @@ from .physics import KELVIN, FibreConstants, convection_h
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
 _DEG = 180.0 / math.pi
-
-
 _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __new__
 
 
@@ -100,12 +98,9 @@ class VirtualRig:
 
     def _camera(self, ta: float) -> float:
         """The thermographic camera's reading of the active fibre [degC]: gain, offset, noise, resolution."""
-        ins = self.params.instruments
-        i = self._normals(1)
-        c = self._c
+        ins, i, c = self.params.instruments, self._normals(1), self._c
         tw_a, tf_a, normal = float(c[rigcore.TW_A]), float(c[rigcore.TF_A]), float(c[rigcore.NOISE + i])
-        w = ins.camera_wire_weight
-        surface = w * tw_a + (1.0 - w) * tf_a
+        surface = ins.camera_wire_weight * tw_a + (1.0 - ins.camera_wire_weight) * tf_a
         cam = ta + ins.camera_gain * (surface - ta) + ins.camera_offset_K + ins.camera_noise_K * normal
         res = ins.camera_resolution_K
         return round(cam / res) * res if res > 0 else cam
@@ -126,25 +121,18 @@ class VirtualRig:
     def _steady(self, f: FibreConstants, v: float, ta: float) -> tuple[float, float]:
         """Steady temperatures of one fibre under a constant drive (fixed point)."""
         tw = tf = ta
+        tak3 = (ta + KELVIN) ** 3
         for _ in range(50):
-            hw = hf = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
+            h = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
             R = f.resistance(tw)
             s = R + self._r2
-            p = v * v * R / (s * s)
-            tak = ta + KELVIN
-            gr_w = 4.0 * f.eps_sigma_w * tak**3
-            gr_f = 4.0 * f.eps_sigma_f * tak**3
-            gf = hf * f.af + f.g_end + gr_f
-            gw = hw * f.aw + f.g_lead + gr_w
+            gf = h * f.af + f.g_end + 4.0 * f.eps_sigma_f * tak3
+            gw = h * f.aw + f.g_lead + 4.0 * f.eps_sigma_w * tak3
             # series: fibre loss behind the wire-fibre contact, in parallel with the wire's own loss
-            g_total = gw + 1.0 / (1.0 / f.gwf + 1.0 / gf)
-            rise = p / g_total
-            tw_new = ta + rise
-            tf_new = ta + rise * f.gwf / (f.gwf + gf)
-            if abs(tw_new - tw) < 1e-12:
-                tw, tf = tw_new, tf_new
+            rise = v * v * R / (s * s) / (gw + 1.0 / (1.0 / f.gwf + 1.0 / gf))
+            tw, tw_old, tf = ta + rise, tw, ta + rise * f.gwf / (f.gwf + gf)
+            if abs(tw - tw_old) < 1e-12:
                 break
-            tw, tf = tw_new, tf_new
         return tw, tf
 
     # ------------------------------------------------------------------ interface
