@@ -1,7 +1,5 @@
-"""Numba compilation with the on-disk cache where one can be written, uncached elsewhere.
-
-The cache is keyed on each function's own file: after editing a kernel another module's compiled loop
-inlines, delete the ``*.nbi``/``*.nbc`` files."""
+"""Numba compilation with the on-disk cache where one can be written, uncached elsewhere. The cache is keyed
+on each function's own file: after editing a kernel another module's loop inlines, delete ``*.nbi``/``*.nbc``."""
 
 from __future__ import annotations
 

@@ -37,9 +37,8 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 # =========================================================================== specifications
 @dataclass(frozen=True)
 class RunSpec:
-    """One tracking run of a batch (section IV): ``controller`` a ``ControllerSpec`` or ``make(rig)``;
-    the rest as :func:`tpf.loop.tracking_run`. ``duration_s`` replaces the rest and ``periods`` periods;
-    ``trajectory_deg(t)`` [deg] replaces the paper's trajectory (needs ``duration_s``).
+    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the
+    rest and ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``).
     """
 
     controller: ControllerSpec | Callable[[Any], Any]
@@ -192,9 +191,7 @@ def noise_blocks(n_steps: int):
 # =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of a batch; ``signals`` ``(n_runs, n_max)``, shorter runs padded with ``nan``; ``single`` the
-    results of runs that ran one by one.
-    """
+    """The runs of a batch: ``signals`` ``(n_runs, n_max)`` (padded with ``nan``); ``single`` the runs run one by one."""
 
     runs: tuple[RunSpec, ...]
     labels: tuple[str, ...]
@@ -331,9 +328,8 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
 
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                    progress: ProgressLike = False) -> BatchResult:
-    """The paper's tracking experiment (section IV) for every :class:`RunSpec`, in this process.
-
-    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
+    """The paper's tracking experiment (section IV) for every :class:`RunSpec`; ``record``: ``"all"``
+    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
     """
     runs = tuple(runs)
     if not runs:

@@ -322,9 +322,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_cli(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse ``argv`` with ``parser`` and run ``args.func(args)``; bad input is one line, status 2 (``args.data``
-    left ``None`` becomes :func:`tpf.data_dir`).
-    """
+    """Parse ``argv`` with ``parser``, run ``args.func(args)``; bad input: one line, status 2."""
     loaded()   # Ctrl-C is KeyboardInterrupt again from here, tracebacks Python's (see tpf._startup)
     for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError
         try:

@@ -97,18 +97,7 @@ _DEG = math.pi / 180.0
 
 
 class AngleInverse:
-    """Eq. (4) as a running filter: desired angle in (radians: :meth:`step`, :meth:`run`; degrees:
-    :meth:`step_deg`, :meth:`run_deg`), desired rise [K] out; beyond half a turn is refused.
-
-    Examples
-    --------
-    >>> from tpf.params import AngleModel
-    >>> inv = AngleInverse(AngleModel(c=1.0, b=0.5, k_s=2.0), tau_s=0.7, dt_s=0.01)
-    >>> for _ in range(5000):
-    ...     dT = inv.step(0.1)
-    >>> round(dT, 6)                    # static inverse: k_s/c * theta
-    0.2
-    """
+    """Eq. (4) as a running filter: desired angle [rad] (``*_deg``: [deg]) in, desired rise [K] out."""
 
     __slots__ = ("a1", "a2", "a3", "_dT", "_theta")
 
@@ -157,8 +146,8 @@ def _refuse_angle(theta_rad: float, method: str) -> None:
 
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
-    """Angle [rad] of eq. (1) under a rise sequence, by backward difference from ``theta_{-1} = theta0``
-    (with the softening, quadratic torque and slow mode of a nonlinear :class:`~tpf.params.AngleModel`).
+    """Angle [rad] of eq. (1) (or a nonlinear :class:`~tpf.params.AngleModel`) under a rise sequence, by backward
+    difference from ``theta_{-1} = theta0``.
     """
     dT = np.asarray(dT_K, dtype=float)
     if not model.is_linear:
@@ -207,9 +196,7 @@ class AngleDynamics:
         return (th1, pole * state[1] + gain * dT)
 
     def predict(self, state: tuple[float, float], dT_bar: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The angle (n,) [deg] along the planned rise ``dT_bar`` and ``G = d theta / d u`` (n, M) for the rise
-        per unit input ``S`` (n, M): one Gauss-Newton linearisation.
-        """
+        """The angle [deg] along the planned rise ``dT_bar`` and ``G = d theta / d u`` for ``S``, the rise per unit input."""
         b, cdt, kdt, beta, q = self._ang
         den = b + kdt * (1.0 - beta * dT_bar)
         pole = b / den
@@ -320,9 +307,7 @@ def simulate_thermal(model: ThermalModel, dR: np.ndarray, dV2: np.ndarray, dT0: 
 
 
 def thermal_inverse(model: ThermalModel, dT_K, dT_prev_K, dR_ohm):
-    """Eq. (8): the ``dV2_k`` that takes eq. (7) from ``dT_prev`` to ``dT_k``; no solution (``b3 + b5 dR <= 0``):
-    ``ParameterError`` for scalars, ``nan`` in arrays.
-    """
+    """Eq. (8): the ``dV2_k`` taking eq. (7) from ``dT_prev`` to ``dT_k``; none if ``b3 + b5 dR <= 0`` (raises; arrays: ``nan``)."""
     expect(model, ThermalModel, "the thermal model (eq. 7)")
     num, den = inverse_terms(model.b1, model.b2, model.b3, model.b4, model.b5, dT_K, dT_prev_K, dR_ohm)
     if np.ndim(den) == 0:

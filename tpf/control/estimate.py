@@ -30,11 +30,9 @@ EST_STATE = ("R", "dR", "R_o", "ready", "valid", "estimate", "prev", "lag", "v_o
 
 @dataclass(frozen=True)
 class EstimatorOptions:
-    """Choices the paper leaves open.
-
-    ``r_o_method``: ``"rest_mean"`` the mean of eq. (14) over the first ``rest_s`` s at V_min, ``"first_sample"``
-    (noisy, about 2 K) or ``"given"`` (``r_o_ohm``). ``input_alignment``: eq. (7)'s input at step ``k``,
-    ``"previous"`` the drive over ``[t_{k-1}, t_k]`` that excited ``R_k``, or ``"lagged"`` (one sample old).
+    """Choices the paper leaves open: ``r_o_method`` (:data:`R_O_METHODS`: the mean of eq. (14) over the first
+    ``rest_s`` s at V_min, the first reading, or ``r_o_ohm``) and ``input_alignment`` (:data:`INPUT_ALIGNMENTS`:
+    eq. (7)'s input at step ``k`` the drive over ``[t_{k-1}, t_k]`` that excited ``R_k``, or one sample older).
     """
 
     r_o_method: str = "rest_mean"
@@ -122,10 +120,8 @@ def estimator_update(p, s, v_out, v_e):
 
 
 class ModelEstimator:
-    """The paper's estimator: eq. (14), then eq. (7) run recursively (:func:`estimator_update`).
-
-    ``plausible_dR``: ``|dR| > plausible_dR R_o``, ``R <= 0`` or ``nan`` is absurd (0.6 covers +/-150 K of copper),
-    as is a reading within 0.1 % of an AD rail (``adc_range_V``); the estimate is then held (``valid`` false).
+    """The paper's estimator, eq. (14) then eq. (7) (:func:`estimator_update`); ``|dR| > plausible_dR R_o``,
+    ``R <= 0``, ``nan`` or a reading within 0.1 % of an AD rail is absurd and holds the estimate (``valid`` false).
     """
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,

@@ -18,10 +18,7 @@ __all__ = ["Controller", "TemperatureEstimator", "TRACE_FIELDS", "TRACE_KEYS", "
 TRACE_FIELDS = {"dT_d": "dT_d_K", "dT_est": "dT_est_K", "u_ff": "u_ff", "u_fb": "u_fb", "R": "R_ohm", "fault": "fault"}
 TRACE_KEYS = tuple(TRACE_FIELDS)
 
-FAULT_NONE = 0
-FAULT_CALIBRATING = 1
-FAULT_READING = 2
-FAULT_OVERTEMPERATURE = 3
+FAULT_NONE, FAULT_CALIBRATING, FAULT_READING, FAULT_OVERTEMPERATURE = 0, 1, 2, 3
 
 
 @njit_cached
@@ -37,19 +34,15 @@ def interlock(ready, valid, dT_est, max_rise_K):
 
 
 def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
-    """The interlock's fault code for ``estimator`` after its ``update``: calibrating, a lost or absurd reading,
-    the rise at or above ``max_rise_K``; :data:`FAULT_NONE` when the control law may act (else ``V_min``).
-    """
+    """The interlock's fault code (calibrating, bad reading, over ``max_rise_K``); on a fault: ``V_min``."""
     return interlock(bool(estimator.ready), bool(estimator.valid), float(dT_est), float(max_rise_K))
 
 
 @runtime_checkable
 class Controller(Protocol):
-    """The interface between the closed-loop runner and any controller.
-
-    ``reset(first)``, ``command(reading, theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (keys of
-    :data:`TRACE_FIELDS`; others go to ``extra``). A controller may read the bridges of each reading (the angle
-    only if it says so), ``rig.bridge`` and ``sample_period_s``; never the true state.
+    """The interface between the closed-loop runner and any controller: ``reset(first)``, ``command(reading,
+    theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (:data:`TRACE_FIELDS`; other keys go to ``extra``).
+    It may read the bridges, the angle only if it says so, ``rig.bridge`` and ``sample_period_s``.
     """
 
     name: str

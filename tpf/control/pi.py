@@ -110,11 +110,10 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 
 
 class EstimatedTemperatureController:
-    """PI control of the estimated temperature (eqs. 9-13), with optional model-inverse feed-forward (8, 11).
+    """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11).
 
-    The sample runs compiled (:func:`controller_step`); a subclass or another estimator goes through
-    :meth:`_feedforward` and :meth:`_pi`. ``ff_previous``: eq. (8)'s ``dT_{k-1}``, ``"desired"`` or
-    ``"estimated"``; ``max_rise_K``: the interlock; ``u_ff_limit``: bound on ``|u_FF|`` [V^2] (default ``4 V_max^2``).
+    Compiled (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or
+    :meth:`_pi`. ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2].
     """
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).

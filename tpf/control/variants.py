@@ -25,9 +25,8 @@ def predicted_dR_per_K(R_o: float, reference_C: float = 25.0, tcr_per_K: float =
 
 
 class VariantController(EstimatedTemperatureController):
-    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`, tracking time ``tracking_time_s``,
-    default ``K_p / K_i``) and ``ff_resistance`` (:data:`FF_RESISTANCE`, ``ff_reference_C`` for
-    ``"predicted"``); ``name`` defaults to one derived from the choices; other arguments as the parent's.
+    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`) and ``ff_resistance``
+    (:data:`FF_RESISTANCE`); other arguments as the parent's.
     """
 
     whole_sample_compiled = True

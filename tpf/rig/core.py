@@ -51,9 +51,7 @@ _power = njit_cached(power_law)
 
 def pack(a, b, r2: float, t0: float, air_speed: float, instruments, bridge, ambient_C: float,
          dt_s: float, structure=None) -> np.ndarray:
-    """A rig's array with the constants of fibres ``a``, ``b``, bridge, instruments, ambient, ``dt`` and structure
-    (state and noise are set by the rig's ``reset``).
-    """
+    """A rig's array with its constants (state and noise are set by the rig's ``reset``)."""
     c = np.zeros(_N)
     for off, f in ((FIBRE_A, a), (FIBRE_B, b)):  # in the order R0 ... CT; RE is the Reynolds number at 0 degC
         r20a = f.r20 * f.alpha
@@ -118,9 +116,7 @@ def drive(c, f, v_cmd, tw):
 
 @njit_cached
 def count_clip(c, v_cmd, v):
-    """Count ``v_cmd`` as clipped (``c[CLIPS]``, largest difference ``c[CLIP_MAX]``) if the applied ``v`` differs
-    by more than one DA step.
-    """
+    """Count ``v_cmd`` as clipped if the applied ``v`` differs by more than one DA step."""
     d = v_cmd - v
     if d < 0.0:
         d = -d

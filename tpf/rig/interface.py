@@ -20,9 +20,7 @@ def command_error(source: str, name: str, value: object, sample: int, dt_s: floa
 
 
 class Reading(NamedTuple):
-    """What the instruments report at one sample: bridges [V] (0 undriven), encoder [deg] (zero at reset),
-    camera [degC] (``nan`` without one).
-    """
+    """What the instruments report: bridges [V] (0 undriven), encoder [deg] (zero at reset), camera [degC] or ``nan``."""
 
     v_out: float
     v_out_opposing: float

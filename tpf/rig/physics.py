@@ -1,8 +1,7 @@
 """The virtual rig's physics, defined once: heat-transfer laws, node rates, joint, instruments.
 
-Textbook relations, of which the paper's eqs. (5)-(7) are an approximation. The plain-arithmetic functions
-run unchanged in the compiled core and the CasADi form; the branching ones are held to :mod:`tpf.rig.core`
-by ``tests/test_physics_conformance.py``. Temperatures in degC unless the name says kelvin.
+Textbook relations, of which the paper's eqs. (5)-(7) are an approximation; the plain-arithmetic functions run
+unchanged in :mod:`tpf.rig.core` and the CasADi form. Temperatures in degC unless the name says kelvin.
 """
 
 from __future__ import annotations
@@ -31,10 +30,8 @@ CB_FACTOR = 0.62 * AIR_PRANDTL ** (1.0 / 3.0) / (1.0 + (0.4 / AIR_PRANDTL) ** (2
 
 
 def convection_law(d, film_k, ra_k, kd, re_k, forced):
-    """Mixed convection coefficient [W/(m^2 K)] in plain arithmetic (floats, arrays, Numba, CasADi).
-
-    ``d = |T_s - T_a|`` [K], ``film_k`` [K], ``ra_k = RA_CONST D^3``, ``kd = 0.0241 / D``, ``re_k = u D / NU0``,
-    ``forced`` 0 or 1: ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)`` (Churchill-Chu, Churchill-Bernstein), ``h = Nu kd x^0.81``.
+    """Mixed convection coefficient [W/(m^2 K)], ``Nu = (Nu_N^3 + forced Nu_F^3)^(1/3)`` (Churchill-Chu,
+    Churchill-Bernstein), in plain arithmetic; ``d = |T_s - T_a|``, ``film_k`` [K], ``ra_k``, ``kd``, ``re_k`` per fibre.
     """
     x = film_k / KELVIN
     root = 0.60 + CC_NUM * (ra_k * d / (film_k * x**3.5)) ** (1.0 / 6.0)
@@ -156,9 +153,8 @@ def creep_stiffness(a: FibreConstants, b: FibreConstants, structure: RigStructur
 
 def joint_rate(a: FibreConstants, b: FibreConstants, t0: float, tf_a: float, tf_b: float, theta: float,
                structure: RigStructure | None = None, creep_angle: float = 0.0) -> float:
-    """Angle rate [rad/s] of the overdamped joint both fibres act on.
-
-    ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) (1 + gamma dT_A) - c_B (...) - (k_A + k_B) theta - k_c (theta - phi)``.
+    """Angle rate [rad/s] of the overdamped joint: ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) (1 + gamma dT_A)
+    - c_B (...) - (k_A + k_B) theta - k_c (theta - phi)``.
     """
     g = 0.0 if structure is None else structure.torque_growth_per_K
     da, db = tf_a - t0, tf_b - t0
@@ -178,10 +174,7 @@ def creep_rate(structure: RigStructure | None, theta: float, creep_angle: float)
 def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_per_s: float, t0: float,
               x: tuple[float, ...], va: float, vb: float, ta: float,
               dt: float, structure: RigStructure | None = None) -> tuple[float, ...]:
-    """One Heun step over ``dt`` with the drives held: the readable form of :func:`tpf.rig.core.advance`.
-
-    ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])``; convection taken at the start of the step.
-    """
+    """One Heun step over ``dt``, drives held, of ``x = (T_w,A, T_f,A, T_w,B, T_f,B, theta[, phi])``."""
     ha = convection_h(x[0], ta, a.d_out, air_speed_m_per_s, structure)
     hb = convection_h(x[2], ta, b.d_out, air_speed_m_per_s, structure)
     creep = structure is not None and structure.has_creep
@@ -200,9 +193,7 @@ def heun_step(a: FibreConstants, b: FibreConstants, r2_ohm: float, air_speed_m_p
 
 def applied_voltage(v_cmd: float, f: FibreConstants, tw: float, r2_ohm: float, r1_ohm: float, dac_lsb_V: float,
                     amplifier_max_V: float, amplifier_max_A: float) -> float:
-    """The drive [V] the DA board and amplifier apply for ``v_cmd`` (0 V for a non-positive or ``nan`` command,
-    rounded to the DA step, limited by the supply voltage and current).
-    """
+    """The drive [V] the DA board and amplifier apply for ``v_cmd`` (0 for ``v_cmd <= 0`` or ``nan``)."""
     if not v_cmd > 0.0:
         return 0.0
     if v_cmd > amplifier_max_V + dac_lsb_V:  # beyond the supply (rounding would overflow for a huge command)

@@ -29,19 +29,10 @@ _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __n
 
 
 class VirtualRig:
-    """Simulation of the paper's rig (section III) from physics, behind the :class:`~tpf.rig.Rig` protocol.
+    """Simulation of the paper's rig (section III) behind the :class:`~tpf.rig.Rig` protocol.
 
     ``ambient`` [degC] a constant or a function of time; ``camera`` for identification only; ``substeps`` per
     sample. A controller may use ``sample_period_s`` and ``bridge``, never ``params`` or ``state``.
-
-    Examples
-    --------
-    >>> rig = VirtualRig(seed=1)
-    >>> first = rig.reset()
-    >>> for _ in range(500):
-    ...     reading = rig.step(4.0)
-    >>> rig.state.fibre_C > 40
-    True
     """
 
     def __init__(self, params: RigParams | None = None, seed: int = 0,
@@ -164,11 +155,7 @@ class VirtualRig:
         return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
-        """Apply the drives [V] for one sample; return the reading at its end.
-
-        NaN or infinite: :class:`~tpf.errors.ParameterError`; outside the supply: clipped and counted; damage:
-        :class:`~tpf.errors.FibreDamageError` until :meth:`reset`.
-        """
+        """Apply the drives [V] for one sample; return the reading at its end (NaN refused, out of range clipped)."""
         return self._make_step()(v_in, v_in_opposing)
 
     @property
