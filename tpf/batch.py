@@ -34,7 +34,6 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
               "v_in_V", "v_applied_V", "v_out_V", "dT_d_K", "dT_est_K", "u_ff", "u_fb", "R_ohm", "fault")
 
 
-# =========================================================================== specifications
 @dataclass(frozen=True)
 class RunSpec:
     """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the

@@ -97,7 +97,9 @@ _DEG = math.pi / 180.0
 
 
 class AngleInverse:
-    """Eq. (4) as a running filter: desired angle [rad] (``*_deg``: [deg]) in, desired rise [K] out."""
+    """Eq. (4) as a running filter: desired angle [rad] (:meth:`step`, :meth:`run`; degrees: :meth:`step_deg`,
+    :meth:`run_deg`) in, desired rise [K] out.
+    """
 
     __slots__ = ("a1", "a2", "a3", "_dT", "_theta")
 

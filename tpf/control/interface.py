@@ -41,8 +41,9 @@ def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
 @runtime_checkable
 class Controller(Protocol):
     """The interface between the closed-loop runner and any controller: ``reset(first)``, ``command(reading,
-    theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (:data:`TRACE_FIELDS`; other keys go to ``extra``).
-    It may read the bridges, the angle only if it says so, ``rig.bridge`` and ``sample_period_s``.
+    theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (``dT_d``, ``dT_est``, ``u_ff``, ``u_fb``, ``R``, ``fault``;
+    other keys go to ``extra``). It may read ``v_out``, ``v_out_opposing``, ``angle_deg`` only if it says so (the paper's
+    controller never sees the angle), ``rig.bridge`` and ``sample_period_s``.
     """
 
     name: str

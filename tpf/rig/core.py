@@ -18,9 +18,8 @@ __all__ = ["pack", "h_conv", "conductances", "drive", "count_clip", "advance", "
            "CLIPS", "CLIP_MAX", "NOISE", "NOISE_CHUNK", "SNAPSHOT"]
 
 # ---- layout of a rig's array: the state, the constants (one block per fibre, then shared), the noise chunk
-# state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], applied drives v_A, v_B [V] (the
-# snapshot, in this order), then the absolute angle theta [rad], the angle at rest [rad] and the position
-# of the creep arm's dashpot phi [rad] (absolute, as theta; it follows theta when the rig has no creep arm)
+# state: T_w,A, T_f,A, T_w,B, T_f,B [degC], angle from rest [rad], drives v_A, v_B [V] (the snapshot), then the
+# absolute angle theta, the angle at rest and the creep arm's dashpot phi [rad] (absolute; theta without creep)
 (TW_A, TF_A, TW_B, TF_B, ANGLE, V_A, V_B, TH, TH_REST, PHI) = range(10)
 SNAPSHOT = 7
 _C = 10
