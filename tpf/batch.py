@@ -1,25 +1,7 @@
-"""Batched simulation: many closed loops, the rig's and the controller's compiled kernels looped over the runs.
+"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs.
 
-A sweep, a Monte Carlo or a benchmark needs hundreds of closed-loop runs.
-:func:`tracking_batch` runs them with the single run's own code: the rig core
-(:func:`tpf.rig.core.step`) and, for the paper's controllers and their
-variants, the controller kernel (:func:`tpf.control.pi.controller_step`),
-called in one compiled loop over runs and samples. Each run draws its noise
-from its own ``np.random.default_rng(seed)`` in chunks of 4096 normals, two
-per reading, as :class:`~tpf.rig.VirtualRig` does with its camera off. Any
-other controller (Kalman, antagonistic, preview, MPC, a user's) runs run by
-run through :func:`tpf.loop.run`.
-
-Examples
---------
->>> from tpf.batch import ControllerSpec, RunSpec, tracking_batch
->>> from tpf.params import AngleModel, ThermalModel
->>> th = ThermalModel(0.9955, 0.0022, 0.013, -0.19, 0.016)
->>> an = AngleModel(7.56e-7, 4.79e-5, 1.036e-4)
->>> runs = [RunSpec(ControllerSpec.of(k, th, an), 0.06, seed=s) for k in ("feedback", "proposed") for s in (1, 2)]
->>> res = tracking_batch(runs)
->>> res.rms().shape
-(4,)
+Each run is that of :func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own
+``np.random.default_rng(seed)``; controllers without a compiled kernel run one by one.
 """
 
 from __future__ import annotations
@@ -44,44 +26,18 @@ from .progress import ProgressLike, open_bar
 from .rig import core
 from .rig.interface import Reading
 from .rig.virtual import VirtualRig
-from .validate import check_workers
-from .workers import process_pool
 
-__all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "run_open_loop", "tracking_batch", "tracking_window"]
+__all__ = ["RunSpec", "BatchedRig", "BatchResult", "RECORDABLE", "noise_blocks", "tracking_batch"]
 
 #: Signals a batch can record, one value per run and sample.
 RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C",
               "v_in_V", "v_applied_V", "v_out_V", "dT_d_K", "dT_est_K", "u_ff", "u_fb", "R_ohm", "fault")
 
 
-# =========================================================================== specifications
-def tracking_window(frequency_Hz: float, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
-                    dt_s: float = 0.01) -> tuple[float, tuple[float, float]]:
-    """Duration and scoring window of the paper's tracking run (the 5 s rest and ``periods`` periods, scored over
-    the last ``scored_periods``), as :func:`tpf.loop.tracking_run` sets them.
-    """
-    if not frequency_Hz > 0:
-        raise ParameterError(f"frequency must be > 0 Hz, got {frequency_Hz}")
-    if not 1 <= scored_periods <= periods:
-        raise ParameterError("need 1 <= scored_periods <= periods")
-    period = 1.0 / frequency_Hz
-    duration = TRAJECTORY_START_S + periods * period
-    window = (TRAJECTORY_START_S + (periods - scored_periods) * period, duration - dt_s)
-    return duration, window
-
-
 @dataclass(frozen=True)
 class RunSpec:
-    """One closed-loop tracking run of a batch (section IV's experiment).
-
-    ``controller``: a :class:`~tpf.control.factory.ControllerSpec` (``build(bridge)``), or any callable that
-    builds a :class:`~tpf.control.Controller` for a rig (``make(rig)``). ``frequency_Hz`` of
-    ``theta_d = -A cos(2 pi f (t - 5)) + A``; ``seed`` of the rig's noise; ``rig_params`` (default the
-    calibrated rig); ``ambient_C`` the chamber's temperature (default ``rig_params.ambient_C``);
-    ``periods``, ``scored_periods``, ``amplitude_deg`` as :func:`tpf.loop.tracking_run`. ``duration_s``: the
-    run's length instead of the rest and ``periods`` periods (scored over its last ``scored_periods``);
-    ``trajectory_deg``: the desired angle as a vectorised function of time [deg] (needs ``duration_s``;
-    scored from ``TRAJECTORY_START_S`` to the end).
+    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the
+    rest and ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``).
     """
 
     controller: ControllerSpec | Callable[[Any], Any]
@@ -106,7 +62,13 @@ class RunSpec:
             if n < 2:
                 raise ParameterError(f"a run must cover at least two samples, got {self.duration_s} s")
             return n, (min(TRAJECTORY_START_S, (n - 1) * dt_s), (n - 1) * dt_s)
-        duration, window = tracking_window(self.frequency_Hz, self.periods, self.scored_periods, dt_s)
+        if not self.frequency_Hz > 0:
+            raise ParameterError(f"frequency must be > 0 Hz, got {self.frequency_Hz}")
+        if not 1 <= self.scored_periods <= self.periods:
+            raise ParameterError("need 1 <= scored_periods <= periods")
+        period = 1.0 / self.frequency_Hz   # the rest, then periods periods, scored over the last scored_periods
+        duration = TRAJECTORY_START_S + self.periods * period
+        window = (TRAJECTORY_START_S + (self.periods - self.scored_periods) * period, duration - dt_s)
         if self.duration_s is not None:
             duration = float(self.duration_s)
             start = max(TRAJECTORY_START_S, duration - self.scored_periods / self.frequency_Hz)
@@ -131,17 +93,11 @@ class RunSpec:
 
 
 # =========================================================================== the batched rig
-_CHUNK = core.NOISE_CHUNK
-_PER_CHUNK = _CHUNK // 2  # readings per chunk of normals
+_PER_CHUNK = core.NOISE_CHUNK // 2  # readings per chunk of normals
 
 
 class BatchedRig:
-    """``n_runs`` virtual rigs (:class:`~tpf.rig.VirtualRig`, camera off, constant ambient) as one array.
-
-    Row ``j`` of :attr:`arrays` is run ``j``'s core array (:func:`tpf.rig.core.pack`); ``params`` one
-    :class:`~tpf.params.RigParams` per run (one sample period), ``seeds`` their noise seeds, ``ambient_C``
-    their chamber temperatures (``None``: ``params.ambient_C``).
-    """
+    """``n_runs`` virtual rigs (camera off, constant ambient) as one array, row ``j`` run ``j``'s core array."""
 
     def __init__(self, params: Sequence[RigParams], seeds: Sequence[int],
                  ambient_C: Sequence[float | None] | None = None) -> None:
@@ -223,19 +179,7 @@ def _closed_block(C, P, S, EP, ES, thd, n_samples, k0, k1, state, rec, slots):  
         state[0, j], state[1, j] = v_out, angle
 
 
-@njit_cached
-def _open_block(C, cmd, opp, k0, k1, rec):  # pragma: no cover - compiled
-    deg = 180.0 / math.pi
-    for j in range(C.shape[0]):
-        c = C[j]
-        for k in range(k0, k1):
-            va, vb, angle = core.step(c, 2 * ((k + 1) % 2048), cmd[k, j], opp[k, j])
-            vals = (va, vb, angle, c[core.ANGLE] * deg, c[core.TW_A], c[core.TF_A], c[core.TW_B], c[core.TF_B])
-            for f in range(8):
-                rec[f, j, k + 1] = vals[f]
-
-
-def _blocks(n_steps: int):
+def noise_blocks(n_steps: int):
     """``(chunk, k0, k1)``: the steps ``k`` whose reading ``k + 1`` uses noise chunk ``chunk``."""
     for m in range((n_steps + _PER_CHUNK) // _PER_CHUNK + 1):
         k0, k1 = max(0, m * _PER_CHUNK - 1), min(n_steps, (m + 1) * _PER_CHUNK - 1)
@@ -243,40 +187,10 @@ def _blocks(n_steps: int):
             yield m, k0, k1
 
 
-def run_open_loop(rig: BatchedRig, commands: np.ndarray, commands_opposing: np.ndarray | None = None
-                  ) -> dict[str, np.ndarray]:
-    """Drive every run of ``rig`` open loop after a reset, as ``VirtualRig.step(commands[k])`` would.
-
-    ``commands``, ``commands_opposing`` are ``(n_steps, n_runs)`` [V]; the result's ``(n_runs, n_steps + 1)``
-    arrays (column ``k`` at ``t_k``) are ``v_out_V``, ``v_out_opposing_V``, ``angle_deg``, ``angle_true_deg``,
-    ``wire_C``, ``fibre_C``, ``wire_opposing_C``, ``fibre_opposing_C``.
-    """
-    cmd = np.ascontiguousarray(commands, dtype=float)
-    n_steps, n_runs = cmd.shape
-    if n_runs != rig.n_runs:
-        raise ParameterError(f"commands are for {n_runs} runs, the rig has {rig.n_runs}")
-    opp = np.zeros_like(cmd) if commands_opposing is None else np.ascontiguousarray(commands_opposing, dtype=float)
-    if opp.shape != cmd.shape:
-        raise ParameterError("commands_opposing must have the shape of commands")
-    names = ("v_out_V", "v_out_opposing_V", "angle_deg", "angle_true_deg", "wire_C", "fibre_C",
-             "wire_opposing_C", "fibre_opposing_C")
-    rec = np.empty((8, n_runs, n_steps + 1))
-    rec[:3, :, 0] = rig.reset()
-    c = rig.arrays
-    rec[3:, :, 0] = np.degrees(c[:, core.ANGLE]), c[:, core.TW_A], c[:, core.TF_A], c[:, core.TW_B], c[:, core.TF_B]
-    for m, k0, k1 in _blocks(n_steps):
-        rig.refill(m)
-        _open_block(rig.arrays, cmd, opp, k0, k1, rec)
-    return dict(zip(names, rec))
-
-
 # =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
-    """The runs of a batch: ``runs``, ``labels``, ``time_s`` (of the longest run), ``n_samples`` (shorter runs are
-    padded with ``nan``), ``windows`` ``(n_runs, 2)``, ``signals`` (:data:`RECORDABLE` and ``theta_d_deg``, each
-    ``(n_runs, n_max)``), ``v_max_V``, ``wall_s``, and ``single``: the results of runs that ran one by one.
-    """
+    """The runs of a batch: ``signals`` ``(n_runs, n_max)`` (padded with ``nan``); ``single`` the runs run one by one."""
 
     runs: tuple[RunSpec, ...]
     labels: tuple[str, ...]
@@ -334,28 +248,6 @@ class BatchResult:
     def max_fibre_temperature_C(self) -> np.ndarray:
         """Highest true fibre temperature of every run [degC]."""
         return np.array([float(np.max(self.signal("fibre_C", i))) for i in range(self.n_runs)])
-
-    def plot(self, ax=None, runs: Sequence[int] | None = None, signal: str = "angle_deg"):
-        """Overlay ``signal`` of some runs (default up to 8) with their desired angles."""
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            _, ax = plt.subplots(figsize=(9, 4))
-        idx = list(range(min(self.n_runs, 8))) if runs is None else list(runs)
-        for j, i in enumerate(idx):
-            n = int(self.n_samples[i])
-            t = self.time_s[:n]
-            spec = self.runs[i]
-            ax.plot(t, self.signal(signal, i), lw=0.9, color=f"C{j % 10}",
-                    label=f"{self.labels[i]}, {spec.frequency_Hz:g} Hz, seed {spec.seed}")
-            if signal.startswith("angle"):
-                ax.plot(t, self.signal("theta_d_deg", i), lw=0.7, ls="--", color=f"C{j % 10}")
-        ax.set_xlabel("time [s]")
-        units = {"angle_deg": "angle [deg]", "angle_true_deg": "true angle [deg]", "fibre_C": "fibre [degC]",
-                 "wire_C": "winding [degC]", "v_in_V": "command [V]", "dT_est_K": "estimated rise [K]"}
-        ax.set_ylabel(units.get(signal, signal))
-        ax.legend(fontsize=7, loc="upper right")
-        return ax.figure
 
 
 # =========================================================================== the loop
@@ -424,7 +316,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
         sub = rec if len(fast) == len(runs) else np.ascontiguousarray(rec[:, sel])
         t_thd, n_fast = np.ascontiguousarray(thd[sel]), n_samples[sel]
         bar = open_bar(progress, n_max, f"{len(fast)} runs", unit="step", leave=False, mininterval=0.5)
-        for m, k0, k1 in _blocks(n_max):
+        for m, k0, k1 in noise_blocks(n_max):
             rig.refill(m)
             _closed_block(rig.arrays, P, S, EP, ES, t_thd, n_fast, k0, k1, state, sub, slots)
             bar.update(k1 - k0)
@@ -433,24 +325,10 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
     return dict(zip(record, rec)), thd, n_samples, np.array([w for _, w in timing]), tuple(labels), vmax, single, dt
 
 
-_PENDING: list = []  # the runs handed to forked workers (read, not pickled)
-
-
-def _batch_worker(bounds: tuple[int, int]) -> tuple:
-    runs, record = _PENDING[0]
-    out = _simulate(runs[bounds[0]:bounds[1]], record, False)
-    return out[:6] + ({k + bounds[0]: v for k, v in out[6].items()}, out[7])
-
-
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
-                   progress: ProgressLike = False, workers: int = 1) -> BatchResult:
-    """Run the paper's tracking experiment (section IV) for every :class:`RunSpec`.
-
-    Each run's result is that of :func:`tpf.loop.run` with ``VirtualRig(rig_params, seed, ambient=ambient_C,
-    camera=False)``: the paper's controllers and variants in one compiled loop, any other controller run by run.
-    ``record``: ``"all"`` (:data:`RECORDABLE`), ``"score"`` (the encoder angle, enough for
-    :meth:`BatchResult.rms` and :meth:`BatchResult.phase_lag_s`) or names; ``progress`` a bar over the steps
-    (:mod:`tpf.progress`, one process); ``workers`` processes share the runs (the result does not depend on it).
+                   progress: ProgressLike = False) -> BatchResult:
+    """The paper's tracking experiment (section IV) for every :class:`RunSpec`; ``record``: ``"all"``
+    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
     """
     runs = tuple(runs)
     if not runs:
@@ -459,29 +337,8 @@ def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
     unknown = set(record) - set(RECORDABLE)
     if unknown:
         raise ParameterError(f"cannot record {sorted(unknown)}; choose from {', '.join(RECORDABLE)}")
-    workers = check_workers(workers)
     t_start = time.perf_counter()
-    if workers > 1 and len(runs) >= 2 * workers:
-        edges = np.linspace(0, len(runs), workers + 1).round().astype(int)
-        _PENDING[:] = [(runs, record)]
-        try:
-            with process_pool(workers) as pool:   # its workers end with this process (SIGTERM, Ctrl-C)
-                parts = list(pool.map(_batch_worker, list(zip(edges[:-1].tolist(), edges[1:].tolist()))))
-        finally:
-            _PENDING.clear()
-        n_max = max(p[1].shape[1] for p in parts)
-
-        def pad(a):
-            return np.concatenate([a, np.full(a.shape[:-1] + (n_max - a.shape[-1],), np.nan)], axis=-1)
-
-        signals = {k: np.concatenate([pad(p[0][k]) for p in parts]) for k in record}
-        thd = np.concatenate([pad(p[1]) for p in parts])
-        n_samples, windows, vmax = (np.concatenate([p[i] for p in parts]) for i in (2, 3, 5))
-        labels = tuple(lb for p in parts for lb in p[4])
-        single = {k: v for p in parts for k, v in p[6].items()}
-        dt = parts[0][7]
-    else:
-        signals, thd, n_samples, windows, labels, vmax, single, dt = _simulate(runs, record, progress)
+    signals, thd, n_samples, windows, labels, vmax, single, dt = _simulate(runs, record, progress)
     signals["theta_d_deg"] = thd
     for j, n in enumerate(n_samples):
         for a in signals.values():

@@ -1,18 +1,9 @@
-"""The virtual rig: the paper's set-up (section III) simulated from physics, behind the :class:`~tpf.rig.Rig` protocol.
+"""The virtual rig: the paper's set-up (section III) simulated from physics (:mod:`tpf.rig.physics`, run by
+:mod:`tpf.rig.core`), behind the :class:`~tpf.rig.Rig` protocol.
 
-Each fibre has two thermal nodes, winding and fibre (:func:`tpf.rig.physics.node_rates`: Joule power through
-``R2``, the copper law, mixed convection, conduction, grey-body radiation); the light, overdamped joint
-obeys ``(b_A + b_B) dtheta/dt = c_A (T_f,A - T_0) - c_B (T_f,B - T_0) - (k_A + k_B) theta`` with stiffnesses
-softening with temperature (:func:`tpf.rig.physics.joint_rate`). The drive is held over a sample and the
-state advances by Heun's method (:mod:`tpf.rig.core`, compiled). A :class:`~tpf.params.RigStructure` adds
-terms (:mod:`tpf.rig.structures`).
-
-Instruments: DA board and amplifier (0..35 V, 3 A: a command outside is clipped and counted, a NaN or
-infinite one refused), bridges with noise, offset and a 16-bit AD board, a quantised encoder zeroed at
-reset, an optional camera. All noise comes from ``np.random.default_rng(seed)`` in chunks of
-:data:`tpf.rig.core.NOISE_CHUNK` normals. A fibre over ``RigParams.safe_ceiling_C`` warns
-(:class:`~tpf.errors.OverheatWarning`) once per run; at ``RigParams.damage_C`` the rig stops
-(:class:`~tpf.errors.FibreDamageError`). The true state (:attr:`VirtualRig.state`) is for evaluation only.
+Amplifier 0..35 V, 3 A (clipped and counted; NaN refused), noisy quantised bridges, encoder zeroed at reset,
+optional camera; noise from ``np.random.default_rng(seed)``. Over ``safe_ceiling_C`` it warns
+(:class:`~tpf.errors.OverheatWarning`), at ``damage_C`` it stops (:class:`~tpf.errors.FibreDamageError`).
 """
 
 from __future__ import annotations
@@ -34,27 +25,14 @@ from .physics import KELVIN, FibreConstants, convection_h
 __all__ = ["VirtualRig"]  # Reading, TrueState and Rig: tpf.rig.interface
 
 _DEG = 180.0 / math.pi
-
-
 _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __new__
 
 
 class VirtualRig:
-    """Simulation of the paper's rig (the module docstring has the physics).
+    """Simulation of the paper's rig (section III) behind the :class:`~tpf.rig.Rig` protocol.
 
-    ``params`` (default the calibrated rig); ``seed`` of ``np.random.default_rng``; ``ambient`` [degC], a
-    constant or a function of time [s] (default ``params.ambient_C``); ``camera`` fitted or not
-    (identification only); ``substeps`` per sample (1 is accurate to 0.01 K and 0.01 deg). A controller may use
-    ``sample_period_s`` and ``bridge`` (:class:`tpf.params.Bridge`, eq. 14), never ``params`` or ``state``.
-
-    Examples
-    --------
-    >>> rig = VirtualRig(seed=1)
-    >>> first = rig.reset()
-    >>> for _ in range(500):
-    ...     reading = rig.step(4.0)
-    >>> rig.state.fibre_C > 40
-    True
+    ``ambient`` [degC] a constant or a function of time; ``camera`` for identification only; ``substeps`` per
+    sample. A controller may use ``sample_period_s`` and ``bridge``, never ``params`` or ``state``.
     """
 
     def __init__(self, params: RigParams | None = None, seed: int = 0,
@@ -111,12 +89,9 @@ class VirtualRig:
 
     def _camera(self, ta: float) -> float:
         """The thermographic camera's reading of the active fibre [degC]: gain, offset, noise, resolution."""
-        ins = self.params.instruments
-        i = self._normals(1)
-        c = self._c
+        ins, i, c = self.params.instruments, self._normals(1), self._c
         tw_a, tf_a, normal = float(c[rigcore.TW_A]), float(c[rigcore.TF_A]), float(c[rigcore.NOISE + i])
-        w = ins.camera_wire_weight
-        surface = w * tw_a + (1.0 - w) * tf_a
+        surface = ins.camera_wire_weight * tw_a + (1.0 - ins.camera_wire_weight) * tf_a
         cam = ta + ins.camera_gain * (surface - ta) + ins.camera_offset_K + ins.camera_noise_K * normal
         res = ins.camera_resolution_K
         return round(cam / res) * res if res > 0 else cam
@@ -127,9 +102,7 @@ class VirtualRig:
         return Reading(va, vb, angle, self._camera(ta) if self.camera else math.nan)
 
     def _advance(self, x: list, va: float, vb: float, ta: float, h: float) -> None:
-        """One Heun step (:func:`tpf.rig.core.advance`) of ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` in place, on a
-        copy of the rig's array (for analyses that probe the integrator; the rig is untouched).
-        """
+        """One Heun step of ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` in place, on a copy of the rig's array."""
         c = self._c.copy()
         idx = [rigcore.TW_A, rigcore.TF_A, rigcore.TW_B, rigcore.TF_B, rigcore.TH]
         c[idx] = x[:5]
@@ -139,25 +112,18 @@ class VirtualRig:
     def _steady(self, f: FibreConstants, v: float, ta: float) -> tuple[float, float]:
         """Steady temperatures of one fibre under a constant drive (fixed point)."""
         tw = tf = ta
+        tak3 = (ta + KELVIN) ** 3
         for _ in range(50):
-            hw = hf = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
+            h = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
             R = f.resistance(tw)
             s = R + self._r2
-            p = v * v * R / (s * s)
-            tak = ta + KELVIN
-            gr_w = 4.0 * f.eps_sigma_w * tak**3
-            gr_f = 4.0 * f.eps_sigma_f * tak**3
-            gf = hf * f.af + f.g_end + gr_f
-            gw = hw * f.aw + f.g_lead + gr_w
+            gf = h * f.af + f.g_end + 4.0 * f.eps_sigma_f * tak3
+            gw = h * f.aw + f.g_lead + 4.0 * f.eps_sigma_w * tak3
             # series: fibre loss behind the wire-fibre contact, in parallel with the wire's own loss
-            g_total = gw + 1.0 / (1.0 / f.gwf + 1.0 / gf)
-            rise = p / g_total
-            tw_new = ta + rise
-            tf_new = ta + rise * f.gwf / (f.gwf + gf)
-            if abs(tw_new - tw) < 1e-12:
-                tw, tf = tw_new, tf_new
+            rise = v * v * R / (s * s) / (gw + 1.0 / (1.0 / f.gwf + 1.0 / gf))
+            tw, tw_old, tf = ta + rise, tw, ta + rise * f.gwf / (f.gwf + gf)
+            if abs(tw - tw_old) < 1e-12:
                 break
-            tw, tf = tw_new, tf_new
         return tw, tf
 
     # ------------------------------------------------------------------ interface
@@ -189,12 +155,7 @@ class VirtualRig:
         return self._read(v_a, 0.0, ta)
 
     def step(self, v_in: float, v_in_opposing: float = 0.0) -> Reading:
-        """Apply the drives [V] for one sample period; return the reading at its end.
-
-        A NaN or infinite drive raises :class:`~tpf.errors.ParameterError`; one outside the supply range is
-        clipped and counted (:attr:`protection`); damage raises :class:`~tpf.errors.FibreDamageError` and
-        the rig refuses to step until :meth:`reset`. (Each rig binds the closure of :meth:`_make_step` here.)
-        """
+        """Apply the drives [V] for one sample; return the reading at its end (NaN refused, out of range clipped)."""
         return self._make_step()(v_in, v_in_opposing)
 
     @property
@@ -226,8 +187,7 @@ class VirtualRig:
         return f"the amplifier clipped {n} command{'s' * (n != 1)} so far; " if n else ""
 
     def _volts(self, value, name: str) -> float:
-        """A command that ``float()`` refused: a whole number too large for a float is the largest float
-        (finite: the amplifier clips it); anything else is refused."""
+        """A command ``float()`` refused: a huge integer is the largest float (clipped), anything else refused."""
         if isinstance(value, numbers.Integral):
             return sys.float_info.max if value > 0 else -sys.float_info.max
         try:
@@ -295,12 +255,8 @@ class VirtualRig:
 
         return step
 
-    #: Names of the values :meth:`snapshot` returns, in order.
-    SNAPSHOT_FIELDS = ("wire_C", "fibre_C", "wire_opposing_C", "fibre_opposing_C", "angle_rad",
-                       "v_applied_V", "v_applied_opposing_V")
-
     def snapshot(self) -> list[float]:
-        """The true state as a plain list (:attr:`SNAPSHOT_FIELDS`), cheap (each rig binds its state's ``tolist``)."""
+        """The true state as a plain list (wire, fibre, opposing wire and fibre [degC], angle [rad], drives [V]), cheap (each rig binds its state's ``tolist``)."""
         return self._state.tolist()
 
     @property
