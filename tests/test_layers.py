@@ -39,7 +39,7 @@ HEAVY = ("scipy", "casadi", "rerun", "tqdm", "filterpy", "matplotlib", "sympy")
 #: most lines of ``tpf/**/*.py`` (``wc -l``: docstrings and blank lines included)
 LINE_BUDGET = 7500
 #: the subpackages a chapter may import from (names in their ``__all__``)
-PUBLIC = ("models", "rig", "control", "data", "paper")
+PUBLIC = ("models", "rig", "control", "data", "paper", "uncertainty")
 
 
 def module_name(path: Path) -> str:

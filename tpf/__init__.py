@@ -35,19 +35,21 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".errors": ("FibreDamageError", "OverheatWarning", "ParameterError", "TPFError"),
     ".experiments": ("desired_angle_deg", "generate_identification_data", "run_step_experiment", "step_voltage",
                      "trial_seed"),
-    ".identify": ("IdentificationResult", "identify"),
+    ".identify": ("IdentificationResult", "identify", "nominal_pair_stiffness", "identify_two_node", "trial_signals",
+                  "TwoNodeFit"),
     ".loop": ("RunResult", "plot_runs", "run", "tracking_run", "DEFAULT_PERIODS", "SCORED_PERIODS"),
     ".models": ("AngleInverse", "feedforward_input", "saturate"),
     ".params": ("AngleModel", "Bridge", "ControllerConfig", "FibreParams", "Instruments", "RigParams", "RigStructure",
-                "ThermalModel"),
+                "ThermalModel", "COPPER_TCR_PER_K"),
     ".record": ("notebook_viewer", "save_rrd"),
     ".rig": ("Reading", "Rig", "VirtualRig"),
     ".rig.structures": ("variant_params",),
     ".selection": ("ModelSelection", "select_angle_model"),
+    ".two_node": ("SensorModel", "TwoNodeModel"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 #: the public subpackages, loaded on first use too
-_SUBPACKAGES = ("models", "rig", "control", "data", "paper")
+_SUBPACKAGES = ("models", "rig", "control", "data", "paper", "uncertainty")
 
 __all__ = [*_WHERE, "paper", "__version__"]
 
