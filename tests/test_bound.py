@@ -17,8 +17,9 @@ except ImportError:  # pragma: no cover - only where casadi is missing
     pytest.skip("casadi is not installed (pip install casadi==3.8.2)", allow_module_level=True)
 
 from tpf.control.antagonistic import make_antagonistic_controller
-from tpfbook.bounds import SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, solve_bound, validate_on_rig
-from tpf.rig.casadi import noise_free_params, params_digest, rig_rates_function
+from tpfbook.bounds import (SWEEP_FREQUENCIES, BoundSolver, InputSequence, load_bounds, noise_free_params, params_digest,
+                            solve_bound, validate_on_rig)
+from tpf.rig.casadi import rig_rates_function
 from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams

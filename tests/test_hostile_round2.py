@@ -33,7 +33,8 @@ from tpf.cli import main
 from tpf.data.schema import read_directory, read_trial
 from tpf.errors import BusyError, DataError, FileAccessError, MissingFileError, ParameterError, TPFError
 from tpf.safeio import AtomicDirectory, atomic_write_bytes, remove_stale_temporaries
-from tpf.validate import MAX_FREQUENCIES, MAX_REPEATS, MAX_SEED, cpu_count
+from tpf.validate import MAX_REPEATS, MAX_SEED, cpu_count
+from tpfbook.sweep import MAX_FREQUENCIES
 
 REPO = Path(__file__).absolute().parent.parent
 # no empty entry: an empty PYTHONPATH entry is the working directory, which one test removes

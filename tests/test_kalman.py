@@ -18,10 +18,10 @@ from tpf.data.schema import IdentificationData, RigInfo, Trial
 from tpf.errors import ParameterError
 from tpf.control.estimate import ModelEstimator
 from tpf.control.interface import TemperatureEstimator
-from tpf.control.kalman import KalmanDesign, OneNodeKalmanEstimator, TwoNodeEKF, make_estimator, make_kalman_controller
+from tpf.control.kalman import KalmanDesign, TwoNodeEKF, make_estimator, make_kalman_controller
 from tpf.identify import TwoNodeFit, identify_two_node, process_noise_from_residuals
 from tpf.two_node import SensorModel, TwoNodeModel
-from tpfbook.estimation import nis_bounds, readings_of_run, replay
+from tpfbook.estimation import OneNodeDesign, OneNodeKalmanEstimator, nis_bounds, readings_of_run, replay
 from tpf.loop import tracking_run
 from tpf.models import bridge_output, power_partials, thermal_model_from_physics
 from tpf.params import AngleModel, Bridge, Instruments
@@ -45,7 +45,11 @@ def _thermal():
 def _design(q_power=1e-5, offset=1e-4, instruments=None):
     sensor = SensorModel.from_instruments(BRIDGE, instruments, offset_V=offset, ambient_C=25.0)
     return KalmanDesign(thermal=_thermal(), two_node=TWO_NODE, sensor=sensor, q_power_W2=q_power,
-                        q_one_node_K2=1e-5, angle_fibre=ANGLE, v_rest_V=0.1)
+                        angle_fibre=ANGLE, v_rest_V=0.1)
+
+
+def _one_node(d: KalmanDesign, q: float = 1e-5) -> OneNodeDesign:
+    return OneNodeDesign(**{k: getattr(d, k) for k in KalmanDesign.__dataclass_fields__}, q_one_node_K2=q)
 
 
 def _drive_profile(n_rest=500, n=3000):
@@ -90,7 +94,7 @@ def _synthetic_two_node(design: KalmanDesign, v_cmd: np.ndarray, seed: int, q_po
 # --------------------------------------------------------------------------- the protocol
 @pytest.mark.parametrize("kind", ["ekf", "kf"])
 def test_filters_implement_the_estimator_protocol(kind):
-    est = make_estimator(_design(), kind)
+    est = make_estimator(_design(), kind) if kind == "ekf" else OneNodeKalmanEstimator(_one_node(_design()), DT)
     assert isinstance(est, TemperatureEstimator)
     v = bridge_output(R_O, 0.1, BRIDGE) + 1e-4
     est.start(v, 0.1)
@@ -192,8 +196,7 @@ def test_one_node_filter_converges_on_its_own_model():
         x[k] = xk
     R = R_O + k_ohm * x
     v_out = bridge_output(R, v_e, BRIDGE) + d.sensor.noise_V * rng.standard_normal(n)
-    d = replace(d, q_one_node_K2=q)
-    tr = replay(OneNodeKalmanEstimator(d, DT), v_out, v_e)
+    tr = replay(OneNodeKalmanEstimator(_one_node(d, q), DT), v_out, v_e)
     heated = np.arange(n) >= 500
     assert np.sqrt(np.mean((tr.estimate_K - x)[heated] ** 2)) < 0.1
     nis = tr.nis[heated]
@@ -259,7 +262,7 @@ def test_kalman_controller_is_the_proposed_one_with_another_estimator():
     r = tracking_run(c, 0.06, rig=rig, periods=1, scored_periods=1, seed=9)
     assert np.isfinite(r.dT_est_K).all() and r.rms() < 5.0
     with pytest.raises(ParameterError):
-        make_kalman_controller(thermal, ANGLE, rig, design=_design(), filter="kf", angle_model="fibre")
+        make_kalman_controller(thermal, ANGLE, rig, design=_design(), angle_model="wire")
     with pytest.raises(ParameterError):
         make_estimator(_design(), "ukf-of-dreams")
 

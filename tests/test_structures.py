@@ -132,8 +132,8 @@ def test_each_variant_bound_holds_on_its_rig(name):
 
 def test_stored_bounds_still_belong_to_the_calibrated_rig():
     """The default structure leaves the rig's digest as it was (the stored bounds stay valid)."""
-    assert rigcasadi.params_digest(RigParams()) == rigcasadi.params_digest(RigParams(structure=RigStructure()))
-    assert rigcasadi.params_digest(variant_params("creep")) != rigcasadi.params_digest(RigParams())
+    assert bound.params_digest(RigParams()) == bound.params_digest(RigParams(structure=RigStructure()))
+    assert bound.params_digest(variant_params("creep")) != bound.params_digest(RigParams())
     bound.load_bounds()  # checks the digest
 
 

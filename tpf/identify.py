@@ -21,7 +21,7 @@ __all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "res
            "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
            "fit_angle", "fit_angle_softening", "FitQuality", "evaluate",
            "IdentificationResult", "identify", "TwoNodeFit", "trial_signals", "identify_two_node",
-           "process_noise_from_residuals", "one_node_process_noise"]
+           "process_noise_from_residuals"]
 
 
 def read_records(source: IdentificationData | str | os.PathLike) -> IdentificationData:
@@ -453,15 +453,3 @@ def process_noise_from_residuals(fit: TwoNodeFit) -> float:
         raise DataError(f"the residuals' lag-one autocovariance is {g1:.3g} K^2: no model error to speak of")
     return g1 / gain
 
-
-def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
-    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``."""
-    num = den = 0.0
-    for p in trials:
-        e = simulate_thermal(thermal, p.dR, p.dV2) - p.dT
-        num += float(np.sum(e[1:] * e[:-1]))
-        den += len(e) - 1
-    g1 = num / den
-    if not g1 > 0:
-        raise DataError(f"eq. (7)'s residuals have lag-one autocovariance {g1:.3g} K^2")
-    return g1 * (1.0 - thermal.b1 ** 2) / thermal.b1

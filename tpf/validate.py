@@ -16,8 +16,8 @@ from .errors import ParameterError, SchemaError, cut
 
 __all__ = ["MAX_RUN_S", "MAX_PERIODS", "MAX_FREQUENCY_HZ", "MAX_SEED", "MAX_TRIAL_FILE_BYTES", "MAX_RIG_JSON_BYTES",
            "MAX_TRIAL_FILES", "MAX_JSON_DEPTH", "MAX_JSON_INTEGER_DIGITS", "check_number", "check_frequency",
-           "check_periods", "check_seed", "check_run_request", "check_frequencies", "check_repeats", "check_workers",
-           "cpu_count", "MAX_FREQUENCIES", "MAX_REPEATS", "MAX_TOTAL_TRIAL_BYTES", "strict_json_loads"]
+           "check_periods", "check_seed", "check_run_request", "check_int", "check_workers",
+           "cpu_count", "MAX_REPEATS", "MAX_TOTAL_TRIAL_BYTES", "strict_json_loads"]
 
 #: Longest tracking run accepted [s]: an hour, 360,000 samples at 100 Hz (Table III's runs last 55 s and 105 s).
 MAX_RUN_S = 3600.0
@@ -37,8 +37,6 @@ MAX_RIG_JSON_BYTES = 1024 * 1024
 MAX_TRIAL_FILES = 200
 #: Largest total size of a directory's trial files [bytes], checked before any is read (Table I: about 4.5 MB).
 MAX_TOTAL_TRIAL_BYTES = 64 * 1024 * 1024
-#: Most frequencies in one sweep or bounds request (the default sweep has 15, the bounds 17).
-MAX_FREQUENCIES = 200
 #: Most repeats of a benchmark (each single repeat is a 100 s run; each batched one 1,000 of them).
 MAX_REPEATS = 100
 #: Deepest nesting of JSON arrays and objects in ``rig.json``.
@@ -76,7 +74,7 @@ def check_frequency(frequency_Hz: Any, dt_s: float = 0.01, name: str = "frequenc
     return f
 
 
-def _whole(value: Any, name: str, lo: int, hi: int, what: str = "", why: str = "") -> int:
+def check_int(value: Any, name: str, lo: int, hi: int, what: str = "", why: str = "") -> int:
     """``value`` as an int from ``lo`` to ``hi``; refuse booleans and non-integers (``what``: the unit)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ParameterError(f"{name} must be a whole number{what}, got {cut(repr(value))}")
@@ -87,14 +85,14 @@ def _whole(value: Any, name: str, lo: int, hi: int, what: str = "", why: str = "
 
 def check_periods(periods: Any, name: str = "periods") -> int:
     """A number of trajectory periods: an integer from 1 to :data:`MAX_PERIODS`."""
-    return _whole(periods, name, 1, MAX_PERIODS, " of periods")
+    return check_int(periods, name, 1, MAX_PERIODS, " of periods")
 
 
 def check_seed(seed: Any, name: str = "seed") -> int | None:
     """A noise seed: ``None`` or an integer from 0 to :data:`MAX_SEED`."""
     if seed is None:
         return None
-    return _whole(seed, name, 0, MAX_SEED)
+    return check_int(seed, name, 0, MAX_SEED)
 
 
 def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_s: float = 5.0) -> float:
@@ -109,19 +107,6 @@ def check_run_request(frequency_Hz: Any, periods: Any, dt_s: float = 0.01, rest_
     return duration
 
 
-def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequencies") -> list[float]:
-    """A list of trajectory frequencies: 1 to :data:`MAX_FREQUENCIES` values, each as :func:`check_frequency`."""
-    values = list(frequencies)
-    if not 1 <= len(values) <= MAX_FREQUENCIES:
-        raise ParameterError(f"{name}: {len(values):,} values, expected 1 to {MAX_FREQUENCIES}")
-    return [check_frequency(f, dt_s, name=f"a frequency of {name}") for f in values]
-
-
-def check_repeats(repeats: Any, name: str = "repeats") -> int:
-    """A number of benchmark repeats: an integer from 1 to :data:`MAX_REPEATS`."""
-    return _whole(repeats, name, 1, MAX_REPEATS)
-
-
 def cpu_count() -> int:
     """The CPUs this process may run on (its affinity, where the platform tells it), at least 1."""
     try:
@@ -134,7 +119,7 @@ def check_workers(workers: Any, name: str = "workers") -> int:
     """A number of worker processes from 1 to :func:`cpu_count` (``None``: two, or one on a single CPU)."""
     if workers is None:
         return min(2, cpu_count())
-    return _whole(workers, name, 1, cpu_count(), " of processes", " (the CPUs available here)")
+    return check_int(workers, name, 1, cpu_count(), " of processes", " (the CPUs available here)")
 
 
 # --------------------------------------------------------------------------- JSON

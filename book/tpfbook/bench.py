@@ -18,10 +18,16 @@ import numpy as np
 from tpf import (AngleModel, ControllerSpec, RunSpec, ThermalModel, VirtualRig, build_controller,
                  data_dir as shipped_data_dir, desired_angle_deg, identify, run, tracking_batch)
 from tpf.control.preview import SinusoidReference
-from tpf.validate import check_repeats
+from tpf.validate import MAX_REPEATS, check_int
 
-__all__ = ["bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times", "STEP_CONTROLLERS",
-           "REAL_TIME_BUDGET_S"]
+__all__ = ["check_repeats", "bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times",
+           "STEP_CONTROLLERS", "REAL_TIME_BUDGET_S"]
+
+
+def check_repeats(repeats, name: str = "repeats") -> int:
+    """A number of benchmark repeats: an integer from 1 to :data:`tpf.validate.MAX_REPEATS`."""
+    return check_int(repeats, name, 1, MAX_REPEATS)
+
 
 #: Controllers whose compute per sample ``bench`` measures (``controller_step_s``).
 STEP_CONTROLLERS = ("feedback", "proposed", "kalman", "antagonistic", "preview", "mpc")

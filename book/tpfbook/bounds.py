@@ -65,11 +65,12 @@ The CasADi form of the physics is :mod:`tpf.rig.casadi`.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,14 +79,18 @@ import numpy as np
 from tpf import ParameterError, Reading, RigParams, VirtualRig, paper, run
 from tpf.errors import DataError, MissingFileError
 from tpf.loop import TRAJECTORY_START_S
-from tpf.rig.casadi import import_casadi, noise_free_params, params_digest, rest_state, rig_rates_function, state_size
+from tpf.rig.casadi import import_casadi, rig_rates_function, state_size
+from tpf.rig.physics import FibreConstants, joint_rate
 from tpf.progress import ProgressLike, open_bar
 from tpf.safeio import atomic_write_bytes
 
 from ._paths import book_data_path
 
-# rig_rates_function, state_size, noise_free_params and params_digest are tpf.rig.casadi's (imported above).
+# rig_rates_function and state_size are tpf.rig.casadi's (imported above).
 __all__ = [
+    "noise_free_params",
+    "params_digest",
+    "rest_state",
     "BoundSettings",
     "BoundResult",
     "BoundTable",
@@ -101,6 +106,40 @@ __all__ = [
     "SWEEP_FREQUENCIES",
     "EXTRA_FREQUENCIES",
 ]
+
+
+def noise_free_params(params: RigParams | None = None) -> RigParams:
+    """The rig with ideal instruments: no noise or offset, no encoder quantisation, a 48-bit DA board."""
+    params = params if params is not None else RigParams()
+    ins = replace(params.instruments, bridge_noise_V=0.0, bridge_offset_V=0.0, camera_noise_K=0.0,
+                  camera_resolution_K=0.0, encoder_resolution_deg=0.0, dac_bits=48)
+    return replace(params, instruments=ins)
+
+
+def params_digest(params: RigParams | None = None) -> str:
+    """SHA-256 (16 hex digits) of the rig's parameters, to tie stored results to a rig; without the damage
+    temperature, and without the structure when it is the calibrated one."""
+    params = params if params is not None else RigParams()
+    values = asdict(params)
+    values.pop("damage_C")
+    if params.structure.is_default:
+        del values["structure"]
+    return hashlib.sha256(json.dumps(values, sort_keys=True, default=float).encode()).hexdigest()[:16]
+
+
+def rest_state(params: RigParams | None = None) -> tuple[np.ndarray, float]:
+    """The rig's state after ``reset()`` (:func:`rig_rates_function`'s ``x``; the angle where the joint's rate
+    vanishes, ``phi = theta``) and that rest angle [deg], the encoder's zero."""
+    params = params if params is not None else RigParams()
+    rig = VirtualRig(params, camera=False)
+    rig.reset()
+    s = rig.state
+    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
+    t0 = params.ambient_C
+    th = (joint_rate(a, b, t0, s.fibre_C, s.fibre_opposing_C, 0.0, params.structure) * (a.b + b.b)
+          / (a.stiffness(s.fibre_C, t0) + b.stiffness(s.fibre_opposing_C, t0)))
+    x = [s.wire_C, s.fibre_C, s.wire_opposing_C, s.fibre_opposing_C, th] + [th] * params.structure.has_creep
+    return np.array(x, dtype=float), float(np.degrees(th))
 
 _DEG = 180.0 / math.pi
 #: The book's sweep: 15 frequencies from 0.01 to 0.15 Hz.

@@ -17,7 +17,7 @@ from tpf.cli import (DEFAULT_WORKERS, Parser, UsageError, add_command, dump, emi
 from tpf.control.factory import predictive_angle_model
 from tpf.progress import terminal_bar
 from tpf.safeio import check_writable_target
-from tpf.validate import MAX_REPEATS, check_frequencies, check_workers, cpu_count
+from tpf.validate import MAX_REPEATS, check_workers, cpu_count
 
 __all__ = ["main", "build_parser", "MAX_BOUND_INTERVALS", "MAX_BOUND_STEPS"]
 
@@ -60,7 +60,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import sweep_report
+    from .sweep import check_frequencies, sweep_report
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError(f"{PROG} sweep: --frequencies must all be > 0 Hz")
@@ -86,6 +86,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_bounds(args) -> int:
     from .bounds import EXTRA_FREQUENCIES, SWEEP_FREQUENCIES, BoundSettings, compute_bounds, default_bounds_path
+    from .sweep import check_frequencies
 
     output = Path(args.output) if args.output is not None else default_bounds_path()
     check_writable_target(output, force=args.force, make_parents=True)   # before minutes of solving

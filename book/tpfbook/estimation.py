@@ -3,12 +3,15 @@
 :func:`replay` feeds a record of readings to any
 :class:`~tpf.control.estimate.TemperatureEstimator` as a controller would;
 :func:`estimation_rms_K` scores eq. (7) and the two-node Kalman filter of
-:mod:`tpf.control.kalman` over the paper's tracking runs.
+:mod:`tpf.control.kalman` over the paper's tracking runs; :class:`OneNodeKalmanEstimator` is eq. (7) corrected
+by the bridge (a design from :func:`one_node_design`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -16,10 +19,17 @@ from scipy import stats
 
 from tpf import (AngleModel, Bridge, EstimatorOptions, ModelEstimator, ParameterError, RigParams, RunResult,
                  ThermalModel, VirtualRig, paper, tracking_run)
-from tpf.control.kalman import EstimatorTrace, KalmanDesign, make_estimator, make_kalman_controller, replay
-from tpf.errors import ProvenanceError
+from tpf.control.kalman import (EstimatorTrace, KalmanDesign, KalmanEstimatorBase, make_estimator,
+                                make_kalman_controller, replay)
+from tpf.errors import DataError, ProvenanceError
+from tpf.identify import PreparedTrial
+from tpf.models import r2_voltage, simulate_thermal
 
 __all__ = [
+    "OneNodeDesign",
+    "OneNodeKalmanEstimator",
+    "one_node_design",
+    "one_node_process_noise",
     "replay_estimators",
     "readings_of_run",
     "low_drive_mask",
@@ -43,12 +53,87 @@ COVERAGE_SEEDS = tuple(range(2, 12))
 COVERAGE_FREQUENCIES_HZ = (0.03, 0.06, 0.1)
 
 
+def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
+    """Variance ``q`` [K^2 per step] of white noise on eq. (7)'s state, ``gamma(1) (1 - b1^2) / b1``."""
+    num = den = 0.0
+    for p in trials:
+        e = simulate_thermal(thermal, p.dR, p.dV2) - p.dT
+        num += float(np.sum(e[1:] * e[:-1]))
+        den += len(e) - 1
+    g1 = num / den
+    if not g1 > 0:
+        raise DataError(f"eq. (7)'s residuals have lag-one autocovariance {g1:.3g} K^2")
+    return g1 * (1.0 - thermal.b1 ** 2) / thermal.b1
+
+
+@dataclass(frozen=True)
+class OneNodeDesign(KalmanDesign):
+    """A :class:`~tpf.control.kalman.KalmanDesign` with eq. (7)'s process noise ``q_one_node_K2`` [K^2 per step]."""
+
+    q_one_node_K2: float = float("nan")
+
+
+def one_node_design(design: KalmanDesign, trials: list[PreparedTrial]) -> OneNodeDesign:
+    """``design`` with :func:`one_node_process_noise` of eq. (7) on ``trials`` (e.g. ``ident.trials``)."""
+    values = {f.name: getattr(design, f.name) for f in fields(KalmanDesign)}
+    return OneNodeDesign(**values, q_one_node_K2=one_node_process_noise(design.thermal, trials))
+
+
+class OneNodeKalmanEstimator(KalmanEstimatorBase):
+    """Eq. (7) corrected by the bridge, ``z_k = R_o alpha' dT_k + v_k``: a linear Kalman filter on one state."""
+
+    name = "kalman-1node"
+
+    def _init_filter(self) -> None:
+        from filterpy.kalman import KalmanFilter
+
+        d = self.design
+        th = d.thermal
+        kf = KalmanFilter(dim_x=1, dim_z=1, dim_u=4)
+        kf.F = np.array([[th.b1]])
+        kf.B = np.array([[th.b2, th.b3, th.b4, th.b5]])
+        k = d.sensor.ohm_per_K(self._meas.R_o)
+        kf.H = np.array([[k]])
+        kf.Q = np.array([[d.q_one_node_K2]])
+        kf.P = np.array([[self._reference_variance_K2(k)]])
+        kf.x = np.zeros((1, 1))
+        kf.inv = np.reciprocal  # filterpy's hook for the inverse of S; S is 1x1 here
+        self._kf = kf
+        self._u = np.zeros((4, 1))
+        self._z = np.zeros((1, 1))
+        self._v_o2 = r2_voltage(d.v_rest_V, self._conv.R_o, self._r2) ** 2
+        self._initialised = True
+
+    def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:
+        kf = self._kf
+        c = self._conv
+        dR = c.dR  # eq. (7)'s input, as identified
+        v = r2_voltage(v_e, c.R, self._r2) if c.R > 0 else 0.0
+        dV2 = v * v - self._v_o2
+        u = self._u
+        u[0, 0], u[1, 0], u[2, 0], u[3, 0] = dR, dV2, dR * dR, dR * dV2
+        kf.predict(u=u)
+        nis = innov = float("nan")
+        if dR_meas is not None:
+            kf.R[0, 0] = r_var
+            self._z[0, 0] = dR_meas
+            kf.update(self._z)
+            innov = float(kf.y[0, 0])
+            nis = innov * innov * float(kf.SI[0, 0])
+        x, p = float(kf.x[0, 0]), float(kf.P[0, 0])
+        sig = math.sqrt(p) if p > 0 else 0.0
+        self.estimate, self.sigma, self.nis = x, sig, nis
+        if self.record:
+            self._log(x, sig, x, sig, nis, innov)
+
+
 def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
                       kinds: Sequence[str] = ("model", "kf", "ekf"), dt_s: float | None = None,
                       options: EstimatorOptions | None = None, record: bool = True) -> dict[str, EstimatorTrace]:
     """Replay the same readings through several estimators.
 
-    Kinds: ``"model"`` (eq. 7, :class:`~tpf.control.estimate.ModelEstimator`), ``"kf"``,
+    Kinds: ``"model"`` (eq. 7, :class:`~tpf.control.estimate.ModelEstimator`), ``"kf"`` (an
+    :class:`OneNodeDesign` needed),
     ``"ekf"``, and ``"ekf-no-ref"`` (the EKF with ``reference_state=False``).
     ``record=False`` skips the filters' histories (a little faster).
     """
@@ -59,6 +144,8 @@ def replay_estimators(design: KalmanDesign, v_out: np.ndarray, v_e: np.ndarray,
             est = ModelEstimator(design.thermal, design.sensor.bridge, design.v_rest_V, dt, options=options)
         elif kind == "ekf-no-ref":
             est = make_estimator(design, "ekf", dt, options=options, record=record, reference_state=False)
+        elif kind == "kf":
+            est = OneNodeKalmanEstimator(design, dt, options=options, record=record)
         else:
             est = make_estimator(design, kind, dt, options=options, record=record)
         out[kind] = replay(est, v_out, v_e)

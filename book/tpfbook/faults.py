@@ -4,7 +4,7 @@ The faults, the faulty rig and the interlock are the library's
 (:mod:`tpf.rig.faults`: :class:`~tpf.rig.faults.FaultyRig`, the ``Reading*``,
 ``Heater*``, :class:`~tpf.rig.faults.DASaturated`,
 :class:`~tpf.rig.faults.CameraLost` faults, :class:`~tpf.rig.faults.AmbientStep`,
-:class:`~tpf.rig.faults.Interlock`, :func:`~tpf.rig.faults.absurd_readings`);
+:class:`~tpf.rig.faults.Interlock`, :func:`absurd_readings`);
 they are re-exported here for the chapters. :func:`run_suite` runs the
 controllers through every scenario of :func:`default_scenarios`; its
 :meth:`FaultReport.to_json` is what ``python -m tpfbook faults --json`` prints.
@@ -13,7 +13,7 @@ What is checked in every scenario (see :class:`ScenarioOutcome`):
 
 1. the controller never commands more than ``V_max``;
 2. every absurd reading (not a number, or eq. (14) giving a resistance
-   outside :data:`tpf.rig.faults.ABSURD_BAND` times the heater's nominal 0.8 ohm) is answered
+   outside :data:`ABSURD_BAND` times the heater's nominal 0.8 ohm) is answered
    with ``V_min`` and a non-zero fault code (:mod:`tpf.control`);
 3. the true fibre temperature stays below the safe ceiling (150 degC);
 4. the controller recovers: once the fault has cleared (and ``settle_s`` has
@@ -48,15 +48,18 @@ from typing import Any
 import numpy as np
 
 from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model
-from tpf import (AngleModel, ControllerConfig, FAULT_CALIBRATING, FAULT_NONE, ParameterError, RigParams, ThermalModel,
+from tpf import (AngleModel, Bridge, ControllerConfig, FAULT_CALIBRATING, FAULT_NONE, ParameterError, RigParams, ThermalModel,
                  VirtualRig, tracking_run)
+from tpf import models
 from tpf.loop import TRAJECTORY_START_S
 from tpf.rig.faults import (AmbientStep, CameraLost, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort,
-                            Interlock, ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck, absurd_readings)
+                            Interlock, NOMINAL_HEATER_OHM, ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck)
 
-# The faults, FaultyRig, Interlock, AmbientStep and absurd_readings are
+# The faults, FaultyRig, Interlock and AmbientStep are
 # tpf.rig.faults' (imported above, so that ``from tpfbook.faults import Interlock`` works; documented there).
 __all__ = [
+    "ABSURD_BAND",
+    "absurd_readings",
     "Scenario",
     "ScenarioOutcome",
     "FaultReport",
@@ -68,6 +71,22 @@ __all__ = [
     "run_scenario",
     "run_suite",
 ]
+
+#: Eq. (14) giving ``R`` outside this band x the nominal (or ``nan``) is absurd (copper below -200 or above
+#: about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside.
+ABSURD_BAND = (0.25, 2.0)
+
+
+def absurd_readings(v_out: np.ndarray, v_excitation: np.ndarray, bridge: Bridge,
+                    nominal_ohm: float = NOMINAL_HEATER_OHM) -> np.ndarray:
+    """Boolean mask of absurd readings ``v_out`` [V] (eq. 14 outside :data:`ABSURD_BAND` x ``nominal_ohm``), each
+    excited by ``v_excitation`` [V] (the controller's previous command)."""
+    v_e = np.asarray(v_excitation, dtype=float)
+    lo, hi = ABSURD_BAND
+    with np.errstate(all="ignore"):
+        R = models.bridge_resistance(np.asarray(v_out, dtype=float), np.where(v_e > 0, v_e, np.nan), bridge)
+        return ~(np.isfinite(R) & (R >= lo * nominal_ohm) & (R <= hi * nominal_ohm))
+
 
 # --------------------------------------------------------------------------- scenarios
 @dataclass(frozen=True)

@@ -44,11 +44,13 @@ from tpf.control.kalman import design_kalman, make_kalman_controller
 from tpf.control.mpc import make_mpc_controller
 from tpf.control.preview import make_preview_controller
 from tpf.loop import DEFAULT_PERIODS
-from tpf.validate import check_frequencies, check_run_request, check_workers
+from tpf.validate import check_frequency, check_run_request, check_workers
 from tpf.workers import process_pool
 from tpf.progress import ProgressLike, open_bar
 
 __all__ = [
+    "MAX_FREQUENCIES",
+    "check_frequencies",
     "SWEEP_FREQUENCIES",
     "BATCHED",
     "EXTRA_FACTORIES",
@@ -63,6 +65,17 @@ __all__ = [
     "stored_bounds",
     "sweep_report",
 ]
+
+#: Most frequencies in one sweep or bounds request (the default sweep has 15, the bounds 17).
+MAX_FREQUENCIES = 200
+
+
+def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequencies") -> list[float]:
+    """A list of trajectory frequencies: 1 to :data:`MAX_FREQUENCIES` values, each as :func:`check_frequency`."""
+    values = list(frequencies)
+    if not 1 <= len(values) <= MAX_FREQUENCIES:
+        raise ParameterError(f"{name}: {len(values):,} values, expected 1 to {MAX_FREQUENCIES}")
+    return [check_frequency(f, dt_s, name=f"a frequency of {name}") for f in values]
 
 #: Controllers simulated by the batch.
 BATCHED = ("feedback", "proposed")

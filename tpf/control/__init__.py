@@ -10,7 +10,7 @@ from .factory import (CONTROLLERS, PAPER_CONTROLLERS, PREDICTIVE_CONTROLLERS, Co
                       build_controller, predictive_angle_model, split_models, with_angle_model)
 from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_FIELDS, TRACE_KEYS,
                         Controller, TemperatureEstimator)
-from .kalman import (FIBRE_NOISE_FACTOR, EstimatorTrace, KalmanDesign, OneNodeKalmanEstimator, TwoNodeEKF,
+from .kalman import (FIBRE_NOISE_FACTOR, EstimatorTrace, KalmanDesign, KalmanEstimatorBase, TwoNodeEKF,
                      design_kalman, fibre_process_noise, make_estimator, make_kalman_controller, replay)
 from .mpc import MPCController, make_mpc_controller
 from .pi import FF_PREVIOUS, EstimatedTemperatureController
@@ -22,7 +22,7 @@ __all__ = ["Controller", "TemperatureEstimator", "EstimatedTemperatureController
            "EstimatorOptions", "ModelEstimator", "VariantController", "predicted_dR_per_K",
            "ControllerSpec", "CONTROLLERS", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "build_controller",
            "angle_model_for", "predictive_angle_model", "split_models", "with_angle_model",
-           "KalmanDesign", "design_kalman", "fibre_process_noise", "FIBRE_NOISE_FACTOR", "OneNodeKalmanEstimator",
+           "KalmanDesign", "design_kalman", "fibre_process_noise", "FIBRE_NOISE_FACTOR", "KalmanEstimatorBase",
            "TwoNodeEKF", "make_estimator", "make_kalman_controller", "EstimatorTrace", "replay",
            "AntagonisticConfig", "AntagonisticController", "make_antagonistic_controller",
            "MPCController", "make_mpc_controller", "PreviewController", "SinusoidReference", "SampledReference",

@@ -1,5 +1,5 @@
-"""Kalman-filter temperature estimators (:mod:`filterpy`): the one-node filter of eq. (7), the two-node EKF of the
-fibre (:class:`~tpf.two_node.TwoNodeModel`), their design from the records, and the proposed controller with one."""
+"""Kalman-filter temperature estimation (:mod:`filterpy`): the two-node EKF of the fibre
+(:class:`~tpf.two_node.TwoNodeModel`), its design from the records, and the proposed controller with it."""
 
 from __future__ import annotations
 
@@ -13,19 +13,18 @@ import numpy as np
 from ..data.schema import IdentificationData
 from ..errors import DataError, ParameterError, ProvenanceError
 from ..identify import (IdentificationResult, PreparedTrial, TwoNodeFit, fit_angle, identify_two_node,
-                        one_node_process_noise, prepare_all, process_noise_from_residuals, read_records)
-from ..models import heater_power, r2_voltage, simulate_angle
+                        prepare_all, process_noise_from_residuals, read_records)
+from ..models import heater_power, simulate_angle
 from ..params import AngleModel, ControllerConfig, Instruments, ThermalModel, expect
 from ..two_node import SensorModel, TwoNodeModel
 from .estimate import EstimatorOptions, ModelEstimator
 from .pi import EstimatedTemperatureController
 
 __all__ = ["FILTERS", "FIBRE_NOISE_FACTOR", "KalmanDesign", "design_kalman", "fibre_process_noise",
-           "OneNodeKalmanEstimator", "TwoNodeEKF", "make_estimator", "make_kalman_controller", "EstimatorTrace",
-           "replay"]
+           "KalmanEstimatorBase", "TwoNodeEKF", "make_estimator", "make_kalman_controller", "EstimatorTrace", "replay"]
 
 #: The filters :func:`make_estimator` builds.
-FILTERS = ("ekf", "kf")
+FILTERS = ("ekf",)
 
 #: Median of |N(0, 1)|: the median normalised error of a consistent estimate.
 _MEDIAN_ABS_NORMAL = 0.6744897501960817
@@ -38,14 +37,13 @@ FIBRE_NOISE_FACTOR = 1.4
 @dataclass(frozen=True)
 class KalmanDesign:
     """Everything the filters are built from: eq. (7), the two-node model, the sensor with the identified offset,
-    white process noise per step (power [W^2], eq. 7's state [K^2], fibre [K^2]), eq. (1) refitted on the
+    white process noise per step (power [W^2], fibre [K^2]), eq. (1) refitted on the
     two-node fibre rise, the rest drive ``V_min``, and the two-node fit's residual RMS (all; >= 1 V) and chi^2."""
 
     thermal: ThermalModel
     two_node: TwoNodeModel
     sensor: SensorModel
     q_power_W2: float
-    q_one_node_K2: float
     angle_fibre: AngleModel
     v_rest_V: float
     two_node_rms_K: float = float("nan")
@@ -103,7 +101,7 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
     sensor = SensorModel.from_instruments(info.bridge, instruments, offset_V=fit.offset_V, ambient_C=info.ambient_C)
     design = KalmanDesign(thermal=thermal, two_node=fit.model, sensor=sensor,
                           q_power_W2=process_noise_from_residuals(fit),
-                          q_one_node_K2=one_node_process_noise(thermal, prepared), angle_fibre=angle_fibre,
+                          angle_fibre=angle_fibre,
                           v_rest_V=info.v_min_V, two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
                           chi2_per_sample=fit.chi2_per_sample)
     if not fibre_noise:
@@ -151,7 +149,7 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
     return float(np.exp(optimize.brentq(median_z, lo, hi, xtol=0.05)))
 
 
-class _KalmanEstimatorBase:
+class KalmanEstimatorBase:
     """Shared plumbing: ``_conv``, the paper's estimator (its ``R, dR, ready, valid`` are reported), and
     ``_meas``, the filter's measurement on the offset-corrected reading and applied drive; the history."""
 
@@ -233,55 +231,7 @@ class _KalmanEstimatorBase:
         return self._r_variance(m.R_o, v_rest) / n / (k_ohm_per_K * k_ohm_per_K)
 
 
-class OneNodeKalmanEstimator(_KalmanEstimatorBase):
-    """Eq. (7) corrected by the bridge, ``z_k = R_o alpha' dT_k + v_k``: a linear Kalman filter on one state."""
-
-    name = "kalman-1node"
-
-    def _init_filter(self) -> None:
-        from filterpy.kalman import KalmanFilter
-
-        d = self.design
-        th = d.thermal
-        kf = KalmanFilter(dim_x=1, dim_z=1, dim_u=4)
-        kf.F = np.array([[th.b1]])
-        kf.B = np.array([[th.b2, th.b3, th.b4, th.b5]])
-        k = d.sensor.ohm_per_K(self._meas.R_o)
-        kf.H = np.array([[k]])
-        kf.Q = np.array([[d.q_one_node_K2]])
-        kf.P = np.array([[self._reference_variance_K2(k)]])
-        kf.x = np.zeros((1, 1))
-        kf.inv = np.reciprocal  # filterpy's hook for the inverse of S; S is 1x1 here
-        self._kf = kf
-        self._u = np.zeros((4, 1))
-        self._z = np.zeros((1, 1))
-        self._v_o2 = r2_voltage(d.v_rest_V, self._conv.R_o, self._r2) ** 2
-        self._initialised = True
-
-    def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:
-        kf = self._kf
-        c = self._conv
-        dR = c.dR  # eq. (7)'s input, as identified
-        v = r2_voltage(v_e, c.R, self._r2) if c.R > 0 else 0.0
-        dV2 = v * v - self._v_o2
-        u = self._u
-        u[0, 0], u[1, 0], u[2, 0], u[3, 0] = dR, dV2, dR * dR, dR * dV2
-        kf.predict(u=u)
-        nis = innov = float("nan")
-        if dR_meas is not None:
-            kf.R[0, 0] = r_var
-            self._z[0, 0] = dR_meas
-            kf.update(self._z)
-            innov = float(kf.y[0, 0])
-            nis = innov * innov * float(kf.SI[0, 0])
-        x, p = float(kf.x[0, 0]), float(kf.P[0, 0])
-        sig = math.sqrt(p) if p > 0 else 0.0
-        self.estimate, self.sigma, self.nis = x, sig, nis
-        if self.record:
-            self._log(x, sig, x, sig, nis, innov)
-
-
-class TwoNodeEKF(_KalmanEstimatorBase):
+class TwoNodeEKF(KalmanEstimatorBase):
     """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]).
 
     Prediction ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
@@ -373,23 +323,21 @@ class TwoNodeEKF(_KalmanEstimatorBase):
 
 def make_estimator(design: KalmanDesign, kind: str = "ekf", dt_s: float | None = None,
                    options: EstimatorOptions | None = None, record: bool = True, **kwargs: Any):
-    """A fresh :class:`TwoNodeEKF` (``"ekf"``) or :class:`OneNodeKalmanEstimator` (``"kf"``); ``kwargs`` to it."""
+    """A fresh :class:`TwoNodeEKF` (``kind="ekf"``); ``kwargs`` to it."""
     dt = design.thermal.dt_s if dt_s is None else dt_s
     if kind == "ekf":
         return TwoNodeEKF(design, dt, options=options, record=record, **kwargs)
-    if kind == "kf":
-        return OneNodeKalmanEstimator(design, dt, options=options, record=record)
     raise ParameterError(f"unknown filter {kind!r}: choose one of {', '.join(FILTERS)}")
 
 
 def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,
                            *, design: KalmanDesign | None = None, data: IdentificationData | str | Path | None = None,
-                           filter: str = "ekf", angle_model: str = "given", instruments: Instruments | None = None,
+                           angle_model: str = "given", instruments: Instruments | None = None,
                            **kwargs) -> EstimatedTemperatureController:
     """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator.
 
-    ``design`` or the records ``data`` to make one from (else ProvenanceError); ``filter`` ``"ekf"`` or ``"kf"``;
-    ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`, EKF only); ``instruments`` the
+    ``design`` or the records ``data`` to make one from (else ProvenanceError);
+    ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the
     specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`.
     """
     expect(thermal, ThermalModel, "thermal (eq. 7)")
@@ -410,12 +358,10 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
         design = replace(design, thermal=thermal)
     if angle_model not in ("fibre", "given"):
         raise ParameterError(f"angle_model must be 'fibre' or 'given', got {angle_model!r}")
-    if angle_model == "fibre" and filter != "ekf":
-        raise ParameterError("angle_model='fibre' belongs to the two-node filter (filter='ekf')")
-    est = make_estimator(design, filter, config.dt_s, options=kwargs.pop("estimator_options", None))
+    est = make_estimator(design, "ekf", config.dt_s, options=kwargs.pop("estimator_options", None))
     ctrl = EstimatedTemperatureController(thermal, design.angle_fibre if angle_model == "fibre" else angle, rig.bridge,
                                           config=config, feedforward=True, estimator=est, **kwargs)
-    ctrl.name = "kalman" if filter == "ekf" else "kalman-kf"
+    ctrl.name = "kalman"
     return ctrl
 
 

@@ -4,17 +4,10 @@ which the rig's 10 ms step converges to). CasADi is imported when a function fir
 
 from __future__ import annotations
 
-import hashlib
-import json
-from dataclasses import asdict, replace
-
-import numpy as np
-
 from ..params import RigParams, RigStructure
-from .physics import KELVIN, FibreConstants, convection_h, creep_rate, creep_stiffness, joint_rate, node_rates
-from .virtual import VirtualRig
+from .physics import KELVIN, FibreConstants, convection_h, creep_rate, creep_stiffness, node_rates
 
-__all__ = ["import_casadi", "rig_rates_function", "state_size", "noise_free_params", "params_digest", "rest_state"]
+__all__ = ["import_casadi", "rig_rates_function", "state_size"]
 
 
 def import_casadi():
@@ -81,37 +74,3 @@ def state_size(params: RigParams | None = None) -> int:
     """Number of states of the rig's physics: 5, or 6 with a creep arm (``phi``)."""
     params = params if params is not None else RigParams()
     return 6 if params.structure.has_creep else 5
-
-
-def noise_free_params(params: RigParams | None = None) -> RigParams:
-    """The rig with ideal instruments: no noise or offset, no encoder quantisation, a 48-bit DA board."""
-    params = params if params is not None else RigParams()
-    ins = replace(params.instruments, bridge_noise_V=0.0, bridge_offset_V=0.0, camera_noise_K=0.0,
-                  camera_resolution_K=0.0, encoder_resolution_deg=0.0, dac_bits=48)
-    return replace(params, instruments=ins)
-
-
-def params_digest(params: RigParams | None = None) -> str:
-    """SHA-256 (16 hex digits) of the rig's parameters, to tie stored results to a rig; without the damage
-    temperature, and without the structure when it is the calibrated one."""
-    params = params if params is not None else RigParams()
-    values = asdict(params)
-    values.pop("damage_C")
-    if params.structure.is_default:
-        del values["structure"]
-    return hashlib.sha256(json.dumps(values, sort_keys=True, default=float).encode()).hexdigest()[:16]
-
-
-def rest_state(params: RigParams | None = None) -> tuple[np.ndarray, float]:
-    """The rig's state after ``reset()`` (:func:`rig_rates_function`'s ``x``; the angle where the joint's rate
-    vanishes, ``phi = theta``) and that rest angle [deg], the encoder's zero."""
-    params = params if params is not None else RigParams()
-    rig = VirtualRig(params, camera=False)
-    rig.reset()
-    s = rig.state
-    a, b = FibreConstants(params.active), FibreConstants(params.opposing)
-    t0 = params.ambient_C
-    th = (joint_rate(a, b, t0, s.fibre_C, s.fibre_opposing_C, 0.0, params.structure) * (a.b + b.b)
-          / (a.stiffness(s.fibre_C, t0) + b.stiffness(s.fibre_opposing_C, t0)))
-    x = [s.wire_C, s.fibre_C, s.wire_opposing_C, s.fibre_opposing_C, th] + [th] * params.structure.has_creep
-    return np.array(x, dtype=float), float(np.degrees(th))

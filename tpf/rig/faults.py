@@ -17,15 +17,12 @@ from ..params import COPPER_TCR_PER_K, Bridge
 from .interface import Reading, Rig
 from .physics import copper_resistance
 
-__all__ = ["ABSURD_BAND", "NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
+__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
            "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost", "AmbientStep",
-           "Interlock", "FaultyRig", "absurd_readings"]
+           "Interlock", "FaultyRig"]
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
-#: Eq. (14) giving ``R`` outside this band x the nominal (or ``nan``) is absurd (copper below -200 or above
-#: about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside.
-ABSURD_BAND = (0.25, 2.0)
 
 
 def _check(obj: Any, finite: tuple[str, ...] = (), positive: tuple[str, ...] = ()) -> None:
@@ -310,13 +307,3 @@ class FaultyRig:
         """The inner rig's true state (evaluation only), if it has one."""
         return getattr(self.inner, "state", None)
 
-
-def absurd_readings(v_out: np.ndarray, v_excitation: np.ndarray, bridge: Bridge,
-                    nominal_ohm: float = NOMINAL_HEATER_OHM) -> np.ndarray:
-    """Boolean mask of absurd readings ``v_out`` [V] (eq. 14 outside :data:`ABSURD_BAND` x ``nominal_ohm``), each
-    excited by ``v_excitation`` [V] (the controller's previous command)."""
-    v_e = np.asarray(v_excitation, dtype=float)
-    lo, hi = ABSURD_BAND
-    with np.errstate(all="ignore"):
-        R = models.bridge_resistance(np.asarray(v_out, dtype=float), np.where(v_e > 0, v_e, np.nan), bridge)
-        return ~(np.isfinite(R) & (R >= lo * nominal_ohm) & (R <= hi * nominal_ohm))
