@@ -53,7 +53,7 @@ def test_suite_covers_every_fault_of_the_issue():
     kinds = {type(f) for s in SCENARIOS for f in s.faults}
     assert {rigfaults.ReadingLost, rigfaults.ReadingStuck, rigfaults.ReadingSpikes, rigfaults.ReadingDelayed,
             rigfaults.HeaterOpen, rigfaults.HeaterShort, rigfaults.DASaturated} <= kinds
-    assert any(isinstance(s.ambient, rigfaults.AmbientStep) for s in SCENARIOS)
+    assert any(isinstance(s.ambient, faults.AmbientStep) for s in SCENARIOS)
     assert any(not s.camera for s in SCENARIOS)
     assert len({s.name for s in SCENARIOS}) == len(SCENARIOS)
 
@@ -335,7 +335,7 @@ def test_camera_loss_changes_no_command(ident, kind):
 
 
 def test_ambient_step_reaches_the_rig():
-    step = rigfaults.AmbientStep(at_s=0.5, delta_K=5.0)
+    step = faults.AmbientStep(at_s=0.5, delta_K=5.0)
     assert step(0.49) == 25.0 and step(0.5) == 30.0
     rig = VirtualRig(seed=0, ambient=step)
     rig.reset()

@@ -377,8 +377,7 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
 
     Output error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error
     projected out, from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained
-    rise at drives >= 1 V, or a slow time constant beyond ten records.
-    """
+    rise at drives >= 1 V, or a slow time constant beyond ten records."""
     from scipy import optimize
 
     data = read_records(source)

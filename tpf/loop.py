@@ -37,13 +37,9 @@ SCORED_PERIODS = 2
 
 @dataclass(frozen=True)
 class RunResult:
-    """One closed-loop run: the controller's view, the rig's truth, and scores.
-
-    Row ``k``: readings and truth at ``time_s[k]`` and the command chosen then. Angles [deg] desired,
-    measured, true; rises [K] desired (eq. 4), estimated, true; ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb`` [V^2];
-    ``R_ohm`` eq. (14); ``fault`` codes; ``v_max_V`` (``nan`` if unknown); ``clipped_samples``, ``max_clip_V``
-    (``None`` if the rig does not say); ``over_ceiling_s``: first crossing of the safe ceiling (``None``: never).
-    """
+    """One closed-loop run, row ``k`` at ``time_s[k]``: angles [deg], rises [K] (desired eq. 4, estimated, true),
+    ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb`` [V^2], ``R_ohm`` (eq. 14), ``fault`` codes; ``clipped_samples``,
+    ``max_clip_V`` (``None``: the rig does not say), ``over_ceiling_s`` (``None``: never above the ceiling)."""
 
     controller: str
     frequency_Hz: float | None
@@ -137,8 +133,7 @@ class RunResult:
         """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure.
 
         With ``label`` or ``color`` the run is one of several on the same three ``axes`` (:func:`plot_runs`):
-        one colour per run, the references once, one legend. Legends sit outside the panels.
-        """
+        one colour per run, the references once, one legend. Legends sit outside the panels."""
         if axes is None:
             axes = _three_panels()
         elif len(axes) != 3:
@@ -262,20 +257,12 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         duration_s: float, rms_window_s: tuple[float, float] | None = None,
         frequency_Hz: float | None = None, v_max_V: float | None = None,
         meta: dict[str, Any] | None = None) -> RunResult:
-    """Run ``controller`` against ``rig`` for ``duration_s`` (``round(duration_s / dt)`` commands).
+    """Run ``controller`` against ``rig`` for ``round(duration_s / dt)`` commands.
 
-    ``trajectory`` is the desired angle [deg], a vectorised function of time or one value per sample;
-    ``rms_window_s`` the scoring window (default the whole run); ``v_max_V`` that of
-    :attr:`RunResult.saturated_fraction` (default the controller's ``config.v_max_V``). A rig's ``snapshot()``
-    is recorded as the truth (else ``nan``), its ``protection`` as the clipped commands and ceiling crossing.
-
-    Raises
-    ------
-    ParameterError
-        For a rig or controller that is not one, a bad trajectory, or a NaN or infinite command.
-    FibreDamageError
-        A fibre reached its damage temperature; its ``result`` is the run up to then.
-    """
+    ``trajectory``: desired angle [deg], a vectorised function of time or one value per sample; ``rms_window_s``
+    default the whole run; ``v_max_V`` default ``config.v_max_V``. A rig's ``snapshot()`` is the truth (else
+    ``nan``). Raises ParameterError (not a rig/controller, bad trajectory, non-finite command) and
+    FibreDamageError (its ``result`` is the run up to the damage)."""
     _check_run_parts(rig, controller)
     dt = rig.sample_period_s
     n = int(round(duration_s / dt))
@@ -403,8 +390,7 @@ def tracking_run(kind: str | Controller, frequency_Hz: float,
 
     ``kind`` is a name of :data:`tpf.control.factory.CONTROLLERS` or a controller; ``thermal`` an
     :class:`~tpf.identify.IdentificationResult` alone, or with ``angle`` the eq. (7) and eq. (1) models;
-    ``rig``, or the ``rig_params`` and noise ``seed`` of a virtual one (camera off).
-    """
+    ``rig``, or the ``rig_params`` and noise ``seed`` of a virtual one (camera off)."""
     dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
     check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated
     check_seed(seed)

@@ -2,8 +2,7 @@
 section II (:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's (:class:`Bridge`,
 :class:`FibreParams`, :class:`Instruments`, :class:`RigStructure`, :class:`RigParams`). A value not from the
 paper carries its reason; *calibrated* ones were chosen by :func:`tpfbook.calibrate.calibrate_rig` in the range
-given beside them.
-"""
+given beside them."""
 
 from __future__ import annotations
 
@@ -322,8 +321,7 @@ class AngleModel(_Validated):
 
     The paper's eq. (1) has every added term 0 (the default). Only ``c/b`` and ``k_s/b`` shape eq. (2);
     :func:`tpf.identify` fixes the scale by ``k_s``, the pair's passive stiffness. A slow mode ``theta_2``:
-    ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``.
-    """
+    ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``."""
 
     c: float                          # temperature coefficient [N m/K]
     b: float                          # viscosity [N m s/rad]

@@ -1,11 +1,6 @@
-"""Safe file input and output: atomic writes, whole data sets, locks, bounded reads.
-
-A file is written to a temporary ``.NAME.PID.XXXXXXXX.tmp`` beside it (fsynced, mode 0666 less the umask) and
-renamed over it; :class:`AtomicDirectory` installs a set of files whole, under a lock. ``force`` replaces only
-regular files. A later write removes the temporaries of a writer that is gone. Locks are ``fcntl.flock`` where
-the platform has it (POSIX), else exclusively created files (a crashed run can leave one; the message names it).
-Every failure is a :class:`~tpf.errors.TPFError` naming the file and leaves nothing half-written.
-"""
+"""Safe file I/O: atomic writes (a fsynced temporary renamed over the target), whole data sets under a lock
+(:class:`AtomicDirectory`), ``flock`` locks (else exclusively created files), bounded reads. ``force`` replaces
+only regular files; every failure is a :class:`~tpf.errors.TPFError` naming the file, nothing half-written."""
 
 from __future__ import annotations
 
@@ -224,21 +219,10 @@ def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
 
 def check_writable_target(path: str | os.PathLike, force: bool = False, make_parents: bool = False,
                           probe: bool = True) -> Path:
-    """``path`` as a Path, checked before any work.
-
-    It must be absent (or, with ``force``, a regular file this process may replace, the sticky bit's rule
-    included), have a name that fits and does not end in ``/``, and lie in an existing (unless ``make_parents``)
-    writable directory (``probe``: a temporary file is made and removed there).
-
-    Raises
-    ------
-    OverwriteError
-        The target exists and ``force`` is not given.
-    FileAccessError
-        The target is not a regular file, or the directory is not writable.
-    MissingFileError
-        The directory does not exist.
-    """
+    """``path`` as a Path, checked before any work: absent (or, with ``force``, a regular file this process may
+    replace), a name that fits, in an existing (unless ``make_parents``) writable directory (``probe``: a
+    temporary file is made there). Raises OverwriteError (exists, no ``force``), FileAccessError (not a regular
+    file, directory not writable), MissingFileError (no directory)."""
     raw = os.fspath(path)
     if isinstance(raw, str) and raw.endswith(("/", os.sep)) and raw.strip("/" + os.sep):
         raise FileAccessError(f"{raw}: ends with '/', so it names a directory: give a file name "
@@ -322,13 +306,8 @@ def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False,
                        make_parents: bool = False) -> Path:
-    """Write ``data`` to ``path`` atomically (a temporary file renamed over it); replace a file only with ``force``.
-
-    Raises
-    ------
-    OverwriteError, FileAccessError, MissingFileError
-        As :func:`check_writable_target`; a failed write changes nothing.
-    """
+    """Write ``data`` to ``path`` atomically; replace a file only with ``force``. Raises as
+    :func:`check_writable_target`; a failed write changes nothing."""
     path = check_writable_target(path, force=force, make_parents=make_parents)
     if make_parents:
         with _access_errors(f"{path}: cannot create its directory"):
@@ -413,12 +392,8 @@ def directory_lock(directory: Path, what: str) -> Iterator[None]:
 
 @contextmanager
 def lock_file(path: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive ``flock`` on the lock file ``path`` (created, and removed when released).
-
-    Opened with ``O_NOFOLLOW``: a link, FIFO, device, a file with other hard links or another user's is refused
-    (:class:`~tpf.errors.FileAccessError`). A run that opened the file just before its holder removed it starts
-    again, so two runs never both hold the lock. Without ``fcntl``, the lock is the exclusive creation.
-    """
+    """Hold an exclusive ``flock`` on the lock file ``path`` (created, removed when released; a link, FIFO,
+    device, hard-linked or foreign file is refused; a file removed under us is opened again)."""
     for _ in range(100):
         fd = _open_own_lock(path, what, exclusive=fcntl is None)
         if fcntl is None:  # pragma: no cover - exercised by a test that hides fcntl
@@ -442,14 +417,10 @@ def lock_file(path: Path, what: str) -> Iterator[None]:
 
 
 class AtomicDirectory:
-    """Write a set of files into ``directory`` so that it holds either the old set or the new one, whole.
-
-    As a context manager: write each file (:meth:`write`) into :attr:`staging`, then leave the block; if it
-    raises, ``directory`` is untouched. A new ``directory`` is staged beside it and renamed into place; an
-    existing one is staged inside it and its files renamed over the old ones with SIGINT and SIGTERM held,
-    ``last`` (the file describing the set) removed first and installed last. Only the files in ``names`` are
-    replaced, only regular ones, and only with ``force``. A lock refuses a second concurrent writer.
-    """
+    """Write a set of files into ``directory`` so that it holds the old set or the new one, whole: :meth:`write`
+    each into :attr:`staging` inside the ``with`` block (an exception leaves ``directory`` untouched); they are
+    renamed into place with SIGINT/SIGTERM held, ``last`` removed first and installed last; only ``names``, only
+    regular files, only with ``force``; a lock refuses a second writer."""
 
     def __init__(self, directory: str | os.PathLike, names: Iterable[str], force: bool = False,
                  last: str | None = None) -> None:

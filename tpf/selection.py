@@ -1,9 +1,5 @@
-"""The angle model's structure chosen from the records by leave-one-voltage-out validation.
-
-Every candidate of :data:`CANDIDATES` is fitted by output error on all voltages but one and scored on the one
-left out; among those within :data:`SELECTION_TOLERANCE` of the lowest pooled error the fewest-parameter one
-(the first on a tie) is chosen and fitted on every record.
-"""
+"""The angle model's structure chosen by leave-one-voltage-out validation: of :data:`CANDIDATES` within
+:data:`SELECTION_TOLERANCE` of the lowest pooled error, the fewest-parameter one, fitted on every record."""
 
 from __future__ import annotations
 

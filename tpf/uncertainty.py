@@ -1,10 +1,6 @@
-"""How certain the identified coefficients are (section III.B, eqs. 1 and 7).
-
-Linearised covariance ``s^2 (J^T J)^-1`` and cluster sandwich (per trial or per voltage); leave-one-voltage-out
-fits and their jackknife, ``Var = (G-1)/G sum_g (x_(g) - x_bar)^2``, the reported ``std_error``: a voltage's
-trials share one model error, so the five voltages are the independent units. Eq. (1)'s uncertainties are for
-``c/k_s`` [rad/K] and ``b/k_s`` [s] (the scale is not identifiable).
-"""
+"""How certain the identified coefficients are (section III.B, eqs. 1 and 7): ``s^2 (J^T J)^-1``, the cluster
+sandwich, and the jackknife over voltages (the reported ``std_error``; a voltage's trials share one model error).
+Eq. (1)'s are for ``c/k_s`` [rad/K] and ``b/k_s`` [s] (the scale is not identifiable)."""
 
 from __future__ import annotations
 

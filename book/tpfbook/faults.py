@@ -3,7 +3,7 @@
 The faults, the faulty rig and the interlock are the library's
 (:mod:`tpf.rig.faults`: :class:`~tpf.rig.faults.FaultyRig`, the ``Reading*``,
 ``Heater*``, :class:`~tpf.rig.faults.DASaturated`,
-:class:`~tpf.rig.faults.CameraLost` faults, :class:`~tpf.rig.faults.AmbientStep`,
+:class:`~tpf.rig.faults.CameraLost` faults, :class:`AmbientStep`,
 :class:`~tpf.rig.faults.Interlock`, :func:`absurd_readings`);
 they are re-exported here for the chapters. :func:`run_suite` runs the
 controllers through every scenario of :func:`default_scenarios`; its
@@ -52,12 +52,13 @@ from tpf import (AngleModel, Bridge, ControllerConfig, FAULT_CALIBRATING, FAULT_
                  VirtualRig, tracking_run)
 from tpf import models
 from tpf.loop import TRAJECTORY_START_S
-from tpf.rig.faults import (AmbientStep, CameraLost, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort,
+from tpf.rig.faults import (CameraLost, DASaturated, Fault, FaultyRig, HeaterOpen, HeaterShort,
                             Interlock, NOMINAL_HEATER_OHM, ReadingDelayed, ReadingLost, ReadingSpikes, ReadingStuck)
 
-# The faults, FaultyRig, Interlock and AmbientStep are
+# The faults, FaultyRig and Interlock are
 # tpf.rig.faults' (imported above, so that ``from tpfbook.faults import Interlock`` works; documented there).
 __all__ = [
+    "AmbientStep",
     "ABSURD_BAND",
     "absurd_readings",
     "Scenario",
@@ -71,6 +72,29 @@ __all__ = [
     "run_scenario",
     "run_suite",
 ]
+
+
+@dataclass(frozen=True)
+class AmbientStep:
+    """Chamber temperature [degC] for ``VirtualRig(ambient=...)``: ``base_C`` until ``at_s`` [s], then
+    ``base_C + delta_K`` (within -20..80 degC)."""
+
+    at_s: float
+    delta_K: float
+    base_C: float = 25.0
+
+    def __post_init__(self) -> None:
+        for name in ("at_s", "delta_K", "base_C"):
+            if not math.isfinite(getattr(self, name)):
+                raise ParameterError(f"AmbientStep.{name} must be finite, got {getattr(self, name)!r}")
+        if self.at_s < 0:
+            raise ParameterError(f"AmbientStep.at_s must be >= 0, got {self.at_s!r}")
+        if not -20.0 <= self.base_C + self.delta_K <= 80.0:
+            raise ParameterError("AmbientStep: the stepped ambient must stay in -20..80 degC")
+
+    def __call__(self, t_s: float) -> float:
+        return self.base_C + (self.delta_K if t_s >= self.at_s else 0.0)
+
 
 #: Eq. (14) giving ``R`` outside this band x the nominal (or ``nan``) is absurd (copper below -200 or above
 #: about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside.

@@ -39,7 +39,7 @@ from .bounds import SWEEP_FREQUENCIES, load_bounds
 from tpf import (AngleModel, ControllerSpec, IdentificationResult, ParameterError, RigParams, RunSpec, TPFError,
                  ThermalModel, VirtualRig, data_dir as shipped_data_dir, identify, tracking_batch, tracking_run)
 from tpf.control.antagonistic import make_antagonistic_controller
-from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models, with_angle_model
+from tpf.control.factory import PREDICTIVE_CONTROLLERS, predictive_angle_model, split_models
 from tpf.control.kalman import design_kalman, make_kalman_controller
 from tpf.control.mpc import make_mpc_controller
 from tpf.control.preview import make_preview_controller
@@ -51,6 +51,7 @@ from tpf.progress import ProgressLike, open_bar
 __all__ = [
     "MAX_FREQUENCIES",
     "check_frequencies",
+    "with_angle_model",
     "SWEEP_FREQUENCIES",
     "BATCHED",
     "EXTRA_FACTORIES",
@@ -68,6 +69,12 @@ __all__ = [
 
 #: Most frequencies in one sweep or bounds request (the default sweep has 15, the bounds 17).
 MAX_FREQUENCIES = 200
+
+
+def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
+    """``make(thermal, angle, rig, **kwargs)`` ignoring the angle given: ``partial(with_angle_model, make, angle)``
+    is a picklable factory whose angle model is fixed."""
+    return make(thermal, angle, rig, **kwargs)
 
 
 def check_frequencies(frequencies: Any, dt_s: float = 0.01, name: str = "frequencies") -> list[float]:

@@ -1,13 +1,12 @@
 """Controllers: the paper's PI controllers, variants, estimators, Kalman, antagonistic, predictive; one factory.
 
 Controllers see the rig only through :mod:`tpf.rig.interface`; the closed loop
-sees a controller only through :class:`Controller` (:mod:`tpf.control.interface`).
-"""
+sees a controller only through :class:`Controller` (:mod:`tpf.control.interface`)."""
 
 from .antagonistic import AntagonisticConfig, AntagonisticController, make_antagonistic_controller
 from .estimate import EstimatorOptions, ModelEstimator
 from .factory import (CONTROLLERS, PAPER_CONTROLLERS, PREDICTIVE_CONTROLLERS, ControllerSpec, angle_model_for,
-                      build_controller, predictive_angle_model, split_models, with_angle_model)
+                      build_controller, predictive_angle_model, split_models)
 from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, TRACE_FIELDS, TRACE_KEYS,
                         Controller, TemperatureEstimator)
 from .kalman import (FIBRE_NOISE_FACTOR, EstimatorTrace, KalmanDesign, KalmanEstimatorBase, TwoNodeEKF,
@@ -21,7 +20,7 @@ __all__ = ["Controller", "TemperatureEstimator", "EstimatedTemperatureController
            "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING", "FAULT_READING", "FAULT_OVERTEMPERATURE",
            "EstimatorOptions", "ModelEstimator", "VariantController", "predicted_dR_per_K",
            "ControllerSpec", "CONTROLLERS", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "build_controller",
-           "angle_model_for", "predictive_angle_model", "split_models", "with_angle_model",
+           "angle_model_for", "predictive_angle_model", "split_models",
            "KalmanDesign", "design_kalman", "fibre_process_noise", "FIBRE_NOISE_FACTOR", "KalmanEstimatorBase",
            "TwoNodeEKF", "make_estimator", "make_kalman_controller", "EstimatorTrace", "replay",
            "AntagonisticConfig", "AntagonisticController", "make_antagonistic_controller",

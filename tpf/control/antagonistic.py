@@ -1,17 +1,8 @@
-"""Antagonistic drive (the paper's future work, sections IV, V): both fibres heated, each estimated from its
-own bridge.
-
-1. Eq. (4) on the pair, ``c (dT_A - dT_B) = b dtheta/dt + k_s theta``, gives a desired differential rise ``D_d``.
-2. The fibre pulling towards ``theta_d`` (the *master*, A while ``D_d >= 0``) is kept hot at
-   :func:`master_rise`; the *slave* is asked for the master's estimated rise minus ``|D_d|``. Roles swap when
-   ``D_d`` changes sign by more than a hysteresis.
-3. While the slave is saturated against its error, the master's desired rise takes up that error through a
-   first-order lag.
-4. Per fibre, the paper's controller (eqs. 7-13) with optional conditional integration; fibre B is held at
-   V_min from the start, while its ``R_o`` is calibrated.
-
-Safety: both commands in ``[V_min, V_max]``; a fibre whose estimated rise reaches ``max_rise_K`` gets V_min.
-"""
+"""Antagonistic drive (the paper's future work, sections IV, V): eq. (4) on the pair gives a desired
+differential rise ``D_d``; the *master* fibre is kept hot at :func:`master_rise`, the *slave* asked for the
+master's estimate minus ``|D_d|`` (roles swap with hysteresis; a saturated slave's error goes to the master
+through a lag); per fibre the paper's controller (eqs. 7-13). Both commands in ``[V_min, V_max]``; a fibre whose
+estimated rise reaches ``max_rise_K`` gets V_min; fibre B is held at V_min while its ``R_o`` is calibrated."""
 
 from __future__ import annotations
 
@@ -38,18 +29,10 @@ _LOG_KEYS = ("dT_d", "dT_est", "u_ff", "u_fb", "R", "fault", "D_d", "D_est", "dT
 
 @dataclass(frozen=True)
 class AntagonisticConfig:
-    """The antagonistic split (gains, tau and limits are in :class:`~tpf.params.ControllerConfig`).
-
-    ``bias_K``: the master's desired rise [K] (below V_max's about 41 K); ``floor_K``: the slave's least desired
-    rise [K]; ``cross_compensation``: step 3 while the slave is at V_min and too hot, ``compensate_both_ways``:
-    also at V_max and too cold, through a lag of ``compensation_tau_s`` [s]; ``anti_windup``: hold a saturated
-    fibre's integral; ``role_hysteresis_K`` [K]; ``max_rise_K``: the interlock [K].
-
-    Raises
-    ------
-    ParameterError
-        For a non-finite value, ``floor_K > bias_K``, a negative ``floor_K``, hysteresis or lag.
-    """
+    """The antagonistic split: the master's rise ``bias_K`` [K] (below V_max's about 41 K), the slave's least
+    ``floor_K`` [K], cross-compensation (at V_min and too hot; ``compensate_both_ways``: at V_max and too cold)
+    through a lag ``compensation_tau_s`` [s], ``anti_windup``, ``role_hysteresis_K`` [K], the interlock
+    ``max_rise_K`` [K]. ParameterError: non-finite, ``floor_K > bias_K``, negative floor, hysteresis or lag."""
 
     bias_K: float = 36.0
     floor_K: float = 1.0
@@ -93,8 +76,7 @@ class AntagonisticController:
 
     One identified eq. (7) ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and
     their ``bridge``; ``u_ff_limit`` bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace`
-    logs per fibre the desired and estimated rises and the command's two parts (``*_opposing`` for B).
-    """
+    logs per fibre the desired and estimated rises and the command's two parts (``*_opposing`` for B)."""
 
     name = "antagonistic"
 
@@ -199,8 +181,7 @@ def make_antagonistic_controller(thermal: ThermalModel, angle: AngleModel, rig: 
 
     The default ``config`` is the paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error
     floor a pair driving both ways need not have). Fields of :class:`AntagonisticConfig` may be given
-    directly (``bias_K=30.0``) or as ``antagonistic=``, not both (:class:`ParameterError`).
-    """
+    directly (``bias_K=30.0``) or as ``antagonistic=``, not both (:class:`ParameterError`)."""
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s, tau_s=DEFAULT_TAU_S)
     fields = {k: kw.pop(k) for k in list(kw) if k in AntagonisticConfig.__dataclass_fields__}
     if fields:

@@ -1,7 +1,6 @@
 """The one controller factory: :class:`ControllerSpec` (the paper's two, eqs. 8-13, and variants) and
 :func:`build_controller` for every name of :data:`CONTROLLERS`, from an IdentificationResult or explicit models;
-what is missing raises ProvenanceError, nothing falls back to the shipped data.
-"""
+what is missing raises ProvenanceError, nothing falls back to the shipped data."""
 
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ from .preview import make_preview_controller
 from .variants import ANTI_WINDUP, FF_RESISTANCE, VariantController
 
 __all__ = ["ControllerSpec", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "CONTROLLERS", "build_controller",
-           "angle_model_for", "predictive_angle_model", "with_angle_model", "split_models"]
+           "angle_model_for", "predictive_angle_model", "split_models"]
 
 #: The paper's two controllers (Table III).
 PAPER_CONTROLLERS = ("feedback", "proposed")
@@ -80,12 +79,6 @@ def split_models(identified: IdentificationResult | ThermalModel, angle: AngleMo
         raise ParameterError("a ThermalModel alone is not enough: pass the IdentificationResult "
                              "(tpf.identify(directory)), or the thermal and the angle model")
     return expect(identified, ThermalModel, "thermal (eq. 7)"), expect(angle, AngleModel, "angle (eq. 1)"), None
-
-
-def with_angle_model(make, angle: AngleModel, thermal: ThermalModel, _angle_given: AngleModel, rig, **kwargs: Any):
-    """``make(thermal, angle, rig, **kwargs)`` ignoring the angle given: ``partial(with_angle_model, make, angle)``
-    is a picklable factory whose angle model is fixed."""
-    return make(thermal, angle, rig, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -169,8 +162,7 @@ def build_controller(kind: str, identified: IdentificationResult | ThermalModel,
 
     From explicit models the Kalman controller needs ``design=`` or ``data=`` (else ProvenanceError); ``kwargs``
     are the fields of :class:`ControllerSpec` for the paper's two, else the ``make_*_controller``'s. Raises
-    ParameterError (unknown kind, wrong call) and FitError (records the two-node model cannot fit).
-    """
+    ParameterError (unknown kind, wrong call) and FitError (records the two-node model cannot fit)."""
     if kind not in CONTROLLERS:
         raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
     if isinstance(identified, IdentificationResult):

@@ -69,8 +69,7 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
 
     ``instruments``: the specification the filters assume; ``trials, fit``: eq. (7)'s prepared trials and a
     two-node fit already made; the fibre's noise is :func:`fibre_process_noise` times ``fibre_noise_factor``.
-    ProvenanceError without records; FitError if the two-node model cannot be fitted to them.
-    """
+    ProvenanceError without records; FitError if the two-node model cannot be fitted to them."""
     if isinstance(thermal, IdentificationResult):
         ident = thermal
         memo_ok = (source is None and instruments is None and trials is None and fit is None and fibre_noise
@@ -236,8 +235,7 @@ class TwoNodeEKF(KalmanEstimatorBase):
 
     Prediction ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
     ``z_k = R_o alpha' (dT_w + beta) + v_k``; ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
-    ``reference_state=False`` pins ``beta`` at zero.
-    """
+    ``reference_state=False`` pins ``beta`` at zero."""
 
     name = "kalman-ekf"
 
@@ -338,8 +336,7 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
 
     ``design`` or the records ``data`` to make one from (else ProvenanceError);
     ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the
-    specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`.
-    """
+    specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`."""
     expect(thermal, ThermalModel, "thermal (eq. 7)")
     expect(angle, AngleModel, "angle (eq. 1)")
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)

@@ -1,8 +1,7 @@
 """Model-predictive control over the known trajectory: every ``resolve_every`` samples a convex QP plans
 ``u = V_in^2`` over ``horizon_s`` on eq. (7) (``dR ~ dR_k + alpha R_o (dT - dT_k)``) and the angle model
 linearised along the last plan, from the estimate (never the encoder). Cost: squared angle error plus
-``move_weight`` x squared change of ``u``; bounds of eq. (13); the interlock kept. DAQP via CasADi's ``conic``.
-"""
+``move_weight`` x squared change of ``u``; bounds of eq. (13); the interlock kept. DAQP via CasADi's ``conic``."""
 
 from __future__ import annotations
 
@@ -34,22 +33,9 @@ DEFAULT_MOVE_WEIGHT = 1e-3
 class MPCController:
     """Receding-horizon control of the angle through eqs. (7) and (1), bounded input ``u = V_in^2``.
 
-    Parameters
-    ----------
-    config
-        ``dt``, ``V_min``, ``V_max`` (the PI gains and ``tau`` are unused).
-    horizon_s
-        Length of the plan [s].
-    resolve_every, fine_s, coarse_every
-        Samples per block over the first ``fine_s`` [s] (one QP per such block), then ``coarse_every``.
-    move_weight
-        Weight of the squared change of ``u`` [V^4] between blocks, against the angle error [deg^2].
-
-    Raises
-    ------
-    ParameterError
-        For a thermal model of another ``dt``, or a horizon, block or weight out of range.
-    """
+    ``config``: ``dt``, ``V_min``, ``V_max``; ``horizon_s``: the plan [s]; ``resolve_every`` samples per block
+    (one QP each) over the first ``fine_s`` [s], then ``coarse_every``; ``move_weight``: of the squared change
+    of ``u`` [V^4] against the angle error [deg^2]. ParameterError: another ``dt``, or a value out of range."""
 
     real_time = True  #: one sample's compute fits in half the sample (p99, measured by the bench)
     SOLVER = "daqp"  #: the CasADi conic plugin: DAQP, dual active-set for dense QPs

@@ -2,8 +2,7 @@
 ``rig.json`` with :data:`RIG_KEYS` (other keys kept as metadata). Row ``k``'s ``v_in_V`` is held until
 ``t_{k+1}``, so row ``k``'s bridge reading was excited by row ``k-1``'s drive (the first by ``v_min_V``). A
 record follows eq. (15): rest, heating at its name's voltage, cooling, each at least :data:`MIN_PHASE_S`.
-Sizes are bounded (:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file.
-"""
+Sizes are bounded (:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file."""
 
 from __future__ import annotations
 

@@ -18,7 +18,7 @@ from .interface import Reading, Rig
 from .physics import copper_resistance
 
 __all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
-           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost", "AmbientStep",
+           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost",
            "Interlock", "FaultyRig"]
 
 #: The heater's nominal resistance from the paper [ohm].
@@ -111,33 +111,12 @@ class CameraLost(Fault):
 
 
 @dataclass(frozen=True)
-class AmbientStep:
-    """Chamber temperature [degC] for ``VirtualRig(ambient=...)``: ``base_C`` until ``at_s`` [s], then
-    ``base_C + delta_K`` (within -20..80 degC)."""
-
-    at_s: float
-    delta_K: float
-    base_C: float = 25.0
-
-    def __post_init__(self) -> None:
-        _check(self, ("at_s", "delta_K", "base_C"))
-        if self.at_s < 0:
-            raise ParameterError(f"AmbientStep.at_s must be >= 0, got {self.at_s!r}")
-        if not -20.0 <= self.base_C + self.delta_K <= 80.0:
-            raise ParameterError("AmbientStep: the stepped ambient must stay in -20..80 degC")
-
-    def __call__(self, t_s: float) -> float:
-        return self.base_C + (self.delta_K if t_s >= self.at_s else 0.0)
-
-
-@dataclass(frozen=True)
 class Interlock:
     """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``.
 
     Fires once per sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at
     ``trip_C`` [degC], 20 K under the ceiling; an open heater trips it) and opens the drive's relay for
-    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold.
-    """
+    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold."""
 
     trip_C: float = 130.0
     hold_s: float = 1.0
@@ -172,9 +151,8 @@ _LOG_KEYS = ("v_out_V", "v_arm_V", "interlock_open", "fault_active")
 class FaultyRig:
     """A :class:`~tpf.rig.Rig` with injected :class:`Fault` s and an optional :class:`Interlock` around ``rig``.
 
-    Per :meth:`step`: :class:`DASaturated` sets full scale, an open relay 0 V; a faulty heater gets 0 V
-    and its reading is rebuilt for ``R`` = inf or 0 (eq. 14); the interlock looks at the inner rig's
-    ``state.R_ohm`` (else eq. 14); then the reading faults apply. The inner ``snapshot()`` is passed on.
+    Per :meth:`step`: saturation, the interlock's relay, heater faults (reading rebuilt by eq. 14), then the
+    reading faults. The inner ``snapshot()`` is passed on.
 
     Examples
     --------
