@@ -17,15 +17,12 @@ from ..params import COPPER_TCR_PER_K, Bridge
 from .interface import Reading, Rig
 from .physics import copper_resistance
 
-__all__ = ["ABSURD_BAND", "NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
-           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost", "AmbientStep",
-           "Interlock", "FaultyRig", "absurd_readings"]
+__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
+           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost",
+           "Interlock", "FaultyRig"]
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
-#: Eq. (14) giving ``R`` outside this band x the nominal (or ``nan``) is absurd (copper below -200 or above
-#: about 280 degC); the estimator's band ``R_o (1 +/- 0.6)`` lies inside.
-ABSURD_BAND = (0.25, 2.0)
 
 
 def _check(obj: Any, finite: tuple[str, ...] = (), positive: tuple[str, ...] = ()) -> None:
@@ -114,33 +111,12 @@ class CameraLost(Fault):
 
 
 @dataclass(frozen=True)
-class AmbientStep:
-    """Chamber temperature [degC] for ``VirtualRig(ambient=...)``: ``base_C`` until ``at_s`` [s], then
-    ``base_C + delta_K`` (within -20..80 degC)."""
-
-    at_s: float
-    delta_K: float
-    base_C: float = 25.0
-
-    def __post_init__(self) -> None:
-        _check(self, ("at_s", "delta_K", "base_C"))
-        if self.at_s < 0:
-            raise ParameterError(f"AmbientStep.at_s must be >= 0, got {self.at_s!r}")
-        if not -20.0 <= self.base_C + self.delta_K <= 80.0:
-            raise ParameterError("AmbientStep: the stepped ambient must stay in -20..80 degC")
-
-    def __call__(self, t_s: float) -> float:
-        return self.base_C + (self.delta_K if t_s >= self.at_s else 0.0)
-
-
-@dataclass(frozen=True)
 class Interlock:
     """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``.
 
     Fires once per sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at
     ``trip_C`` [degC], 20 K under the ceiling; an open heater trips it) and opens the drive's relay for
-    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold.
-    """
+    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold."""
 
     trip_C: float = 130.0
     hold_s: float = 1.0
@@ -175,9 +151,8 @@ _LOG_KEYS = ("v_out_V", "v_arm_V", "interlock_open", "fault_active")
 class FaultyRig:
     """A :class:`~tpf.rig.Rig` with injected :class:`Fault` s and an optional :class:`Interlock` around ``rig``.
 
-    Per :meth:`step`: :class:`DASaturated` sets full scale, an open relay 0 V; a faulty heater gets 0 V
-    and its reading is rebuilt for ``R`` = inf or 0 (eq. 14); the interlock looks at the inner rig's
-    ``state.R_ohm`` (else eq. 14); then the reading faults apply. The inner ``snapshot()`` is passed on.
+    Per :meth:`step`: saturation, the interlock's relay, heater faults (reading rebuilt by eq. 14), then the
+    reading faults. The inner ``snapshot()`` is passed on.
 
     Examples
     --------
@@ -310,13 +285,3 @@ class FaultyRig:
         """The inner rig's true state (evaluation only), if it has one."""
         return getattr(self.inner, "state", None)
 
-
-def absurd_readings(v_out: np.ndarray, v_excitation: np.ndarray, bridge: Bridge,
-                    nominal_ohm: float = NOMINAL_HEATER_OHM) -> np.ndarray:
-    """Boolean mask of absurd readings ``v_out`` [V] (eq. 14 outside :data:`ABSURD_BAND` x ``nominal_ohm``), each
-    excited by ``v_excitation`` [V] (the controller's previous command)."""
-    v_e = np.asarray(v_excitation, dtype=float)
-    lo, hi = ABSURD_BAND
-    with np.errstate(all="ignore"):
-        R = models.bridge_resistance(np.asarray(v_out, dtype=float), np.where(v_e > 0, v_e, np.nan), bridge)
-        return ~(np.isfinite(R) & (R >= lo * nominal_ohm) & (R <= hi * nominal_ohm))
