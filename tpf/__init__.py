@@ -36,7 +36,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".experiments": ("desired_angle_deg", "generate_identification_data", "run_step_experiment", "step_voltage",
                      "trial_seed"),
     ".identify": ("IdentificationResult", "identify", "nominal_pair_stiffness", "identify_two_node", "trial_signals",
-                  "TwoNodeFit"),
+                  "TwoNodeFit", "evaluate", "fit_thermal_equation_error"),
     ".loop": ("RunResult", "plot_runs", "run", "tracking_run", "DEFAULT_PERIODS", "SCORED_PERIODS"),
     ".models": ("AngleInverse", "feedforward_input", "saturate"),
     ".params": ("AngleModel", "Bridge", "ControllerConfig", "FibreParams", "Instruments", "RigParams", "RigStructure",
