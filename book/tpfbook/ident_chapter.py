@@ -96,15 +96,18 @@ def plot_bias(bias: Sequence, tau_true_s: float) -> None:
     plt.show()
 
 
-def plot_residuals(held: Sequence) -> None:
-    """Temperature and angle residuals of the held-out trials; the largest voltage drawn first, below."""
+def plot_residuals(held: Sequence, smooth_s: float = 0.2) -> None:
+    """Residuals of the held-out trials: temperature (raw in grey, its ``smooth_s`` mean in colour), angle."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for z, s in enumerate(sorted(held, key=lambda s: -s.v_ref)):
-        kw = dict(color=COLOURS[s.v_ref], lw=0.7, alpha=0.85, zorder=2 + z)
-        ax[0].plot(s.time_s, s.temperature_residual_K, label=f"{s.v_ref} V", **kw)
-        ax[1].plot(s.time_s, s.angle_residual_deg, **kw)
+    for s in held:
+        ax[0].plot(s.time_s, s.temperature_residual_K, color="0.82", lw=0.4, zorder=1)
+    for s in sorted(held, key=lambda s: -s.v_ref):
+        n = max(int(round(smooth_s / (s.time_s[1] - s.time_s[0]))), 1)
+        mean = np.convolve(s.temperature_residual_K, np.ones(n) / n, mode="same")
+        ax[0].plot(s.time_s, mean, color=COLOURS[s.v_ref], lw=1.0, label=f"{s.v_ref} V", zorder=3)
+        ax[1].plot(s.time_s, s.angle_residual_deg, color=COLOURS[s.v_ref], lw=1.0)
     handles, labels = ax[0].get_legend_handles_labels()
     ax[0].legend(handles[::-1], labels[::-1], ncol=5, fontsize=8, loc="lower center",
                  bbox_to_anchor=(0.5, 1.0), frameon=False)
@@ -112,7 +115,7 @@ def plot_residuals(held: Sequence) -> None:
     ax[1].set_ylabel("encoder - model [deg]")
     ax[1].set_xlabel("time [s]")
     for a in ax:
-        a.axhline(0, color="k", lw=0.5)
+        a.axhline(0, color="k", lw=0.5, zorder=2)
     _shade_step(ax)
     fig.tight_layout()
     plt.show()
