@@ -43,7 +43,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
                 "ThermalModel", "COPPER_TCR_PER_K"),
     ".record": ("notebook_viewer", "save_rrd"),
     ".rig": ("Reading", "Rig", "VirtualRig"),
-    ".rig.structures": ("variant_params",),
+    ".rig.structures": ("variant_params", "STRUCTURE_VARIANTS", "VARIANT_NAMES"),
     ".selection": ("ModelSelection", "select_angle_model"),
     ".two_node": ("SensorModel", "TwoNodeModel"),
 }

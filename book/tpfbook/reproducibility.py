@@ -52,8 +52,8 @@ import tpf
 from tpf.data import IdentificationData
 from tpf import IdentificationResult, ParameterError, RigParams, RunResult, VirtualRig, identify, tracking_run
 from .bounds import load_bounds, solve_bound
-from tpf.control.kalman import KalmanDesign, design_kalman, make_kalman_controller
-from tpf.safeio import atomic_write_bytes
+from tpf.control import KalmanDesign, design_kalman, make_kalman_controller
+from tpf.data import atomic_write_text
 
 from ._paths import book_data_path
 from .montecarlo import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
@@ -492,7 +492,7 @@ def write_measurement(output: str | Path = DEFAULT_PATH, force: bool = False) ->
     """Measure (:func:`measure`, a few minutes; progress on stderr) and store the result at ``output``."""
     result = measure(progress=lambda label: print(label, file=sys.stderr, flush=True))
     text = json.dumps(result, indent=1, allow_nan=False) + "\n"
-    atomic_write_bytes(Path(output), text.encode(), force=force, make_parents=True)
+    atomic_write_text(Path(output), text, force=force)
     return Path(output)
 
 

@@ -1,6 +1,6 @@
 """The whole pipeline on rigs of other structures (chapter 11).
 
-For the calibrated rig and each variant of :mod:`tpf.rig.structures`:
+For the calibrated rig and each variant of :data:`tpf.STRUCTURE_VARIANTS`:
 
 1. the Table I records on that rig (:func:`tpf.generate_identification_data`);
 2. identification from those records alone (:func:`tpf.identify`), and the
@@ -37,17 +37,21 @@ import numpy as np
 
 import tpf
 from .bounds import BoundSolver
-from tpf import TPFError, variant_params
-from tpf.rig.structures import STRUCTURE_VARIANTS, VARIANT_NAMES
+from tpf import STRUCTURE_VARIANTS, VARIANT_NAMES, TPFError, variant_params
 
 __all__ = ["RIGS", "CONTROLLER_KINDS", "SCORED_SEEDS", "FREQUENCIES", "PERIODS", "SCORED_PERIODS", "RECORD_SEED", "GOAL", "STORED_PATH",
-           "RECOMPUTE_COMMAND", "rig_study", "run_study", "load_study", "variants_rows", "selection_rows",
+           "RECOMPUTE_COMMAND", "CONTROLLER_LABELS", "CANDIDATE_LABELS", "rig_study", "run_study", "load_study", "variants_rows", "selection_rows",
            "goal_rows"]
 
 #: The rigs: the calibrated one and the variants.
 RIGS: tuple[str, ...] = ("ours",) + VARIANT_NAMES
 #: The controllers, in the table's order (``mpc_softening``: the MPC on eq. 1 with the softening spring).
 CONTROLLER_KINDS: tuple[str, ...] = ("feedback", "proposed", "kalman", "preview", "mpc", "mpc_softening")
+#: The controllers' and the candidate angle models' names in tables and figures.
+CONTROLLER_LABELS = {"feedback": "feedback", "proposed": "proposed", "kalman": "Kalman", "preview": "preview",
+                     "mpc": "MPC", "mpc_softening": "MPC, softening"}
+CANDIDATE_LABELS = {"eq1": "eq. (1)", "softening": "softening", "quadratic": "quadratic", "slow": "slow mode",
+                    "softening+slow": "softening\n+ slow", "quadratic+slow": "quadratic\n+ slow"}
 #: Noise seeds of the scored runs (the choice studies of the predictive controllers used 101 and 102).
 SCORED_SEEDS: tuple[int, ...] = tuple(range(1, 11))
 FREQUENCIES: tuple[float, ...] = (0.03, 0.06)
@@ -59,7 +63,7 @@ RECORD_SEED = 0
 #: ``ratio, offset_deg``: the best single-fibre controller within ``ratio x bound + offset``.
 GOAL = (1.15, 0.05)
 STORED_PATH = Path(__file__).resolve().parent.parent / "results" / "other_rigs.json"
-RECOMPUTE_COMMAND = "cd book && nice python -m tpfbook.structures --force"
+RECOMPUTE_COMMAND = "cd book && python -m tpfbook.structures --force"
 
 
 def _controller(kind: str, ident, selected, softening, rig, records: Path):
