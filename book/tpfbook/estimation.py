@@ -3,7 +3,7 @@
 :func:`replay` feeds a record of readings to any
 :class:`~tpf.control.estimate.TemperatureEstimator` as a controller would;
 :func:`estimation_rms_K` scores eq. (7) and the two-node Kalman filter of
-:mod:`tpf.control.kalman` over the paper's tracking runs; :class:`OneNodeKalmanEstimator` is eq. (7) corrected
+:mod:`tpf.control` over the paper's tracking runs; :class:`OneNodeKalmanEstimator` is eq. (7) corrected
 by the bridge (a design from :func:`one_node_design`).
 """
 
@@ -19,8 +19,8 @@ from scipy import stats
 
 from tpf import (AngleModel, Bridge, EstimatorOptions, ModelEstimator, ParameterError, RigParams, RunResult,
                  ThermalModel, VirtualRig, paper, tracking_run)
-from tpf.control.kalman import (EstimatorTrace, KalmanDesign, KalmanEstimatorBase, make_estimator,
-                                make_kalman_controller, replay)
+from tpf.control import (EstimatorTrace, KalmanDesign, KalmanEstimatorBase, make_estimator,
+                         make_kalman_controller, replay)
 from tpf.errors import DataError, ProvenanceError
 from tpf.identify import PreparedTrial
 from tpf.models import r2_voltage, simulate_thermal
@@ -251,7 +251,7 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
     if runs is None:
         if design is None:
             raise ProvenanceError("estimation_rms_K needs design= (the KalmanDesign of the identification, "
-                                  "tpf.control.kalman.design_kalman(ident)) or runs=")
+                                  "tpf.control.design_kalman(ident)) or runs=")
         runs = {"proposed": [], "kalman": []}
         for f in frequencies:
             runs["proposed"].append(tracking_run("proposed", f, thermal, angle, rig_params=rig_params, seed=seed))
