@@ -25,7 +25,7 @@ if _startup.started_as_command():  # python -m tpf: Ctrl-C or a failure while lo
 
 #: submodule -> the public names it gives the package
 _EXPORTS: dict[str, tuple[str, ...]] = {
-    ".batch": ("RunSpec", "tracking_batch"),
+    ".batch": ("BatchedRig", "BatchResult", "RunSpec", "tracking_batch"),
     ".control": ("Controller", "EstimatedTemperatureController"),
     ".control.estimate": ("EstimatorOptions", "ModelEstimator"),
     ".control.interface": ("FAULT_CALIBRATING", "FAULT_NONE", "FAULT_OVERTEMPERATURE", "FAULT_READING", "TRACE_KEYS",

@@ -24,11 +24,11 @@ Section V.B, *windup*: "the integral gain is set to be small enough not to
 induce such a windup phenomenon ... the response performance is not
 improved enough even if the integral gain is set to be high".
 :func:`windup_study` runs both controllers with larger ``K_i`` (up to 10x),
-with and without anti-windup (:class:`tpf.control.variants.VariantController`:
+with and without anti-windup (:class:`tpf.control.VariantController`:
 conditional integration and back-calculation), and measures the RMS, the
 phase lag and how far the integral runs away.
 
-All runs are batched (:mod:`tpf.batch`) on the simulated rig.
+All runs are batched (:func:`tpf.tracking_batch`) on the simulated rig.
 """
 
 from __future__ import annotations
@@ -39,12 +39,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tpf import (AngleModel, ControllerConfig, ControllerSpec, ParameterError, RigParams, RunResult, RunSpec,
-                 ThermalModel, tracking_batch)
-from tpf.batch import BatchedRig, BatchResult
+from tpf import (AngleModel, BatchedRig, BatchResult, ControllerConfig, ControllerSpec, ParameterError, RigParams,
+                 RunResult, RunSpec, ThermalModel, tracking_batch)
+from tpf.control import ANTI_WINDUP
+from tpf.paper import TRAJECTORY_START_S
 from tpfbook.batchtools import run_open_loop
-from tpf.loop import TRAJECTORY_START_S
-from tpf.control.variants import ANTI_WINDUP
 
 __all__ = [
     "PowerFit",
@@ -174,7 +173,7 @@ class VmaxStudy:
         Open-loop angle at the end of the step (nearly steady).
     step
         The closed-loop step responses (proposed controller): a
-        :class:`~tpf.batch.BatchResult`, one run per ``V_max``.
+        :class:`~tpf.BatchResult`, one run per ``V_max``.
     step_deg, step_rise_s, step_speed_deg_per_s, step_saturated_s
         Step height, 10-90 % rise time of the true angle, the mean speed
         over it (``0.8 step / rise``), and how long the drive sat at
@@ -399,7 +398,7 @@ class WindupStudy:
     ki
         The integral gains ``K_i`` [V^2/(K s)].
     anti_windup
-        The anti-windup choices (:data:`tpf.control.variants.ANTI_WINDUP`).
+        The anti-windup choices (:data:`tpf.control.ANTI_WINDUP`).
     controllers, frequencies
         Base controllers and trajectory frequencies.
     rms_deg, phase_lag_s, integral_min_V2, integral_max_V2, at_v_min
@@ -410,7 +409,7 @@ class WindupStudy:
     v_in_range_V
         ``(min, max)`` of every command of every run.
     batch
-        All runs (:class:`~tpf.batch.BatchResult`); :meth:`run` picks one out.
+        All runs (:class:`~tpf.BatchResult`); :meth:`run` picks one out.
     """
 
     ki: np.ndarray
@@ -427,7 +426,7 @@ class WindupStudy:
     index: dict[tuple[str, str, float, float], int]
 
     def run(self, controller: str, anti_windup: str, ki: float, frequency_Hz: float) -> RunResult:
-        """One run of the study as a :class:`~tpf.loop.RunResult`."""
+        """One run of the study as a :class:`~tpf.RunResult`."""
         return self.batch.run_result(self.index[(controller, anti_windup, float(ki), float(frequency_Hz))])
 
     def table(self) -> str:
