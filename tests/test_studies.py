@@ -81,31 +81,20 @@ def test_datasheet_derived_rows_match_the_properties():
     assert rows["gain"].value == pytest.approx(5.0)
 
 
-def test_attribute_docs_parses_grouped_names():
+def test_every_parameter_has_its_datasheet_note_and_a_new_one_is_refused():
+    from tpf import Bridge, FibreParams, Instruments, RigParams
+
+    for cls in (FibreParams, Bridge, Instruments, RigParams):
+        notes = S._attribute_docs(cls)
+        assert all(notes[f] for f in notes), cls.__name__
+
     @dataclass
-    class Demo:
-        """Demo.
+    class Bridge:  # the name of a noted class, with a field the notes do not know
+        R2_ohm: float = 6.2
+        R9_ohm: float = 1.0
 
-        Attributes
-        ----------
-        a_m, b_m
-            Shared text,
-            on two lines.
-        c_ohm
-            Chosen: alone.
-
-        Notes
-        -----
-        Not an attribute.
-        """
-
-        a_m: float = 1.0
-        b_m: float = 2.0
-        c_ohm: float = 3.0
-
-    docs = S._attribute_docs(Demo)
-    assert docs == {"a_m": "Shared text, on two lines.", "b_m": "Shared text, on two lines.",
-                    "c_ohm": "Chosen: alone."}
+    with pytest.raises(KeyError, match="R9_ohm"):
+        S._attribute_docs(Bridge)
 
 
 # --------------------------------------------------------------------------- bridge, losses, sensing

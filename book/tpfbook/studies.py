@@ -37,12 +37,14 @@ from __future__ import annotations
 
 import html
 import inspect
+import json
 import math
 import multiprocessing
 import re
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, fields, is_dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -194,34 +196,21 @@ def _unit_of(name: str) -> str:
     return "1"
 
 
+#: the datasheet's reason and source for every parameter field, by class (stored with the book's data)
+DATASHEET_NOTES = Path(__file__).resolve().parent.parent / "data" / "datasheet_notes.json"
+
+
 def _attribute_docs(cls: type) -> dict[str, str]:
-    """The numpydoc ``Attributes`` section of ``cls`` as ``{field name: description}``.
+    """The datasheet's note for each field of ``cls`` as ``{field name: description}``.
 
-    An entry may name several fields (``a, b, c``); each gets the shared text.
+    The notes are the book's (:data:`DATASHEET_NOTES`); a field without one is an
+    error, so that a new parameter cannot enter the datasheet without its source.
     """
-    doc = inspect.getdoc(cls) or ""
-    m = re.search(r"^Attributes\n-+\n(.*?)(?:^\S[^\n]*\n-+\n|\Z)", doc, flags=re.S | re.M)
-    if not m:
-        return {}
-    out: dict[str, str] = {}
-    names: list[str] = []
-    text: list[str] = []
-
-    def flush() -> None:
-        if names:
-            joined = " ".join(t.strip() for t in text).strip()
-            for n in names:
-                out[n] = joined
-
-    for line in m.group(1).splitlines():
-        if line and not line[0].isspace():
-            flush()
-            names = [n.strip() for n in line.split(",") if n.strip()]
-            text = []
-        elif line.strip():
-            text.append(line)
-    flush()
-    return out
+    notes = json.loads(DATASHEET_NOTES.read_text(encoding="utf-8")).get(cls.__name__, {})
+    missing = [f.name for f in fields(cls) if f.name not in notes]
+    if missing:
+        raise KeyError(f"{DATASHEET_NOTES.name} has no note for {cls.__name__}: {missing}")
+    return notes
 
 
 #: Fields whose docstring does not say where the value comes from, with the answer.
