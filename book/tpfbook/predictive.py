@@ -11,14 +11,18 @@ RMS over those runs (every frequency counts alike, whatever its size).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from tpf import AngleModel, ThermalModel, VirtualRig, build_controller, tracking_run
+from tpf import AngleModel, ThermalModel, VirtualRig, build_controller, run, tracking_run
+from tpf.control import SinusoidReference
+from tpf.paper import TRAJECTORY_START_S
 
-__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study"]
+__all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study",
+           "SolveTimes", "mpc_solve_times"]
 
 #: Frequencies of the choice studies: between and beside the sweep's, never on them [Hz].
 STUDY_FREQUENCIES = (0.025, 0.045, 0.085, 0.125)
@@ -99,3 +103,40 @@ def mpc_study(thermal: ThermalModel, angle: AngleModel, name: str, values: Seque
     extra = kwargs.pop("fixed", {})
     return choice_study(lambda v, rig: build_controller("mpc", thermal, angle, rig, **{name: v, **extra}),
                         values, name, **kwargs)
+
+
+@dataclass(frozen=True)
+class SolveTimes:
+    """Wall times [s] of the MPC's ``command`` calls that solved its QP, and the plan's size."""
+
+    decisions: int
+    solve_s: np.ndarray
+
+    @property
+    def median_ms(self) -> float:
+        return 1e3 * float(np.median(self.solve_s))
+
+
+def mpc_solve_times(thermal: ThermalModel, angle: AngleModel, frequency_Hz: float = 0.06,
+                    duration_s: float = 15.0, seed: int = 1, **mpc_kwargs) -> SolveTimes:
+    """Time every ``command`` of the MPC (``mpc_kwargs`` to its factory) over a run at ``frequency_Hz``.
+
+    Only the samples that solved the QP after the trajectory's start are kept
+    (the estimator's share of them is microseconds); the others hold the plan.
+    """
+    rig = VirtualRig(seed=seed, camera=False)
+    ctrl = build_controller("mpc", thermal, angle, rig, **mpc_kwargs)
+    inner, times, k = ctrl.command, [], [0]
+    first = int(round(TRAJECTORY_START_S / rig.sample_period_s))
+
+    def command(reading, theta_d_deg):
+        before, t0 = ctrl.solve_count, time.perf_counter()
+        out = inner(reading, theta_d_deg)
+        if ctrl.solve_count > before and k[0] >= first:
+            times.append(time.perf_counter() - t0)
+        k[0] += 1
+        return out
+
+    ctrl.command = command
+    run(rig, ctrl, SinusoidReference(frequency_Hz), duration_s)
+    return SolveTimes(int(ctrl.M), np.asarray(times))
