@@ -39,9 +39,8 @@ from scipy import optimize
 from tpf import (AngleInverse, AngleModel, ControllerSpec, EstimatedTemperatureController, ParameterError, RigParams,
                  RunResult, ThermalModel, VirtualRig, build_controller, generate_identification_data, identify,
                  tracking_run)
-from tpf.control.preview import SinusoidReference
-from tpf.loop import TRAJECTORY_START_S
-from tpf.paper import TABLE_III_RMS_DEG
+from tpf.control import CTRL_PARAMS, SinusoidReference
+from tpf.paper import TABLE_III_RMS_DEG, TRAJECTORY_START_S
 
 FREQS = (0.03, 0.06)
 CONTROLLERS = ("feedback", "proposed")
@@ -56,6 +55,7 @@ TOLERANCE_DEG = 0.15
 #: Seed the parameters are fitted on (not scored), and the seed that is scored
 #: (the one ``python -m tpf reproduce`` prints).
 FIT_SEED, SCORE_SEED = 2, 1
+_A1 = CTRL_PARAMS.index("a1")   # a1, a2, a3 of eq. (4) in a controller's params
 
 
 # --------------------------------------------------------------------------- windows
@@ -162,8 +162,9 @@ def run_variant(thermal: ThermalModel, angle: AngleModel, frequency: float, seed
     ctrl = build_controller("proposed", thermal, angle, rig, ff_previous=ff_previous)
     if ff_thermal is not None:  # a different eq. (7) in the feed-forward only
         ctrl.ff_coefficients = (ff_thermal.b1, ff_thermal.b2, ff_thermal.b3, ff_thermal.b4, ff_thermal.b5)
-    if tustin:
-        ctrl._inverse = TustinInverse(angle, ctrl.config.tau_s, ctrl.config.dt_s)
+    if tustin:  # the same recursion as eq. (4), other coefficients: set them in the public params vector
+        t = TustinInverse(angle, ctrl.config.tau_s, ctrl.config.dt_s)
+        ctrl.params[_A1:_A1 + 3] = (t.a1, t.c0, -t.c1)
     c = DelayedCommand(ctrl, ctrl.config.v_min_V) if delay else ctrl
     return tracking_run(c, frequency, rig=rig, seed=seed)
 
@@ -322,6 +323,8 @@ class Hypothesis:
         ``"feed-forward"`` (the feedback row cannot move) or ``"both"``.
     start
         Starting values of a two-parameter fit.
+    title
+        The panel title of :func:`plot_hypotheses` (default: ``name``).
     """
 
     name: str
@@ -330,6 +333,7 @@ class Hypothesis:
     run: Callable[..., RunResult]
     path: str = "feed-forward"
     start: tuple[float, ...] = ()
+    title: str = ""
 
 
 def _ff(option: str):
@@ -350,12 +354,16 @@ def _angle_run(thermal, angle, kind, f, seed, values):
 #: path, two of them together, and eq. (1)'s gain and time constant (both
 #: paths, two parameters).
 HYPOTHESES: tuple[Hypothesis, ...] = (
-    Hypothesis("eq. (8)'s b3, b5 / g: u_FF x g", ("g",), ((0.25, 6.25),), _ff("ff_gain")),
+    Hypothesis("eq. (8)'s b3, b5 / g: u_FF x g", ("g",), ((0.25, 6.25),), _ff("ff_gain"),
+               title="feed-forward drive\ntimes $g$"),
     Hypothesis("eq. (7) time constant in the feed-forward x s", ("s",), ((0.25, 3.25),),
-               _ff("ff_time_constant")),
-    Hypothesis("eq. (7) b4, b5 in the feed-forward x n", ("n",), ((0.0, 6.0),), _ff("ff_nonlinear")),
-    Hypothesis("tau of the feed-forward's reference [s]", ("tau",), ((0.1, 2.5),), _ff("ff_tau_s")),
-    Hypothesis("feed-forward timing: lead [s]", ("lead",), ((-1.5, 3.3),), _ff("ff_shift_s")),
+               _ff("ff_time_constant"), title="eq. (7)'s time constant\nin the feed-forward times $s$"),
+    Hypothesis("eq. (7) b4, b5 in the feed-forward x n", ("n",), ((0.0, 6.0),), _ff("ff_nonlinear"),
+               title="eq. (7)'s $b_4, b_5$\nin the feed-forward times $n$"),
+    Hypothesis("tau of the feed-forward's reference [s]", ("tau",), ((0.1, 2.5),), _ff("ff_tau_s"),
+               title="$\\tau$ of the feed-forward's\nreference [s]"),
+    Hypothesis("feed-forward timing: lead [s]", ("lead",), ((-1.5, 3.3),), _ff("ff_shift_s"),
+               title="feed-forward\nlead [s]"),
     Hypothesis("u_FF x g and a lead [s], together", ("g", "lead"), ((0.25, 4.25), (-1.0, 3.0)),
                _gain_and_lead),
     Hypothesis("eq. (1): c/k_s x g, b/k_s x l", ("g", "l"), ((0.7, 1.0), (1.0, 5.0)), _angle_run,
@@ -607,9 +615,10 @@ def plot_windows(rows: dict[float, dict[str, float]], ax=None):
     for i, f in enumerate(FREQS):
         ax.bar(x + 0.38 * i, [rows[f].get(k, np.nan) for k in keys], 0.38, label=f"{f} Hz")
         ax.axhline(PAPER_PROPOSED[f], color=f"C{i}", ls="--", lw=1)
+    ax.plot([], [], color="0.3", ls="--", lw=1, label="paper, proposed")
     ax.set_xticks(x + 0.19, keys, rotation=20, fontsize=8)
-    ax.set_ylabel("RMS [deg]")
-    ax.legend(fontsize=8)
+    ax.set_ylabel("proposed RMS [deg]")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.figure.tight_layout()
     return ax.figure
 
@@ -624,19 +633,35 @@ def plot_mismatch_grid(grids: dict[str, dict[float, np.ndarray]], gains, lags, p
     """Proposed RMS over eq. (1)'s ``(g, l)``; where each controller meets the paper (contours)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), layout="constrained")
     for ax, f in zip(axes, FREQS):
         im = ax.pcolormesh(lags, gains, grids["proposed"][f], shading="nearest", vmin=0, vmax=3)
-        ax.contour(lags, gains, grids["proposed"][f], levels=[PAPER["proposed"][f]], colors="w")
-        ax.contour(lags, gains, grids["feedback"][f], levels=[PAPER["feedback"][f]], colors="r",
-                   linestyles="--")
+        for k, style in (("proposed", dict(color="w", ls="-")), ("feedback", dict(color="r", ls="--"))):
+            for line in _level_lines(lags, gains, grids[k][f], PAPER[k][f]):
+                ax.plot(line[:, 0], line[:, 1], lw=1.5, **style)
         if point is not None:
-            ax.plot(point[1], point[0], "w*", ms=12)
-        ax.set_title(f"{f} Hz", fontsize=10)
+            ax.plot(point[1], point[0], "w*", ms=12, mec="k", mew=0.5)
+        ax.set_title(f"f = {f} Hz", fontsize=10)
         ax.set_xlabel("$b/k_s$ factor $l$")
-    axes[0].set_ylabel("$c/k_s$ factor $g$")
+        ax.set_ylabel("$c/k_s$ factor $g$")
     fig.colorbar(im, ax=axes, label="proposed RMS [deg]")
+    handles = [Line2D([], [], color="w", mec="k", label="proposed RMS = paper's proposed row"),
+               Line2D([], [], color="r", ls="--", label="feedback RMS = paper's feedback row"),
+               Line2D([], [], color="w", marker="*", ms=11, mec="k", ls="", label="fit to the proposed row")]
+    leg = fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8, facecolor="0.75")
+    leg.get_frame().set_edgecolor("0.5")
     return fig
+
+
+def _level_lines(x, y, z, level: float, min_points: int = 3) -> list[np.ndarray]:
+    """The lines where the grid ``z(y, x)`` crosses ``level`` ((n, 2) arrays of x, y), without the
+    two-point fragments a coarse grid leaves in its corners."""
+    import contourpy
+
+    lines = contourpy.contour_generator(np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)).lines(level)
+    return [np.asarray(line) for line in lines if len(line) >= min_points]
 
 
 def plot_mismatch_runs(thermal: ThermalModel, angle: AngleModel, gain: float, lag: float,
@@ -656,10 +681,13 @@ def plot_mismatch_runs(thermal: ThermalModel, angle: AngleModel, gain: float, la
                     label=f"{name}: RMS {r.rms():.2f} deg, lag {r.phase_lag_s():.1f} s")
         ax.set_ylabel("angle [deg]")
         ax.set_title(f"{kind}, {frequency_Hz} Hz (paper {PAPER[kind][frequency_Hz]} deg)", fontsize=9)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()
     return fig
+
+
+_AXIS_LABELS = {"g": "$g$", "s": "$s$", "n": "$n$", "tau": r"$\tau$ [s]", "lead": "lead [s]"}
 
 
 def plot_hypotheses(results: Sequence[HypothesisResult]):
@@ -667,17 +695,18 @@ def plot_hypotheses(results: Sequence[HypothesisResult]):
     import matplotlib.pyplot as plt
 
     one = [r for r in results if r.grid.size]
-    fig, axes = plt.subplots(1, len(one), figsize=(3.1 * len(one), 3.2), sharey=True)
+    fig, axes = plt.subplots(1, len(one), figsize=(3.1 * len(one), 3.6), sharey=True, layout="constrained")
     for ax, r in zip(np.atleast_1d(axes), one):
         for i, f in enumerate(FREQS):
             ax.plot(r.grid, r.grid_rms[f], "-o", ms=2.5, color=f"C{i}", label=f"{f} Hz")
-            ax.axhline(PAPER_PROPOSED[f], color=f"C{i}", ls="--", lw=0.8)
-        ax.axvline(r.values[0], color="0.5", ls=":", lw=1)
-        ax.set_xlabel(r.hypothesis.parameters[0])
-        ax.set_title(r.hypothesis.name, fontsize=8)
-    np.atleast_1d(axes)[0].set_ylabel("proposed RMS [deg]")
-    np.atleast_1d(axes)[0].legend(fontsize=7)
-    fig.tight_layout()
+            ax.axhline(PAPER_PROPOSED[f], color=f"C{i}", ls="--", lw=0.8, label=f"paper, {f} Hz")
+        ax.axvline(r.values[0], color="0.5", ls=":", lw=1, label="fitted value")
+        ax.set_xlabel(_AXIS_LABELS.get(r.hypothesis.parameters[0], r.hypothesis.parameters[0]))
+        ax.set_title(r.hypothesis.title or r.hypothesis.name, fontsize=8)
+        ax.set_ylabel("proposed RMS [deg]")
+        ax.tick_params(labelleft=True)
+    handles, labels = np.atleast_1d(axes)[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
     return fig
 
 
@@ -695,8 +724,9 @@ def plot_flexion(runs: dict[float, RunResult]):
         ax.axhline(0, color="k", lw=0.5)
         ax.set_title(f"proposed, {f} Hz", fontsize=9)
         ax.set_xlabel("phase of the period (0.5: the peak)")
-    axes[0].set_ylabel("temperature [K]")
-    axes[0].legend(fontsize=7)
+        ax.set_ylabel("temperature error [K]")
+        ax.tick_params(labelleft=True)
+    axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig
 
@@ -729,10 +759,10 @@ def plot_ff_runs(thermal: ThermalModel, angle: AngleModel, result: HypothesisRes
         for i, (name, r) in enumerate((("as identified", plain), (vals, var))):
             axes[0, j].plot(r.time_s[m], r.angle_deg[m], f"C{3 * i}", lw=1, label=f"{name}: {r.rms():.2f} deg")
             axes[1, j].plot(r.time_s[m], r.v_in_V[m], f"C{3 * i}", lw=0.8)
-        axes[0, j].set_title(f"proposed, {f} Hz (paper {PAPER_PROPOSED[f]} deg)", fontsize=9)
-        axes[0, j].legend(fontsize=7)
+        axes[0, j].set_title(f"proposed, {f} Hz (paper {PAPER_PROPOSED[f]} deg)", fontsize=9, pad=20)
+        axes[0, j].legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3, frameon=False)
         axes[1, j].set_xlabel("time [s]")
-    axes[0, 0].set_ylabel("angle [deg]")
-    axes[1, 0].set_ylabel("$V_{in}$ [V]")
+        axes[0, j].set_ylabel("angle [deg]")
+        axes[1, j].set_ylabel("$V_{in}$ [V]")
     fig.tight_layout()
     return fig

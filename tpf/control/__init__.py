@@ -12,12 +12,12 @@ from .interface import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FA
 from .kalman import (FIBRE_NOISE_FACTOR, EstimatorTrace, KalmanDesign, KalmanEstimatorBase, TwoNodeEKF,
                      design_kalman, fibre_process_noise, make_estimator, make_kalman_controller, replay)
 from .mpc import MPCController, make_mpc_controller
-from .pi import FF_PREVIOUS, EstimatedTemperatureController
+from .pi import CTRL_PARAMS, FF_PREVIOUS, EstimatedTemperatureController
 from .preview import PreviewController, SampledReference, SinusoidReference, make_preview_controller
 from .variants import VariantController, predicted_dR_per_K
 
 __all__ = ["Controller", "TemperatureEstimator", "EstimatedTemperatureController", "FF_PREVIOUS", "TRACE_FIELDS",
-           "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING", "FAULT_READING", "FAULT_OVERTEMPERATURE",
+           "CTRL_PARAMS", "TRACE_KEYS", "FAULT_NONE", "FAULT_CALIBRATING", "FAULT_READING", "FAULT_OVERTEMPERATURE",
            "EstimatorOptions", "ModelEstimator", "VariantController", "predicted_dR_per_K",
            "ControllerSpec", "CONTROLLERS", "PAPER_CONTROLLERS", "PREDICTIVE_CONTROLLERS", "build_controller",
            "angle_model_for", "predictive_angle_model", "split_models",
