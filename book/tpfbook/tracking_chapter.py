@@ -56,10 +56,10 @@ def budget_table(thermal: ThermalModel, angle: AngleModel, frequencies: Sequence
     rows = []
     for f in frequencies:
         for row in error_budget(thermal, angle, f, seed=seed):
-            rows.append((f, row.variant, row.rms_deg, 100 * row.saturated_fraction, row.max_fibre_C))
-        rows.append((f, "low-pass floor of eq. (3)", lowpass_floor_rms(f, tau_s), None, None))
-    return Table(["f [Hz]", "proposed controller", "RMS [deg]", "all samples at V_max [%]",
-                  "max fibre [°C]"], rows, [".2f", "", ".2f", ".0f", ".1f"])
+            rows.append((row.variant, f, row.rms_deg, 100 * row.saturated_fraction, row.max_fibre_C))
+        rows.append(("low-pass floor of eq. (3)", f, lowpass_floor_rms(f, tau_s), None, None))
+    return Table(["proposed controller", "f [Hz]", "RMS [deg]", "all samples at V_max [%]",
+                  "max fibre [°C]"], rows, ["", ".2f", ".2f", ".0f", ".1f"])
 
 
 def plot_tau(taus: Sequence[float], tau_rms: dict[tuple[str, float], np.ndarray],
