@@ -1,8 +1,6 @@
-"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs.
-
-Each run is that of :func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own
-``np.random.default_rng(seed)``; controllers without a compiled kernel run one by one.
-"""
+"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs. Each run is that of
+:func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own ``np.random.default_rng(seed)``;
+controllers without a compiled kernel run one by one."""
 
 from __future__ import annotations
 
@@ -36,9 +34,8 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the
-    rest and ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``).
-    """
+    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the rest and
+    ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``)."""
 
     controller: ControllerSpec | Callable[[Any], Any]
     frequency_Hz: float
@@ -88,8 +85,7 @@ class RunSpec:
             if out.shape != (n,) or not np.isfinite(out).all():
                 raise ParameterError(f"trajectory_deg must give {n} finite values")
             return out
-        return np.asarray(desired_angle_deg(t, self.frequency_Hz, self.amplitude_deg, TRAJECTORY_START_S),
-                          dtype=float)
+        return np.asarray(desired_angle_deg(t, self.frequency_Hz, self.amplitude_deg, TRAJECTORY_START_S), dtype=float)
 
 
 # =========================================================================== the batched rig
@@ -328,8 +324,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                    progress: ProgressLike = False) -> BatchResult:
     """The paper's tracking experiment (section IV) for every :class:`RunSpec`; ``record``: ``"all"``
-    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
-    """
+    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names."""
     runs = tuple(runs)
     if not runs:
         raise ParameterError("no runs")

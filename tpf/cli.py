@@ -1,8 +1,6 @@
-"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` also runs the book's.
-
-Text, or with ``--json`` one JSON object (keys a stable contract). Bad input: exit 2, one line; targets written
-atomically, replaced only with ``--force``. Ctrl-C 130, SIGTERM 143, a closed pipe 141.
-"""
+"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` also runs
+the book's. Text, or with ``--json`` one JSON object (keys a stable contract). Bad input: exit 2, one line; targets
+written atomically, replaced only with ``--force``. Ctrl-C 130, SIGTERM 143, a closed pipe 141."""
 
 from __future__ import annotations
 

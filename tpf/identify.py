@@ -373,11 +373,10 @@ def _projected(d: np.ndarray, w2: np.ndarray) -> tuple[np.ndarray, float]:
 
 def identify_two_node(source: IdentificationData | str | os.PathLike, instruments: Instruments | None = None,
                       initial: TwoNodeModel | None = None) -> TwoNodeFit:
-    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to the bridge's winding rise (eq. 14).
-
-    Output error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error
-    projected out, from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained
-    rise at drives >= 1 V, or a slow time constant beyond ten records."""
+    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to the bridge's winding rise (eq. 14). Output
+    error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error projected out,
+    from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained rise at drives >= 1 V,
+    or a slow time constant beyond ten records."""
     from scipy import optimize
 
     data = read_records(source)

@@ -113,8 +113,7 @@ class RunResult:
         a = self.angle_deg[m] - self.angle_deg[m].mean()
         max_lag = int(min(len(d) // 2, round(10.0 / dt)))
         lags = np.arange(-max_lag // 4, max_lag + 1)
-        corr = [np.dot(d[: len(d) - lag], a[lag:]) if lag >= 0 else np.dot(d[-lag:], a[: len(a) + lag])
-                for lag in lags]
+        corr = [np.dot(d[: len(d) - lag], a[lag:]) if lag >= 0 else np.dot(d[-lag:], a[: len(a) + lag]) for lag in lags]
         return float(lags[int(np.argmax(corr))] * dt)
 
     def summary(self) -> dict[str, float]:
@@ -130,10 +129,9 @@ class RunResult:
         return f"{self.controller}{f}: RMS {self.rms():.2f} deg"
 
     def plot(self, axes=None, title: str | None = None, label: str | None = None, color=None):
-        """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure.
-
-        With ``label`` or ``color`` the run is one of several on the same three ``axes`` (:func:`plot_runs`):
-        one colour per run, the references once, one legend. Legends sit outside the panels."""
+        """The paper's Figs. 5-8: angle, temperature rise and input panels; returns the figure. With ``label`` or
+        ``color`` the run is one of several on the same three ``axes`` (:func:`plot_runs`): one colour per run, the
+        references once, one legend. Legends sit outside the panels."""
         if axes is None:
             axes = _three_panels()
         elif len(axes) != 3:
@@ -257,12 +255,10 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
         duration_s: float, rms_window_s: tuple[float, float] | None = None,
         frequency_Hz: float | None = None, v_max_V: float | None = None,
         meta: dict[str, Any] | None = None) -> RunResult:
-    """Run ``controller`` against ``rig`` for ``round(duration_s / dt)`` commands.
-
-    ``trajectory``: desired angle [deg], a vectorised function of time or one value per sample; ``rms_window_s``
-    default the whole run; ``v_max_V`` default ``config.v_max_V``. A rig's ``snapshot()`` is the truth (else
-    ``nan``). Raises ParameterError (not a rig/controller, bad trajectory, non-finite command) and
-    FibreDamageError (its ``result`` is the run up to the damage)."""
+    """Run ``controller`` against ``rig`` for ``round(duration_s / dt)`` commands. ``trajectory``: desired angle [deg],
+    a vectorised function of time or one value per sample; ``rms_window_s`` default the whole run; ``v_max_V`` default
+    ``config.v_max_V``. A rig's ``snapshot()`` is the truth (else ``nan``). Raises ParameterError (not a rig/controller,
+    bad trajectory, non-finite command) and FibreDamageError (its ``result`` is the run up to the damage)."""
     _check_run_parts(rig, controller)
     dt = rig.sample_period_s
     n = int(round(duration_s / dt))
@@ -385,12 +381,11 @@ def tracking_run(kind: str | Controller, frequency_Hz: float,
                  seed: int = 1, periods: int = DEFAULT_PERIODS, scored_periods: int = SCORED_PERIODS,
                  config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                  amplitude_deg: float = paper.TRAJECTORY_AMPLITUDE_DEG, **controller_kwargs) -> RunResult:
-    """The paper's tracking experiment (section IV): 5 s rest, then ``periods`` periods of
-    ``8 - 8 cos(2 pi f (t - 5))`` deg at ``frequency_Hz``, scored over the last ``scored_periods``.
-
-    ``kind`` is a name of :data:`tpf.control.factory.CONTROLLERS` or a controller; ``thermal`` an
-    :class:`~tpf.identify.IdentificationResult` alone, or with ``angle`` the eq. (7) and eq. (1) models;
-    ``rig``, or the ``rig_params`` and noise ``seed`` of a virtual one (camera off)."""
+    """The paper's tracking experiment (section IV): 5 s rest, then ``periods`` periods of ``8 - 8 cos(2 pi f (t - 5))``
+    deg at ``frequency_Hz``, scored over the last ``scored_periods``. ``kind`` is a name of
+    :data:`tpf.control.factory.CONTROLLERS` or a controller; ``thermal`` an :class:`~tpf.identify.IdentificationResult`
+    alone, or with ``angle`` the eq. (7) and eq. (1) models; ``rig``, or the ``rig_params`` and noise ``seed`` of a
+    virtual one (camera off)."""
     dt = rig.sample_period_s if rig is not None else (rig_params or RigParams()).sample_period_s
     check_run_request(frequency_Hz, periods, dt, TRAJECTORY_START_S)  # before anything is allocated
     check_seed(seed)

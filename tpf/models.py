@@ -1,8 +1,6 @@
-"""The paper's equations, section II and eq. (14), each written once.
-
-``theta`` in radians, ``dT`` the rise [K] above the start, ``dR = R - R_o``, ``V`` in eqs. (6)-(8) the voltage
-across R2 and ``dV2 = V^2 - V_o^2``. The ``_jit`` twins are the same source compiled for the kernels.
-"""
+"""The paper's equations, section II and eq. (14), each written once. ``theta`` in radians, ``dT`` the rise [K] above
+the start, ``dR = R - R_o``, ``V`` in eqs. (6)-(8) the voltage across R2 and ``dV2 = V^2 - V_o^2``. The ``_jit`` twins
+are the same source compiled for the kernels."""
 
 from __future__ import annotations
 
@@ -98,8 +96,7 @@ _DEG = math.pi / 180.0
 
 class AngleInverse:
     """Eq. (4) as a running filter: desired angle [rad] (:meth:`step`, :meth:`run`; degrees: :meth:`step_deg`,
-    :meth:`run_deg`) in, desired rise [K] out.
-    """
+    :meth:`run_deg`) in, desired rise [K] out."""
 
     __slots__ = ("a1", "a2", "a3", "_dT", "_theta")
 
@@ -149,8 +146,7 @@ def _refuse_angle(theta_rad: float, method: str) -> None:
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
     """Angle [rad] of eq. (1) (or a nonlinear :class:`~tpf.params.AngleModel`) under a rise sequence, by backward
-    difference from ``theta_{-1} = theta0``.
-    """
+    difference from ``theta_{-1} = theta0``."""
     dT = np.asarray(dT_K, dtype=float)
     if not model.is_linear:
         den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
@@ -169,10 +165,8 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
 
 
 class AngleDynamics:
-    """An :class:`~tpf.params.AngleModel` in discrete time [deg] for the predictive controllers (preview, MPC).
-
-    The state is ``(theta_1, theta_2)``, eq. (1)'s angle and the slow mode's; the angle is their sum.
-    """
+    """An :class:`~tpf.params.AngleModel` in discrete time [deg] for the predictive controllers (preview, MPC). The
+    state is ``(theta_1, theta_2)``, eq. (1)'s angle and the slow mode's; the angle is their sum."""
 
     def __init__(self, model: AngleModel, dt_s: float) -> None:
         if not dt_s > 0:
@@ -268,8 +262,7 @@ def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, flo
 def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_per_K: float,
                                partials: tuple[float, float, float, float], dt_s: float) -> ThermalModel:
     """``b1..b5`` of eq. (7) from eqs. (5)-(6): ``b1 = C_v / (C_v + alpha S_c dt)``, the others
-    ``dt / (C_v + alpha S_c dt)`` times ``partials``. Raises ``ParameterError`` for non-positive inputs.
-    """
+    ``dt / (C_v + alpha S_c dt)`` times ``partials``. Raises ``ParameterError`` for non-positive inputs."""
     checked = []
     for name, value in (("heat capacity", heat_capacity_J_per_K), ("loss conductance", loss_conductance_W_per_K),
                         ("dt_s", dt_s)):

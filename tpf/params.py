@@ -1,8 +1,7 @@
-"""Frozen parameter sets, validated when made: the controller's (:class:`ControllerConfig`), the models of
-section II (:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's (:class:`Bridge`,
-:class:`FibreParams`, :class:`Instruments`, :class:`RigStructure`, :class:`RigParams`). A value not from the
-paper carries its reason; *calibrated* ones were chosen by :func:`tpfbook.calibrate.calibrate_rig` in the range
-given beside them."""
+"""Frozen parameter sets, validated when made: the controller's (:class:`ControllerConfig`), the models of section II
+(:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's (:class:`Bridge`, :class:`FibreParams`,
+:class:`Instruments`, :class:`RigStructure`, :class:`RigParams`). A value not from the paper carries its reason;
+*calibrated* ones were chosen by :func:`tpfbook.calibrate.calibrate_rig` in the range given beside them."""
 
 from __future__ import annotations
 
@@ -296,9 +295,8 @@ class RigParams(_Validated):
 
 @dataclass(frozen=True)
 class ControllerConfig(_Validated):
-    """The controller's parameters (section IV): PI gains ``kp`` [V^2/K] and ``ki`` [V^2/(K s)] of eq. (9), the
-    filter constant ``tau_s`` of eq. (3), the sampling period ``dt_s`` and the limits ``v_min_V``, ``v_max_V``
-    of eq. (13)."""
+    """The controller's parameters (section IV): PI gains ``kp`` [V^2/K] and ``ki`` [V^2/(K s)] of eq. (9), the filter
+    constant ``tau_s`` of eq. (3), the sampling period ``dt_s`` and the limits ``v_min_V``, ``v_max_V`` of eq. (13)."""
 
     kp: float = paper.KP
     ki: float = paper.KI
@@ -311,16 +309,14 @@ class ControllerConfig(_Validated):
         self._positive("tau_s", "dt_s", "v_max_V")
         self._nonnegative("kp", "ki", "v_min_V")
         if not self.v_min_V < self.v_max_V:
-            raise ParameterError(
-                f"ControllerConfig: v_min_V ({self.v_min_V}) must be below v_max_V ({self.v_max_V})")
+            raise ParameterError(f"ControllerConfig: v_min_V ({self.v_min_V}) must be below v_max_V ({self.v_max_V})")
 
 
 @dataclass(frozen=True)
 class AngleModel(_Validated):
-    """The temperature-to-angle model, eq. (1): ``c dT = b dtheta/dt + k_s (1 - s dT) theta`` (radians).
-
-    The paper's eq. (1) has every added term 0 (the default). Only ``c/b`` and ``k_s/b`` shape eq. (2);
-    :func:`tpf.identify` fixes the scale by ``k_s``, the pair's passive stiffness. A slow mode ``theta_2``:
+    """The temperature-to-angle model, eq. (1): ``c dT = b dtheta/dt + k_s (1 - s dT) theta`` (radians). The paper's eq.
+    (1) has every added term 0 (the default). Only ``c/b`` and ``k_s/b`` shape eq. (2); :func:`tpf.identify` fixes the
+    scale by ``k_s``, the pair's passive stiffness. A slow mode ``theta_2``:
     ``slow_time_s dtheta_2/dt = slow_gain_rad_per_K dT - theta_2``."""
 
     c: float                          # temperature coefficient [N m/K]

@@ -115,11 +115,10 @@ def notebook_viewer(result: Recordable, width: int | str = "auto", height: int =
 def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
              extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
              force: bool = False) -> Path:
-    """Write ``result`` to a rerun ``.rrd`` file at ``path`` (replaced only with ``force``); returns the path.
-
-    Encoded in memory, the free space checked, then written atomically (rerun's file sink can hang on a
-    full disk). ``recording_id`` defaults to one derived from controller, frequency and seed; ``extra``
-    adds series: entity path -> (values, display name, RGB colour)."""
+    """Write ``result`` to a rerun ``.rrd`` file at ``path`` (replaced only with ``force``); returns the path. Encoded
+    in memory, the free space checked, then written atomically (rerun's file sink can hang on a full disk).
+    ``recording_id`` defaults to one derived from controller, frequency and seed; ``extra`` adds series: entity path ->
+    (values, display name, RGB colour)."""
     path = check_writable_target(path, force=force, make_parents=True)
     rec, series = recording_of(result, recording_id, extra)
     memory = rec.memory_recording()   # the backlog of the unconnected stream, then the blueprint

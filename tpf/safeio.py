@@ -304,8 +304,7 @@ def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:
     return Path(tmp)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False,
-                       make_parents: bool = False) -> Path:
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, force: bool = False, make_parents: bool = False) -> Path:
     """Write ``data`` to ``path`` atomically; replace a file only with ``force``. Raises as
     :func:`check_writable_target`; a failed write changes nothing."""
     path = check_writable_target(path, force=force, make_parents=make_parents)

@@ -129,9 +129,8 @@ class ModelSelection:
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
-    """Choose the angle model's structure from records by leave-one-voltage-out validation.
-
-    ParameterError for an unknown candidate; DataError for records at fewer than three voltages."""
+    """Choose the angle model's structure from records by leave-one-voltage-out validation. ParameterError for an
+    unknown candidate; DataError for records at fewer than three voltages."""
     data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
     if unknown or not candidates:

@@ -58,8 +58,7 @@ class SensorModel:
 
     def resistance(self, v_out, v_cmd):
         """Eq. (14) on the offset-corrected reading with the applied drive [ohm]."""
-        return bridge_resistance(np.asarray(v_out, dtype=float) - self.offset_V, self.applied_drive(v_cmd),
-                                 self.bridge)
+        return bridge_resistance(np.asarray(v_out, dtype=float) - self.offset_V, self.applied_drive(v_cmd), self.bridge)
 
     def resistance_slope(self, R, v_e):
         """``|dR/dV_out|`` of eq. (14) at resistance ``R`` and drive ``v_e``: ``R3 (R + R2)^2 / (R2 R4 V_e)``."""

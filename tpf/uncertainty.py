@@ -94,8 +94,7 @@ def _thermal_uncertainty(thermal: ThermalModel, trials: Sequence[PreparedTrial],
 def thermal_standard_errors(thermal: ThermalModel, trials: Sequence[PreparedTrial],
                             clusters: Sequence | None = None) -> Uncertainty:
     """Uncertainty of ``b1..b5`` of the output-error fit of eq. (7) (``clusters``: a label per trial)."""
-    return _thermal_uncertainty(thermal, trials, lambda x, p: output_error_residuals(x, [p], [regressors(p)]),
-                                clusters)
+    return _thermal_uncertainty(thermal, trials, lambda x, p: output_error_residuals(x, [p], [regressors(p)]), clusters)
 
 
 def _equation_error_residual(x: np.ndarray, p: PreparedTrial) -> tuple[np.ndarray, np.ndarray]:

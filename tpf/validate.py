@@ -1,6 +1,5 @@
-"""Limits on what :mod:`tpf` accepts (requests, file sizes, JSON), checked before any work or allocation.
-
-Every refusal is a :class:`~tpf.errors.TPFError` with a one-line message naming the value (and the file)."""
+"""Limits on what :mod:`tpf` accepts (requests, file sizes, JSON), checked before any work or allocation. Every refusal
+is a :class:`~tpf.errors.TPFError` with a one-line message naming the value (and the file)."""
 
 from __future__ import annotations
 

@@ -72,11 +72,10 @@ class _Fibre:
 
 
 class AntagonisticController:
-    """Angle control of the antagonistic pair by heating both fibres (see the module docstring).
-
-    One identified eq. (7) ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and
-    their ``bridge``; ``u_ff_limit`` bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace`
-    logs per fibre the desired and estimated rises and the command's two parts (``*_opposing`` for B)."""
+    """Angle control of the antagonistic pair by heating both fibres (see the module docstring). One identified eq. (7)
+    ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and their ``bridge``; ``u_ff_limit``
+    bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace` logs per fibre the desired and estimated
+    rises and the command's two parts (``*_opposing`` for B)."""
 
     name = "antagonistic"
 
@@ -177,11 +176,10 @@ class AntagonisticController:
 
 def make_antagonistic_controller(thermal: ThermalModel, angle: AngleModel, rig: Rig,
                                  config: ControllerConfig | None = None, **kw) -> AntagonisticController:
-    """An :class:`AntagonisticController` for ``rig`` (its bridge and sampling period).
-
-    The default ``config`` is the paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error
-    floor a pair driving both ways need not have). Fields of :class:`AntagonisticConfig` may be given
-    directly (``bias_K=30.0``) or as ``antagonistic=``, not both (:class:`ParameterError`)."""
+    """An :class:`AntagonisticController` for ``rig`` (its bridge and sampling period). The default ``config`` is the
+    paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error floor a pair driving both ways need not
+    have). Fields of :class:`AntagonisticConfig` may be given directly (``bias_K=30.0``) or as ``antagonistic=``, not
+    both (:class:`ParameterError`)."""
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s, tau_s=DEFAULT_TAU_S)
     fields = {k: kw.pop(k) for k in list(kw) if k in AntagonisticConfig.__dataclass_fields__}
     if fields:

@@ -1,6 +1,5 @@
-"""The paper's temperature estimator (eq. 14, then eq. 7 run recursively), compiled over parameter and state
-vectors (:data:`EST_PARAMS`, :data:`EST_STATE`) for single runs and batches.
-"""
+"""The paper's temperature estimator (eq. 14, then eq. 7 run recursively), compiled over parameter and state vectors
+(:data:`EST_PARAMS`, :data:`EST_STATE`) for single runs and batches."""
 
 from __future__ import annotations
 
@@ -31,9 +30,8 @@ EST_STATE = ("R", "dR", "R_o", "ready", "valid", "estimate", "prev", "lag", "v_o
 @dataclass(frozen=True)
 class EstimatorOptions:
     """Choices the paper leaves open: ``r_o_method`` (:data:`R_O_METHODS`: the mean of eq. (14) over the first
-    ``rest_s`` s at V_min, the first reading, or ``r_o_ohm``) and ``input_alignment`` (:data:`INPUT_ALIGNMENTS`:
-    eq. (7)'s input at step ``k`` the drive over ``[t_{k-1}, t_k]`` that excited ``R_k``, or one sample older).
-    """
+    ``rest_s`` s at V_min, the first reading, or ``r_o_ohm``) and ``input_alignment`` (:data:`INPUT_ALIGNMENTS`: eq.
+    (7)'s input at step ``k`` the drive over ``[t_{k-1}, t_k]`` that excited ``R_k``, or one sample older)."""
 
     r_o_method: str = "rest_mean"
     rest_s: float = 4.0
@@ -120,9 +118,8 @@ def estimator_update(p, s, v_out, v_e):
 
 
 class ModelEstimator:
-    """The paper's estimator, eq. (14) then eq. (7) (:func:`estimator_update`); ``|dR| > plausible_dR R_o``,
-    ``R <= 0``, ``nan`` or a reading within 0.1 % of an AD rail is absurd and holds the estimate (``valid`` false).
-    """
+    """The paper's estimator, eq. (14) then eq. (7) (:func:`estimator_update`); ``|dR| > plausible_dR R_o``, ``R <= 0``,
+    ``nan`` or a reading within 0.1 % of an AD rail is absurd and holds the estimate (``valid`` false)."""
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,
                  options: EstimatorOptions | None = None, plausible_dR: float = 0.6,

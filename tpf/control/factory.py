@@ -158,11 +158,10 @@ class ControllerSpec:
 def build_controller(kind: str, identified: IdentificationResult | ThermalModel, *args: Any,
                      config: ControllerConfig | None = None, estimator_options: EstimatorOptions | None = None,
                      **kwargs: Any):
-    """One of :data:`CONTROLLERS`: ``(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``.
-
-    From explicit models the Kalman controller needs ``design=`` or ``data=`` (else ProvenanceError); ``kwargs``
-    are the fields of :class:`ControllerSpec` for the paper's two, else the ``make_*_controller``'s. Raises
-    ParameterError (unknown kind, wrong call) and FitError (records the two-node model cannot fit)."""
+    """One of :data:`CONTROLLERS`: ``(kind, ident, rig[, config])`` or ``(kind, thermal, angle, rig[, config])``. From
+    explicit models the Kalman controller needs ``design=`` or ``data=`` (else ProvenanceError); ``kwargs`` are the
+    fields of :class:`ControllerSpec` for the paper's two, else the ``make_*_controller``'s. Raises ParameterError
+    (unknown kind, wrong call) and FitError (records the two-node model cannot fit)."""
     if kind not in CONTROLLERS:
         raise ParameterError(f"unknown controller {kind!r}: choose one of {', '.join(CONTROLLERS)}")
     if isinstance(identified, IdentificationResult):

@@ -40,11 +40,10 @@ def interlock_fault(estimator, dT_est: float, max_rise_K: float) -> int:
 
 @runtime_checkable
 class Controller(Protocol):
-    """The interface between the closed-loop runner and any controller: ``reset(first)``, ``command(reading,
-    theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (``dT_d``, ``dT_est``, ``u_ff``, ``u_fb``, ``R``, ``fault``;
-    other keys go to ``extra``). It may read ``v_out``, ``v_out_opposing``, ``angle_deg`` only if it says so (the paper's
-    controller never sees the angle), ``rig.bridge`` and ``sample_period_s``.
-    """
+    """The interface between the closed-loop runner and any controller: ``reset(first)``,
+    ``command(reading, theta_d_deg) -> (v_in, v_in_opposing)`` [V], ``trace()`` (``dT_d``, ``dT_est``, ``u_ff``,
+    ``u_fb``, ``R``, ``fault``; other keys go to ``extra``). It may read ``v_out``, ``v_out_opposing``, ``angle_deg``
+    only if it says so (the paper's controller never sees the angle), ``rig.bridge`` and ``sample_period_s``."""
 
     name: str
 
@@ -57,9 +56,8 @@ class Controller(Protocol):
 
 @runtime_checkable
 class TemperatureEstimator(Protocol):
-    """What a controller needs from a temperature estimator: ``start(v_out, v_e)``, ``update(v_out, v_e)``
-    (the rise [K]; ``v_e`` the drive that excited the bridge), ``ready``, ``valid``, ``R``, ``dR`` (eq. 8).
-    """
+    """What a controller needs from a temperature estimator: ``start(v_out, v_e)``, ``update(v_out, v_e)`` (the rise
+    [K]; ``v_e`` the drive that excited the bridge), ``ready``, ``valid``, ``R``, ``dR`` (eq. 8)."""
 
     R: float
     dR: float

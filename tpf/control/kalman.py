@@ -64,12 +64,11 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
                   instruments: Instruments | None = None, trials: list[PreparedTrial] | None = None,
                   fit: TwoNodeFit | None = None, fibre_noise: bool = True,
                   fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
-    """Identify everything the filters need from the records of an IdentificationResult (the default design is
-    kept in its ``memo``) or of ``source`` for eq. (7) ``thermal``.
-
-    ``instruments``: the specification the filters assume; ``trials, fit``: eq. (7)'s prepared trials and a
-    two-node fit already made; the fibre's noise is :func:`fibre_process_noise` times ``fibre_noise_factor``.
-    ProvenanceError without records; FitError if the two-node model cannot be fitted to them."""
+    """Identify everything the filters need from the records of an IdentificationResult (the default design is kept in
+    its ``memo``) or of ``source`` for eq. (7) ``thermal``. ``instruments``: the specification the filters assume;
+    ``trials, fit``: eq. (7)'s prepared trials and a two-node fit already made; the fibre's noise is
+    :func:`fibre_process_noise` times ``fibre_noise_factor``. ProvenanceError without records; FitError if the two-node
+    model cannot be fitted to them."""
     if isinstance(thermal, IdentificationResult):
         ident = thermal
         memo_ok = (source is None and instruments is None and trials is None and fit is None and fibre_noise
@@ -231,9 +230,8 @@ class KalmanEstimatorBase:
 
 
 class TwoNodeEKF(KalmanEstimatorBase):
-    """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]).
-
-    Prediction ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
+    """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]). Prediction
+    ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
     ``z_k = R_o alpha' (dT_w + beta) + v_k``; ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
     ``reference_state=False`` pins ``beta`` at zero."""
 
@@ -332,11 +330,10 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
                            *, design: KalmanDesign | None = None, data: IdentificationData | str | Path | None = None,
                            angle_model: str = "given", instruments: Instruments | None = None,
                            **kwargs) -> EstimatedTemperatureController:
-    """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator.
-
-    ``design`` or the records ``data`` to make one from (else ProvenanceError);
-    ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the
-    specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`."""
+    """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator. ``design`` or the records ``data``
+    to make one from (else ProvenanceError); ``angle_model`` ``"given"`` or ``"fibre"``
+    (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the specification the filter assumes; ``kwargs`` to
+    :class:`~tpf.control.EstimatedTemperatureController`."""
     expect(thermal, ThermalModel, "thermal (eq. 7)")
     expect(angle, AngleModel, "angle (eq. 1)")
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)

@@ -31,11 +31,10 @@ DEFAULT_MOVE_WEIGHT = 1e-3
 
 
 class MPCController:
-    """Receding-horizon control of the angle through eqs. (7) and (1), bounded input ``u = V_in^2``.
-
-    ``config``: ``dt``, ``V_min``, ``V_max``; ``horizon_s``: the plan [s]; ``resolve_every`` samples per block
-    (one QP each) over the first ``fine_s`` [s], then ``coarse_every``; ``move_weight``: of the squared change
-    of ``u`` [V^4] against the angle error [deg^2]. ParameterError: another ``dt``, or a value out of range."""
+    """Receding-horizon control of the angle through eqs. (7) and (1), bounded input ``u = V_in^2``. ``config``: ``dt``,
+    ``V_min``, ``V_max``; ``horizon_s``: the plan [s]; ``resolve_every`` samples per block (one QP each) over the first
+    ``fine_s`` [s], then ``coarse_every``; ``move_weight``: of the squared change of ``u`` [V^4] against the angle error
+    [deg^2]. ParameterError: another ``dt``, or a value out of range."""
 
     real_time = True  #: one sample's compute fits in half the sample (p99, measured by the bench)
     SOLVER = "daqp"  #: the CasADi conic plugin: DAQP, dual active-set for dense QPs

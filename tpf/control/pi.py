@@ -1,8 +1,6 @@
-"""The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward.
-
-Eqs. (4), (7), (9), (10), (12), (13), and (8), (11) for the proposed one; never above ``V_max``, ``V_min`` on
-a fault. One compiled sample (:func:`controller_step`) serves single runs and :func:`tpf.tracking_batch`.
-"""
+"""The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward. Eqs. (4),
+(7), (9), (10), (12), (13), and (8), (11) for the proposed one; never above ``V_max``, ``V_min`` on a fault. One
+compiled sample (:func:`controller_step`) serves single runs and :func:`tpf.tracking_batch`."""
 
 from __future__ import annotations
 
@@ -38,9 +36,8 @@ _NAN = float("nan")
 
 @njit_cached
 def pi_step(p, s, e, u_ff):
-    """Eq. (9) for the error ``e`` (eq. 10), advancing the integral; anti-windup ``p[AW]``: 0 none,
-    1 conditional integration, 2 back-calculation ``I += dt (V_sat^2 - V_d^2) / (K_i T_t)``.
-    """
+    """Eq. (9) for the error ``e`` (eq. 10), advancing the integral; anti-windup ``p[AW]``: 0 none, 1 conditional
+    integration, 2 back-calculation ``I += dt (V_sat^2 - V_d^2) / (K_i T_t)``."""
     dt, kp, ki = p[DT], p[KP], p[KI]
     integral = s[INTEG] + e * dt
     u_fb = kp * e + ki * integral
@@ -60,9 +57,8 @@ def pi_step(p, s, e, u_ff):
 
 @njit_cached
 def feedforward_term(p, s, dT_d, dT_est, dR, R, R_o):
-    """Eqs. (8) and (11), bounded by ``u_ff_limit``; resistance ``p[FFR]``: 0 measured (the paper's),
-    1 ``dR = 0``, 2 the copper law on ``dT_d``.
-    """
+    """Eqs. (8) and (11), bounded by ``u_ff_limit``; resistance ``p[FFR]``: 0 measured (the paper's), 1 ``dR = 0``, 2
+    the copper law on ``dT_d``."""
     if p[FFR] == 1.0:
         dR, R = 0.0, R_o
     elif p[FFR] == 2.0:
@@ -110,11 +106,9 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 
 
 class EstimatedTemperatureController:
-    """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11).
-
-    Compiled (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or
-    :meth:`_pi`. ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2].
-    """
+    """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11). Compiled
+    (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or :meth:`_pi`.
+    ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2]."""
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).
     whole_sample_compiled = True

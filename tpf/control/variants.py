@@ -1,8 +1,6 @@
-"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances.
-
-Entries of the compiled controller's parameter vector (:func:`tpf.control.pi.pi_step`,
-:func:`tpf.control.pi.feedforward_term`), so batches run them too; both off, it is its parent.
-"""
+"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances. Entries of the
+compiled controller's parameter vector (:func:`tpf.control.pi.pi_step`, :func:`tpf.control.pi.feedforward_term`), so
+batches run them too; both off, it is its parent."""
 
 from __future__ import annotations
 
@@ -25,9 +23,8 @@ def predicted_dR_per_K(R_o: float, reference_C: float = 25.0, tcr_per_K: float =
 
 
 class VariantController(EstimatedTemperatureController):
-    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`) and ``ff_resistance``
-    (:data:`FF_RESISTANCE`); other arguments as the parent's.
-    """
+    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`) and ``ff_resistance`` (:data:`FF_RESISTANCE`);
+    other arguments as the parent's."""
 
     whole_sample_compiled = True
 

@@ -49,9 +49,8 @@ def _joint_rate(ca, a: FibreConstants, b: FibreConstants, t0: float, tf_a, tf_b,
 
 def rig_rates_function(params: RigParams | None = None, smooth_K: float = 1e-6):
     """The virtual rig's physics as ``casadi.Function`` ``rates(x, u, ta) -> dx`` [K/s, rad/s].
-
-    ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` [degC, rad] (a creep arm's ``phi`` [rad] sixth), ``u = [V_A^2,
-    V_B^2]`` [V^2], ``ta`` the ambient [degC]; ``smooth_K`` smooths ``|T_w - T_a|`` [K] (0: the rig exactly)."""
+    ``x = [T_w,A, T_f,A, T_w,B, T_f,B, theta]`` [degC, rad] (a creep arm's ``phi`` [rad] sixth), ``u = [V_A^2, V_B^2]``
+    [V^2], ``ta`` the ambient [degC]; ``smooth_K`` smooths ``|T_w - T_a|`` [K] (0: the rig exactly)."""
     ca = import_casadi()
     params = params if params is not None else RigParams()
     a, b = FibreConstants(params.active), FibreConstants(params.opposing)

@@ -112,11 +112,10 @@ class CameraLost(Fault):
 
 @dataclass(frozen=True)
 class Interlock:
-    """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``.
-
-    Fires once per sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at
-    ``trip_C`` [degC], 20 K under the ceiling; an open heater trips it) and opens the drive's relay for
-    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold."""
+    """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``. Fires once per
+    sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at ``trip_C`` [degC], 20 K under the
+    ceiling; an open heater trips it) and opens the drive's relay for ``hold_s`` [s]. ``heater_resistance_ohm``,
+    ``reference_C``, ``tcr_per_K`` set the threshold."""
 
     trip_C: float = 130.0
     hold_s: float = 1.0

@@ -29,9 +29,8 @@ class Reading(NamedTuple):
 
 
 class Protection(NamedTuple):
-    """What a rig's protection saw since reset: clipped commands, the largest clip [V], when the safe
-    ceiling was first crossed [s] (``None``: never), damage.
-    """
+    """What a rig's protection saw since reset: clipped commands, the largest clip [V], when the safe ceiling was first
+    crossed [s] (``None``: never), damage."""
 
     clipped_samples: int
     max_clip_V: float
@@ -56,9 +55,8 @@ class TrueState(NamedTuple):
 
 @runtime_checkable
 class Rig(Protocol):
-    """The interface between controllers and rigs: ``reset()`` at rest, ``step(v_in, v_in_opposing)`` for one
-    sample [V]; ``sample_period_s``, ``bridge``. NaN or infinite commands raise, finite ones are clipped.
-    """
+    """The interface between controllers and rigs: ``reset()`` at rest, ``step(v_in, v_in_opposing)`` for one sample
+    [V]; ``sample_period_s``, ``bridge``. NaN or infinite commands raise, finite ones are clipped."""
 
     sample_period_s: float
     bridge: Bridge

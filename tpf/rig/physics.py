@@ -1,8 +1,6 @@
-"""The virtual rig's physics, defined once: heat-transfer laws, node rates, joint, instruments.
-
-Textbook relations, of which the paper's eqs. (5)-(7) are an approximation; the plain-arithmetic functions run
-unchanged in :mod:`tpf.rig.core` and the CasADi form. Temperatures in degC unless the name says kelvin.
-"""
+"""The virtual rig's physics, defined once: heat-transfer laws, node rates, joint, instruments. Textbook relations, of
+which the paper's eqs. (5)-(7) are an approximation; the plain-arithmetic functions run unchanged in :mod:`tpf.rig.core`
+and the CasADi form. Temperatures in degC unless the name says kelvin."""
 
 from __future__ import annotations
 
@@ -119,7 +117,6 @@ class FibreConstants:
 
 def node_rates(tw, tf, v2, gw, gf, ta, tak4, r0, r20a, r2, gwf, esw, esf, inv_cw, inv_cf):
     """Rates [K/s] of one fibre's winding and fibre nodes, in plain arithmetic (floats, Numba, arrays, CasADi).
-
     ``C_w dT_w/dt = P - G_wf (T_w - T_f) - G_w (T_w - T_a) - q_rad,w``,
     ``C_f dT_f/dt = G_wf (T_w - T_f) - G_f (T_f - T_a) - q_rad,f``, ``P = V^2 R / (R + R2)^2``, ``R = r0 + r20a T_w``.
     """

@@ -1,8 +1,6 @@
-"""Virtual rigs of other structures: the calibrated rig with one :class:`~tpf.params.RigStructure` term.
-
-``"creep"``: a relaxing arm in the joint (0.25 of the stiffness, 20 s); ``"torque"``: torque growing with the
-rise, constant stiffness; ``"convection"``: laminar ``h = 106.7 (dT / 50 K)^(1/4)`` instead of mixed convection.
-"""
+"""Virtual rigs of other structures: the calibrated rig with one :class:`~tpf.params.RigStructure` term. ``"creep"``: a
+relaxing arm in the joint (0.25 of the stiffness, 20 s); ``"torque"``: torque growing with the rise, constant stiffness;
+``"convection"``: laminar ``h = 106.7 (dT / 50 K)^(1/4)`` instead of mixed convection."""
 
 from __future__ import annotations
 

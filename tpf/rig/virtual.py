@@ -1,10 +1,8 @@
 """The virtual rig: the paper's set-up (section III) simulated from physics (:mod:`tpf.rig.physics`, run by
-:mod:`tpf.rig.core`), behind the :class:`~tpf.rig.Rig` protocol.
-
-Amplifier 0..35 V, 3 A (clipped and counted; NaN refused), noisy quantised bridges, encoder zeroed at reset,
-optional camera; noise from ``np.random.default_rng(seed)``. Over ``safe_ceiling_C`` it warns
-(:class:`~tpf.errors.OverheatWarning`), at ``damage_C`` it stops (:class:`~tpf.errors.FibreDamageError`).
-"""
+:mod:`tpf.rig.core`), behind the :class:`~tpf.rig.Rig` protocol. Amplifier 0..35 V, 3 A (clipped and counted; NaN
+refused), noisy quantised bridges, encoder zeroed at reset, optional camera; noise from ``np.random.default_rng(seed)``.
+Over ``safe_ceiling_C`` it warns (:class:`~tpf.errors.OverheatWarning`), at ``damage_C`` it stops
+(:class:`~tpf.errors.FibreDamageError`)."""
 
 from __future__ import annotations
 
@@ -29,11 +27,9 @@ _new_reading = tuple.__new__  # builds a Reading without NamedTuple's slower __n
 
 
 class VirtualRig:
-    """Simulation of the paper's rig (section III) behind the :class:`~tpf.rig.Rig` protocol.
-
-    ``ambient`` [degC] a constant or a function of time; ``camera`` for identification only; ``substeps`` per
-    sample. A controller may use ``sample_period_s`` and ``bridge``, never ``params`` or ``state``.
-    """
+    """Simulation of the paper's rig (section III) behind the :class:`~tpf.rig.Rig` protocol. ``ambient`` [degC] a
+    constant or a function of time; ``camera`` for identification only; ``substeps`` per sample. A controller may use
+    ``sample_period_s`` and ``bridge``, never ``params`` or ``state``."""
 
     def __init__(self, params: RigParams | None = None, seed: int = 0,
                  ambient: float | Callable[[float], float] | None = None,
