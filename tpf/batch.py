@@ -88,7 +88,6 @@ class RunSpec:
         return np.asarray(desired_angle_deg(t, self.frequency_Hz, self.amplitude_deg, TRAJECTORY_START_S), dtype=float)
 
 
-# =========================================================================== the batched rig
 _PER_CHUNK = core.NOISE_CHUNK // 2  # readings per chunk of normals
 
 
@@ -183,7 +182,6 @@ def noise_blocks(n_steps: int):
             yield m, k0, k1
 
 
-# =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
     """The runs of a batch: ``signals`` ``(n_runs, n_max)`` (padded with ``nan``); ``single`` the runs run one by one."""
@@ -224,14 +222,12 @@ class BatchResult:
         return RunResult(
             controller=self.labels[i], frequency_Hz=spec.frequency_Hz, time_s=self.time_s[:n],
             theta_d_deg=get("theta_d_deg"), angle_deg=get("angle_deg"), angle_true_deg=get("angle_true_deg"),
-            dT_d_K=get("dT_d_K"), dT_est_K=get("dT_est_K"), dT_true_K=fibre - fibre[0],
-            fibre_true_C=fibre, wire_true_C=get("wire_C"), v_in_V=get("v_in_V"), v_in_opposing_V=np.zeros(n),
-            v_applied_V=get("v_applied_V"), u_ff=get("u_ff"), u_fb=get("u_fb"), R_ohm=get("R_ohm"),
-            fault=get("fault"), v_max_V=float(self.v_max_V[i]),
+            dT_d_K=get("dT_d_K"), dT_est_K=get("dT_est_K"), dT_true_K=fibre - fibre[0], fibre_true_C=fibre,
+            wire_true_C=get("wire_C"), v_in_V=get("v_in_V"), v_in_opposing_V=np.zeros(n),
+            v_applied_V=get("v_applied_V"), u_ff=get("u_ff"), u_fb=get("u_fb"), R_ohm=get("R_ohm"), fault=get("fault"),
+            v_max_V=float(self.v_max_V[i]),
             rms_window_s=(float(self.windows[i, 0]), float(self.windows[i, 1])), extra=extra,
-            meta={"seed": spec.seed, "periods": spec.periods, "scored_periods": spec.scored_periods,
-                  "batched": True},
-        )
+            meta={"seed": spec.seed, "periods": spec.periods, "scored_periods": spec.scored_periods, "batched": True})
 
     def rms(self, true_angle: bool = False) -> np.ndarray:
         """RMS tracking error [deg] of every run (:meth:`tpf.loop.RunResult.rms`)."""
@@ -246,7 +242,6 @@ class BatchResult:
         return np.array([float(np.max(self.signal("fibre_C", i))) for i in range(self.n_runs)])
 
 
-# =========================================================================== the loop
 _FIELDS = {"angle_true_deg": "angle_true_deg", "wire_C": "wire_true_C", "fibre_C": "fibre_true_C",
            "v_in_V": "v_in_V", "v_applied_V": "v_applied_V", "dT_d_K": "dT_d_K", "dT_est_K": "dT_est_K",
            "u_ff": "u_ff", "u_fb": "u_fb", "R_ohm": "R_ohm", "fault": "fault", "angle_deg": "angle_deg"}

@@ -76,7 +76,6 @@ def identify_directory(directory: Path, method: str = "output_error"):
     return identify(data, method=method)
 
 
-# --------------------------------------------------------------------------- commands
 def cmd_generate_data(args) -> int:
     from .experiments import generate_identification_data
     files = generate_identification_data(args.directory, seed=args.seed, force=args.force)
@@ -216,7 +215,6 @@ def cmd_track(args) -> int:
     return 0
 
 
-# --------------------------------------------------------------------------- parser
 def add_command(sub, name: str, func, help: str, data: bool = False, force: str | None = None,
                 json_: bool = True) -> argparse.ArgumentParser:
     """A subcommand ``name`` running ``func(args)``, with ``--data``, ``--force`` (its help) and ``--json``."""

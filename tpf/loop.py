@@ -252,9 +252,8 @@ def _trace_of(controller, name: str) -> dict[str, np.ndarray]:
 
 
 def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.ndarray] | np.ndarray,
-        duration_s: float, rms_window_s: tuple[float, float] | None = None,
-        frequency_Hz: float | None = None, v_max_V: float | None = None,
-        meta: dict[str, Any] | None = None) -> RunResult:
+        duration_s: float, rms_window_s: tuple[float, float] | None = None, frequency_Hz: float | None = None,
+        v_max_V: float | None = None, meta: dict[str, Any] | None = None) -> RunResult:
     """Run ``controller`` against ``rig`` for ``round(duration_s / dt)`` commands. ``trajectory``: desired angle [deg],
     a vectorised function of time or one value per sample; ``rms_window_s`` default the whole run; ``v_max_V`` default
     ``config.v_max_V``. A rig's ``snapshot()`` is the truth (else ``nan``). Raises ParameterError (not a rig/controller,
@@ -289,18 +288,15 @@ def run(rig: Rig, controller: Controller, trajectory: Callable[[np.ndarray], np.
             out = command(reading, thd_list[k])
             try:
                 va, vb = out
-                va = float(va)
-                vb = float(vb)
+                va, vb = float(va), float(vb)
             except (TypeError, ValueError, OverflowError):
                 va, vb = _command_volts(out, name, k, dt)
             if va - va or vb - vb:  # nan or infinite (x - x is 0.0 for every finite x)
                 _command_volts(out, name, k, dt)
-            cmd_a[k] = va
-            cmd_b[k] = vb
+            cmd_a[k], cmd_b[k] = va, vb
             reading = step(va, vb)
     except FibreDamageError as err:
-        # sample k's command took a fibre to its damage temperature: the partial result ends with the state
-        # it reached (sample k + 1: truth only, no reading or command)
+        # sample k's command damaged a fibre: the result ends with the state reached (k + 1: truth only)
         for lst in (angle, cmd_a, cmd_b):
             lst[k + 1:] = [math.nan]
         if truth is not None:
@@ -342,8 +338,7 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_windo
     if truth is not None:
         truth[n] = snap()
         tr = rows_array(truth[: n + 1], len(truth[0]))
-        wire, fibre, ang_true = tr[:n, 0], tr[:n, 1], np.degrees(tr[:n, 4])
-        v_applied = tr[1:, 5]
+        wire, fibre, ang_true, v_applied = tr[:n, 0], tr[:n, 1], np.degrees(tr[:n, 4]), tr[1:, 5]
         extra = {"fibre_opposing_C": tr[:n, 3], "wire_opposing_C": tr[:n, 2], "v_applied_opposing_V": tr[1:, 6]}
     else:
         wire = fibre = ang_true = v_applied = np.full(n, np.nan)
@@ -361,18 +356,15 @@ def _assemble(rig, controller, name, snap, truth, angle, cmd_a, cmd_b, rms_windo
     t = t[:n]
     window = rms_window_s or (0.0, float(t[-1]))
     return RunResult(
-        controller=name, frequency_Hz=frequency_Hz,
-        time_s=t, theta_d_deg=thd[:n], angle_deg=np.asarray(angle[:n], dtype=float), angle_true_deg=ang_true,
-        dT_true_K=fibre - fibre[0],
+        controller=name, frequency_Hz=frequency_Hz, time_s=t, theta_d_deg=thd[:n],
+        angle_deg=np.asarray(angle[:n], dtype=float), angle_true_deg=ang_true, dT_true_K=fibre - fibre[0],
         fibre_true_C=fibre, wire_true_C=wire, v_in_V=np.asarray(cmd_a[:n], dtype=float),
-        v_in_opposing_V=np.asarray(cmd_b[:n], dtype=float),
-        v_applied_V=v_applied, **cols,
-        v_max_V=float(vmax), rms_window_s=window, extra=extra,
-        meta=dict(meta or {}, **({"stopped_by_damage_at_s": float(t[-1])} if damaged else {})),  # noqa: E501
+        v_in_opposing_V=np.asarray(cmd_b[:n], dtype=float), v_applied_V=v_applied, **cols, v_max_V=float(vmax),
+        rms_window_s=window, extra=extra, meta=dict(meta or {}, **({"stopped_by_damage_at_s": float(t[-1])}
+                                                                  if damaged else {})),
         clipped_samples=None if prot is None else int(prot.clipped_samples),
         max_clip_V=None if prot is None else float(prot.max_clip_V),
-        over_ceiling_s=None if prot is None else prot.over_ceiling_s,
-    )
+        over_ceiling_s=None if prot is None else prot.over_ceiling_s)
 
 
 def tracking_run(kind: str | Controller, frequency_Hz: float,

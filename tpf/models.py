@@ -21,7 +21,6 @@ __all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInvers
            "drive_scale", "drive_scale_jit"]
 
 
-# --------------------------------------------------------------------------- the equations, once
 def angle_inverse_step(a1, a2, a3, dT_prev, theta, theta_prev):
     """Eq. (4): ``dT_k = a1 dT_{k-1} + a2 theta_k - a3 theta_{k-1}``."""
     return a1 * dT_prev + a2 * theta - a3 * theta_prev
@@ -66,7 +65,6 @@ def saturate_scalar(vd2, v_min, v_max):
     return v_min
 
 
-# --------------------------------------------------------------------------- eqs. (1)-(4)
 def angle_transfer_function(model: AngleModel):
     """Eq. (2): ``G(s) = (c/b) / (s + k_s/b)``, rise [K] to angle [rad] (the linear eq. 1 only)."""
     if not model.is_linear:
@@ -247,7 +245,6 @@ def _recursion(a, x, y):  # pragma: no cover - compiled
     return out
 
 
-# --------------------------------------------------------------------------- eqs. (5)-(8)
 def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, float, float]:
     """Partials ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2)`` of ``f = V^2 R / R2^2`` at ``(V_o^2, R_o)`` (eq. 6)."""
     for name, value in (("R_o", R_o), ("V_o", V_o), ("R2", R2)):
@@ -329,7 +326,6 @@ def saturate(vd2, v_min: float, v_max: float):
     return np.where(arr > v_max * v_max, v_max, np.where(arr > v_min * v_min, np.minimum(root, v_max), v_min))
 
 
-# --------------------------------------------------------------------------- bridge, eq. (14)
 def r2_voltage(v_in, R, R2: float):
     """Voltage across R2 when ``v_in`` drives the heater arm ``R + R2``."""
     return v_in * R2 / (R + R2)

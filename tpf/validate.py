@@ -43,7 +43,6 @@ MAX_JSON_DEPTH = 32
 MAX_JSON_INTEGER_DIGITS = 30
 
 
-# --------------------------------------------------------------------------- requests
 def check_number(value: Any, name: str) -> float:
     """``value`` as a finite float; refuse strings, booleans, ``None`` and non-finite values."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -120,7 +119,6 @@ def check_workers(workers: Any, name: str = "workers") -> int:
     return check_int(workers, name, 1, cpu_count(), " of processes", " (the CPUs available here)")
 
 
-# --------------------------------------------------------------------------- JSON
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
 _BRACKET = re.compile(r"[\[\]{}]")
 

@@ -58,9 +58,7 @@ class KalmanDesign:
                                                                  ambient_C=s.ambient_C, tcr_per_K=s.tcr_per_K))
 
 
-
-def design_kalman(thermal: ThermalModel | IdentificationResult,
-                  source: IdentificationData | str | Path | None = None,
+def design_kalman(thermal: ThermalModel | IdentificationResult, source: IdentificationData | str | Path | None = None,
                   instruments: Instruments | None = None, trials: list[PreparedTrial] | None = None,
                   fit: TwoNodeFit | None = None, fibre_noise: bool = True,
                   fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
@@ -98,9 +96,8 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
     angle_fibre = fit_angle(refit)
     sensor = SensorModel.from_instruments(info.bridge, instruments, offset_V=fit.offset_V, ambient_C=info.ambient_C)
     design = KalmanDesign(thermal=thermal, two_node=fit.model, sensor=sensor,
-                          q_power_W2=process_noise_from_residuals(fit),
-                          angle_fibre=angle_fibre,
-                          v_rest_V=info.v_min_V, two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
+                          q_power_W2=process_noise_from_residuals(fit), angle_fibre=angle_fibre, v_rest_V=info.v_min_V,
+                          two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
                           chi2_per_sample=fit.chi2_per_sample)
     if not fibre_noise:
         return design
@@ -157,15 +154,11 @@ class KalmanEstimatorBase:
                  record: bool = True) -> None:
         if abs(design.thermal.dt_s - dt_s) > 1e-12 or abs(design.two_node.dt_s - dt_s) > 1e-12:
             raise ParameterError(f"the design's models are for dt = {design.thermal.dt_s} s, not {dt_s} s")
-        self.design = design
-        self.dt_s = float(dt_s)
-        self.record = bool(record)
+        self.design, self.dt_s, self.record = design, float(dt_s), bool(record)
         self._sensor = s = design.sensor
         self._conv = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._meas = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
-        self._offset = s.offset_V
-        self._r2 = s.bridge.R2_ohm
-        self._var_v = s.voltage_variance_V2
+        self._offset, self._r2, self._var_v = s.offset_V, s.bridge.R2_ohm, s.voltage_variance_V2
         self.R = self.dR = self.estimate = 0.0
         self.ready, self.valid = False, True
         self.sigma = self.nis = float("nan")
@@ -251,8 +244,7 @@ class TwoNodeEKF(KalmanEstimatorBase):
     def _predict_x(self, u=0) -> None:
         x = self._ekf.x
         p, _ = self._power_and_slope(x[0, 0])
-        a, b = self._a, self._b
-        w, f = x[0, 0], x[1, 0]
+        a, b, w, f = self._a, self._b, x[0, 0], x[1, 0]
         x[0, 0] = a[0, 0] * w + a[0, 1] * f + b[0] * p
         x[1, 0] = a[1, 0] * w + a[1, 1] * f + b[1] * p
 
@@ -342,10 +334,8 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
             raise ProvenanceError("the Kalman controller needs its design's records: pass design= (a KalmanDesign), "
                                   "data= (the identification directory), or build it from the IdentificationResult "
                                   "(tpf.build_controller('kalman', ident, rig))")
-        if isinstance(data, IdentificationResult):
-            design = design_kalman(data, instruments=instruments)
-        else:
-            design = design_kalman(thermal, data, instruments)
+        design = (design_kalman(data, instruments=instruments) if isinstance(data, IdentificationResult)
+                  else design_kalman(thermal, data, instruments))
     elif instruments is not None:
         design = design.with_instruments(instruments)
     if design.thermal != thermal:
@@ -379,8 +369,7 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
         raise ParameterError("v_out and v_e must have the same length")
     n = len(v_out)
     est = np.empty(n)
-    sig = np.full(n, np.nan)
-    nis = np.full(n, np.nan)
+    sig, nis = np.full(n, np.nan), np.full(n, np.nan)
     ready = np.zeros(n, dtype=bool)
     estimator.start(v_out[0], v_e[0])
     update = estimator.update
@@ -389,8 +378,7 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
         est[k] = update(v_out[k], v_e[k])
         ready[k] = estimator.ready
         if has_sigma:
-            sig[k] = estimator.sigma
-            nis[k] = estimator.nis
+            sig[k], nis[k] = estimator.sigma, estimator.nis
     h = estimator.history() if hasattr(estimator, "history") else {}
     wire = h["wire"] if len(h.get("wire", ())) == n else None
     return EstimatorTrace(estimate_K=est, sigma_K=sig, nis=nis, ready=ready, wire_K=wire, history=h)

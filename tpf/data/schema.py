@@ -36,11 +36,8 @@ TRIAL_PATTERN = re.compile(r"^step_(0|[1-9][0-9]*)\.([0-9])V_trial([1-9][0-9]*)\
 _TRIAL_LIKE = re.compile(r"^step_(.+)V_trial(.+)\.csv$", re.IGNORECASE | re.DOTALL)
 
 # What rig.json may hold (resistors: those of Bridge; the rest catches wrong units and absurd values).
-_RIG_RANGES = {
-    "ambient_C": (-40.0, 100.0, "degC"),
-    "v_min_V": (0.0, 35.0, "V (the amplifier gives 0..35 V)"),
-    "sample_period_s": (1e-4, 10.0, "s"),
-}
+_RIG_RANGES = {"ambient_C": (-40.0, 100.0, "degC"), "v_min_V": (0.0, 35.0, "V (the amplifier gives 0..35 V)"),
+               "sample_period_s": (1e-4, 10.0, "s")}
 
 # Plausible ranges, to catch wrong units (a column in mV, kelvin instead of degC).
 _RANGES = {
@@ -119,7 +116,6 @@ class IdentificationData:
         return IdentificationData(self.directory, self.rig, keep)
 
 
-# --------------------------------------------------------------------------- reading
 def read_rig_json(path: str | os.PathLike) -> RigInfo:
     """Read and validate ``rig.json``."""
     path = Path(path)
@@ -186,11 +182,9 @@ def _parse_trial(path: Path, m: re.Match, text: str, sample_period_s: float | No
     header = [h.strip() for h in next(reader)]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
-        hint = ""
-        if len(header) == 1 and any(sep in header[0] for sep in ";\t|"):
-            hint = "; the header is one field: columns must be separated by commas"
-        raise SchemaError(f"{path}: missing column(s) {', '.join(missing)} (found {quoted(', '.join(header))})"
-                          f"{hint}")
+        one = len(header) == 1 and any(sep in header[0] for sep in ";\t|")
+        hint = "; the header is one field: columns must be separated by commas" if one else ""
+        raise SchemaError(f"{path}: missing column(s) {', '.join(missing)} (found {quoted(', '.join(header))}){hint}")
     idx = [header.index(c) for c in COLUMNS]
     rows = []
     for lineno, row in enumerate(reader, start=2):
@@ -357,16 +351,13 @@ AMBIENT_TOLERANCE_K = 15.0
 def _check_ambient(path: Path, trial: Trial, rig: RigInfo) -> None:
     start = float(np.median(trial.temperature_C[: max(1, min(len(trial), 50))]))
     if abs(start - rig.ambient_C) > AMBIENT_TOLERANCE_K:
-        hint = ""
-        if abs(start - 273.15 - rig.ambient_C) <= AMBIENT_TOLERANCE_K:
-            hint = ": was it written in kelvin?"
-        elif abs((start - 32.0) / 1.8 - rig.ambient_C) <= AMBIENT_TOLERANCE_K:
-            hint = ": was it written in degF?"
+        hint = (": was it written in kelvin?" if abs(start - 273.15 - rig.ambient_C) <= AMBIENT_TOLERANCE_K
+                else ": was it written in degF?" if abs((start - 32.0) / 1.8 - rig.ambient_C) <= AMBIENT_TOLERANCE_K
+                else "")
         raise DataError(f"{path}: temperature_C starts at {start:.4g}, more than {AMBIENT_TOLERANCE_K:g} K from "
                         f"the ambient_C of {rig.ambient_C:g} degC in rig.json (a record starts at rest){hint}")
 
 
-# --------------------------------------------------------------------------- writing
 def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -> Path:
     """Write ``text`` to ``path`` atomically (:func:`tpf.safeio.atomic_write_bytes`, parents created)."""
     return atomic_write_bytes(path, text.encode("utf-8"), force=force, make_parents=True)
@@ -380,11 +371,8 @@ def write_trial(path: str | os.PathLike, time_s, v_in_V, v_out_V, temperature_C,
 
 def trial_csv_text(time_s, v_in_V, v_out_V, temperature_C, angle_deg) -> str:
     """The text of one trial CSV (what :func:`write_trial` writes)."""
-    buf = io.StringIO()
-    buf.write(",".join(COLUMNS) + "\n")
-    for t, vi, vo, tc, ang in zip(time_s, v_in_V, v_out_V, temperature_C, angle_deg):
-        buf.write(f"{t:.2f},{vi:.6f},{vo:.6f},{tc:.2f},{ang:.4f}\n")
-    return buf.getvalue()
+    return ",".join(COLUMNS) + "\n" + "".join(f"{t:.2f},{vi:.6f},{vo:.6f},{tc:.2f},{ang:.4f}\n" for t, vi, vo, tc, ang
+                                             in zip(time_s, v_in_V, v_out_V, temperature_C, angle_deg))
 
 
 def write_rig_json(path: str | os.PathLike, info: RigInfo, force: bool = False) -> Path:

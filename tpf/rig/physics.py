@@ -80,7 +80,6 @@ def copper_resistance(r_ref_ohm: float, ref_C: float, temperature_C: float, tcr_
     return r20 * (1.0 + tcr_per_K * (temperature_C - tcr_ref_C))
 
 
-# --------------------------------------------------------------------------- the rig, defined
 class FibreConstants:
     """One fibre's constants (SI units) as the rig's equations use them, from its :class:`~tpf.params.FibreParams`."""
 

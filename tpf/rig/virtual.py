@@ -68,7 +68,6 @@ class VirtualRig:
         """A copy of the compiled core's array (:func:`tpf.rig.core.pack`: state, constants, noise chunk)."""
         return self._c.copy()
 
-    # ------------------------------------------------------------------ helpers
     def ambient_at(self, t: float) -> float:
         """Chamber temperature at time ``t`` [degC]."""
         return self._ambient_fn(t) if self._ambient_fn is not None else self._ambient_const
@@ -122,7 +121,6 @@ class VirtualRig:
                 break
         return tw, tf
 
-    # ------------------------------------------------------------------ interface
     def reset(self) -> Reading:
         """Return to rest (settled at the rest voltage, at ambient) and re-seed the noise."""
         rng = np.random.default_rng(self.seed)
