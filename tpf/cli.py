@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 import warnings
+from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
@@ -290,11 +291,9 @@ def file_name_arg(text: str, directory: bool = False) -> Path:
 
 def _say(text: str, status: int = 2) -> int:
     """One line on stderr (if there is one); returns ``status``."""
-    try:
+    with suppress(OSError, ValueError):
         if sys.stderr is not None:
             print(one_line(text), file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass
     return status
 
 
@@ -304,12 +303,10 @@ def _terminated(signum, frame) -> None:
 
 def _quiet_stdout() -> None:
     """Point the closed stdout at /dev/null, so that the interpreter's final flush does not complain."""
-    try:
+    with suppress(OSError, ValueError, AttributeError):
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
-    except (OSError, ValueError, AttributeError):
-        pass
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -321,10 +318,8 @@ def run_cli(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> i
     """Parse ``argv`` with ``parser``, run ``args.func(args)``; bad input: one line, status 2."""
     loaded()   # Ctrl-C is KeyboardInterrupt again from here, tracebacks Python's (see tpf._startup)
     for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError
-        try:
+        with suppress(AttributeError, OSError, ValueError):
             stream.reconfigure(errors="backslashreplace")
-        except (AttributeError, OSError, ValueError):
-            pass
     try:   # SIGTERM unwinds like Ctrl-C: clean-up runs, workers end
         old_term = signal.signal(signal.SIGTERM, _terminated)
     except ValueError:   # not the main thread: signals stay as they are

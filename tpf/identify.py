@@ -19,9 +19,8 @@ from .two_node import SensorModel, TwoNodeModel
 
 __all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
            "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
-           "fit_angle", "fit_angle_softening", "FitQuality", "evaluate",
-           "IdentificationResult", "identify", "TwoNodeFit", "trial_signals", "identify_two_node",
-           "process_noise_from_residuals"]
+           "fit_angle", "fit_angle_softening", "FitQuality", "evaluate", "IdentificationResult", "identify",
+           "TwoNodeFit", "trial_signals", "identify_two_node", "process_noise_from_residuals"]
 
 
 def read_records(source: IdentificationData | str | os.PathLike) -> IdentificationData:

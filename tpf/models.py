@@ -13,12 +13,11 @@ from .errors import ParameterError
 from .params import AngleModel, Bridge, ThermalModel, expect
 
 __all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInverse", "MAX_DESIRED_ANGLE_RAD",
-           "simulate_angle", "AngleDynamics", "first_order_recursion", "power_partials",
-           "thermal_model_from_physics", "thermal_step", "simulate_thermal", "thermal_inverse",
-           "feedforward_input", "saturate", "r2_voltage", "heater_power", "bridge_output", "bridge_resistance",
-           "angle_inverse_step", "thermal_rise", "inverse_terms", "resistance_from_bridge", "saturate_scalar",
-           "angle_inverse_step_jit", "thermal_rise_jit", "inverse_terms_jit", "resistance_from_bridge_jit",
-           "drive_scale", "drive_scale_jit"]
+           "simulate_angle", "AngleDynamics", "first_order_recursion", "power_partials", "thermal_model_from_physics",
+           "thermal_step", "simulate_thermal", "thermal_inverse", "feedforward_input", "saturate", "r2_voltage",
+           "heater_power", "bridge_output", "bridge_resistance", "angle_inverse_step", "thermal_rise", "inverse_terms",
+           "resistance_from_bridge", "saturate_scalar", "angle_inverse_step_jit", "thermal_rise_jit",
+           "inverse_terms_jit", "resistance_from_bridge_jit", "drive_scale", "drive_scale_jit"]
 
 
 def angle_inverse_step(a1, a2, a3, dT_prev, theta, theta_prev):

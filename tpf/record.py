@@ -113,8 +113,7 @@ def notebook_viewer(result: Recordable, width: int | str = "auto", height: int =
 
 
 def save_rrd(result: Recordable, path: str | os.PathLike, recording_id: str | None = None,
-             extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None,
-             force: bool = False) -> Path:
+             extra: dict[str, tuple[np.ndarray, str, tuple[int, int, int]]] | None = None, force: bool = False) -> Path:
     """Write ``result`` to a rerun ``.rrd`` file at ``path`` (replaced only with ``force``); returns the path. Encoded
     in memory, the free space checked, then written atomically (rerun's file sink can hang on a full disk).
     ``recording_id`` defaults to one derived from controller, frequency and seed; ``extra`` adds series: entity path ->

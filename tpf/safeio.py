@@ -14,7 +14,7 @@ import stat
 import tempfile
 import threading
 from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from .errors import BusyError, FileAccessError, MissingFileError, OverwriteError, TPFError
@@ -172,13 +172,11 @@ def remove_stale_temporaries(directory: str | os.PathLike, name: str | None, sta
         m = pattern.fullmatch(entry)
         if m is None or _pid_alive(int(m.group(1))):
             continue
-        try:
+        with suppress(OSError):
             st = os.lstat(directory / entry)
             if (euid is None or st.st_uid == euid) and (stat.S_ISDIR if staging else stat.S_ISREG)(st.st_mode):
                 (shutil.rmtree if staging else os.unlink)(directory / entry)
                 removed.append(entry)
-        except OSError:
-            pass
     return removed
 
 
@@ -207,13 +205,11 @@ def _may_replace(st: os.stat_result, pst: os.stat_result) -> bool:
     euid = os.geteuid()
     if euid in (st.st_uid, pst.st_uid):
         return True
-    try:  # CAP_FOWNER (bit 3 of the effective capabilities) lifts the rule; root without it does not
+    with suppress(OSError, ValueError):  # CAP_FOWNER (bit 3 of CapEff) lifts the rule; root without it does not
         with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
             for line in fh:
                 if line.startswith("CapEff:"):
                     return bool(int(line.split()[1], 16) >> 3 & 1)
-    except (OSError, ValueError):
-        pass
     return euid == 0
 
 
@@ -281,10 +277,8 @@ def _write_fd(fd: int, data: bytes) -> None:
 
 
 def _unlink_quietly(path: Path) -> None:
-    try:
+    with suppress(FileNotFoundError):
         os.unlink(path)
-    except FileNotFoundError:
-        pass
 
 
 def _write_temp(directory: Path, name: str, data: bytes, shown: Path) -> Path:

@@ -122,8 +122,7 @@ class ModelEstimator:
     ``nan`` or a reading within 0.1 % of an AD rail is absurd and holds the estimate (``valid`` false)."""
 
     def __init__(self, thermal: ThermalModel, bridge: Bridge, v_rest: float, dt_s: float = 0.01,
-                 options: EstimatorOptions | None = None, plausible_dR: float = 0.6,
-                 adc_range_V: float = 10.0) -> None:
+                 options: EstimatorOptions | None = None, plausible_dR: float = 0.6, adc_range_V: float = 10.0) -> None:
         expect(thermal, ThermalModel, "ModelEstimator: thermal (eq. 7)")
         expect(bridge, Bridge, "ModelEstimator: bridge (the rig's rig.bridge)")
         if options is not None:

@@ -39,10 +39,9 @@ class MPCController:
     real_time = True  #: one sample's compute fits in half the sample (p99, measured by the bench)
     SOLVER = "daqp"  #: the CasADi conic plugin: DAQP, dual active-set for dense QPs
 
-    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
-                 config: ControllerConfig | None = None, estimator=None, horizon_s: float = DEFAULT_HORIZON_S,
-                 resolve_every: int = DEFAULT_RESOLVE_EVERY, move_weight: float = DEFAULT_MOVE_WEIGHT,
-                 max_rise_K: float = 115.0, fine_s: float = DEFAULT_FINE_S,
+    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, config: ControllerConfig | None = None,
+                 estimator=None, horizon_s: float = DEFAULT_HORIZON_S, resolve_every: int = DEFAULT_RESOLVE_EVERY,
+                 move_weight: float = DEFAULT_MOVE_WEIGHT, max_rise_K: float = 115.0, fine_s: float = DEFAULT_FINE_S,
                  coarse_every: int = DEFAULT_COARSE_EVERY) -> None:
         self.config = c = config if config is not None else ControllerConfig()
         if abs(thermal.dt_s - c.dt_s) > 1e-12:
@@ -179,9 +178,8 @@ def _block_lengths(samples: int, first: int, fine: int, coarse: int) -> np.ndarr
     return np.asarray(lengths, dtype=int)
 
 
-def make_mpc_controller(thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None,
-                        *, estimator_options: EstimatorOptions | None = None, estimator=None,
-                        **kwargs) -> MPCController:
+def make_mpc_controller(thermal: ThermalModel, angle: AngleModel, rig, config: ControllerConfig | None = None, *,
+                        estimator_options: EstimatorOptions | None = None, estimator=None, **kwargs) -> MPCController:
     """The MPC for ``rig`` (its bridge and sampling period), with the paper's eq. (7) estimator by default."""
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
     if estimator is None:

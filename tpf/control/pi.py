@@ -113,9 +113,8 @@ class EstimatedTemperatureController:
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).
     whole_sample_compiled = True
 
-    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
-                 config: ControllerConfig | None = None, feedforward: bool = True,
-                 estimator: TemperatureEstimator | None = None, ff_previous: str = "desired",
+    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, config: ControllerConfig | None = None,
+                 feedforward: bool = True, estimator: TemperatureEstimator | None = None, ff_previous: str = "desired",
                  max_rise_K: float = 115.0, u_ff_limit: float | None = None) -> None:
         expect(thermal, ThermalModel, "thermal (eq. 7)")
         expect(angle, AngleModel, "angle (eq. 1)")

@@ -28,9 +28,8 @@ class VariantController(EstimatedTemperatureController):
 
     whole_sample_compiled = True
 
-    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, *,
-                 anti_windup: str = "none", tracking_time_s: float | None = None,
-                 ff_resistance: str = "measured", ff_reference_C: float = 25.0,
+    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, *, anti_windup: str = "none",
+                 tracking_time_s: float | None = None, ff_resistance: str = "measured", ff_reference_C: float = 25.0,
                  name: str | None = None, **kwargs) -> None:
         super().__init__(thermal, angle, bridge, **kwargs)
         if anti_windup not in ANTI_WINDUP:

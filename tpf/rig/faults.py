@@ -17,9 +17,8 @@ from ..params import COPPER_TCR_PER_K, Bridge
 from .interface import Reading, Rig
 from .physics import copper_resistance
 
-__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
-           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost",
-           "Interlock", "FaultyRig"]
+__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes", "ReadingDelayed",
+           "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost", "Interlock", "FaultyRig"]
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
