@@ -1,7 +1,5 @@
-"""Frozen parameter sets, validated when made: the controller's (:class:`ControllerConfig`), the models of section II
-(:class:`AngleModel`, eq. 1; :class:`ThermalModel`, eq. 7) and the virtual rig's (:class:`Bridge`, :class:`FibreParams`,
-:class:`Instruments`, :class:`RigStructure`, :class:`RigParams`). A value not from the paper carries its reason;
-*calibrated* ones were chosen by :func:`tpfbook.calibrate.calibrate_rig` in the range given beside them."""
+"""Frozen parameter sets, validated when made: the controller's, the models of section II (eqs. 1, 7) and the virtual
+rig's. A value not from the paper carries its reason; *calibrated* ones come from :mod:`tpfbook.calibrate`."""
 
 from __future__ import annotations
 

@@ -1,8 +1,6 @@
-"""Antagonistic drive (the paper's future work, sections IV, V): eq. (4) on the pair gives a desired
-differential rise ``D_d``; the *master* fibre is kept hot at :func:`master_rise`, the *slave* asked for the
-master's estimate minus ``|D_d|`` (roles swap with hysteresis; a saturated slave's error goes to the master
-through a lag); per fibre the paper's controller (eqs. 7-13). Both commands in ``[V_min, V_max]``; a fibre whose
-estimated rise reaches ``max_rise_K`` gets V_min; fibre B is held at V_min while its ``R_o`` is calibrated."""
+"""Antagonistic drive (the paper's future work, sections IV, V): eq. (4) on the pair gives a desired differential rise
+``D_d``; the hot *master* fibre (:func:`master_rise`) and the *slave* at the master's estimate minus ``|D_d|`` (roles
+swap with hysteresis) each run the paper's controller (eqs. 7-13), in ``[V_min, V_max]``, V_min at ``max_rise_K``."""
 
 from __future__ import annotations
 

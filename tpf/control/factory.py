@@ -1,6 +1,5 @@
-"""The one controller factory: :class:`ControllerSpec` (the paper's two, eqs. 8-13, and variants) and
-:func:`build_controller` for every name of :data:`CONTROLLERS`, from an IdentificationResult or explicit models;
-what is missing raises ProvenanceError, nothing falls back to the shipped data."""
+"""The one controller factory: :class:`ControllerSpec` (eqs. 8-13 and variants) and :func:`build_controller` for every
+name of :data:`CONTROLLERS`; what is missing raises ProvenanceError, nothing falls back to the shipped data."""
 
 from __future__ import annotations
 

@@ -1,7 +1,5 @@
-"""Model-predictive control over the known trajectory: every ``resolve_every`` samples a convex QP plans
-``u = V_in^2`` over ``horizon_s`` on eq. (7) (``dR ~ dR_k + alpha R_o (dT - dT_k)``) and the angle model
-linearised along the last plan, from the estimate (never the encoder). Cost: squared angle error plus
-``move_weight`` x squared change of ``u``; bounds of eq. (13); the interlock kept. DAQP via CasADi's ``conic``."""
+"""Model-predictive control over the known trajectory: every ``resolve_every`` samples a convex QP (DAQP via CasADi)
+plans ``u = V_in^2`` over ``horizon_s`` on eq. (7) and the linearised angle model; eq. (13)'s bounds, interlock kept."""
 
 from __future__ import annotations
 

@@ -1,6 +1,5 @@
-"""The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward. Eqs. (4),
-(7), (9), (10), (12), (13), and (8), (11) for the proposed one; never above ``V_max``, ``V_min`` on a fault. One
-compiled sample (:func:`controller_step`) serves single runs and :func:`tpf.tracking_batch`."""
+"""The paper's controllers (section II.D, eqs. 4, 7-13): PI control of the estimated temperature, optional feed-forward;
+never above ``V_max``, ``V_min`` on a fault; one compiled sample (:func:`controller_step`) serves runs and batches."""
 
 from __future__ import annotations
 

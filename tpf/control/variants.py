@@ -1,6 +1,5 @@
-"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances. Entries of the
-compiled controller's parameter vector (:func:`tpf.control.pi.pi_step`, :func:`tpf.control.pi.feedforward_term`), so
-batches run them too; both off, it is its parent."""
+"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances, as entries of the
+compiled controller's parameter vector (so batches run them too); both off, it is its parent."""
 
 from __future__ import annotations
 

@@ -1,8 +1,6 @@
-"""The recorded-data schema: one CSV per trial, ``step_{V:.1f}V_trial{n}.csv``, with :data:`COLUMNS`, and
-``rig.json`` with :data:`RIG_KEYS` (other keys kept as metadata). Row ``k``'s ``v_in_V`` is held until
-``t_{k+1}``, so row ``k``'s bridge reading was excited by row ``k-1``'s drive (the first by ``v_min_V``). A
-record follows eq. (15): rest, heating at its name's voltage, cooling, each at least :data:`MIN_PHASE_S`.
-Sizes are bounded (:mod:`tpf.validate`); every problem is a :class:`~tpf.errors.TPFError` naming the file."""
+"""The recorded-data schema: one CSV per trial, ``step_{V:.1f}V_trial{n}.csv``, with :data:`COLUMNS`, and ``rig.json``
+with :data:`RIG_KEYS`. Row ``k``'s bridge reading was excited by row ``k-1``'s drive (the first by ``v_min_V``). A
+record follows eq. (15), each phase at least :data:`MIN_PHASE_S`; every problem is a TPFError naming the file."""
 
 from __future__ import annotations
 

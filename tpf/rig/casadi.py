@@ -1,6 +1,5 @@
-"""The rig's continuous-time physics as CasADi expressions: the laws of :mod:`tpf.rig.physics` on symbols
-(``|T_w - T_a|`` smoothed, the stiffness floor as ``fmax``; convection at the present winding temperature,
-which the rig's 10 ms step converges to). CasADi is imported when a function first needs it."""
+"""The rig's continuous-time physics (:mod:`tpf.rig.physics`) as CasADi expressions (``|T_w - T_a|`` smoothed, the
+stiffness floor as ``fmax``, convection at the present winding temperature); CasADi is imported when first needed."""
 
 from __future__ import annotations
 

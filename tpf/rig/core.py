@@ -1,6 +1,5 @@
-"""The virtual rig's hot path, compiled (the one implementation): drive, a Heun step, bridges, AD board, encoder. The
-plain-arithmetic laws of :mod:`tpf.rig.physics` are compiled unchanged; the joint and the instruments are written for
-Numba and held to that module by tests. A rig lives in one float array laid out by :func:`pack`."""
+"""The virtual rig's hot path, compiled (the one implementation): drive, a Heun step of :mod:`tpf.rig.physics`, bridges,
+AD board, encoder (held to the physics module by tests). A rig lives in one float array laid out by :func:`pack`."""
 
 from __future__ import annotations
 

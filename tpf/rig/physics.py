@@ -1,6 +1,5 @@
-"""The virtual rig's physics, defined once: heat-transfer laws, node rates, joint, instruments. Textbook relations, of
-which the paper's eqs. (5)-(7) are an approximation; the plain-arithmetic functions run unchanged in :mod:`tpf.rig.core`
-and the CasADi form. Temperatures in degC unless the name says kelvin."""
+"""The virtual rig's physics, defined once (heat transfer, node rates, joint, instruments; eqs. (5)-(7) approximate it);
+the plain-arithmetic functions run unchanged in :mod:`tpf.rig.core` and the CasADi form. Temperatures in degC."""
 
 from __future__ import annotations
 

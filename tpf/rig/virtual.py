@@ -1,8 +1,6 @@
-"""The virtual rig: the paper's set-up (section III) simulated from physics (:mod:`tpf.rig.physics`, run by
-:mod:`tpf.rig.core`), behind the :class:`~tpf.rig.Rig` protocol. Amplifier 0..35 V, 3 A (clipped and counted; NaN
-refused), noisy quantised bridges, encoder zeroed at reset, optional camera; noise from ``np.random.default_rng(seed)``.
-Over ``safe_ceiling_C`` it warns (:class:`~tpf.errors.OverheatWarning`), at ``damage_C`` it stops
-(:class:`~tpf.errors.FibreDamageError`)."""
+"""The virtual rig: the paper's set-up (section III) simulated from :mod:`tpf.rig.physics` (run by :mod:`tpf.rig.core`)
+behind the :class:`~tpf.rig.Rig` protocol: amplifier 0..35 V, 3 A (clipped, counted), noisy quantised bridges, encoder,
+optional camera, noise from ``np.random.default_rng(seed)``; it warns over ``safe_ceiling_C``, stops at ``damage_C``."""
 
 from __future__ import annotations
 
