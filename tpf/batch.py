@@ -100,8 +100,7 @@ class BatchedRig:
         n = len(params)
         if n == 0:
             raise ParameterError("a batch needs at least one run")
-        self.seeds = [int(s) for s in seeds]
-        amb = [None] * n if ambient_C is None else list(ambient_C)
+        self.seeds, amb = [int(s) for s in seeds], [None] * n if ambient_C is None else list(ambient_C)
         if len(self.seeds) != n or len(amb) != n:
             raise ParameterError(f"{n} parameter sets but {len(self.seeds)} seeds and {len(amb)} ambient temperatures")
         dts = {p.sample_period_s for p in params}
@@ -116,8 +115,7 @@ class BatchedRig:
                 rig = VirtualRig(p, seed=0, ambient=key[1], camera=False)
                 cache[key] = (rig.core_array(), rig.bridge)
             rows.append(cache[key])
-        self.bridges = [r[1] for r in rows]
-        self._rest = np.stack([r[0] for r in rows])
+        self.bridges, self._rest = [r[1] for r in rows], np.stack([r[0] for r in rows])
         self.reset()
 
     def reset(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -300,8 +298,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
             ctrls[j].reset(Reading(first[0][i], first[1][i], first[2][i], math.nan))
             labels[j], vmax[j] = runs[j].controller.label, ctrls[j].config.v_max_V
         P, EP = (np.stack([ctrls[j].compiled()[i] for j in fast]) for i in (0, 1))
-        S = np.stack([ctrls[j].state for j in fast])
-        ES = np.stack([ctrls[j].estimator.state for j in fast])
+        S, ES = np.stack([ctrls[j].state for j in fast]), np.stack([ctrls[j].estimator.state for j in fast])
         state = np.array([first[0], first[2]])
         slots = np.array([record.index(f) if f in record else -1 for f in RECORDABLE])
         sub = rec if len(fast) == len(runs) else np.ascontiguousarray(rec[:, sel])

@@ -96,8 +96,7 @@ def generate_identification_data(directory: str | os.PathLike, seed: int = 0, pa
     directory = Path(directory)
     names = [trial_filename(v, n) for v in voltages for n in range(1, trials + 1)]
     names.append("rig.json")
-    written = []
-    v_min = params.rest_voltage_V
+    written, v_min = [], params.rest_voltage_V
     with AtomicDirectory(directory, names, force=force, last="rig.json") as out:
         for v in voltages:
             for n in range(1, trials + 1):

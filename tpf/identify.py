@@ -103,8 +103,7 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
         reg = regressors(p)
         rows.append(np.column_stack([p.dT[:-1], reg[1:]]))
         target.append(p.dT[1:])
-    A = np.vstack(rows)
-    y = np.concatenate(target)
+    A, y = np.vstack(rows), np.concatenate(target)
     coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     b1 = float(np.clip(coef[0], 0.0, 1.0 - 1e-9))
     return np.array([b1, *map(float, coef[1:])])
@@ -154,8 +153,7 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
             last[0], last[1] = key, output_error_residuals(x, trials, regs)
         return last[1]
 
-    lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
-    hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
+    lo, hi = [0.0, -np.inf, -np.inf, -np.inf, -np.inf], [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
     best = None
     for s in starts:
         x0 = np.array(s, dtype=float)
@@ -392,8 +390,7 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
     def residuals(p):
         with np.errstate(over="ignore"):   # a trial step far out: inf parameters, refused by the model's check
             params = np.exp(p[:4])
-        b = p[4] * scale
-        out = []
+        b, out = p[4] * scale, []
         for (w, _), s in zip(TwoNodeModel(*params, dt_s=dt).simulate_many(power, fibre=False), sig0):
             isg = 1.0 / s[2]
             out.append(_projected(w - (s[1] + b * s[4]) / (1.0 + b * s[5]), isg * isg)[0] * isg)

@@ -422,13 +422,11 @@ class AtomicDirectory:
         self.directory = Path(directory)
         if self.directory.name in ("", ".", ".."):
             self.directory = Path(os.path.abspath(self.directory))
-        self.names = list(names)
-        self.force = force
+        self.names, self.force = list(names), force
         self.last = last
         self.staging: Path = self.directory  # set on entry
         self._locks: list = []
-        self._guard = None
-        self._new = False
+        self._guard, self._new = None, False
 
     def _check(self) -> None:
         d = self.directory

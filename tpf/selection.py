@@ -70,8 +70,7 @@ def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = No
         return linear
     if terms == ("softening",):  # the one fit of eq. (1) with the softening spring
         return fit_angle_softening(trials, k_s=k_s, start=linear)
-    dt = trials[0].dt
-    x0 = [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s)]
+    dt, x0 = trials[0].dt, [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s)]
     lo, hi = [-np.inf, -np.inf], [np.inf, np.inf]
     if "softening" in terms:
         x0.append(0.0), lo.append(0.0), hi.append(MAX_SOFTENING_PER_K)
@@ -81,8 +80,7 @@ def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = No
         x0 += [0.1 * linear.gain_rad_per_K, math.log(20.0)]
         lo += [0.0, math.log(SLOW_TIME_RANGE_S[0])]
         hi += [np.inf, math.log(SLOW_TIME_RANGE_S[1])]
-    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
-    theta = np.concatenate([p.theta for p in trials])
+    x0, theta = np.clip(np.asarray(x0, dtype=float), lo, hi), np.concatenate([p.theta for p in trials])
 
     def fun(x):
         model = _model(x, terms, 1.0)

@@ -57,22 +57,18 @@ class Uncertainty:
 
 def _covariances(residuals: list[np.ndarray], jacobians: list[np.ndarray], n_params: int,
                  clusters: Sequence | None = None):
-    J = np.vstack(jacobians)
-    r = np.concatenate(residuals)
+    J, r = np.vstack(jacobians), np.concatenate(residuals)
     n = r.size
     if n <= n_params:
         raise DataError(f"{n} residuals cannot determine {n_params} coefficients")
     # the pseudo-inverse via SVD: J^T J is badly conditioned (b1..b5 differ by orders of magnitude)
     u, sv, vt = np.linalg.svd(J, full_matrices=False)
-    inv = (vt.T / sv**2) @ vt
-    s2 = float(r @ r) / (n - n_params)
+    inv, s2 = (vt.T / sv**2) @ vt, float(r @ r) / (n - n_params)
     scores: dict[Any, np.ndarray] = {}
     for i, (rg, Jg) in enumerate(zip(residuals, jacobians)):
         key = i if clusters is None else clusters[i]
         scores[key] = scores.get(key, 0.0) + Jg.T @ rg
-    meat = np.zeros((n_params, n_params))
-    for g in scores.values():
-        meat += np.outer(g, g)
+    meat = sum(np.outer(g, g) for g in scores.values())
     groups = len(scores)
     # the usual small-sample factor of the cluster sandwich (G/(G-1) and (n-1)/(n-p))
     small = groups / (groups - 1) * (n - 1) / (n - n_params) if groups > 1 else np.inf
@@ -170,8 +166,7 @@ def _coefficients(thermal: ThermalModel, angle: AngleModel) -> dict[str, float]:
 
 
 def leave_one_voltage_out(trials: Sequence[PreparedTrial], k_s: float, initial: ThermalModel | None = None,
-                          method: str = "output_error",
-                          fits: dict[float, tuple[ThermalModel, AngleModel]] | None = None
+                          method: str = "output_error", fits: dict[float, tuple[ThermalModel, AngleModel]] | None = None
                           ) -> dict[str, dict[str, Any]]:
     """``{"4.0": {"temperature_rmse_K", "angle_rmse_deg", "angle_from_camera_rmse_deg", "coefficients"}, ...}``:
     each voltage evaluated with the fit on the others (``fits`` from :func:`leave_one_voltage_out_fits`)."""
@@ -230,13 +225,11 @@ def identify_report(result: IdentificationResult) -> dict[str, Any]:
     fits = leave_one_voltage_out_fits(result.trials, result.angle.k_s, initial=result.thermal, method=result.method)
     by_v = voltage_clustered(result.thermal, result.angle, result.trials, method=result.method)
     by_trial = {**unc["thermal"].as_dict(), **unc["angle"].as_dict()}
-    out["c_over_k_s"] = result.angle.gain_rad_per_K
-    out["b_over_k_s"] = result.angle.time_constant_s
+    out.update(c_over_k_s=result.angle.gain_rad_per_K, b_over_k_s=result.angle.time_constant_s)
     if len(fits) >= 3:
         jack = voltage_jackknife(result.thermal, result.angle, fits)
-        out["std_error"] = jack.as_dict()
-        out["std_error_method"] = f"jackknife over {jack.n_clusters} voltages, leaving one out at a time"
-        out["t_critical_95"] = jack.t_critical_95
+        out.update(std_error=jack.as_dict(), std_error_method=f"jackknife over {jack.n_clusters} voltages, leaving "
+                   "one out at a time", t_critical_95=jack.t_critical_95)
     else:   # two voltages: no jackknife; the trial clusters, said to be too small
         out["std_error"] = by_trial
         out["std_error_method"] = (f"trial-clustered sandwich: records at {len(fits)} voltages, the jackknife over "

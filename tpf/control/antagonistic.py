@@ -109,8 +109,7 @@ class AntagonisticController:
         # the opposing bridge was not excited at t_0 (v_e = 0 gives no resistance): its R_o is
         # taken from the readings that follow, while it is held at V_min
         b.est.start(first.v_out_opposing, 0.0)
-        self.fault = FAULT_NONE
-        self._log = {k: [] for k in _LOG_KEYS}
+        self.fault, self._log = FAULT_NONE, {k: [] for k in _LOG_KEYS}
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:
         """One sample: both estimates, eq. (4), the split, then eqs. (8)-(13) per fibre."""
@@ -126,8 +125,7 @@ class AntagonisticController:
         m_ff = master_rise(D_ms, ac.bias_K, ac.floor_K)  # the master's desired rise (step 2)
         s_d = dT_m - D_ms  # the slave follows the master's estimate, so dT_m - dT_s tracks |D_d|
         if ac.cross_compensation:
-            e_s = s_d - dT_s
-            raw = 0.0
+            e_s, raw = s_d - dT_s, 0.0
             if (slave.v_last <= c.v_min_V and e_s < 0.0) or (ac.compensate_both_ways and slave.v_last >= c.v_max_V
                                                             and e_s > 0.0):
                 raw = -e_s  # the slave is saturated: the master takes up its error through a lag (step 3)

@@ -119,8 +119,7 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
     records = [t for t in data.trials if t.v_ref in voltages and t.name in by_name]
     if not records:
         raise DataError(f"{data.directory}: no trial at {list(voltages)} V to size the fibre's process noise")
-    gain = design.angle_fibre.gain_rad_per_K
-    dt = design.thermal.dt_s
+    gain, dt = design.angle_fibre.gain_rad_per_K, design.thermal.dt_s
     seen: dict[float, float] = {}  # brentq evaluates the bracket's ends again: each log q once
 
     def median_z(log_q: float) -> float:
@@ -237,8 +236,7 @@ class TwoNodeEKF(KalmanEstimatorBase):
 
     def _power_and_slope(self, dTw: float) -> tuple[float, float]:
         R = self._r_o + self._k * dTw
-        s = R + self._r2
-        v2 = self._v_e * self._v_e
+        s, v2 = R + self._r2, self._v_e * self._v_e
         return v2 * R / (s * s) - self._p_rest, v2 * self._k * (self._r2 - R) / (s * s * s)
 
     def _predict_x(self, u=0) -> None:
@@ -270,10 +268,8 @@ class TwoNodeEKF(KalmanEstimatorBase):
         F = np.eye(3)
         F[:2, :2] = a
         ekf.F = F
-        self._H = np.array([[k, 0.0, k]])
-        self._ekf = ekf
-        self._z = np.zeros(1)
-        self._initialised = True
+        self._H, self._ekf = np.array([[k, 0.0, k]]), ekf
+        self._z, self._initialised = np.zeros(1), True
 
     def _hj(self, x):
         return self._H
@@ -282,8 +278,7 @@ class TwoNodeEKF(KalmanEstimatorBase):
         return self._H @ x
 
     def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:
-        ekf = self._ekf
-        self._v_e = v_e
+        ekf, self._v_e = self._ekf, v_e
         _, slope = self._power_and_slope(ekf.x[0, 0])
         F, a, b = ekf.F, self._a, self._b
         F[0, 0] = a[0, 0] + b[0] * slope  # F = A + B dP/dT_w [1, 0]

@@ -65,8 +65,7 @@ class MPCController:
         self._inverse = PreviewInverse(angle, c.dt_s, 0.0)
         self._dynamics = AngleDynamics(angle, c.dt_s)  # eq. (1) and any selected structure, in degrees
         self._rows = np.arange(self.L - 1, n, self.L)  # fine samples scored: every resolve_every-th
-        self._start = np.concatenate(([0], np.cumsum(self._lengths)[:-1]))
-        j = np.arange(1, n + 1)[:, None]
+        self._start, j = np.concatenate(([0], np.cumsum(self._lengths)[:-1])), np.arange(1, n + 1)[:, None]
         self._step_from = np.clip(j - self._start[None, :], 0, n)  # samples since block m began, at sample j
         self._step_to = np.clip(j - self._start[None, :] - self._lengths[None, :], 0, n)  # ... since it ended
         D = np.eye(self.M) - np.eye(self.M, k=-1)
@@ -100,13 +99,11 @@ class MPCController:
         th, r2 = self.thermal, self.bridge.R2_ohm
         s2 = ((R + r2) / r2) ** 2
         r_o = R - dR  # the estimator's reference resistance (R and dR are in its protocol)
-        kappa = COPPER_TCR_PER_K * r_o if math.isfinite(r_o) and r_o > 0 else 0.0
-        dv0 = u0 / s2
+        kappa, dv0 = COPPER_TCR_PER_K * r_o if math.isfinite(r_o) and r_o > 0 else 0.0, u0 / s2
         a = min(max(th.b1 + kappa * (th.b2 + 2.0 * th.b4 * dR + th.b5 * dv0), 0.0), 0.99999)  # d eq. (7)/d dT
         h = (th.b3 + th.b5 * dR) / s2  # per unit u = V_in^2
         f0 = thermal_step(th, dT0, dR, dv0)  # eq. (7) at the present point
-        c0 = f0 - a * dT0 - h * u0
-        aj = a ** np.arange(1, self._n + 1)
+        c0, aj = f0 - a * dT0 - h * u0, a ** np.arange(1, self._n + 1)
         # eq. (7) linearised: dT_j = a^j dT0 + c0 (1 - a^j)/(1 - a) + (response to the blocks of u)
         dT_free = aj * dT0 + c0 * (1.0 - aj) / (1.0 - a)
         step = np.concatenate(([0.0], h * (1.0 - aj) / (1.0 - a)))  # rise m samples after a unit step of u
@@ -116,15 +113,13 @@ class MPCController:
         return theta_bar[self._rows] - G @ warm, G
 
     def _solve(self, dT0: float, dR: float, R: float) -> None:
-        c = self.config
-        u_prev = self._v_last ** 2
+        c, u_prev = self.config, self._v_last ** 2
         fine = np.repeat(self._plan, self._lengths)
         warm = np.concatenate((fine[self.L:], np.repeat(fine[-1:], self.L)))[self._start]  # last plan, moved on
         free, G = self._predict_matrices(dT0, dR, R, u_prev, warm)
         e = free - self.reference.angle_deg((self._k + self._rows + 1) * c.dt_s)
         lam = self.move_weight
-        H = G.T @ G + lam * self._DtD
-        gvec = G.T @ e
+        H, gvec = G.T @ G + lam * self._DtD, G.T @ e
         gvec[0] -= lam * u_prev
         sol = self._solver(h=H, g=gvec, lbx=c.v_min_V ** 2, ubx=c.v_max_V ** 2, x0=warm)
         self.solve_count += 1
@@ -132,12 +127,10 @@ class MPCController:
         if not np.all(np.isfinite(u)):
             self.solve_failures += 1
             u = warm
-        self._plan = np.clip(u, c.v_min_V ** 2, c.v_max_V ** 2)
-        self._plan_pos = 0
+        self._plan, self._plan_pos = np.clip(u, c.v_min_V ** 2, c.v_max_V ** 2), 0
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:  # noqa: ARG002
-        c = self.config
-        est = self.estimator
+        c, est = self.config, self.estimator
         dT_est = est.update(reading.v_out, self._v_last)
         dT_d = self._inverse.step(0.0)
         fault = interlock_fault(est, dT_est, self.max_rise_K)

@@ -315,16 +315,14 @@ MIN_PHASE_S = 1.0
 
 def _check_protocol(path: Path, trial: Trial, rig: RigInfo) -> None:
     """The record follows eq. (15): rest at ``v_min_V``, a step to the voltage of its name, cooling at ``v_min_V``."""
-    v = trial.v_in_V
-    dt = rig.sample_period_s
+    v, dt = trial.v_in_V, rig.sample_period_s
     need = max(2, int(math.ceil(MIN_PHASE_S / dt - 1e-9)))
     tol = 0.05  # the name holds one decimal
     heating = v > rig.v_min_V + tol
     if not heating.any():
         raise DataError(f"{path}: v_in_V never rises above v_min_V = {rig.v_min_V:g} V: no heating step "
                         f"(a record needs rest, heating and cooling, eq. 15; it has {len(trial)} rows)")
-    first = int(np.argmax(heating))
-    last = len(v) - 1 - int(np.argmax(heating[::-1]))
+    first, last = int(np.argmax(heating)), len(v) - 1 - int(np.argmax(heating[::-1]))
     if first < need:
         raise DataError(f"{path}: only {first * dt:.4g} s of rest before the step, at least {MIN_PHASE_S:g} s needed")
     if last - first + 1 < need:

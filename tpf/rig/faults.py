@@ -221,8 +221,7 @@ class FaultyRig:
         """Apply the (possibly faulted) drive for one sample; return the (possibly faulted) reading."""
         k = self._k
         sat = self._active((DASaturated,), k)
-        touched = bool(sat)
-        v = max(f.full_scale_V for f in sat) if sat else float(v_in)
+        touched, v = bool(sat), max(f.full_scale_V for f in sat) if sat else float(v_in)
         relay_open = self.interlock is not None and k < self._open_until
         v = 0.0 if relay_open else v
         heater = self._active((HeaterOpen, HeaterShort), k)

@@ -35,19 +35,13 @@ class VirtualRig:
         self.params = expect(params, RigParams, "VirtualRig: params") if params is not None else RigParams()
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
-        self.seed = seed
-        self.camera = camera
-        self.substeps = int(substeps)
-        self.sample_period_s = self.params.sample_period_s
-        self.bridge = self.params.bridge
-        if ambient is None:
-            ambient = self.params.ambient_C
+        self.seed, self.camera, self.substeps = seed, camera, int(substeps)
+        self.sample_period_s, self.bridge = self.params.sample_period_s, self.params.bridge
+        ambient = self.params.ambient_C if ambient is None else ambient
         self._ambient_fn: Callable[[float], float] | None = ambient if callable(ambient) else None
         self._ambient_const = float(ambient) if not callable(ambient) else float(ambient(0.0))
-        self._a = FibreConstants(self.params.active)
-        self._b = FibreConstants(self.params.opposing)
-        self._enc_res = self.params.instruments.encoder_resolution_deg
-        self._r2 = self.bridge.R2_ohm
+        self._a, self._b = FibreConstants(self.params.active), FibreConstants(self.params.opposing)
+        self._enc_res, self._r2 = self.params.instruments.encoder_resolution_deg, self.bridge.R2_ohm
         self._t0 = self.params.ambient_C  # temperature at which the fibres are torque-free
         # the compiled core's array: state, constants (the encoder zero among them, set by reset), noise chunk
         self._c = rigcore.pack(self._a, self._b, self._r2, self._t0, self.params.chamber_air_speed_m_per_s,
@@ -109,8 +103,7 @@ class VirtualRig:
         for _ in range(50):
             h = convection_h(tw, ta, f.d_out, self.params.chamber_air_speed_m_per_s, self.params.structure)
             R = f.resistance(tw)
-            s = R + self._r2
-            gf = h * f.af + f.g_end + 4.0 * f.eps_sigma_f * tak3
+            s, gf = R + self._r2, h * f.af + f.g_end + 4.0 * f.eps_sigma_f * tak3
             gw = h * f.aw + f.g_lead + 4.0 * f.eps_sigma_w * tak3
             # series: fibre loss behind the wire-fibre contact, in parallel with the wire's own loss
             rise = v * v * R / (s * s) / (gw + 1.0 / (1.0 / f.gwf + 1.0 / gf))
@@ -138,11 +131,9 @@ class VirtualRig:
         g = self.params.structure.torque_growth_per_K  # (the creep arm is relaxed at rest: no torque)
         th = ((a.c * (tf_a - t0) * (1.0 + g * (tf_a - t0)) if g else a.c * (tf_a - t0)) - b.c * (tf_b - t0)) / (
             a.stiffness(tf_a, t0) + b.stiffness(tf_b, t0))
-        res = self._enc_res
-        theta_deg = th * _DEG
+        res, theta_deg = self._enc_res, th * _DEG
         c[rigcore.ENCODER_ZERO] = ((theta_deg / res + 0.5) // 1.0) * res if res > 0 else theta_deg
-        self._theta_zero_deg = theta_deg
-        th_rest = theta_deg / _DEG
+        self._theta_zero_deg, th_rest = theta_deg, theta_deg / _DEG
         c[:rigcore.SNAPSHOT + 3] = [tw_a, tf_a, tw_b, tf_b, th - th_rest, v_a, 0.0, th, th_rest, th]
         return self._read(v_a, 0.0, ta)
 
@@ -197,14 +188,10 @@ class VirtualRig:
         c, clock, ns, guard = self._c, self._clock, self._noise, self._guard
         ceiling = self.params.safe_ceiling_C
         hot_check, refuse, volts = self._hot, self._refuse, self._volts
-        count_clip = rigcore.count_clip
-        tf_a, tf_b = rigcore.TF_A, rigcore.TF_B
-        dt = self.sample_period_s
-        n = self.substeps
-        h = dt / n
-        fast = self._ambient_fn is None and n == 1 and not self.camera
-        ta = self._ambient_const
-        last = rigcore.NOISE_CHUNK - 2
+        count_clip, tf_a, tf_b = rigcore.count_clip, rigcore.TF_A, rigcore.TF_B
+        dt, n = self.sample_period_s, self.substeps
+        h, fast = dt / n, self._ambient_fn is None and n == 1 and not self.camera
+        ta, last = self._ambient_const, rigcore.NOISE_CHUNK - 2
         core_step, drive, advance = rigcore.step_checked, rigcore.drive, rigcore.advance
         fibre_a, fibre_b, noise = rigcore.FIBRE_A, rigcore.FIBRE_B, rigcore.NOISE
         tw_a, tw_b, v_a, v_b = rigcore.TW_A, rigcore.TW_B, rigcore.V_A, rigcore.V_B
@@ -213,8 +200,7 @@ class VirtualRig:
 
         def step(v_in: float, v_in_opposing: float = 0.0) -> Reading:
             try:
-                a = float(v_in)
-                b = float(v_in_opposing)
+                a, b = float(v_in), float(v_in_opposing)
             except (TypeError, ValueError, OverflowError):
                 a, b = volts(v_in, "v_in"), volts(v_in_opposing, "v_in_opposing")
             if a - a or b - b:  # nan or infinite (x - x is 0.0 for every finite x)
@@ -268,8 +254,6 @@ class VirtualRig:
         tw_a, tf_a, tw_b, tf_b, th = self._x
         return TrueState(
             wire_C=tw_a, fibre_C=tf_a, wire_opposing_C=tw_b, fibre_opposing_C=tf_b,
-            angle_deg=th * _DEG - self._theta_zero_deg,
-            R_ohm=self._a.resistance(tw_a), R_opposing_ohm=self._b.resistance(tw_b),
-            v_applied_V=float(self._c[rigcore.V_A]), v_applied_opposing_V=float(self._c[rigcore.V_B]),
-            ambient_C=self._amb[0],
-        )
+            angle_deg=th * _DEG - self._theta_zero_deg, R_ohm=self._a.resistance(tw_a),
+            R_opposing_ohm=self._b.resistance(tw_b), v_applied_V=float(self._c[rigcore.V_A]),
+            v_applied_opposing_V=float(self._c[rigcore.V_B]), ambient_C=self._amb[0])
