@@ -43,12 +43,8 @@ class Recordable(Protocol):
 
 
 #: The groups, in the order the viewer stacks their plots, with the plots' titles.
-GROUPS: dict[str, str] = {
-    "angle": "angle [deg]",
-    "temperature": "temperature rise [K]",
-    "input": "input",
-    "sensor": "sensor",
-}
+GROUPS: dict[str, str] = {"angle": "angle [deg]", "temperature": "temperature rise [K]", "input": "input",
+                          "sensor": "sensor"}
 
 
 def groups_of(entities) -> list[str]:

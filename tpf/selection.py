@@ -22,13 +22,8 @@ __all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelecti
 #: The terms each candidate adds to eq. (1) (:class:`~tpf.params.AngleModel`): a softening spring, a quadratic
 #: torque ``c (dT + q dT^2)``, a second, slow time constant.
 CANDIDATE_TERMS: dict[str, tuple[str, ...]] = {
-    "eq1": (),
-    "softening": ("softening",),
-    "quadratic": ("quadratic",),
-    "slow": ("slow",),
-    "softening+slow": ("softening", "slow"),
-    "quadratic+slow": ("quadratic", "slow"),
-}
+    "eq1": (), "softening": ("softening",), "quadratic": ("quadratic",), "slow": ("slow",),
+    "softening+slow": ("softening", "slow"), "quadratic+slow": ("quadratic", "slow")}
 #: The candidate structures, simplest first (the order of the table; ties go to the simpler).
 CANDIDATES: tuple[str, ...] = tuple(CANDIDATE_TERMS)
 #: Relative margin of the validation error within which the simpler candidate is preferred.

@@ -177,8 +177,7 @@ class EstimatedTemperatureController:
         self.estimator.start(first.v_out, self.config.v_min_V)
         self._log = []  # one row per command: v_in, then the values of TRACE_KEYS
         self._append = self._log.append
-        vec = self.compiled()
-        self._est_state = None if vec is None else self.estimator.state
+        self._est_state = None if self.compiled() is None else self.estimator.state
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:
         """One sample: estimate, eq. (4), eqs. (9)-(13). Returns ``(v_in, 0.0)``."""

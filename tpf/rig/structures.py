@@ -41,9 +41,7 @@ STRUCTURE_VARIANTS: dict[str, StructureVariant] = {
                          RigStructure(torque_growth_per_K=0.005), softening_per_K=0.0),
         StructureVariant("convection", "laminar natural-convection law h ~ dT^(1/4) instead of mixed convection",
                          RigStructure(convection="power", power_h_ref_W_per_m2K=106.7, power_dT_ref_K=50.0,
-                                      power_exponent=0.25)),
-    )
-}
+                                      power_exponent=0.25)))}
 #: Their names, in the order the book shows them.
 VARIANT_NAMES: tuple[str, ...] = tuple(STRUCTURE_VARIANTS)
 
