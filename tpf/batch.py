@@ -1,8 +1,6 @@
-"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs.
-
-Each run is that of :func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own
-``np.random.default_rng(seed)``; controllers without a compiled kernel run one by one.
-"""
+"""Batched simulation: many closed loops, the rig core and the controller kernel looped over runs. Each run is that of
+:func:`tpf.loop.run` on ``VirtualRig(camera=False)``, its noise from its own ``np.random.default_rng(seed)``;
+controllers without a compiled kernel run one by one."""
 
 from __future__ import annotations
 
@@ -36,9 +34,8 @@ RECORDABLE = ("angle_deg", "angle_true_deg", "wire_C", "fibre_C", "wire_opposing
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the
-    rest and ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``).
-    """
+    """One tracking run of a batch (section IV), as :func:`tpf.loop.tracking_run`; ``duration_s`` replaces the rest and
+    ``periods`` periods, ``trajectory_deg(t)`` [deg] the paper's trajectory (needs ``duration_s``)."""
 
     controller: ControllerSpec | Callable[[Any], Any]
     frequency_Hz: float
@@ -88,11 +85,9 @@ class RunSpec:
             if out.shape != (n,) or not np.isfinite(out).all():
                 raise ParameterError(f"trajectory_deg must give {n} finite values")
             return out
-        return np.asarray(desired_angle_deg(t, self.frequency_Hz, self.amplitude_deg, TRAJECTORY_START_S),
-                          dtype=float)
+        return np.asarray(desired_angle_deg(t, self.frequency_Hz, self.amplitude_deg, TRAJECTORY_START_S), dtype=float)
 
 
-# =========================================================================== the batched rig
 _PER_CHUNK = core.NOISE_CHUNK // 2  # readings per chunk of normals
 
 
@@ -105,8 +100,7 @@ class BatchedRig:
         n = len(params)
         if n == 0:
             raise ParameterError("a batch needs at least one run")
-        self.seeds = [int(s) for s in seeds]
-        amb = [None] * n if ambient_C is None else list(ambient_C)
+        self.seeds, amb = [int(s) for s in seeds], [None] * n if ambient_C is None else list(ambient_C)
         if len(self.seeds) != n or len(amb) != n:
             raise ParameterError(f"{n} parameter sets but {len(self.seeds)} seeds and {len(amb)} ambient temperatures")
         dts = {p.sample_period_s for p in params}
@@ -121,8 +115,7 @@ class BatchedRig:
                 rig = VirtualRig(p, seed=0, ambient=key[1], camera=False)
                 cache[key] = (rig.core_array(), rig.bridge)
             rows.append(cache[key])
-        self.bridges = [r[1] for r in rows]
-        self._rest = np.stack([r[0] for r in rows])
+        self.bridges, self._rest = [r[1] for r in rows], np.stack([r[0] for r in rows])
         self.reset()
 
     def reset(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,7 +180,6 @@ def noise_blocks(n_steps: int):
             yield m, k0, k1
 
 
-# =========================================================================== results
 @dataclass(frozen=True)
 class BatchResult:
     """The runs of a batch: ``signals`` ``(n_runs, n_max)`` (padded with ``nan``); ``single`` the runs run one by one."""
@@ -228,14 +220,12 @@ class BatchResult:
         return RunResult(
             controller=self.labels[i], frequency_Hz=spec.frequency_Hz, time_s=self.time_s[:n],
             theta_d_deg=get("theta_d_deg"), angle_deg=get("angle_deg"), angle_true_deg=get("angle_true_deg"),
-            dT_d_K=get("dT_d_K"), dT_est_K=get("dT_est_K"), dT_true_K=fibre - fibre[0],
-            fibre_true_C=fibre, wire_true_C=get("wire_C"), v_in_V=get("v_in_V"), v_in_opposing_V=np.zeros(n),
-            v_applied_V=get("v_applied_V"), u_ff=get("u_ff"), u_fb=get("u_fb"), R_ohm=get("R_ohm"),
-            fault=get("fault"), v_max_V=float(self.v_max_V[i]),
+            dT_d_K=get("dT_d_K"), dT_est_K=get("dT_est_K"), dT_true_K=fibre - fibre[0], fibre_true_C=fibre,
+            wire_true_C=get("wire_C"), v_in_V=get("v_in_V"), v_in_opposing_V=np.zeros(n),
+            v_applied_V=get("v_applied_V"), u_ff=get("u_ff"), u_fb=get("u_fb"), R_ohm=get("R_ohm"), fault=get("fault"),
+            v_max_V=float(self.v_max_V[i]),
             rms_window_s=(float(self.windows[i, 0]), float(self.windows[i, 1])), extra=extra,
-            meta={"seed": spec.seed, "periods": spec.periods, "scored_periods": spec.scored_periods,
-                  "batched": True},
-        )
+            meta={"seed": spec.seed, "periods": spec.periods, "scored_periods": spec.scored_periods, "batched": True})
 
     def rms(self, true_angle: bool = False) -> np.ndarray:
         """RMS tracking error [deg] of every run (:meth:`tpf.loop.RunResult.rms`)."""
@@ -250,7 +240,6 @@ class BatchResult:
         return np.array([float(np.max(self.signal("fibre_C", i))) for i in range(self.n_runs)])
 
 
-# =========================================================================== the loop
 _FIELDS = {"angle_true_deg": "angle_true_deg", "wire_C": "wire_true_C", "fibre_C": "fibre_true_C",
            "v_in_V": "v_in_V", "v_applied_V": "v_applied_V", "dT_d_K": "dT_d_K", "dT_est_K": "dT_est_K",
            "u_ff": "u_ff", "u_fb": "u_fb", "R_ohm": "R_ohm", "fault": "fault", "angle_deg": "angle_deg"}
@@ -309,8 +298,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
             ctrls[j].reset(Reading(first[0][i], first[1][i], first[2][i], math.nan))
             labels[j], vmax[j] = runs[j].controller.label, ctrls[j].config.v_max_V
         P, EP = (np.stack([ctrls[j].compiled()[i] for j in fast]) for i in (0, 1))
-        S = np.stack([ctrls[j].state for j in fast])
-        ES = np.stack([ctrls[j].estimator.state for j in fast])
+        S, ES = np.stack([ctrls[j].state for j in fast]), np.stack([ctrls[j].estimator.state for j in fast])
         state = np.array([first[0], first[2]])
         slots = np.array([record.index(f) if f in record else -1 for f in RECORDABLE])
         sub = rec if len(fast) == len(runs) else np.ascontiguousarray(rec[:, sel])
@@ -328,8 +316,7 @@ def _simulate(runs: Sequence[RunSpec], record: Sequence[str], progress: Progress
 def tracking_batch(runs: Sequence[RunSpec], record: Sequence[str] | str = "all",
                    progress: ProgressLike = False) -> BatchResult:
     """The paper's tracking experiment (section IV) for every :class:`RunSpec`; ``record``: ``"all"``
-    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names.
-    """
+    (:data:`RECORDABLE`), ``"score"`` (the encoder angle) or names."""
     runs = tuple(runs)
     if not runs:
         raise ParameterError("no runs")

@@ -1,8 +1,6 @@
-"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` also runs the book's.
-
-Text, or with ``--json`` one JSON object (keys a stable contract). Bad input: exit 2, one line; targets written
-atomically, replaced only with ``--force``. Ctrl-C 130, SIGTERM 143, a closed pipe 141.
-"""
+"""``python -m tpf``: ``generate-data``, ``identify``, ``reproduce`` (Table III), ``track``; :func:`run_cli` also runs
+the book's. Text, or with ``--json`` one JSON object (keys a stable contract). Bad input: exit 2, one line; targets
+written atomically, replaced only with ``--force``. Ctrl-C 130, SIGTERM 143, a closed pipe 141."""
 
 from __future__ import annotations
 
@@ -13,6 +11,7 @@ import os
 import signal
 import sys
 import warnings
+from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +77,6 @@ def identify_directory(directory: Path, method: str = "output_error"):
     return identify(data, method=method)
 
 
-# --------------------------------------------------------------------------- commands
 def cmd_generate_data(args) -> int:
     from .experiments import generate_identification_data
     files = generate_identification_data(args.directory, seed=args.seed, force=args.force)
@@ -218,7 +216,6 @@ def cmd_track(args) -> int:
     return 0
 
 
-# --------------------------------------------------------------------------- parser
 def add_command(sub, name: str, func, help: str, data: bool = False, force: str | None = None,
                 json_: bool = True) -> argparse.ArgumentParser:
     """A subcommand ``name`` running ``func(args)``, with ``--data``, ``--force`` (its help) and ``--json``."""
@@ -294,11 +291,9 @@ def file_name_arg(text: str, directory: bool = False) -> Path:
 
 def _say(text: str, status: int = 2) -> int:
     """One line on stderr (if there is one); returns ``status``."""
-    try:
+    with suppress(OSError, ValueError):
         if sys.stderr is not None:
             print(one_line(text), file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass
     return status
 
 
@@ -308,12 +303,10 @@ def _terminated(signum, frame) -> None:
 
 def _quiet_stdout() -> None:
     """Point the closed stdout at /dev/null, so that the interpreter's final flush does not complain."""
-    try:
+    with suppress(OSError, ValueError, AttributeError):
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
-    except (OSError, ValueError, AttributeError):
-        pass
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -325,10 +318,8 @@ def run_cli(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> i
     """Parse ``argv`` with ``parser``, run ``args.func(args)``; bad input: one line, status 2."""
     loaded()   # Ctrl-C is KeyboardInterrupt again from here, tracebacks Python's (see tpf._startup)
     for stream in (sys.stdout, sys.stderr):   # a non-UTF-8 path in a message never ends in UnicodeEncodeError
-        try:
+        with suppress(AttributeError, OSError, ValueError):
             stream.reconfigure(errors="backslashreplace")
-        except (AttributeError, OSError, ValueError):
-            pass
     try:   # SIGTERM unwinds like Ctrl-C: clean-up runs, workers end
         old_term = signal.signal(signal.SIGTERM, _terminated)
     except ValueError:   # not the main thread: signals stay as they are

@@ -19,9 +19,8 @@ from .two_node import SensorModel, TwoNodeModel
 
 __all__ = ["read_records", "PreparedTrial", "prepare_trial", "prepare_all", "rest_rows", "regressors",
            "nominal_pair_stiffness", "output_error_residuals", "fit_thermal_output_error", "fit_thermal_equation_error",
-           "fit_angle", "fit_angle_softening", "FitQuality", "evaluate",
-           "IdentificationResult", "identify", "TwoNodeFit", "trial_signals", "identify_two_node",
-           "process_noise_from_residuals"]
+           "fit_angle", "fit_angle_softening", "FitQuality", "evaluate", "IdentificationResult", "identify",
+           "TwoNodeFit", "trial_signals", "identify_two_node", "process_noise_from_residuals"]
 
 
 def read_records(source: IdentificationData | str | os.PathLike) -> IdentificationData:
@@ -104,8 +103,7 @@ def _equation_error_coefficients(trials: list[PreparedTrial]) -> np.ndarray:
         reg = regressors(p)
         rows.append(np.column_stack([p.dT[:-1], reg[1:]]))
         target.append(p.dT[1:])
-    A = np.vstack(rows)
-    y = np.concatenate(target)
+    A, y = np.vstack(rows), np.concatenate(target)
     coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     b1 = float(np.clip(coef[0], 0.0, 1.0 - 1e-9))
     return np.array([b1, *map(float, coef[1:])])
@@ -155,8 +153,7 @@ def fit_thermal_output_error(trials: list[PreparedTrial], initial: ThermalModel 
             last[0], last[1] = key, output_error_residuals(x, trials, regs)
         return last[1]
 
-    lo = [0.0, -np.inf, -np.inf, -np.inf, -np.inf]
-    hi = [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
+    lo, hi = [0.0, -np.inf, -np.inf, -np.inf, -np.inf], [1.0 - 1e-9, np.inf, np.inf, np.inf, np.inf]
     best = None
     for s in starts:
         x0 = np.array(s, dtype=float)
@@ -373,11 +370,10 @@ def _projected(d: np.ndarray, w2: np.ndarray) -> tuple[np.ndarray, float]:
 
 def identify_two_node(source: IdentificationData | str | os.PathLike, instruments: Instruments | None = None,
                       initial: TwoNodeModel | None = None) -> TwoNodeFit:
-    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to the bridge's winding rise (eq. 14).
-
-    Output error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error
-    projected out, from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained
-    rise at drives >= 1 V, or a slow time constant beyond ten records."""
+    """Fit :class:`~tpf.two_node.TwoNodeModel` and the amplifier offset to the bridge's winding rise (eq. 14). Output
+    error, inverse-variance weighted by the specification (``instruments``), each trial's ``R_o`` error projected out,
+    from ``initial`` (default 10 mJ/K, 6 mW/K, 30 mW/K, 5 mJ/K). FitError: no fit, no explained rise at drives >= 1 V,
+    or a slow time constant beyond ten records."""
     from scipy import optimize
 
     data = read_records(source)
@@ -394,8 +390,7 @@ def identify_two_node(source: IdentificationData | str | os.PathLike, instrument
     def residuals(p):
         with np.errstate(over="ignore"):   # a trial step far out: inf parameters, refused by the model's check
             params = np.exp(p[:4])
-        b = p[4] * scale
-        out = []
+        b, out = p[4] * scale, []
         for (w, _), s in zip(TwoNodeModel(*params, dt_s=dt).simulate_many(power, fibre=False), sig0):
             isg = 1.0 / s[2]
             out.append(_projected(w - (s[1] + b * s[4]) / (1.0 + b * s[5]), isg * isg)[0] * isg)

@@ -1,8 +1,6 @@
-"""The paper's equations, section II and eq. (14), each written once.
-
-``theta`` in radians, ``dT`` the rise [K] above the start, ``dR = R - R_o``, ``V`` in eqs. (6)-(8) the voltage
-across R2 and ``dV2 = V^2 - V_o^2``. The ``_jit`` twins are the same source compiled for the kernels.
-"""
+"""The paper's equations, section II and eq. (14), each written once. ``theta`` in radians, ``dT`` the rise [K] above
+the start, ``dR = R - R_o``, ``V`` in eqs. (6)-(8) the voltage across R2 and ``dV2 = V^2 - V_o^2``. The ``_jit`` twins
+are the same source compiled for the kernels."""
 
 from __future__ import annotations
 
@@ -15,15 +13,13 @@ from .errors import ParameterError
 from .params import AngleModel, Bridge, ThermalModel, expect
 
 __all__ = ["angle_transfer_function", "angle_inverse_coefficients", "AngleInverse", "MAX_DESIRED_ANGLE_RAD",
-           "simulate_angle", "AngleDynamics", "first_order_recursion", "power_partials",
-           "thermal_model_from_physics", "thermal_step", "simulate_thermal", "thermal_inverse",
-           "feedforward_input", "saturate", "r2_voltage", "heater_power", "bridge_output", "bridge_resistance",
-           "angle_inverse_step", "thermal_rise", "inverse_terms", "resistance_from_bridge", "saturate_scalar",
-           "angle_inverse_step_jit", "thermal_rise_jit", "inverse_terms_jit", "resistance_from_bridge_jit",
-           "drive_scale", "drive_scale_jit"]
+           "simulate_angle", "AngleDynamics", "first_order_recursion", "power_partials", "thermal_model_from_physics",
+           "thermal_step", "simulate_thermal", "thermal_inverse", "feedforward_input", "saturate", "r2_voltage",
+           "heater_power", "bridge_output", "bridge_resistance", "angle_inverse_step", "thermal_rise", "inverse_terms",
+           "resistance_from_bridge", "saturate_scalar", "angle_inverse_step_jit", "thermal_rise_jit",
+           "inverse_terms_jit", "resistance_from_bridge_jit", "drive_scale", "drive_scale_jit"]
 
 
-# --------------------------------------------------------------------------- the equations, once
 def angle_inverse_step(a1, a2, a3, dT_prev, theta, theta_prev):
     """Eq. (4): ``dT_k = a1 dT_{k-1} + a2 theta_k - a3 theta_{k-1}``."""
     return a1 * dT_prev + a2 * theta - a3 * theta_prev
@@ -68,7 +64,6 @@ def saturate_scalar(vd2, v_min, v_max):
     return v_min
 
 
-# --------------------------------------------------------------------------- eqs. (1)-(4)
 def angle_transfer_function(model: AngleModel):
     """Eq. (2): ``G(s) = (c/b) / (s + k_s/b)``, rise [K] to angle [rad] (the linear eq. 1 only)."""
     if not model.is_linear:
@@ -98,8 +93,7 @@ _DEG = math.pi / 180.0
 
 class AngleInverse:
     """Eq. (4) as a running filter: desired angle [rad] (:meth:`step`, :meth:`run`; degrees: :meth:`step_deg`,
-    :meth:`run_deg`) in, desired rise [K] out.
-    """
+    :meth:`run_deg`) in, desired rise [K] out."""
 
     __slots__ = ("a1", "a2", "a3", "_dT", "_theta")
 
@@ -149,8 +143,7 @@ def _refuse_angle(theta_rad: float, method: str) -> None:
 
 def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad: float = 0.0) -> np.ndarray:
     """Angle [rad] of eq. (1) (or a nonlinear :class:`~tpf.params.AngleModel`) under a rise sequence, by backward
-    difference from ``theta_{-1} = theta0``.
-    """
+    difference from ``theta_{-1} = theta0``."""
     dT = np.asarray(dT_K, dtype=float)
     if not model.is_linear:
         den = model.b + model.k_s * dt_s * model.stiffness_factor(dT)
@@ -169,10 +162,8 @@ def simulate_angle(model: AngleModel, dT_K: np.ndarray, dt_s: float, theta0_rad:
 
 
 class AngleDynamics:
-    """An :class:`~tpf.params.AngleModel` in discrete time [deg] for the predictive controllers (preview, MPC).
-
-    The state is ``(theta_1, theta_2)``, eq. (1)'s angle and the slow mode's; the angle is their sum.
-    """
+    """An :class:`~tpf.params.AngleModel` in discrete time [deg] for the predictive controllers (preview, MPC). The
+    state is ``(theta_1, theta_2)``, eq. (1)'s angle and the slow mode's; the angle is their sum."""
 
     def __init__(self, model: AngleModel, dt_s: float) -> None:
         if not dt_s > 0:
@@ -253,7 +244,6 @@ def _recursion(a, x, y):  # pragma: no cover - compiled
     return out
 
 
-# --------------------------------------------------------------------------- eqs. (5)-(8)
 def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, float, float]:
     """Partials ``(df/dR, df/dV2, d2f/dR2, d2f/dRdV2)`` of ``f = V^2 R / R2^2`` at ``(V_o^2, R_o)`` (eq. 6)."""
     for name, value in (("R_o", R_o), ("V_o", V_o), ("R2", R2)):
@@ -268,8 +258,7 @@ def power_partials(R_o: float, V_o: float, R2: float) -> tuple[float, float, flo
 def thermal_model_from_physics(heat_capacity_J_per_K: float, loss_conductance_W_per_K: float,
                                partials: tuple[float, float, float, float], dt_s: float) -> ThermalModel:
     """``b1..b5`` of eq. (7) from eqs. (5)-(6): ``b1 = C_v / (C_v + alpha S_c dt)``, the others
-    ``dt / (C_v + alpha S_c dt)`` times ``partials``. Raises ``ParameterError`` for non-positive inputs.
-    """
+    ``dt / (C_v + alpha S_c dt)`` times ``partials``. Raises ``ParameterError`` for non-positive inputs."""
     checked = []
     for name, value in (("heat capacity", heat_capacity_J_per_K), ("loss conductance", loss_conductance_W_per_K),
                         ("dt_s", dt_s)):
@@ -336,7 +325,6 @@ def saturate(vd2, v_min: float, v_max: float):
     return np.where(arr > v_max * v_max, v_max, np.where(arr > v_min * v_min, np.minimum(root, v_max), v_min))
 
 
-# --------------------------------------------------------------------------- bridge, eq. (14)
 def r2_voltage(v_in, R, R2: float):
     """Voltage across R2 when ``v_in`` drives the heater arm ``R + R2``."""
     return v_in * R2 / (R + R2)

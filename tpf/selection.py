@@ -22,13 +22,8 @@ __all__ = ["CANDIDATES", "CANDIDATE_TERMS", "SELECTION_TOLERANCE", "ModelSelecti
 #: The terms each candidate adds to eq. (1) (:class:`~tpf.params.AngleModel`): a softening spring, a quadratic
 #: torque ``c (dT + q dT^2)``, a second, slow time constant.
 CANDIDATE_TERMS: dict[str, tuple[str, ...]] = {
-    "eq1": (),
-    "softening": ("softening",),
-    "quadratic": ("quadratic",),
-    "slow": ("slow",),
-    "softening+slow": ("softening", "slow"),
-    "quadratic+slow": ("quadratic", "slow"),
-}
+    "eq1": (), "softening": ("softening",), "quadratic": ("quadratic",), "slow": ("slow",),
+    "softening+slow": ("softening", "slow"), "quadratic+slow": ("quadratic", "slow")}
 #: The candidate structures, simplest first (the order of the table; ties go to the simpler).
 CANDIDATES: tuple[str, ...] = tuple(CANDIDATE_TERMS)
 #: Relative margin of the validation error within which the simpler candidate is preferred.
@@ -70,8 +65,7 @@ def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = No
         return linear
     if terms == ("softening",):  # the one fit of eq. (1) with the softening spring
         return fit_angle_softening(trials, k_s=k_s, start=linear)
-    dt = trials[0].dt
-    x0 = [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s)]
+    dt, x0 = trials[0].dt, [math.log(linear.gain_rad_per_K), math.log(linear.time_constant_s)]
     lo, hi = [-np.inf, -np.inf], [np.inf, np.inf]
     if "softening" in terms:
         x0.append(0.0), lo.append(0.0), hi.append(MAX_SOFTENING_PER_K)
@@ -81,8 +75,7 @@ def fit_candidate(name: str, trials: list[PreparedTrial], k_s: float | None = No
         x0 += [0.1 * linear.gain_rad_per_K, math.log(20.0)]
         lo += [0.0, math.log(SLOW_TIME_RANGE_S[0])]
         hi += [np.inf, math.log(SLOW_TIME_RANGE_S[1])]
-    x0 = np.clip(np.asarray(x0, dtype=float), lo, hi)
-    theta = np.concatenate([p.theta for p in trials])
+    x0, theta = np.clip(np.asarray(x0, dtype=float), lo, hi), np.concatenate([p.theta for p in trials])
 
     def fun(x):
         model = _model(x, terms, 1.0)
@@ -129,9 +122,8 @@ class ModelSelection:
 
 def select_angle_model(source: IdentificationData | str | os.PathLike,
                        candidates: tuple[str, ...] = CANDIDATES) -> ModelSelection:
-    """Choose the angle model's structure from records by leave-one-voltage-out validation.
-
-    ParameterError for an unknown candidate; DataError for records at fewer than three voltages."""
+    """Choose the angle model's structure from records by leave-one-voltage-out validation. ParameterError for an
+    unknown candidate; DataError for records at fewer than three voltages."""
     data = read_records(source)
     unknown = [n for n in candidates if n not in CANDIDATE_TERMS]
     if unknown or not candidates:

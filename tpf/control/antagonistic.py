@@ -1,8 +1,6 @@
-"""Antagonistic drive (the paper's future work, sections IV, V): eq. (4) on the pair gives a desired
-differential rise ``D_d``; the *master* fibre is kept hot at :func:`master_rise`, the *slave* asked for the
-master's estimate minus ``|D_d|`` (roles swap with hysteresis; a saturated slave's error goes to the master
-through a lag); per fibre the paper's controller (eqs. 7-13). Both commands in ``[V_min, V_max]``; a fibre whose
-estimated rise reaches ``max_rise_K`` gets V_min; fibre B is held at V_min while its ``R_o`` is calibrated."""
+"""Antagonistic drive (the paper's future work, sections IV, V): eq. (4) on the pair gives a desired differential rise
+``D_d``; the hot *master* fibre (:func:`master_rise`) and the *slave* at the master's estimate minus ``|D_d|`` (roles
+swap with hysteresis) each run the paper's controller (eqs. 7-13), in ``[V_min, V_max]``, V_min at ``max_rise_K``."""
 
 from __future__ import annotations
 
@@ -72,11 +70,10 @@ class _Fibre:
 
 
 class AntagonisticController:
-    """Angle control of the antagonistic pair by heating both fibres (see the module docstring).
-
-    One identified eq. (7) ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and
-    their ``bridge``; ``u_ff_limit`` bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace`
-    logs per fibre the desired and estimated rises and the command's two parts (``*_opposing`` for B)."""
+    """Angle control of the antagonistic pair by heating both fibres (see the module docstring). One identified eq. (7)
+    ``thermal`` and eq. (1) ``angle`` serve both (nominally identical) fibres and their ``bridge``; ``u_ff_limit``
+    bounds ``|u_FF|`` per fibre [V^2] (default ``4 V_max^2``). :meth:`trace` logs per fibre the desired and estimated
+    rises and the command's two parts (``*_opposing`` for B)."""
 
     name = "antagonistic"
 
@@ -112,8 +109,7 @@ class AntagonisticController:
         # the opposing bridge was not excited at t_0 (v_e = 0 gives no resistance): its R_o is
         # taken from the readings that follow, while it is held at V_min
         b.est.start(first.v_out_opposing, 0.0)
-        self.fault = FAULT_NONE
-        self._log = {k: [] for k in _LOG_KEYS}
+        self.fault, self._log = FAULT_NONE, {k: [] for k in _LOG_KEYS}
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:
         """One sample: both estimates, eq. (4), the split, then eqs. (8)-(13) per fibre."""
@@ -129,8 +125,7 @@ class AntagonisticController:
         m_ff = master_rise(D_ms, ac.bias_K, ac.floor_K)  # the master's desired rise (step 2)
         s_d = dT_m - D_ms  # the slave follows the master's estimate, so dT_m - dT_s tracks |D_d|
         if ac.cross_compensation:
-            e_s = s_d - dT_s
-            raw = 0.0
+            e_s, raw = s_d - dT_s, 0.0
             if (slave.v_last <= c.v_min_V and e_s < 0.0) or (ac.compensate_both_ways and slave.v_last >= c.v_max_V
                                                             and e_s > 0.0):
                 raw = -e_s  # the slave is saturated: the master takes up its error through a lag (step 3)
@@ -177,11 +172,10 @@ class AntagonisticController:
 
 def make_antagonistic_controller(thermal: ThermalModel, angle: AngleModel, rig: Rig,
                                  config: ControllerConfig | None = None, **kw) -> AntagonisticController:
-    """An :class:`AntagonisticController` for ``rig`` (its bridge and sampling period).
-
-    The default ``config`` is the paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error
-    floor a pair driving both ways need not have). Fields of :class:`AntagonisticConfig` may be given
-    directly (``bias_K=30.0``) or as ``antagonistic=``, not both (:class:`ParameterError`)."""
+    """An :class:`AntagonisticController` for ``rig`` (its bridge and sampling period). The default ``config`` is the
+    paper's with eq. (3)'s ``tau`` = :data:`DEFAULT_TAU_S` (0.7 s sets an error floor a pair driving both ways need not
+    have). Fields of :class:`AntagonisticConfig` may be given directly (``bias_K=30.0``) or as ``antagonistic=``, not
+    both (:class:`ParameterError`)."""
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s, tau_s=DEFAULT_TAU_S)
     fields = {k: kw.pop(k) for k in list(kw) if k in AntagonisticConfig.__dataclass_fields__}
     if fields:

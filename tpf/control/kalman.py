@@ -58,18 +58,15 @@ class KalmanDesign:
                                                                  ambient_C=s.ambient_C, tcr_per_K=s.tcr_per_K))
 
 
-
-def design_kalman(thermal: ThermalModel | IdentificationResult,
-                  source: IdentificationData | str | Path | None = None,
+def design_kalman(thermal: ThermalModel | IdentificationResult, source: IdentificationData | str | Path | None = None,
                   instruments: Instruments | None = None, trials: list[PreparedTrial] | None = None,
                   fit: TwoNodeFit | None = None, fibre_noise: bool = True,
                   fibre_noise_factor: float = FIBRE_NOISE_FACTOR) -> KalmanDesign:
-    """Identify everything the filters need from the records of an IdentificationResult (the default design is
-    kept in its ``memo``) or of ``source`` for eq. (7) ``thermal``.
-
-    ``instruments``: the specification the filters assume; ``trials, fit``: eq. (7)'s prepared trials and a
-    two-node fit already made; the fibre's noise is :func:`fibre_process_noise` times ``fibre_noise_factor``.
-    ProvenanceError without records; FitError if the two-node model cannot be fitted to them."""
+    """Identify everything the filters need from the records of an IdentificationResult (the default design is kept in
+    its ``memo``) or of ``source`` for eq. (7) ``thermal``. ``instruments``: the specification the filters assume;
+    ``trials, fit``: eq. (7)'s prepared trials and a two-node fit already made; the fibre's noise is
+    :func:`fibre_process_noise` times ``fibre_noise_factor``. ProvenanceError without records; FitError if the two-node
+    model cannot be fitted to them."""
     if isinstance(thermal, IdentificationResult):
         ident = thermal
         memo_ok = (source is None and instruments is None and trials is None and fit is None and fibre_noise
@@ -99,9 +96,8 @@ def design_kalman(thermal: ThermalModel | IdentificationResult,
     angle_fibre = fit_angle(refit)
     sensor = SensorModel.from_instruments(info.bridge, instruments, offset_V=fit.offset_V, ambient_C=info.ambient_C)
     design = KalmanDesign(thermal=thermal, two_node=fit.model, sensor=sensor,
-                          q_power_W2=process_noise_from_residuals(fit),
-                          angle_fibre=angle_fibre,
-                          v_rest_V=info.v_min_V, two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
+                          q_power_W2=process_noise_from_residuals(fit), angle_fibre=angle_fibre, v_rest_V=info.v_min_V,
+                          two_node_rms_K=fit.rms_K(), two_node_rms_high_K=fit.rms_K(1.0),
                           chi2_per_sample=fit.chi2_per_sample)
     if not fibre_noise:
         return design
@@ -123,8 +119,7 @@ def fibre_process_noise(design: KalmanDesign, source: IdentificationData | str |
     records = [t for t in data.trials if t.v_ref in voltages and t.name in by_name]
     if not records:
         raise DataError(f"{data.directory}: no trial at {list(voltages)} V to size the fibre's process noise")
-    gain = design.angle_fibre.gain_rad_per_K
-    dt = design.thermal.dt_s
+    gain, dt = design.angle_fibre.gain_rad_per_K, design.thermal.dt_s
     seen: dict[float, float] = {}  # brentq evaluates the bracket's ends again: each log q once
 
     def median_z(log_q: float) -> float:
@@ -158,15 +153,11 @@ class KalmanEstimatorBase:
                  record: bool = True) -> None:
         if abs(design.thermal.dt_s - dt_s) > 1e-12 or abs(design.two_node.dt_s - dt_s) > 1e-12:
             raise ParameterError(f"the design's models are for dt = {design.thermal.dt_s} s, not {dt_s} s")
-        self.design = design
-        self.dt_s = float(dt_s)
-        self.record = bool(record)
+        self.design, self.dt_s, self.record = design, float(dt_s), bool(record)
         self._sensor = s = design.sensor
         self._conv = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
         self._meas = ModelEstimator(design.thermal, s.bridge, design.v_rest_V, dt_s, options=options)
-        self._offset = s.offset_V
-        self._r2 = s.bridge.R2_ohm
-        self._var_v = s.voltage_variance_V2
+        self._offset, self._r2, self._var_v = s.offset_V, s.bridge.R2_ohm, s.voltage_variance_V2
         self.R = self.dR = self.estimate = 0.0
         self.ready, self.valid = False, True
         self.sigma = self.nis = float("nan")
@@ -231,9 +222,8 @@ class KalmanEstimatorBase:
 
 
 class TwoNodeEKF(KalmanEstimatorBase):
-    """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]).
-
-    Prediction ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
+    """EKF on the two-node model, state ``[dT_w, dT_f, beta]`` (``beta``: the rest ``R_o``'s error [K]). Prediction
+    ``A x + B (P(V_e^2, R(dT_w)) - P_rest)``, linearised ``F = A + B dP/dT_w [1, 0]``; measurement
     ``z_k = R_o alpha' (dT_w + beta) + v_k``; ``Q = B B^T q_P`` plus ``q_fibre_K2`` on the fibre.
     ``reference_state=False`` pins ``beta`` at zero."""
 
@@ -246,15 +236,13 @@ class TwoNodeEKF(KalmanEstimatorBase):
 
     def _power_and_slope(self, dTw: float) -> tuple[float, float]:
         R = self._r_o + self._k * dTw
-        s = R + self._r2
-        v2 = self._v_e * self._v_e
+        s, v2 = R + self._r2, self._v_e * self._v_e
         return v2 * R / (s * s) - self._p_rest, v2 * self._k * (self._r2 - R) / (s * s * s)
 
     def _predict_x(self, u=0) -> None:
         x = self._ekf.x
         p, _ = self._power_and_slope(x[0, 0])
-        a, b = self._a, self._b
-        w, f = x[0, 0], x[1, 0]
+        a, b, w, f = self._a, self._b, x[0, 0], x[1, 0]
         x[0, 0] = a[0, 0] * w + a[0, 1] * f + b[0] * p
         x[1, 0] = a[1, 0] * w + a[1, 1] * f + b[1] * p
 
@@ -280,10 +268,8 @@ class TwoNodeEKF(KalmanEstimatorBase):
         F = np.eye(3)
         F[:2, :2] = a
         ekf.F = F
-        self._H = np.array([[k, 0.0, k]])
-        self._ekf = ekf
-        self._z = np.zeros(1)
-        self._initialised = True
+        self._H, self._ekf = np.array([[k, 0.0, k]]), ekf
+        self._z, self._initialised = np.zeros(1), True
 
     def _hj(self, x):
         return self._H
@@ -292,8 +278,7 @@ class TwoNodeEKF(KalmanEstimatorBase):
         return self._H @ x
 
     def _step(self, v_e: float, dR_meas: float | None, r_var: float) -> None:
-        ekf = self._ekf
-        self._v_e = v_e
+        ekf, self._v_e = self._ekf, v_e
         _, slope = self._power_and_slope(ekf.x[0, 0])
         F, a, b = ekf.F, self._a, self._b
         F[0, 0] = a[0, 0] + b[0] * slope  # F = A + B dP/dT_w [1, 0]
@@ -332,11 +317,10 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
                            *, design: KalmanDesign | None = None, data: IdentificationData | str | Path | None = None,
                            angle_model: str = "given", instruments: Instruments | None = None,
                            **kwargs) -> EstimatedTemperatureController:
-    """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator.
-
-    ``design`` or the records ``data`` to make one from (else ProvenanceError);
-    ``angle_model`` ``"given"`` or ``"fibre"`` (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the
-    specification the filter assumes; ``kwargs`` to :class:`~tpf.control.EstimatedTemperatureController`."""
+    """The proposed controller (eqs. 4, 8-13) with a Kalman filter as its estimator. ``design`` or the records ``data``
+    to make one from (else ProvenanceError); ``angle_model`` ``"given"`` or ``"fibre"``
+    (:attr:`KalmanDesign.angle_fibre`); ``instruments`` the specification the filter assumes; ``kwargs`` to
+    :class:`~tpf.control.EstimatedTemperatureController`."""
     expect(thermal, ThermalModel, "thermal (eq. 7)")
     expect(angle, AngleModel, "angle (eq. 1)")
     config = config if config is not None else ControllerConfig(dt_s=rig.sample_period_s)
@@ -345,10 +329,8 @@ def make_kalman_controller(thermal: ThermalModel, angle: AngleModel, rig, config
             raise ProvenanceError("the Kalman controller needs its design's records: pass design= (a KalmanDesign), "
                                   "data= (the identification directory), or build it from the IdentificationResult "
                                   "(tpf.build_controller('kalman', ident, rig))")
-        if isinstance(data, IdentificationResult):
-            design = design_kalman(data, instruments=instruments)
-        else:
-            design = design_kalman(thermal, data, instruments)
+        design = (design_kalman(data, instruments=instruments) if isinstance(data, IdentificationResult)
+                  else design_kalman(thermal, data, instruments))
     elif instruments is not None:
         design = design.with_instruments(instruments)
     if design.thermal != thermal:
@@ -382,8 +364,7 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
         raise ParameterError("v_out and v_e must have the same length")
     n = len(v_out)
     est = np.empty(n)
-    sig = np.full(n, np.nan)
-    nis = np.full(n, np.nan)
+    sig, nis = np.full(n, np.nan), np.full(n, np.nan)
     ready = np.zeros(n, dtype=bool)
     estimator.start(v_out[0], v_e[0])
     update = estimator.update
@@ -392,8 +373,7 @@ def replay(estimator, v_out: np.ndarray, v_e: np.ndarray) -> EstimatorTrace:
         est[k] = update(v_out[k], v_e[k])
         ready[k] = estimator.ready
         if has_sigma:
-            sig[k] = estimator.sigma
-            nis[k] = estimator.nis
+            sig[k], nis[k] = estimator.sigma, estimator.nis
     h = estimator.history() if hasattr(estimator, "history") else {}
     wire = h["wire"] if len(h.get("wire", ())) == n else None
     return EstimatorTrace(estimate_K=est, sigma_K=sig, nis=nis, ready=ready, wire_K=wire, history=h)

@@ -1,8 +1,5 @@
-"""The paper's controllers (section II.D): PI control of the estimated temperature, optional feed-forward.
-
-Eqs. (4), (7), (9), (10), (12), (13), and (8), (11) for the proposed one; never above ``V_max``, ``V_min`` on
-a fault. One compiled sample (:func:`controller_step`) serves single runs and :func:`tpf.tracking_batch`.
-"""
+"""The paper's controllers (section II.D, eqs. 4, 7-13): PI control of the estimated temperature, optional feed-forward;
+never above ``V_max``, ``V_min`` on a fault; one compiled sample (:func:`controller_step`) serves runs and batches."""
 
 from __future__ import annotations
 
@@ -38,9 +35,8 @@ _NAN = float("nan")
 
 @njit_cached
 def pi_step(p, s, e, u_ff):
-    """Eq. (9) for the error ``e`` (eq. 10), advancing the integral; anti-windup ``p[AW]``: 0 none,
-    1 conditional integration, 2 back-calculation ``I += dt (V_sat^2 - V_d^2) / (K_i T_t)``.
-    """
+    """Eq. (9) for the error ``e`` (eq. 10), advancing the integral; anti-windup ``p[AW]``: 0 none, 1 conditional
+    integration, 2 back-calculation ``I += dt (V_sat^2 - V_d^2) / (K_i T_t)``."""
     dt, kp, ki = p[DT], p[KP], p[KI]
     integral = s[INTEG] + e * dt
     u_fb = kp * e + ki * integral
@@ -60,9 +56,8 @@ def pi_step(p, s, e, u_ff):
 
 @njit_cached
 def feedforward_term(p, s, dT_d, dT_est, dR, R, R_o):
-    """Eqs. (8) and (11), bounded by ``u_ff_limit``; resistance ``p[FFR]``: 0 measured (the paper's),
-    1 ``dR = 0``, 2 the copper law on ``dT_d``.
-    """
+    """Eqs. (8) and (11), bounded by ``u_ff_limit``; resistance ``p[FFR]``: 0 measured (the paper's), 1 ``dR = 0``, 2
+    the copper law on ``dT_d``."""
     if p[FFR] == 1.0:
         dR, R = 0.0, R_o
     elif p[FFR] == 2.0:
@@ -110,18 +105,15 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 
 
 class EstimatedTemperatureController:
-    """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11).
-
-    Compiled (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or
-    :meth:`_pi`. ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2].
-    """
+    """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11). Compiled
+    (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or :meth:`_pi`.
+    ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2]."""
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).
     whole_sample_compiled = True
 
-    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge,
-                 config: ControllerConfig | None = None, feedforward: bool = True,
-                 estimator: TemperatureEstimator | None = None, ff_previous: str = "desired",
+    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, config: ControllerConfig | None = None,
+                 feedforward: bool = True, estimator: TemperatureEstimator | None = None, ff_previous: str = "desired",
                  max_rise_K: float = 115.0, u_ff_limit: float | None = None) -> None:
         expect(thermal, ThermalModel, "thermal (eq. 7)")
         expect(angle, AngleModel, "angle (eq. 1)")
@@ -185,8 +177,7 @@ class EstimatedTemperatureController:
         self.estimator.start(first.v_out, self.config.v_min_V)
         self._log = []  # one row per command: v_in, then the values of TRACE_KEYS
         self._append = self._log.append
-        vec = self.compiled()
-        self._est_state = None if vec is None else self.estimator.state
+        self._est_state = None if self.compiled() is None else self.estimator.state
 
     def command(self, reading: Reading, theta_d_deg: float) -> tuple[float, float]:
         """One sample: estimate, eq. (4), eqs. (9)-(13). Returns ``(v_in, 0.0)``."""

@@ -1,8 +1,5 @@
-"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances.
-
-Entries of the compiled controller's parameter vector (:func:`tpf.control.pi.pi_step`,
-:func:`tpf.control.pi.feedforward_term`), so batches run them too; both off, it is its parent.
-"""
+"""Controller variants beyond the paper (section V.B): anti-windup and other feed-forward resistances, as entries of the
+compiled controller's parameter vector (so batches run them too); both off, it is its parent."""
 
 from __future__ import annotations
 
@@ -25,15 +22,13 @@ def predicted_dR_per_K(R_o: float, reference_C: float = 25.0, tcr_per_K: float =
 
 
 class VariantController(EstimatedTemperatureController):
-    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`) and ``ff_resistance``
-    (:data:`FF_RESISTANCE`); other arguments as the parent's.
-    """
+    """The paper's controller with ``anti_windup`` (:data:`ANTI_WINDUP`) and ``ff_resistance`` (:data:`FF_RESISTANCE`);
+    other arguments as the parent's."""
 
     whole_sample_compiled = True
 
-    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, *,
-                 anti_windup: str = "none", tracking_time_s: float | None = None,
-                 ff_resistance: str = "measured", ff_reference_C: float = 25.0,
+    def __init__(self, thermal: ThermalModel, angle: AngleModel, bridge: Bridge, *, anti_windup: str = "none",
+                 tracking_time_s: float | None = None, ff_resistance: str = "measured", ff_reference_C: float = 25.0,
                  name: str | None = None, **kwargs) -> None:
         super().__init__(thermal, angle, bridge, **kwargs)
         if anti_windup not in ANTI_WINDUP:

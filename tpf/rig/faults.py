@@ -17,9 +17,8 @@ from ..params import COPPER_TCR_PER_K, Bridge
 from .interface import Reading, Rig
 from .physics import copper_resistance
 
-__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes",
-           "ReadingDelayed", "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost",
-           "Interlock", "FaultyRig"]
+__all__ = ["NOMINAL_HEATER_OHM", "Fault", "ReadingLost", "ReadingStuck", "ReadingSpikes", "ReadingDelayed",
+           "HeaterOpen", "HeaterShort", "DASaturated", "CameraLost", "Interlock", "FaultyRig"]
 
 #: The heater's nominal resistance from the paper [ohm].
 NOMINAL_HEATER_OHM = 0.8
@@ -112,11 +111,10 @@ class CameraLost(Fault):
 
 @dataclass(frozen=True)
 class Interlock:
-    """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``.
-
-    Fires once per sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at
-    ``trip_C`` [degC], 20 K under the ceiling; an open heater trips it) and opens the drive's relay for
-    ``hold_s`` [s]. ``heater_resistance_ohm``, ``reference_C``, ``tcr_per_K`` set the threshold."""
+    """Hardware over-temperature cut-out: a ratiometric comparator on ``V_R2 / V_e = R2 / (R + R2)``. Fires once per
+    sample when the winding's resistance exceeds :attr:`trip_ohm` (the copper law at ``trip_C`` [degC], 20 K under the
+    ceiling; an open heater trips it) and opens the drive's relay for ``hold_s`` [s]. ``heater_resistance_ohm``,
+    ``reference_C``, ``tcr_per_K`` set the threshold."""
 
     trip_C: float = 130.0
     hold_s: float = 1.0
@@ -223,8 +221,7 @@ class FaultyRig:
         """Apply the (possibly faulted) drive for one sample; return the (possibly faulted) reading."""
         k = self._k
         sat = self._active((DASaturated,), k)
-        touched = bool(sat)
-        v = max(f.full_scale_V for f in sat) if sat else float(v_in)
+        touched, v = bool(sat), max(f.full_scale_V for f in sat) if sat else float(v_in)
         relay_open = self.interlock is not None and k < self._open_until
         v = 0.0 if relay_open else v
         heater = self._active((HeaterOpen, HeaterShort), k)
