@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tpf.control import (FAULT_CALIBRATING, FAULT_NONE, FAULT_READING, Controller,
+from tpf.control import (FAULT_CALIBRATING, FAULT_NONE, FAULT_OVERTEMPERATURE, FAULT_READING, Controller,
                          EstimatedTemperatureController)
 from tpf.errors import ParameterError
 from tpf.control.estimate import EstimatorOptions, ModelEstimator
@@ -133,3 +133,40 @@ def test_a_reading_at_the_ad_rail_is_absurd(identified):
     r = rig.step(4.0)
     est.update(r.v_out, 4.0)
     assert est.valid
+
+
+class _Uncompiled(EstimatedTemperatureController):
+    """The same controller through its Python path (a subclass that does not declare the compiled sample)."""
+
+    whole_sample_compiled = False
+
+
+def _faults(ctrl, rig, n=900):
+    r = rig.reset()
+    ctrl.reset(r)
+    out = set()
+    for _ in range(n):                # past the rest that measures R_o, with a drive the angle asks for
+        v, _ = ctrl.command(r, 10.0)
+        out.add(ctrl.fault)
+        r = rig.step(v)
+    return out
+
+
+@pytest.mark.parametrize("cls", [EstimatedTemperatureController, _Uncompiled], ids=["compiled", "python"])
+def test_a_setting_changed_after_construction_reaches_the_sample(identified, cls):
+    """The interlock and the plausibility band read their settings where the compiled sample reads them."""
+    make = lambda rig: cls(identified.thermal, identified.angle, rig.bridge)  # noqa: E731
+    rig = VirtualRig(seed=0, camera=False)
+    ctrl = make(rig)
+    assert (cls is _Uncompiled) == (ctrl.compiled() is None)
+    assert FAULT_OVERTEMPERATURE not in _faults(ctrl, rig) and FAULT_READING not in _faults(make(rig), rig)
+    ctrl = make(rig)
+    ctrl.max_rise_K = 1e-6            # any rise trips the interlock now
+    assert ctrl.max_rise_K == 1e-6 and FAULT_OVERTEMPERATURE in _faults(ctrl, rig)
+    ctrl = make(rig)
+    ctrl.estimator.plausible_dR = 1e-9  # every reading is absurd once R_o is measured
+    assert ctrl.estimator.plausible_dR == 1e-9 and FAULT_READING in _faults(ctrl, rig)
+    with pytest.raises(ParameterError):
+        ctrl.max_rise_K = 0.0
+    with pytest.raises(AttributeError):
+        ctrl.config = ControllerConfig()   # fixed at construction: build a new controller

@@ -39,7 +39,8 @@ SCORED_PERIODS = 2
 class RunResult:
     """One closed-loop run, row ``k`` at ``time_s[k]``: angles [deg], rises [K] (desired eq. 4, estimated, true),
     ``v_in_V`` (eq. 13), ``u_ff``, ``u_fb`` [V^2], ``R_ohm`` (eq. 14), ``fault`` codes; ``clipped_samples``,
-    ``max_clip_V`` (``None``: the rig does not say), ``over_ceiling_s`` (``None``: never above the ceiling)."""
+    ``max_clip_V`` (``None``: the rig does not say), ``over_ceiling_s`` (``None``: never above the
+    ceiling, or the rig does not say: a batched run does not check it)."""
 
     controller: str
     frequency_Hz: float | None

@@ -139,8 +139,7 @@ class ModelEstimator:
         if not adc_range_V > 0:
             raise ParameterError(f"adc_range_V must be > 0, got {adc_range_V}")
         self.thermal, self.bridge, self.v_rest, self.dt_s = thermal, bridge, float(v_rest), float(dt_s)
-        self.options = opt = options if options is not None else EstimatorOptions()
-        self.plausible_dR = plausible_dR
+        self._options = opt = options if options is not None else EstimatorOptions()
         n_rest = int(round(opt.rest_s / self.dt_s)) if opt.r_o_method == "rest_mean" else 0
         self.params = np.array([thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5, bridge.R2_ohm,
                                 bridge.R3_ohm, bridge.R4_ohm, 0.999 * adc_range_V, plausible_dR,
@@ -150,6 +149,11 @@ class ModelEstimator:
         self.state = np.zeros(len(EST_STATE))
         self.state[[RO, VALID]] = _NAN, 1.0
 
+    # the settings live in ``params`` (the compiled update reads them there)
+    options = property(lambda self: self._options, doc="The :class:`EstimatorOptions` (fixed at construction).")
+    plausible_dR = property(lambda self: float(self.params[PLAUS]),
+                            lambda self, v: self.params.__setitem__(PLAUS, float(v)),
+                            doc="A reading with ``|dR|`` over this fraction of ``R_o`` is absurd.")
     R = property(lambda self: float(self.state[R]), doc="Resistance of the latest reading by eq. (14) [ohm].")
     dR = property(lambda self: float(self.state[DR]), doc="``R - R_o`` of the latest good reading [ohm].")
     R_o = property(lambda self: float(self.state[RO]), doc="The rest resistance [ohm] (``nan`` until measured).")

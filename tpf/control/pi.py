@@ -106,7 +106,8 @@ def controller_step(p, s, ep, es, v_out, theta_deg):
 
 class EstimatedTemperatureController:
     """PI control of the estimated temperature (eqs. 9-13), optional model-inverse feed-forward (8, 11). Compiled
-    (:func:`controller_step`) unless a subclass or another estimator overrides :meth:`_feedforward` or :meth:`_pi`.
+    (:func:`controller_step`) with the paper's estimator and a class that declares ``whole_sample_compiled``; a
+    subclass that does not (it may override :meth:`_feedforward` or :meth:`_pi`) runs those methods.
     ``ff_previous``: eq. (8)'s ``dT_{k-1}`` (``"desired"``, ``"estimated"``); ``u_ff_limit`` [V^2]."""
 
     #: Whether this class's sample is exactly :func:`controller_step` (a subclass that overrides a step says no).
@@ -118,7 +119,7 @@ class EstimatedTemperatureController:
         expect(thermal, ThermalModel, "thermal (eq. 7)")
         expect(angle, AngleModel, "angle (eq. 1)")
         expect(bridge, Bridge, "bridge (the rig's rig.bridge)")
-        self.config = c = expect(config, ControllerConfig, "config") if config is not None else ControllerConfig()
+        self._config = c = expect(config, ControllerConfig, "config") if config is not None else ControllerConfig()
         if ff_previous not in FF_PREVIOUS:
             raise ParameterError(f"ff_previous must be one of {FF_PREVIOUS}, got {ff_previous!r}")
         if not max_rise_K > 0:
@@ -126,18 +127,38 @@ class EstimatedTemperatureController:
         if abs(thermal.dt_s - c.dt_s) > 1e-12:
             raise ParameterError(f"thermal model is for dt = {thermal.dt_s} s, controller runs at {c.dt_s} s")
         self.thermal, self.angle, self.bridge = thermal, angle, bridge
-        self.feedforward, self.ff_previous, self.max_rise_K = bool(feedforward), ff_previous, float(max_rise_K)
-        self.u_ff_limit = 4.0 * c.v_max_V**2 if u_ff_limit is None else float(u_ff_limit)
         self.estimator = estimator if estimator is not None else ModelEstimator(thermal, bridge, c.v_min_V, c.dt_s)
-        self.name = "proposed" if self.feedforward else "feedback"
+        self.name = "proposed" if feedforward else "feedback"
         self._inverse = AngleInverse(angle, c.tau_s, c.dt_s)
+        u_ff_limit = 4.0 * c.v_max_V**2 if u_ff_limit is None else float(u_ff_limit)
         self.params = np.array([
             self._inverse.a1, self._inverse.a2, self._inverse.a3, c.kp, c.ki, c.dt_s, c.v_min_V, c.v_max_V,
-            self.max_rise_K, float(self.feedforward), float(ff_previous == "desired"), self.u_ff_limit,
+            float(max_rise_K), float(bool(feedforward)), float(ff_previous == "desired"), u_ff_limit,
             0.0, math.inf, 0.0, COPPER_TCR_PER_K, 1.0, thermal.b1, thermal.b2, thermal.b3, thermal.b4, thermal.b5,
             bridge.R2_ohm])
         self.state = np.zeros(len(CTRL_STATE))
         self._log: list[tuple] = []
+
+    # the settings live in ``params`` (the compiled sample reads them there): setting one reaches both paths
+    @property
+    def max_rise_K(self) -> float:
+        """Interlock: at an estimated rise of this much [K] or more, command V_min."""
+        return float(self.params[MAXRISE])
+
+    @max_rise_K.setter
+    def max_rise_K(self, value: float) -> None:
+        if not value > 0:
+            raise ParameterError(f"max_rise_K must be > 0, got {value}")
+        self.params[MAXRISE] = float(value)
+
+    feedforward = property(lambda self: bool(self.params[FF]), lambda self, v: self.params.__setitem__(FF, float(bool(v))),
+                           doc="Whether the model-inverse feed-forward (eqs. 8, 11) is on.")
+    ff_previous = property(lambda self: FF_PREVIOUS[0] if self.params[FFDES] else FF_PREVIOUS[1],
+                           lambda self, v: self.params.__setitem__(FFDES, float(v == FF_PREVIOUS[0])),
+                           doc="Eq. (8)'s ``dT_{k-1}``: ``\"desired\"`` or ``\"estimated\"``.")
+    u_ff_limit = property(lambda self: float(self.params[ULIM]), lambda self, v: self.params.__setitem__(ULIM, float(v)),
+                          doc="Bound on ``|u_FF|`` [V^2].")
+    config = property(lambda self: self._config, doc="The controller's :class:`~tpf.params.ControllerConfig` (fixed).")
 
     @property
     def ff_coefficients(self) -> tuple[float, ...]:

@@ -16,7 +16,7 @@ DATA_DIR_ENV = "TPF_DATA_DIR"
 
 
 def shipped_path(*parts: str) -> Path:
-    """Path of a file or directory shipped in ``tpf/data`` (e.g. ``"bounds", "bounds.json"``)."""
+    """Path of a file or directory shipped in ``tpf/data`` (e.g. ``"identification", "rig.json"``)."""
     root = resources.files(__package__)
     if not isinstance(root, Path):  # a zipped install: our readers need real files
         raise MissingFileError(f"tpf's data are not on the file system ({root}); install tpf unzipped")
