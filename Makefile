@@ -20,13 +20,14 @@ STAMP  := $(VENV)/.installed
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml requirements.lock
+$(STAMP): pyproject.toml book/pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	@# the lock pins setuptools: venvs of Python 3.12+ have none, and the editable install needs it
 	$(PY) -m pip install --quiet -r requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
-	$(PY) -c "import tpf, numpy, scipy, numba, filterpy, rerun, nbval"
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e book   # tpfbook: the book's studies (api page, python -m tpfbook)
+	$(PY) -c "import tpf, tpfbook, numpy, scipy, numba, filterpy, rerun, nbval"
 	touch $(STAMP)
 
 test: install pytest nbval
