@@ -1,6 +1,6 @@
 """The book's studies on the command line: ``python -m tpfbook COMMAND``.
 
-Commands: ``sweep``, ``bounds``, ``monte-carlo``, ``faults``, ``bench``, ``reproducibility``. Each has the
+Commands: ``sweep``, ``bounds``, ``monte-carlo``, ``faults``, ``bench``, ``reproducibility``, ``stored``. Each has the
 options and the ``--json`` keys it had as ``python -m tpf COMMAND`` (a public contract: keys are added, never
 renamed) and tpf's command-line handling (:func:`tpf.cli.run_cli`): bad input exits 2 with one line, no
 traceback; targets are checked before any work and replaced only with ``--force``.
@@ -42,6 +42,27 @@ def cmd_faults(args) -> int:
     emit("Fault-injection suite (virtual rig, simulated; interlock fitted)")
     emit(report.table())
     emit("all scenarios passed" if report.passed else "SOME SCENARIOS FAILED")
+    return 0
+
+
+def cmd_stored(args) -> int:
+    from tpf import data_dir
+    from .recompute import STUDIES
+    from .stored import stored_path
+
+    names = args.names or list(STUDIES)
+    unknown = [n for n in names if n not in STUDIES]
+    if unknown:
+        raise UsageError(f"{PROG} stored: unknown study {unknown[0]!r} (one of: {', '.join(STUDIES)})")
+    if args.list:
+        for name in names:
+            emit(f"{name}: {stored_path(name)}" + ("" if stored_path(name).is_file() else " (not made yet)"))
+        return 0
+    for name in names:
+        check_writable_target(stored_path(name), force=args.force, make_parents=True)
+    ident = identify_directory(data_dir())
+    for name in names:
+        emit(f"{name}: wrote {STUDIES[name](ident, args.force)}")
     return 0
 
 
@@ -182,6 +203,11 @@ def build_parser() -> Parser:
     b.add_argument("--batched-repeats", type=repeats_arg, default=3,
                    help=f"repeats of the batched benchmark (1,000 runs of 100 s each; default 3, at most {MAX_REPEATS})")
     b.add_argument("--no-batched", action="store_true", help="skip the batched benchmark")
+
+    s = add_command(sub, "stored", cmd_stored, "recompute the book's stored studies (all, or the NAMEs; minutes)",
+                    force="replace the stored files", json_=False)
+    s.add_argument("names", nargs="*", metavar="NAME", help="stored studies to recompute (default: all)")
+    s.add_argument("--list", action="store_true", help="list the stored studies and their files, compute nothing")
 
     r = add_command(sub, "reproducibility", cmd_reproducibility, "recompute the stored reproducibility measurement "
                     "of the appendix (minutes)", force="replace an existing file", json_=False)
