@@ -4,26 +4,32 @@
 :class:`~tpf.control.estimate.TemperatureEstimator` as a controller would;
 :func:`estimation_rms_K` scores eq. (7) and the two-node Kalman filter of
 :mod:`tpf.control` over the paper's tracking runs; :class:`OneNodeKalmanEstimator` is eq. (7) corrected
-by the bridge (a design from :func:`one_node_design`).
+by the bridge (a design from :func:`one_node_design`). :func:`coverage_across_seeds` scores the two-node
+filter's band over sixty closed-loop runs; the chapter loads that study from
+``book/data/stored/kalman-coverage-seeds.json`` (:func:`coverage_study`, remade by
+``python -m tpfbook stored kalman-coverage-seeds --force``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import stats
 
-from tpf import (AngleModel, Bridge, EstimatorOptions, ModelEstimator, ParameterError, RigParams, RunResult,
-                 ThermalModel, VirtualRig, paper, tracking_run)
-from tpf.control import (EstimatorTrace, KalmanDesign, KalmanEstimatorBase, make_estimator,
+from tpf import (AngleModel, Bridge, EstimatorOptions, IdentificationResult, ModelEstimator, ParameterError,
+                 RigParams, RunResult, ThermalModel, VirtualRig, paper, tracking_run)
+from tpf.control import (FIBRE_NOISE_FACTOR, EstimatorTrace, KalmanDesign, KalmanEstimatorBase, make_estimator,
                          make_kalman_controller, replay)
 from tpf.errors import DataError, ProvenanceError
 from tpf.identify import PreparedTrial
-from tpf.models import r2_voltage, simulate_thermal
+from tpf.models import r2_voltage, simulate_angle, simulate_thermal
+
+from . import designs, stored
 
 __all__ = [
     "OneNodeDesign",
@@ -43,6 +49,16 @@ __all__ = [
     "TUNING_SEEDS",
     "TUNING_FREQUENCIES_HZ",
     "coverage_across_seeds",
+    "FIBRE_VOLTAGES",
+    "MEDIAN_ABS_NORMAL",
+    "fibre_median_z",
+    "design_difference",
+    "KALMAN_COVERAGE",
+    "SeedCoverage",
+    "coverage_designs",
+    "compute_coverage_study",
+    "save_coverage_study",
+    "coverage_study",
 ]
 
 #: Seeds and frequencies on which the Kalman design's rules were chosen (never scored).
@@ -51,6 +67,10 @@ TUNING_FREQUENCIES_HZ = (0.04, 0.08)
 #: Seeds and frequencies on which its consistency is scored (none of them was used to choose anything).
 COVERAGE_SEEDS = tuple(range(2, 12))
 COVERAGE_FREQUENCIES_HZ = (0.03, 0.06, 0.1)
+#: The identification trials whose encoder sizes the fibre's process noise (:func:`tpf.control.fibre_process_noise`).
+FIBRE_VOLTAGES = (4.0, 3.6, 3.0, 2.4, 1.8)
+#: The median of ``|N(0, 1)|``, the value :func:`tpf.control.fibre_process_noise` gives :func:`fibre_median_z`.
+MEDIAN_ABS_NORMAL = float(stats.norm.ppf(0.75))
 
 
 def one_node_process_noise(thermal: ThermalModel, trials: list[PreparedTrial]) -> float:
@@ -261,6 +281,46 @@ def estimation_rms_K(thermal: ThermalModel, angle: AngleModel, design: KalmanDes
     return {"model": pooled_rms(runs["proposed"]), "kalman": pooled_rms(runs["kalman"])}
 
 
+def fibre_median_z(design: KalmanDesign, ident: IdentificationResult,
+                   voltages: Sequence[float] = FIBRE_VOLTAGES) -> float:
+    """The median of ``|e_k| / sigma_k`` that :func:`tpf.control.fibre_process_noise` brings to 0.674 (that of
+    ``|N(0, 1)|``): the two-node filter replayed over ``ident``'s trials at ``voltages``, ``e_k`` the encoder's
+    angle minus eq. (1) refitted on the fibre (``design.angle_fibre``) applied to the estimate, in kelvin."""
+    data = ident.require_data("the fibre's process noise")
+    by_name = {p.name: p for p in ident.trials}
+    gain, dt = design.angle_fibre.gain_rad_per_K, design.thermal.dt_s
+    z = []
+    for t in (t for t in data.trials if t.v_ref in voltages and t.name in by_name):
+        tr = replay(make_estimator(design, "ekf", dt, record=False), t.v_out_V, t.excitation(design.v_rest_V))
+        e = (by_name[t.name].theta - simulate_angle(design.angle_fibre, tr.estimate_K, dt)) / gain
+        ok = tr.ready & (tr.sigma_K > 0)
+        z.append(np.abs(e[ok]) / tr.sigma_K[ok])
+    if not z:
+        raise DataError(f"{data.directory}: no trial at {list(voltages)} V")
+    return float(np.median(np.concatenate(z)))
+
+
+def design_difference(a: KalmanDesign, b: KalmanDesign) -> float:
+    """The largest relative difference between the numbers of two designs (0 if they are equal);
+    ParameterError if they do not have the same fields."""
+    def numbers(d: Any) -> list[float]:
+        out: list[float] = []
+        for v in d.values():
+            if isinstance(v, dict):
+                out += numbers(v)
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                out.append(float(v))
+        return out
+
+    x, y = np.array(numbers(asdict(a))), np.array(numbers(asdict(b)))
+    if x.shape != y.shape:
+        raise ParameterError("the two designs do not have the same fields")
+    same = (x == y) | (np.isnan(x) & np.isnan(y))
+    scale = np.maximum(np.abs(x), np.abs(y))
+    rel = np.where(same, 0.0, np.abs(x - y) / np.where(scale > 0, scale, 1.0))
+    return float(np.max(rel, initial=0.0))
+
+
 def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: AngleModel,
                           frequencies: Sequence[float] = COVERAGE_FREQUENCIES_HZ,
                           seeds: Sequence[int] = COVERAGE_SEEDS, rig_params: RigParams | None = None,
@@ -300,3 +360,78 @@ def coverage_across_seeds(design: KalmanDesign, thermal: ThermalModel, angle: An
 
     return {**stats_of(every), "per_frequency": {f: stats_of(v) for f, v in cov.items()},
             "coverage": cov, "rms_deg": rms, "mean_error_K": bias}
+
+
+# --------------------------------------------------------------------------- the stored coverage study
+#: The stored study's name (``book/data/stored/kalman-coverage-seeds.json``).
+KALMAN_COVERAGE = "kalman-coverage-seeds"
+
+
+@dataclass(frozen=True)
+class SeedCoverage:
+    """The data of one :func:`coverage_across_seeds`: per frequency (rows) and seed (columns), the band's
+    coverage, the run's tracking RMS [deg] and the estimate's mean error [K]; :meth:`summary` rebuilds its dict."""
+
+    frequencies_hz: tuple[float, ...]
+    seeds: tuple[int, ...]
+    coverage: np.ndarray
+    rms_deg: np.ndarray
+    mean_error_K: np.ndarray
+
+    @classmethod
+    def from_summary(cls, out: dict[str, Any], seeds: Sequence[int]) -> "SeedCoverage":
+        """The data of ``out``, what :func:`coverage_across_seeds` returned for ``seeds``."""
+        freqs = tuple(float(f) for f in out["coverage"])
+
+        def table(key: str) -> np.ndarray:
+            return np.array([out[key][f] for f in freqs], dtype=float)
+
+        return cls(freqs, tuple(int(s) for s in seeds), table("coverage"), table("rms_deg"), table("mean_error_K"))
+
+    def summary(self) -> dict[str, Any]:
+        """What :func:`coverage_across_seeds` returns: the same keys, the same numbers."""
+        def stats_of(x) -> dict[str, float]:
+            x = np.asarray(x, dtype=float)
+            return {"mean": float(np.mean(x)), "min": float(np.min(x)), "n": int(x.size)}
+
+        def per_f(a: np.ndarray) -> dict[float, list[float]]:
+            return {f: [float(v) for v in row] for f, row in zip(self.frequencies_hz, a)}
+
+        cov = per_f(self.coverage)
+        return {**stats_of(self.coverage.ravel()), "per_frequency": {f: stats_of(v) for f, v in cov.items()},
+                "coverage": cov, "rms_deg": per_f(self.rms_deg), "mean_error_K": per_f(self.mean_error_K)}
+
+
+def coverage_designs(design: KalmanDesign) -> dict[str, KalmanDesign]:
+    """The two designs the study compares: ``"design"`` as given and ``"alone"``, its fibre noise divided by
+    :data:`~tpf.control.FIBRE_NOISE_FACTOR` (the median rule alone)."""
+    return {"design": design, "alone": replace(design, q_fibre_K2=design.q_fibre_K2 / FIBRE_NOISE_FACTOR)}
+
+
+def _coverage_inputs(ident: IdentificationResult, design: KalmanDesign) -> dict[str, Any]:
+    return {**stored.identification_inputs(ident), "q_fibre_K2": float(design.q_fibre_K2),
+            "fibre_noise_factor": float(FIBRE_NOISE_FACTOR), "seeds": list(COVERAGE_SEEDS),
+            "frequencies_hz": list(COVERAGE_FREQUENCIES_HZ)}
+
+
+def compute_coverage_study(ident: IdentificationResult, frequencies: Sequence[float] = COVERAGE_FREQUENCIES_HZ,
+                           seeds: Sequence[int] = COVERAGE_SEEDS) -> dict[str, SeedCoverage]:
+    """:func:`coverage_across_seeds` of both :func:`coverage_designs` of the stored default design
+    (:func:`tpfbook.designs.kalman_design`), one Kalman-controller run per seed and frequency each."""
+    both = coverage_designs(designs.kalman_design(ident))
+    return {k: SeedCoverage.from_summary(coverage_across_seeds(d, ident.thermal, ident.angle, frequencies, seeds),
+                                         seeds) for k, d in both.items()}
+
+
+def save_coverage_study(ident: IdentificationResult, force: bool = False) -> Path:
+    """Compute the coverage study (:func:`compute_coverage_study`) and store it (replacing it only with ``force``)."""
+    design = designs.kalman_design(ident)
+    return stored.save(KALMAN_COVERAGE, compute_coverage_study(ident), _coverage_inputs(ident, design), force=force)
+
+
+def coverage_study(ident: IdentificationResult) -> dict[str, dict[str, Any]]:
+    """The stored coverage study of ``ident``: ``{"design": ..., "alone": ...}``, each what
+    :func:`coverage_across_seeds` returns (StaleResultError if made from other inputs)."""
+    design = designs.kalman_design(ident)
+    kept = stored.load(KALMAN_COVERAGE, _coverage_inputs(ident, design), types=(SeedCoverage,))
+    return {k: v.summary() for k, v in kept.items()}

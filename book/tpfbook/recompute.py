@@ -11,11 +11,12 @@ from pathlib import Path
 
 from tpf import IdentificationResult
 
-from . import designs
+from . import designs, estimation
 
 __all__ = ["STUDIES"]
 
 #: name -> function(ident, force) writing the stored study; listed in the order they are recomputed.
 STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     designs.KALMAN_DESIGN: designs.save_kalman_design,
+    estimation.KALMAN_COVERAGE: estimation.save_coverage_study,
 }
