@@ -85,15 +85,19 @@ def test_the_fitted_angle_mismatch_breaks_the_feedback_row(models):
 
 
 def test_a_camera_gain_cancels_in_the_proposed_controller():
-    """Records made with another camera gain move c/k_s, not the proposed row; the feedback row moves."""
+    """Records made with another camera gain move c/k_s, not the proposed row; the feedback row moves.
+
+    On the chapter's stored study, which ``tests/test_stored_fidelity.py`` recomputes at two of its gains."""
     default = RigParams().instruments.camera_gain
-    rows = F.camera_gain_study([default, 1.12 * default])
-    ref, other = rows
-    assert other.gain_ratio == pytest.approx(1 / 1.12, rel=0.02)
-    assert other.static_ratio == pytest.approx(1.12, rel=0.02)
-    for f in F.FREQS:
-        assert other.rows["proposed"][f] == pytest.approx(ref.rows["proposed"][f], abs=0.02)
-        assert abs(other.rows["feedback"][f] - ref.rows["feedback"][f]) > 0.05
+    ref, *others = F.stored_camera_gains()
+    assert ref.camera_gain == default and others
+    for other in others:
+        ratio = other.camera_gain / default
+        assert other.gain_ratio == pytest.approx(1 / ratio, rel=0.02)
+        assert other.static_ratio == pytest.approx(ratio, rel=0.02)
+        for f in F.FREQS:
+            assert other.rows["proposed"][f] == pytest.approx(ref.rows["proposed"][f], abs=0.02)
+            assert abs(other.rows["feedback"][f] - ref.rows["feedback"][f]) > 0.05
 
 
 def test_fit_hypothesis_takes_the_best_grid_point(models):

@@ -24,6 +24,11 @@ scored (:data:`FIT_SEED`), scores both rows on the printed seed
   feedback row moves too.
 * :func:`camera_gain_study`: identification records regenerated with another
   camera gain (an emissivity error), identified, and both controllers run.
+
+The chapter's three long studies are stored (:mod:`tpfbook.stored`): the fits of the feed-forward
+hypotheses (:func:`stored_hypotheses`), eq. (1)'s map with the fit to all four numbers
+(:func:`stored_angle_map`) and the camera-gain study (:func:`stored_camera_gains`), each remade by
+``python -m tpfbook stored NAME --force`` and recomputed in part by ``tests/test_stored_fidelity.py``.
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ from __future__ import annotations
 import math
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from scipy import optimize
@@ -41,6 +47,8 @@ from tpf import (AngleInverse, AngleModel, ControllerSpec, EstimatedTemperatureC
                  tracking_run)
 from tpf.control import CTRL_PARAMS, SinusoidReference
 from tpf.paper import TABLE_III_RMS_DEG, TRAJECTORY_START_S
+
+from . import stored
 
 FREQS = (0.03, 0.06)
 CONTROLLERS = ("feedback", "proposed")
@@ -521,6 +529,140 @@ def camera_gain_study(gains: Sequence[float], data_seed: int = 0, seed: int = SC
         rows = {k: {f: tracking_run(k, f, th, an, seed=seed).rms() for f in FREQS} for k in CONTROLLERS}
         out.append(CameraGainRow(float(g), an.gain_rad_per_K / ref[0], static / ref[1], an.time_constant_s, rows))
     return out
+
+
+# --------------------------------------------------------------------------- stored studies
+#: The stored studies' names (``book/data/stored/NAME.json``).
+HYPOTHESES_STUDY, ANGLE_MAP_STUDY, CAMERA_STUDY = "fidelity-hypotheses", "fidelity-angle-map", "fidelity-camera-gain"
+#: Eq. (1)'s factors of the chapter's map: gain ``g`` of ``c/k_s`` and ``l`` of ``b/k_s``.
+MAP_GAINS = (0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1)
+MAP_LAGS = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5)
+#: The camera gains of the chapter's study: the shipped records' first, then one lower, one higher.
+CAMERA_GAINS = (0.98, 0.86, 1.12)
+
+
+def feed_forward_hypotheses() -> tuple[Hypothesis, ...]:
+    """The hypotheses whose error is confined to the feed-forward path (grid fits; what is stored)."""
+    return tuple(h for h in HYPOTHESES if h.path == "feed-forward")
+
+
+def _str_keys(obj):
+    """Nested dicts with their float keys (frequencies) as strings, for JSON."""
+    if isinstance(obj, dict):
+        return {repr(k) if isinstance(k, float) else k: _str_keys(v) for k, v in obj.items()}
+    return obj
+
+
+def _float_keys(obj):
+    """The inverse of :func:`_str_keys`: keys that read as numbers become floats again."""
+    if not isinstance(obj, dict):
+        return obj
+    out = {}
+    for k, v in obj.items():
+        try:
+            key = float(k)
+        except ValueError:
+            key = k
+        out[key] = _float_keys(v)
+    return out
+
+
+def _rig_inputs(params: RigParams | None = None) -> dict:
+    """The virtual rig's parameters, as inputs of a stored study (every run here is on the default rig)."""
+    return asdict(params if params is not None else RigParams())
+
+
+def _hypotheses_inputs(ident, fit_seed: int, score_seed: int) -> dict:
+    hyps = [{"name": h.name, "bounds": [list(b) for b in h.bounds],
+             "points": 49 if len(h.parameters) == 1 else 9} for h in feed_forward_hypotheses()]
+    return {**stored.identification_inputs(ident), "rig": _rig_inputs(), "fit_seed": fit_seed,
+            "score_seed": score_seed, "hypotheses": hyps}
+
+
+def save_hypotheses(ident, force: bool = False) -> Path:
+    """:func:`fit_hypothesis` for each of :func:`feed_forward_hypotheses` on ``ident``'s models, stored."""
+    results = [fit_hypothesis(h, ident.thermal, ident.angle) for h in feed_forward_hypotheses()]
+    data = [_str_keys({"name": r.hypothesis.name, "values": list(r.values), "rows": r.rows, "lag_s": r.lag_s,
+                       "grid": r.grid, "grid_rms": r.grid_rms}) for r in results]
+    return stored.save(HYPOTHESES_STUDY, data, _hypotheses_inputs(ident, FIT_SEED, SCORE_SEED), force=force)
+
+
+def stored_hypotheses(ident) -> list[HypothesisResult]:
+    """The stored fits of :func:`feed_forward_hypotheses`, as :func:`fit_hypothesis` returns them.
+
+    StaleResultError if they were made from another identification, rig or hypothesis list.
+    """
+    by_name = {h.name: h for h in HYPOTHESES}
+    out = []
+    for d in stored.load(HYPOTHESES_STUDY, _hypotheses_inputs(ident, FIT_SEED, SCORE_SEED)):
+        d = _float_keys(d)
+        out.append(HypothesisResult(by_name[d["name"]], tuple(d["values"]), d["rows"], d["lag_s"],
+                                    d["grid"], d["grid_rms"]))
+    return out
+
+
+@dataclass(frozen=True)
+class AngleMap:
+    """Eq. (1)'s mismatch over a grid of ``(g, l)`` and fitted to all four numbers of Table III.
+
+    ``grids``: :func:`angle_grids`, ``{controller: {f: (n_gain, n_lag) RMS [deg]}}``; ``all_four``
+    and ``all_four_rows``: :func:`fit_all_four`'s ``(g, l)`` and rows.
+    """
+
+    gains: tuple[float, ...]
+    lags: tuple[float, ...]
+    grids: dict[str, dict[float, np.ndarray]]
+    all_four: tuple[float, float]
+    all_four_rows: dict[str, dict[float, float]]
+
+    def plot(self, point=None):
+        """:func:`plot_mismatch_grid` of the map, ``point`` ``(g, l)`` starred."""
+        return plot_mismatch_grid(self.grids, list(self.gains), list(self.lags), point=point)
+
+
+def compute_angle_map(thermal: ThermalModel, angle: AngleModel, gains: Sequence[float] = MAP_GAINS,
+                      lags: Sequence[float] = MAP_LAGS) -> AngleMap:
+    """:func:`angle_grids` over ``gains`` x ``lags`` and :func:`fit_all_four` (what is stored)."""
+    grids = angle_grids(thermal, angle, gains, lags)
+    all_four, rows = fit_all_four(thermal, angle)
+    return AngleMap(tuple(map(float, gains)), tuple(map(float, lags)), grids, all_four, rows)
+
+
+def _map_inputs(ident) -> dict:
+    return {**stored.identification_inputs(ident), "rig": _rig_inputs(), "gains": list(MAP_GAINS),
+            "lags": list(MAP_LAGS), "fit_seed": FIT_SEED, "score_seed": SCORE_SEED}
+
+
+def save_angle_map(ident, force: bool = False) -> Path:
+    """:func:`compute_angle_map` on ``ident``'s models over the chapter's grid, stored."""
+    m = compute_angle_map(ident.thermal, ident.angle)
+    data = _str_keys({"gains": list(m.gains), "lags": list(m.lags), "grids": m.grids,
+                      "all_four": list(m.all_four), "all_four_rows": m.all_four_rows})
+    return stored.save(ANGLE_MAP_STUDY, data, _map_inputs(ident), force=force)
+
+
+def stored_angle_map(ident) -> AngleMap:
+    """The stored :func:`compute_angle_map` over :data:`MAP_GAINS` x :data:`MAP_LAGS` (StaleResultError if
+    made from another identification or rig)."""
+    d = _float_keys(stored.load(ANGLE_MAP_STUDY, _map_inputs(ident)))
+    return AngleMap(tuple(d["gains"]), tuple(d["lags"]), d["grids"], tuple(d["all_four"]), d["all_four_rows"])
+
+
+def _camera_inputs() -> dict:
+    return {"rig": _rig_inputs(), "gains": list(CAMERA_GAINS), "data_seed": 0, "score_seed": SCORE_SEED}
+
+
+def save_camera_gains(ident=None, force: bool = False) -> Path:
+    """:func:`camera_gain_study` over :data:`CAMERA_GAINS`, stored (``ident`` unused: the study identifies
+    its own records)."""
+    rows = [_str_keys(asdict(r)) for r in camera_gain_study(CAMERA_GAINS)]
+    return stored.save(CAMERA_STUDY, rows, _camera_inputs(), force=force)
+
+
+def stored_camera_gains() -> list[CameraGainRow]:
+    """The stored :func:`camera_gain_study` over :data:`CAMERA_GAINS` (StaleResultError if made from
+    another rig)."""
+    return [CameraGainRow(**_float_keys(d)) for d in stored.load(CAMERA_STUDY, _camera_inputs())]
 
 
 # --------------------------------------------------------------------------- tables

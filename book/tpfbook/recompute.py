@@ -12,10 +12,14 @@ from pathlib import Path
 from tpf import IdentificationResult
 
 from . import designs
+from . import fidelity
 
 __all__ = ["STUDIES"]
 
 #: name -> function(ident, force) writing the stored study; listed in the order they are recomputed.
 STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     designs.KALMAN_DESIGN: designs.save_kalman_design,
+    fidelity.HYPOTHESES_STUDY: fidelity.save_hypotheses,
+    fidelity.ANGLE_MAP_STUDY: fidelity.save_angle_map,
+    fidelity.CAMERA_STUDY: fidelity.save_camera_gains,
 }
