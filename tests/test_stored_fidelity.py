@@ -9,11 +9,13 @@ far above how they round across machines.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from tpf.loop import tracking_run
-from tpfbook import fidelity as F
+from tpfbook import fidelity as F, stored
 from tpfbook.reproducibility import TOLERANCES
 
 RMS_TOL = TOLERANCES["rms_deg"].value
@@ -122,3 +124,10 @@ def test_the_stored_camera_study_recomputes_at_two_gains():
         for name in ("gain_ratio", "static_ratio", "time_constant_s"):
             assert getattr(new, name) == pytest.approx(getattr(old, name), rel=1e-6, abs=0.0), name
         _rows_close(new.rows, old.rows, RMS_TOL)
+
+
+def test_the_stored_fidelity_studies_refuse_another_identification(identified):
+    other = dataclasses.replace(identified, R_o_ohm=identified.R_o_ohm * (1 + 1e-3))
+    for load in (F.stored_hypotheses, F.stored_angle_map):
+        with pytest.raises(stored.StaleResultError, match="R_o_ohm differ"):
+            load(other)

@@ -38,13 +38,14 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import optimize
 
-from tpf import (AngleInverse, AngleModel, ControllerSpec, EstimatedTemperatureController, ParameterError, RigParams,
-                 RunResult, ThermalModel, VirtualRig, build_controller, generate_identification_data, identify,
-                 tracking_run)
+from tpf import (AngleInverse, AngleModel, ControllerSpec, EstimatedTemperatureController, IdentificationResult,
+                 ParameterError, RigParams, RunResult, ThermalModel, VirtualRig, build_controller,
+                 generate_identification_data, identify, tracking_run)
 from tpf.control import CTRL_PARAMS, SinusoidReference
 from tpf.paper import TABLE_III_RMS_DEG, TRAJECTORY_START_S
 
@@ -546,14 +547,14 @@ def feed_forward_hypotheses() -> tuple[Hypothesis, ...]:
     return tuple(h for h in HYPOTHESES if h.path == "feed-forward")
 
 
-def _str_keys(obj):
+def _str_keys(obj: Any) -> Any:
     """Nested dicts with their float keys (frequencies) as strings, for JSON."""
     if isinstance(obj, dict):
         return {repr(k) if isinstance(k, float) else k: _str_keys(v) for k, v in obj.items()}
     return obj
 
 
-def _float_keys(obj):
+def _float_keys(obj: Any) -> Any:
     """The inverse of :func:`_str_keys`: keys that read as numbers become floats again."""
     if not isinstance(obj, dict):
         return obj
@@ -572,14 +573,14 @@ def _rig_inputs(params: RigParams | None = None) -> dict:
     return asdict(params if params is not None else RigParams())
 
 
-def _hypotheses_inputs(ident, fit_seed: int, score_seed: int) -> dict:
+def _hypotheses_inputs(ident: IdentificationResult, fit_seed: int, score_seed: int) -> dict:
     hyps = [{"name": h.name, "bounds": [list(b) for b in h.bounds],
              "points": 49 if len(h.parameters) == 1 else 9} for h in feed_forward_hypotheses()]
     return {**stored.identification_inputs(ident), "rig": _rig_inputs(), "fit_seed": fit_seed,
             "score_seed": score_seed, "hypotheses": hyps}
 
 
-def save_hypotheses(ident, force: bool = False) -> Path:
+def save_hypotheses(ident: IdentificationResult, force: bool = False) -> Path:
     """:func:`fit_hypothesis` for each of :func:`feed_forward_hypotheses` on ``ident``'s models, stored."""
     results = [fit_hypothesis(h, ident.thermal, ident.angle) for h in feed_forward_hypotheses()]
     data = [_str_keys({"name": r.hypothesis.name, "values": list(r.values), "rows": r.rows, "lag_s": r.lag_s,
@@ -587,7 +588,7 @@ def save_hypotheses(ident, force: bool = False) -> Path:
     return stored.save(HYPOTHESES_STUDY, data, _hypotheses_inputs(ident, FIT_SEED, SCORE_SEED), force=force)
 
 
-def stored_hypotheses(ident) -> list[HypothesisResult]:
+def stored_hypotheses(ident: IdentificationResult) -> list[HypothesisResult]:
     """The stored fits of :func:`feed_forward_hypotheses`, as :func:`fit_hypothesis` returns them.
 
     StaleResultError if they were made from another identification, rig or hypothesis list.
@@ -628,12 +629,12 @@ def compute_angle_map(thermal: ThermalModel, angle: AngleModel, gains: Sequence[
     return AngleMap(tuple(map(float, gains)), tuple(map(float, lags)), grids, all_four, rows)
 
 
-def _map_inputs(ident) -> dict:
+def _map_inputs(ident: IdentificationResult) -> dict:
     return {**stored.identification_inputs(ident), "rig": _rig_inputs(), "gains": list(MAP_GAINS),
             "lags": list(MAP_LAGS), "fit_seed": FIT_SEED, "score_seed": SCORE_SEED}
 
 
-def save_angle_map(ident, force: bool = False) -> Path:
+def save_angle_map(ident: IdentificationResult, force: bool = False) -> Path:
     """:func:`compute_angle_map` on ``ident``'s models over the chapter's grid, stored."""
     m = compute_angle_map(ident.thermal, ident.angle)
     data = _str_keys({"gains": list(m.gains), "lags": list(m.lags), "grids": m.grids,
@@ -641,7 +642,7 @@ def save_angle_map(ident, force: bool = False) -> Path:
     return stored.save(ANGLE_MAP_STUDY, data, _map_inputs(ident), force=force)
 
 
-def stored_angle_map(ident) -> AngleMap:
+def stored_angle_map(ident: IdentificationResult) -> AngleMap:
     """The stored :func:`compute_angle_map` over :data:`MAP_GAINS` x :data:`MAP_LAGS` (StaleResultError if
     made from another identification or rig)."""
     d = _float_keys(stored.load(ANGLE_MAP_STUDY, _map_inputs(ident)))
@@ -652,7 +653,7 @@ def _camera_inputs() -> dict:
     return {"rig": _rig_inputs(), "gains": list(CAMERA_GAINS), "data_seed": 0, "score_seed": SCORE_SEED}
 
 
-def save_camera_gains(ident=None, force: bool = False) -> Path:
+def save_camera_gains(ident: IdentificationResult | None = None, force: bool = False) -> Path:
     """:func:`camera_gain_study` over :data:`CAMERA_GAINS`, stored (``ident`` unused: the study identifies
     its own records)."""
     rows = [_str_keys(asdict(r)) for r in camera_gain_study(CAMERA_GAINS)]
