@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tpf import IdentificationResult
 
-from . import designs, estimation
+from . import designs, estimation, fidelity
 
 __all__ = ["STUDIES"]
 
@@ -19,4 +19,7 @@ __all__ = ["STUDIES"]
 STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     designs.KALMAN_DESIGN: designs.save_kalman_design,
     estimation.KALMAN_COVERAGE: estimation.save_coverage_study,
+    fidelity.HYPOTHESES_STUDY: fidelity.save_hypotheses,
+    fidelity.ANGLE_MAP_STUDY: fidelity.save_angle_map,
+    fidelity.CAMERA_STUDY: fidelity.save_camera_gains,
 }
