@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tpf import IdentificationResult
 
-from . import designs, estimation, fidelity
+from . import designs, estimation, fidelity, stored_studies
 
 __all__ = ["STUDIES"]
 
@@ -22,4 +22,6 @@ STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     fidelity.HYPOTHESES_STUDY: fidelity.save_hypotheses,
     fidelity.ANGLE_MAP_STUDY: fidelity.save_angle_map,
     fidelity.CAMERA_STUDY: fidelity.save_camera_gains,
+    stored_studies.IDENT_BOOTSTRAP: stored_studies.save_bootstrap,
+    stored_studies.BEYOND_SWEEP: stored_studies.save_beyond_sweep,
 }
