@@ -5,7 +5,7 @@ A study that takes longer than a chapter should (a minute or more) is computed o
 inputs it was computed from (the identified models, the rig's parameters, the seeds). A chapter
 loads it with :func:`load`, which refuses a file made from other inputs and names the command
 that remakes it; the tests recompute a part of every stored study and compare
-(``tests/test_stored.py``).
+(``tests/test_stored*.py``). :mod:`tpfbook.recompute` lists the stored studies by name.
 
 The file format is JSON. Frozen dataclasses, NumPy arrays and tuples are written with a type tag
 (:func:`encode`) and read back only as one of the types the caller allows (:func:`decode`), so a
