@@ -6,23 +6,47 @@ horizon and weights) are made here on other frequencies and other seeds
 (:data:`STUDY_FREQUENCIES`, :data:`STUDY_SEEDS`), so that the sweep is not
 the data they were tuned on. The score of a choice is the geometric mean
 RMS over those runs (every frequency counts alike, whatever its size).
+
+Chapter 10's long studies are stored (:mod:`tpfbook.stored`), each computed from the identification
+of the shipped records by ``python -m tpfbook stored NAME --force``:
+
+* ``predictive-choices`` (:func:`compute_choice_studies`): the lead, horizon, move-weight and
+  move-blocking studies, one :class:`ChoiceStudy` each (:data:`CHOICES`);
+* ``mpc-state`` (:func:`compute_mpc_state_study`): the MPC with eq. (7)'s estimate or the Kalman
+  filter's as its state (:data:`MPC_STATES`);
+* ``predictive-sweep`` (:func:`compute_predictive_sweep`): the sweep of every controller at
+  :data:`PREDICTIVE_SWEEP_FREQUENCIES` (:class:`tpfbook.sweep.SweepResult`).
+
+``tests/test_stored_predictive.py`` recomputes a part of each and compares.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from tpf import AngleModel, ThermalModel, VirtualRig, build_controller, run, tracking_run
-from tpf.control import SinusoidReference
+from tpf import AngleModel, IdentificationResult, ThermalModel, VirtualRig, build_controller, run, tracking_run
+from tpf.control import (KalmanDesign, SinusoidReference, make_estimator, make_kalman_controller,
+                         make_mpc_controller)
 from tpf.paper import TRAJECTORY_START_S
 
+from . import designs, stored
+from .sweep import SweepResult, stored_bounds, sweep
+
 __all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study",
-           "SolveTimes", "mpc_solve_times"]
+           "SolveTimes", "mpc_solve_times",
+           "CHOICES", "CHOICE_STUDIES", "compute_choice_studies", "save_choice_studies", "choice_studies",
+           "MPC_STATES", "MPC_STATE_STUDY", "mpc_with_state", "compute_mpc_state_study", "save_mpc_state_study",
+           "mpc_state_study", "PREDICTIVE_SWEEP", "PREDICTIVE_SWEEP_FREQUENCIES", "sweep_controllers",
+           "compute_predictive_sweep", "save_predictive_sweep", "predictive_sweep", "study_inputs"]
 
 #: Frequencies of the choice studies: between and beside the sweep's, never on them [Hz].
 STUDY_FREQUENCIES = (0.025, 0.045, 0.085, 0.125)
@@ -140,3 +164,132 @@ def mpc_solve_times(thermal: ThermalModel, angle: AngleModel, frequency_Hz: floa
     ctrl.command = command
     run(rig, ctrl, SinusoidReference(frequency_Hz), duration_s)
     return SolveTimes(int(ctrl.M), np.asarray(times))
+
+
+# --------------------------------------------------------------------------- stored studies
+#: Stored study of the choices (``book/data/stored/predictive-choices.json``).
+CHOICE_STUDIES = "predictive-choices"
+#: The choice studies: key -> (controller, the factory's keyword, candidates, seeds).
+CHOICES: dict[str, tuple[str, str, tuple, tuple[int, ...]]] = {
+    "lead": ("preview", "lead_s", (0.0, 0.05, 0.1, 0.2, 0.3), (101,)),
+    "horizon": ("mpc", "horizon_s", (2.0, 3.0, 4.0, 5.0, 6.0), STUDY_SEEDS),
+    "move weight": ("mpc", "move_weight", (0.0, 1e-3, 1e-2, 1e-1), STUDY_SEEDS),
+    "blocking": ("mpc", "fine_s", (5.0, 1.0, 0.5), STUDY_SEEDS),
+}
+#: Stored study of the MPC's state (``book/data/stored/mpc-state.json``).
+MPC_STATE_STUDY = "mpc-state"
+#: The MPC's states: eq. (7)'s estimate; the Kalman filter's with the softening spring; the Kalman
+#: filter's with eq. (1) refitted to the filter's fibre rise (``KalmanDesign.angle_fibre``).
+MPC_STATES = ("eq. (7)", "Kalman", "Kalman, fibre eq. (1)")
+#: Stored sweep of chapter 10 (``book/data/stored/predictive-sweep.json``).
+PREDICTIVE_SWEEP = "predictive-sweep"
+#: Its frequencies: 0.02 to 0.15 Hz in steps of 0.01 [Hz].
+PREDICTIVE_SWEEP_FREQUENCIES = tuple(round(0.01 * k, 2) for k in range(2, 16))
+_SWEEP_NAMES = ("feedback", "proposed", "kalman", "preview", "mpc", "mpc, paper's eq. (1)")
+
+
+def study_inputs(ident: IdentificationResult, **more: Any) -> dict[str, Any]:
+    """What a stored study of this module depends on: the identification (:func:`stored.identification_inputs`),
+    the softening spring the predictive controllers use, and ``more`` (candidates, frequencies, seeds)."""
+    soft = ident.angle_softening
+    spring = [float(getattr(soft, f.name)) for f in dataclasses.fields(soft)]
+    return {**stored.identification_inputs(ident), "softening": spring, **more}
+
+
+def _choice(thermal: ThermalModel, angle: AngleModel, key: str, values: Sequence | None = None,
+            **kwargs) -> ChoiceStudy:
+    kind, keyword, candidates, seeds = CHOICES[key]
+    values = candidates if values is None else tuple(values)
+    kwargs.setdefault("seeds", seeds)
+    if kind == "preview":
+        return lead_study(thermal, angle, leads=values, **kwargs)
+    return mpc_study(thermal, angle, keyword, values, **kwargs)
+
+
+def compute_choice_studies(ident: IdentificationResult, keys: Sequence[str] = tuple(CHOICES),
+                           values: Sequence | None = None, **kwargs) -> dict[str, ChoiceStudy]:
+    """The choice studies ``keys`` of :data:`CHOICES` with the softening spring (what is stored); ``values``,
+    ``frequencies`` and ``seeds`` choose a part of one (the tests recompute one run of each)."""
+    return {k: _choice(ident.thermal, ident.angle_softening, k, values, **kwargs) for k in keys}
+
+
+def _choice_inputs(ident: IdentificationResult) -> dict[str, Any]:
+    return study_inputs(ident, choices={k: list(v[1:]) for k, v in CHOICES.items()},
+                        frequencies=list(STUDY_FREQUENCIES))
+
+
+def save_choice_studies(ident: IdentificationResult, force: bool = False) -> Path:
+    """Compute the choice studies from ``ident`` and store them."""
+    return stored.save(CHOICE_STUDIES, compute_choice_studies(ident), _choice_inputs(ident), force=force)
+
+
+def choice_studies(ident: IdentificationResult) -> dict[str, ChoiceStudy]:
+    """The stored choice studies of ``ident``, by key of :data:`CHOICES` (StaleResultError if made from others)."""
+    return stored.load(CHOICE_STUDIES, _choice_inputs(ident), types=(ChoiceStudy,))
+
+
+def mpc_with_state(state: str, rig: VirtualRig, thermal: ThermalModel, softening: AngleModel,
+                   design: KalmanDesign):
+    """The MPC for ``rig`` with the state ``state`` of :data:`MPC_STATES`."""
+    if state == MPC_STATES[0]:
+        return build_controller("mpc", thermal, softening, rig)
+    angle = softening if state == MPC_STATES[1] else design.angle_fibre
+    kalman = make_estimator(design, "ekf", rig.sample_period_s)
+    return build_controller("mpc", thermal, angle, rig, estimator=kalman)
+
+
+def compute_mpc_state_study(ident: IdentificationResult, states: Sequence[str] = MPC_STATES,
+                            **kwargs) -> ChoiceStudy:
+    """The MPC with each state on the study runs (seed 101), the Kalman design of
+    :func:`tpfbook.designs.kalman_design` (``design_kalman(ident)``, stored)."""
+    design = designs.kalman_design(ident)
+    kwargs.setdefault("seeds", (101,))
+    return choice_study(lambda state, rig: mpc_with_state(state, rig, ident.thermal, ident.angle_softening, design),
+                        tuple(states), "MPC state", **kwargs)
+
+
+def _state_inputs(ident: IdentificationResult) -> dict[str, Any]:
+    return study_inputs(ident, states=list(MPC_STATES), frequencies=list(STUDY_FREQUENCIES), seeds=[101])
+
+
+def save_mpc_state_study(ident: IdentificationResult, force: bool = False) -> Path:
+    """Compute the MPC-state study from ``ident`` and store it."""
+    return stored.save(MPC_STATE_STUDY, compute_mpc_state_study(ident), _state_inputs(ident), force=force)
+
+
+def mpc_state_study(ident: IdentificationResult) -> ChoiceStudy:
+    """The stored MPC-state study of ``ident``."""
+    return stored.load(MPC_STATE_STUDY, _state_inputs(ident), types=(ChoiceStudy,))
+
+
+def sweep_controllers(ident: IdentificationResult) -> dict[str, Any]:
+    """Chapter 10's sweep controllers: the five of the book and the MPC on the paper's eq. (1). The Kalman
+    controller gets the stored design (:func:`tpfbook.designs.kalman_design`, ``design_kalman(ident)``)."""
+    chosen: dict[str, Any] = {n: n for n in _SWEEP_NAMES[:-1]}
+    chosen["kalman"] = functools.partial(make_kalman_controller, design=designs.kalman_design(ident))
+    chosen[_SWEEP_NAMES[-1]] = make_mpc_controller          # the bare factory: the paper's eq. (1)
+    return chosen
+
+
+def compute_predictive_sweep(ident: IdentificationResult, frequencies: Sequence[float] = PREDICTIVE_SWEEP_FREQUENCIES,
+                             names: Sequence[str] = _SWEEP_NAMES, workers: int = 1) -> SweepResult:
+    """:func:`tpfbook.sweep.sweep` of :func:`sweep_controllers` (those ``names``) at ``frequencies``, seed 1."""
+    chosen = {n: c for n, c in sweep_controllers(ident).items() if n in names}
+    return sweep(ident, frequencies=frequencies, controllers=chosen, progress=False, workers=workers)
+
+
+def _sweep_inputs(ident: IdentificationResult) -> dict[str, Any]:
+    return study_inputs(ident, frequencies=list(PREDICTIVE_SWEEP_FREQUENCIES), controllers=list(_SWEEP_NAMES),
+                        seeds=[1])
+
+
+def save_predictive_sweep(ident: IdentificationResult, force: bool = False) -> Path:
+    """Compute chapter 10's sweep from ``ident`` and store it (its bounds are attached again on load)."""
+    result = dataclasses.replace(compute_predictive_sweep(ident), bounds={})
+    return stored.save(PREDICTIVE_SWEEP, result, _sweep_inputs(ident), force=force)
+
+
+def predictive_sweep(ident: IdentificationResult) -> SweepResult:
+    """The stored sweep of ``ident``, with the bounds stored now for its frequencies (:func:`stored_bounds`)."""
+    result = stored.load(PREDICTIVE_SWEEP, _sweep_inputs(ident), types=(SweepResult,))
+    return dataclasses.replace(result, bounds=stored_bounds(result.frequency_Hz.tolist()))

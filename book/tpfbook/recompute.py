@@ -11,11 +11,14 @@ from pathlib import Path
 
 from tpf import IdentificationResult
 
-from . import designs
+from . import designs, predictive
 
 __all__ = ["STUDIES"]
 
 #: name -> function(ident, force) writing the stored study; listed in the order they are recomputed.
 STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     designs.KALMAN_DESIGN: designs.save_kalman_design,
+    predictive.CHOICE_STUDIES: predictive.save_choice_studies,
+    predictive.MPC_STATE_STUDY: predictive.save_mpc_state_study,
+    predictive.PREDICTIVE_SWEEP: predictive.save_predictive_sweep,
 }
