@@ -15,8 +15,9 @@ import time
 
 import numpy as np
 
-from tpf import (AngleModel, ControllerSpec, RunSpec, ThermalModel, VirtualRig, build_controller,
-                 data_dir as shipped_data_dir, desired_angle_deg, identify, run)
+from tpf import (AngleModel, ControllerSpec, IdentificationResult, RunSpec, ThermalModel, VirtualRig,
+                 build_controller, data_dir as shipped_data_dir, desired_angle_deg, identify, run)
+from tpf.control import PREDICTIVE_CONTROLLERS, KalmanDesign
 from tpf.control.preview import SinusoidReference
 from tpfbook.batchtools import parallel_batch
 from tpf.validate import MAX_REPEATS, check_int
@@ -108,18 +109,32 @@ class _TimedController:
 
 
 def controller_step_times(names=STEP_CONTROLLERS, frequency_Hz: float = 0.06, duration_s: float = 60.0,
-                          data_dir=None) -> dict[str, list[float]]:
+                          data_dir=None, ident: IdentificationResult | None = None,
+                          design: KalmanDesign | None = None,
+                          predictive_angle: AngleModel | None = None) -> dict[str, list[float]]:
     """Wall time [s] of each controller's ``command`` (one 10 ms sample: estimate and control law), per sample.
 
     Each controller tracks ``frequency_Hz`` for ``duration_s`` on a virtual
     rig (camera off), its commands timed one by one; the rig is not timed.
+    Every model comes from ``ident`` (default: identified from ``data_dir``,
+    the committed data if ``None``); the Kalman controller's filter is
+    ``design`` if given, else ``design_kalman(ident)``, and the predictive
+    controllers' angle model ``predictive_angle`` if given, else the one
+    :func:`tpf.control.angle_model_for` selects from ``ident``'s records.
     """
-    data_dir = data_dir if data_dir is not None else shipped_data_dir()
-    ident = _identified(data_dir)
+    if ident is None:
+        ident = _identified(data_dir if data_dir is not None else shipped_data_dir())
+    else:
+        _proposed_run(ident, 0, 1.0)        # loads the rig's compiled core, untimed
     out: dict[str, list[float]] = {}
     for name in names:
         rig = VirtualRig(seed=0, camera=False)
-        ctrl = _TimedController(build_controller(name, ident, rig))  # every model from the identification
+        if name in PREDICTIVE_CONTROLLERS and predictive_angle is not None:
+            inner = build_controller(name, ident.thermal, predictive_angle, rig)
+        else:
+            extra = {"design": design} if name == "kalman" and design is not None else {}
+            inner = build_controller(name, ident, rig, **extra)
+        ctrl = _TimedController(inner)
         run(rig, ctrl, SinusoidReference(frequency_Hz), duration_s)
         out[name] = ctrl.times
     return out
