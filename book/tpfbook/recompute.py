@@ -11,7 +11,7 @@ from pathlib import Path
 
 from tpf import IdentificationResult
 
-from . import designs, estimation, fidelity, stored_studies
+from . import designs, estimation, fidelity, predictive, stored_studies
 
 __all__ = ["STUDIES"]
 
@@ -24,4 +24,7 @@ STUDIES: dict[str, Callable[[IdentificationResult, bool], Path]] = {
     fidelity.CAMERA_STUDY: fidelity.save_camera_gains,
     stored_studies.IDENT_BOOTSTRAP: stored_studies.save_bootstrap,
     stored_studies.BEYOND_SWEEP: stored_studies.save_beyond_sweep,
+    predictive.CHOICE_STUDIES: predictive.save_choice_studies,
+    predictive.MPC_STATE_STUDY: predictive.save_mpc_state_study,
+    predictive.PREDICTIVE_SWEEP: predictive.save_predictive_sweep,
 }
