@@ -1,6 +1,6 @@
 # tpf: two commands do all the set-up on a fresh machine.
 #   make book   install, execute the chapters whose code or library changed, build the HTML book
-#   make test   install, run pytest and nbval over the chapters
+#   make test   install, run pytest and nbval over the chapters (two workers each: WORKERS=2)
 #   make lab    install JupyterLab too, and open the book's chapters in it
 #   make test-python   pytest on every Python 3.11, 3.12, 3.13 found (fresh venvs, non-editable)
 #   make test-no-avx512   make test's checks with NumPy's AVX-512 kernels off
@@ -56,14 +56,24 @@ lab: $(LAB_STAMP)
 test-python:
 	tools/test-python.sh $(TEST_PYTHONS)
 
+# pytest and nbval run on $(WORKERS) pytest-xdist workers. --dist loadscope keeps a test module (and
+# its module-scoped fixtures) on one worker, and a chapter's cells in order on one worker (nbval
+# needs that: they share its kernel); the chapters are handed out longest first.
+WORKERS ?= 2
+XDIST    = -n $(WORKERS) --dist loadscope
+
 pytest: install
-	MPLBACKEND=Agg $(PY) -m pytest tests -q
+	MPLBACKEND=Agg $(PY) -m pytest tests -q $(XDIST) --durations=25
 
 nbval: install
-	cd book && MPLBACKEND=Agg ../$(PY) -m pytest --nbval-lax -q -p no:cacheprovider --durations=5 $$(ls *.ipynb)
+	cd book && MPLBACKEND=Agg $(abspath $(PY)) -m pytest --nbval-lax -q -p no:cacheprovider $(XDIST) --durations=15 \
+	  $$($(abspath $(PY)) ../tools/execute_chapters.py . --print-order)
 
 # Chapters are executed through jupyter-cache (book/_config.yml: execute_notebooks: cache): a chapter
-# whose code is unchanged is not executed again. The cache knows only the chapters' code, so it is
+# whose code is unchanged is not executed again. tools/execute_chapters.py executes the chapters
+# missing from the cache first, $(WORKERS) at a time, and stores them where the build looks them
+# up; a cell error stops it, and a cell's stderr still fails the build (myst-nb checks the cached
+# outputs it renders). The cache knows only the chapters' code, so it is
 # cleared whenever anything they import or read changes: the library (tpf/, its data included), the
 # book's helpers and stored results (book/tpfbook, book/data, book/_ext, book/*.py) or the pinned
 # versions. `--all` re-reads every page, so that a warning anywhere still fails the build.
@@ -79,7 +89,9 @@ book: install
 	  [ -d $(BOOK_CACHE) ] && echo "library, helpers or stored results changed: clearing $(BOOK_CACHE)"; \
 	  rm -rf $(BOOK_CACHE); echo "$$hash" > $(BOOK_HASH); \
 	fi
-	@# the inline backend, so that chapters executed by the build keep their figures
+	@# the inline backend, so that executed chapters keep their figures
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(PY) tools/execute_chapters.py book \
+	  --jobs $(WORKERS) --cache $(BOOK_CACHE)
 	MPLBACKEND=module://matplotlib_inline.backend_inline $(VENV)/bin/jupyter-book build book --all -W --keep-going
 	@echo "Open book/_build/html/index.html"
 
