@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 
@@ -23,7 +22,6 @@ from tpf.rig.casadi import rig_rates_function
 from tpf.control import Controller
 from tpf.loop import tracking_run
 from tpf.params import RigParams
-from tpfbook.reproducibility import TOLERANCES
 from tpf.rig import core as rigcore
 from tpf.rig.virtual import VirtualRig
 
@@ -106,19 +104,8 @@ def test_stored_table_is_for_this_rig_and_covers_the_sweep(table):
     assert np.all(table.antagonistic_rms_deg <= table.rms_deg + 1e-6)
 
 
-@pytest.mark.parametrize("antagonistic", [False, True])
-def test_one_stored_frequency_recomputes(table, antagonistic):
-    """A cold solve at 0.06 Hz matches the stored (warm-started, made on another machine) value.
-
-    To IPOPT's convergence tolerance (measured: about 1e-12), also on a rig one ulp off.
-    """
-    stored = table.result(0.06, antagonistic)
-    p = RigParams()
-    nudged = dataclasses.replace(p, chamber_air_speed_m_per_s=float(np.nextafter(p.chamber_air_speed_m_per_s, 1.0)))
-    for params in (p, nudged):
-        fresh = solve_bound(0.06, antagonistic=antagonistic, params=params, settings=table.settings)
-        assert fresh.success
-        assert fresh.rms_deg == pytest.approx(stored.rms_deg, rel=TOLERANCES["bound"].value, abs=0.0)
+# The cold solves at 0.06 Hz against the stored table: tests/test_reproducibility.py
+# (test_one_stored_frequency_recomputes), which shares them with the reproducibility measurement.
 
 
 @pytest.mark.parametrize("antagonistic", [False, True])

@@ -57,10 +57,8 @@ def test_reproduce_json_shape():
     assert 0.0 < spread["min"] <= spread["mean"] <= 1.0
 
 
-def test_reproduce_prints_the_table():
-    proc = tpf("reproduce")
-    assert proc.returncode == 0
-    assert "Table III" in proc.stdout and "(1.955)" in proc.stdout and "simulated" in proc.stdout
+# `python -m tpf reproduce` printing the table: tests/test_readme.py, which runs the command once and
+# compares its whole output with the README's block.
 
 
 def test_track_json_shape_and_rrd(tmp_path):

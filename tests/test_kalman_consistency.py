@@ -6,13 +6,16 @@ import pytest
 
 from tpfbook.estimation import (COVERAGE_FREQUENCIES_HZ, COVERAGE_SEEDS, TUNING_FREQUENCIES_HZ, TUNING_SEEDS,
                                      coverage_across_seeds, two_sigma_coverage)
-from tpf.control.kalman import FIBRE_NOISE_FACTOR, design_kalman
+from tpf.control.kalman import FIBRE_NOISE_FACTOR
 from tpf.loop import tracking_run
+from tpfbook import designs
 
 
 @pytest.fixture(scope="module")
 def design(identified):
-    return design_kalman(identified)
+    """The default design of the shipped identification, ``design_kalman(identified)``: its stored copy
+    (tpfbook.designs.kalman_design), which tests/test_stored.py holds equal to a fresh ``design_kalman``."""
+    return designs.kalman_design(identified)
 
 
 def test_fibre_process_noise_is_sized(design):

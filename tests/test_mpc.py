@@ -18,8 +18,44 @@ from tpf.models import simulate_angle
 from tpf.params import COPPER_TCR_PER_K, RigParams
 from tpf.rig.virtual import VirtualRig
 from tpfbook.reproducibility import TOLERANCES
+from tpfbook import montecarlo
 from tpfbook.montecarlo import (MC_PREDICTIVE_PATH, REIDENTIFIED_MPC, identified_on_rig, load_monte_carlo,
                                     predictive_monte_carlo)
+
+
+@pytest.fixture(scope="module")
+def identified_once():
+    """:func:`tpfbook.montecarlo.identified_on_rig`'s identification, computed once per rig in this module.
+
+    The re-identification on the calibrated rig is made by the test of ``identified_on_rig`` and again by
+    the stored predictive Monte Carlo's nominal run: the same records (the Table I protocol, seed 0, on
+    the same parameters), so the same identification. The first call per (seed, parameters) records
+    and identifies as before; a later one returns that result (the controller is still built anew).
+    Returns the number of identifications actually computed.
+    """
+    real_generate, real_identify = montecarlo.generate_identification_data, montecarlo.identify
+    made, pending, computed = {}, {}, []
+
+    def generate(directory, *args, **kwargs):
+        key = repr((args, sorted(kwargs.items())))
+        pending[str(directory)] = key
+        if key not in made:
+            return real_generate(directory, *args, **kwargs)
+        return None   # the records are not read again: identify returns the result they gave
+
+    def identify(directory, *args, **kwargs):
+        key = pending.pop(str(directory), None)
+        if key is None or args or kwargs:
+            return real_identify(directory, *args, **kwargs)
+        if key not in made:
+            made[key] = real_identify(directory)
+            computed.append(key)
+        return made[key]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(montecarlo, "generate_identification_data", generate)
+        mp.setattr(montecarlo, "identify", identify)
+        yield computed
 
 
 def _simulate_plan(ctrl, thermal, bridge, model, dT0, dR, R, u0, u_blocks, theta0_deg):
@@ -121,7 +157,7 @@ def test_predictive_controllers_pass_fault_scenarios(identified):
     assert report.passed
 
 
-def test_stored_predictive_monte_carlo_recomputes(identified, data_dir):
+def test_stored_predictive_monte_carlo_recomputes(identified, data_dir, identified_once):
     """book/data/robustness holds preview and MPC on the 200 Monte Carlo rigs at 0.06 Hz; recompute two rigs.
 
     To the measured closed-loop tolerance (tpfbook.reproducibility): the stored file may come from
@@ -164,7 +200,7 @@ def test_predictive_controllers_are_built_on_the_softening_model(identified):
         predictive_angle_model(identified.angle)
 
 
-def test_identified_on_rig_reidentifies_the_rig_it_is_given(identified):
+def test_identified_on_rig_reidentifies_the_rig_it_is_given(identified, identified_once):
     """On the calibrated rig the protocol reproduces the shipped records (seed 0), so the models agree to the
     identification tolerance; on a drifted rig they follow the drift of the angle gain."""
     tol = TOLERANCES["identification"].value

@@ -10,8 +10,6 @@ import pytest
 from tpf.batch import ControllerSpec, RunSpec, tracking_batch
 from tpf.errors import ParameterError
 from tpf.params import RigParams
-from tpfbook.reproducibility import TOLERANCES
-from tpfbook.montecarlo import MC_EXTRAS_PATH, extras_monte_carlo, load_monte_carlo
 from tpfbook.montecarlo import (DRIFTABLE, ambient_study, angle_gain_factor, distribution_summary, drift_params,
                             drifted_rigs, monte_carlo, robustness_controllers)
 
@@ -126,26 +124,5 @@ def test_studies_merge_over_the_same_rigs(identified):
         a.merged(c)
 
 
-@pytest.mark.parametrize("nudge", [False, True], ids=["as identified", "b1 one ulp larger"])
-def test_stored_monte_carlo_of_the_single_run_controllers_recomputes(identified, data_dir, nudge):
-    """book/data/robustness holds the Kalman and antagonistic Monte Carlo on all 200 rigs; recompute two rigs.
-
-    The stored file was made on another machine: the identification fits and
-    the Kalman filter's matrix products differ there by ulps, and a closed loop
-    turns that into about 1e-5 deg of RMS. The comparison is to the measured
-    closed-loop tolerance, and once more with ``b1`` one ulp larger, which sends
-    every loop down another path on any machine.
-    """
-    stored = load_monte_carlo(MC_EXTRAS_PATH)
-    assert stored.n_rigs == 200 and stored.frequencies == (0.06,)
-    for name in ("kalman", "antagonistic"):
-        assert np.isfinite(stored.rms_deg[name]).all()
-    thermal = identified.thermal
-    if nudge:
-        thermal = thermal.replace(b1=float(np.nextafter(thermal.b1, 2.0)))
-    fresh = extras_monte_carlo(thermal, identified.angle, data_dir=data_dir, extras_n_rigs=2, workers=1)
-    assert np.array_equal(fresh.factors, stored.factors) and np.array_equal(fresh.seeds, stored.seeds)
-    tol = TOLERANCES["rms_deg"].value
-    for name in ("kalman", "antagonistic"):
-        np.testing.assert_allclose(fresh.rms_deg[name][:2], stored.rms_deg[name][:2], rtol=0, atol=tol)
-        np.testing.assert_allclose(fresh.nominal_rms_deg[name], stored.nominal_rms_deg[name], rtol=0, atol=tol)
+# The stored Monte Carlo of the single-run controllers, two rigs recomputed: tests/test_reproducibility.py
+# (test_stored_monte_carlo_of_the_single_run_controllers_recomputes), shared with the reproducibility measurement.
