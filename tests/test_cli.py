@@ -143,7 +143,7 @@ def test_bad_input_bad_usage():
     _one_line_error(tpf("identify"), "directory")
 
 
-@pytest.mark.parametrize("command", ["sweep", "bounds", "monte-carlo", "faults", "bench"])
+@pytest.mark.parametrize("command", ["sweep", "bounds", "monte-carlo", "faults", "bench", "stored"])
 def test_the_studies_are_the_books_commands(command):
     """``python -m tpf`` runs the library's jobs only; the studies are ``python -m tpfbook COMMAND``."""
     _one_line_error(tpf(command), "invalid choice", command)
@@ -152,6 +152,7 @@ def test_the_studies_are_the_books_commands(command):
 
 def test_book_bad_usage_is_one_line(tmp_path):
     _one_line_error(tpfbook("sweep", "--frequencies", "fast"), "invalid float")
+    _one_line_error(tpfbook("sweep", "--controllers", "pid"), "unknown controller 'pid'")
     _one_line_error(tpfbook("bounds", "--frequencies", "-1", "--output", tmp_path / "b.json"), "> 0 Hz")
     _one_line_error(tpfbook("nosuch"), "invalid choice")
     assert list(tmp_path.iterdir()) == []

@@ -333,8 +333,10 @@ def test_a_signal_to_the_sweep_ends_its_workers(tmp_path, sig):
     """Before: SIGTERM left two ~170 MB workers owned by PID 1, blocked on a pipe, alive a minute later."""
     if cpu_count() < 2:
         pytest.skip("needs two CPUs for two workers")
-    proc = subprocess.Popen([sys.executable, "-m", "tpfbook", "sweep", "--workers", "2", "--json", "--frequencies",
-                             "0.05", "0.06", "0.07", "0.08", "0.09", "0.1"], stdout=subprocess.PIPE,
+    # the antagonistic drive runs one rig at a time, on the workers (the Kalman design would only delay them)
+    proc = subprocess.Popen([sys.executable, "-m", "tpfbook", "sweep", "--workers", "2", "--json", "--controllers",
+                             "feedback", "antagonistic", "--frequencies", "0.05", "0.06", "0.07", "0.08", "0.09",
+                             "0.1"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_sigint_default)
     try:
         t0 = time.monotonic()

@@ -5,8 +5,7 @@ from dataclasses import replace
 import pytest
 
 from tpfbook.estimation import (COVERAGE_FREQUENCIES_HZ, COVERAGE_SEEDS, TUNING_FREQUENCIES_HZ, TUNING_SEEDS,
-                                     coverage_across_seeds, two_sigma_coverage)
-from tpf.control.kalman import FIBRE_NOISE_FACTOR
+                                two_sigma_coverage)
 from tpf.loop import tracking_run
 from tpfbook import designs
 
@@ -39,15 +38,6 @@ def test_two_sigma_band_needs_the_fibre_noise(identified, design):
     assert 0.85 < with_noise["nis"] < 1.15
 
 
-def test_two_sigma_band_is_consistent_across_seeds(identified, design):
-    """Ten seeds never used to choose anything, at 0.03, 0.06 and 0.1 Hz: mean 0.90-0.99, no seed below 0.85."""
-    out = coverage_across_seeds(design, identified.thermal, identified.angle)
-    assert out["n"] == len(COVERAGE_SEEDS) * len(COVERAGE_FREQUENCIES_HZ) == 30
-    for f, st in out["per_frequency"].items():
-        assert 0.90 <= st["mean"] <= 0.99, (f, st)
-        assert st["min"] >= 0.85, (f, st)
-    # the factor is what makes it: with the median rule alone the lowest seed at 0.03 Hz covers less
-    # (measured 0.84 against 0.90)
-    alone = replace(design, q_fibre_K2=design.q_fibre_K2 / FIBRE_NOISE_FACTOR)
-    low = coverage_across_seeds(alone, identified.thermal, identified.angle, frequencies=(0.03,))
-    assert low["min"] < out["per_frequency"][0.03]["min"] - 0.03
+# The 2-sigma band across ten seeds (0.03, 0.06, 0.1 Hz; mean 0.90-0.99, no seed below 0.85, the median
+# rule alone lower) is the stored study of chapter 7: tests/test_stored_estimation.py checks those claims
+# on the stored file and replays its extreme seeds.

@@ -84,15 +84,19 @@ def cmd_bench(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import check_frequencies, sweep_report
+    from .sweep import BATCHED, EXTRA_FACTORIES, check_frequencies, sweep_report
 
     if args.frequencies is not None and not all(f > 0 for f in args.frequencies):
         raise UsageError(f"{PROG} sweep: --frequencies must all be > 0 Hz")
     if args.frequencies is not None:
         check_frequencies(args.frequencies, name="--frequencies")
     check_workers(args.workers, name="--workers")
-    out = sweep_report(frequencies=args.frequencies, data_dir=args.data, workers=args.workers,
-                       progress=progress_bar(args))
+    known = (*BATCHED, *EXTRA_FACTORIES)
+    unknown = [n for n in args.controllers or () if n not in known]
+    if unknown:
+        raise UsageError(f"{PROG} sweep: unknown controller {unknown[0]!r} (one of: {', '.join(known)})")
+    out = sweep_report(frequencies=args.frequencies, controllers=args.controllers, data_dir=args.data,
+                       workers=args.workers, progress=progress_bar(args))
     if args.json:
         emit(dump(out))
         return 0
@@ -179,6 +183,8 @@ def build_parser() -> Parser:
                     data=True)
     w.add_argument("--frequencies", type=float, nargs="+", default=None, help="frequencies [Hz] (default 15, 0.01..0.15)")
     w.add_argument("--workers", type=workers_arg, default=DEFAULT_WORKERS, help=workers_help)
+    w.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                   help="controllers to run (default all: feedback, proposed, kalman, antagonistic, preview, mpc)")
 
     o = add_command(sub, "bounds", cmd_bounds, "recompute the achievable limit of the sweep (CasADi + IPOPT, minutes)",
                     force="overwrite an existing table", json_=False)
