@@ -19,7 +19,10 @@ from tpf import (AngleModel, ControllerSpec, IdentificationResult, RunSpec, Ther
                  build_controller, data_dir as shipped_data_dir, desired_angle_deg, identify, run)
 from tpf.control import PREDICTIVE_CONTROLLERS, KalmanDesign
 from tpf.control.preview import SinusoidReference
+from tpf.errors import MissingFileError
 from tpfbook.batchtools import parallel_batch
+from tpfbook.designs import kalman_design
+from tpfbook.stored import StaleResultError
 from tpf.validate import MAX_REPEATS, check_int
 
 __all__ = ["check_repeats", "bench", "import_times", "closed_loop_times", "rig_only_times", "controller_step_times",
@@ -160,6 +163,20 @@ def import_times(repeats: int = 9) -> list[float]:
     return times
 
 
+def _shipped_step_times() -> dict[str, list[float]]:
+    """:func:`controller_step_times` on the shipped identification, with the book's stored Kalman design
+    (:func:`tpfbook.designs.kalman_design`, equal to ``design_kalman(ident)``; computed afresh if it is missing
+    or was made from other records) and the softening spring, the angle model the predictive controllers'
+    selection picks on these records (``tests/test_stored_predictive.py``): the compute is timed, not the
+    design."""
+    ident = _identified(shipped_data_dir())
+    try:
+        design = kalman_design(ident)
+    except (MissingFileError, StaleResultError):
+        design = None
+    return controller_step_times(ident=ident, design=design, predictive_angle=ident.angle_softening)
+
+
 def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> dict[str, float]:
     """The benchmark figures (the ``bench --json`` contract).
 
@@ -187,7 +204,7 @@ def bench(repeats: int = 9, batched: bool = True, batched_repeats: int = 3) -> d
         "repeats": repeats,
         "import_median_s": statistics.median(import_times(repeats)),
     }
-    out["controller_step_s"] = {name: _step_summary(t) for name, t in controller_step_times().items()}
+    out["controller_step_s"] = {name: _step_summary(t) for name, t in _shipped_step_times().items()}
     out["load_average_1min"] = os.getloadavg()[0]
     if batched:
         b = bench_batched(n_runs=1000, duration_s=100.0, repeats=batched_repeats)
