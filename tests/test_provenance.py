@@ -19,6 +19,7 @@ import tpf
 from tpf.cli import main
 from tpf.control.factory import build_controller
 from tpf.control.kalman import design_kalman, make_kalman_controller
+from tpfbook import designs
 from tpf.identify import identify_two_node
 from tpf.two_node import TwoNodeModel
 from tpf.errors import FitError, ProvenanceError
@@ -52,7 +53,8 @@ def test_identification_knows_its_records(other, identified, data_dir):
 
 def test_kalman_design_follows_the_identifications_records(other, identified):
     _, ident = other
-    mine, shipped = design_kalman(ident), design_kalman(identified)
+    # the shipped records' design: its stored copy, which tests/test_stored.py holds equal to design_kalman(identified)
+    mine, shipped = design_kalman(ident), designs.kalman_design(identified)
     assert design_kalman(ident) is mine  # made once per identification
     # the slower fan shows in the two-node model fitted to these records
     assert not math.isclose(mine.two_node.G_w_W_per_K, shipped.two_node.G_w_W_per_K, rel_tol=0.05)
