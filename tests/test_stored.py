@@ -71,8 +71,13 @@ def test_the_stored_kalman_design_is_the_one_design_kalman_makes(identified):
     def numbers(obj):
         return np.array([v for v in _flatten(dataclasses.asdict(obj))])
 
-    # the replayed filter's bisection and the two-node fit round differently across machines far below this
-    np.testing.assert_allclose(numbers(kept), numbers(fresh), rtol=1e-6, atol=0.0)
+    # the two-node fit rounds differently across machines far below 1e-6; the fibre's process noise is a
+    # bisection on the median of a replayed filter, and moved by 3.3e-6 relative with NumPy's AVX-512
+    # kernels switched off (make test-no-avx512): it is held to 1e-4, thirty times that
+    q_kept, q_fresh = kept.q_fibre_K2, fresh.q_fibre_K2
+    np.testing.assert_allclose(numbers(dataclasses.replace(kept, q_fibre_K2=0.0)),
+                               numbers(dataclasses.replace(fresh, q_fibre_K2=0.0)), rtol=1e-6, atol=0.0)
+    assert q_kept == pytest.approx(q_fresh, rel=1e-4, abs=0.0)
 
 
 def _flatten(d):
