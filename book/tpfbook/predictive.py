@@ -39,7 +39,7 @@ from tpf.control import (KalmanDesign, SinusoidReference, make_estimator, make_k
 from tpf.paper import TRAJECTORY_START_S
 
 from . import designs, stored
-from .sweep import SweepResult, stored_bounds, sweep
+from .sweep import SweepResult, load_stored_sweep, save_stored_sweep, sweep
 
 __all__ = ["STUDY_FREQUENCIES", "STUDY_SEEDS", "CHOICE_TOLERANCE", "ChoiceStudy", "choice_study", "lead_study", "mpc_study",
            "SolveTimes", "mpc_solve_times",
@@ -285,11 +285,9 @@ def _sweep_inputs(ident: IdentificationResult) -> dict[str, Any]:
 
 def save_predictive_sweep(ident: IdentificationResult, force: bool = False) -> Path:
     """Compute chapter 10's sweep from ``ident`` and store it (its bounds are attached again on load)."""
-    result = dataclasses.replace(compute_predictive_sweep(ident), bounds={})
-    return stored.save(PREDICTIVE_SWEEP, result, _sweep_inputs(ident), force=force)
+    return save_stored_sweep(PREDICTIVE_SWEEP, compute_predictive_sweep(ident), _sweep_inputs(ident), force=force)
 
 
 def predictive_sweep(ident: IdentificationResult) -> SweepResult:
     """The stored sweep of ``ident``, with the bounds stored now for its frequencies (:func:`stored_bounds`)."""
-    result = stored.load(PREDICTIVE_SWEEP, _sweep_inputs(ident), types=(SweepResult,))
-    return dataclasses.replace(result, bounds=stored_bounds(result.frequency_Hz.tolist()))
+    return load_stored_sweep(PREDICTIVE_SWEEP, _sweep_inputs(ident))

@@ -28,7 +28,7 @@ from tpf.control import make_antagonistic_controller, make_kalman_controller
 
 from . import designs, stored
 from .identification import bootstrap_over_trials
-from .sweep import SWEEP_FREQUENCIES, SweepResult, stored_bounds, sweep
+from .sweep import SWEEP_FREQUENCIES, SweepResult, load_stored_sweep, save_stored_sweep, sweep
 
 __all__ = ["IDENT_BOOTSTRAP", "BEYOND_SWEEP", "BOOTSTRAP_RESAMPLES", "SWEEP_SEEDS", "SWEEP_CONTROLLERS",
            "compute_bootstrap", "save_bootstrap", "ident_bootstrap", "beyond_controllers", "compute_beyond_sweep",
@@ -99,11 +99,10 @@ def compute_beyond_sweep(ident: IdentificationResult, frequencies: Sequence[floa
 
 def save_beyond_sweep(ident: IdentificationResult, force: bool = False) -> Path:
     """Compute chapter 8's sweep and store it."""
-    return stored.save(BEYOND_SWEEP, compute_beyond_sweep(ident), _sweep_inputs(ident), force=force)
+    return save_stored_sweep(BEYOND_SWEEP, compute_beyond_sweep(ident), _sweep_inputs(ident), force=force)
 
 
 def beyond_sweep(ident: IdentificationResult) -> SweepResult:
     """The stored sweep of chapter 8, as the :class:`SweepResult` :func:`compute_beyond_sweep` returns; the
     achievable bounds beside it are read afresh (:func:`stored_bounds`, themselves a stored study)."""
-    result = stored.load(BEYOND_SWEEP, _sweep_inputs(ident), types=(SweepResult,))
-    return dataclasses.replace(result, bounds=stored_bounds(result.frequency_Hz.tolist()))
+    return load_stored_sweep(BEYOND_SWEEP, _sweep_inputs(ident))

@@ -26,6 +26,7 @@ to it. Everything is simulated: the rig is :class:`~tpf.rig.VirtualRig`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -35,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from . import stored
 from .bounds import SWEEP_FREQUENCIES, load_bounds
 from tpf import (AngleModel, ControllerSpec, IdentificationResult, ParameterError, RigParams, RunSpec, TPFError,
                  ThermalModel, VirtualRig, data_dir as shipped_data_dir, identify, tracking_run)
@@ -57,6 +59,8 @@ __all__ = [
     "EXTRA_FACTORIES",
     "THRESHOLD_DEG",
     "SweepResult",
+    "save_stored_sweep",
+    "load_stored_sweep",
     "crossing_frequency",
     "available_extras",
     "resolve_controllers",
@@ -478,6 +482,19 @@ def sweep(thermal: ThermalModel | IdentificationResult, angle: AngleModel | None
     found = stored_bounds(freqs.tolist(), params) if bounds else {}
     return SweepResult(frequency_Hz=freqs, seeds=seeds, rms_deg=rms, phase_lag_s=lag, max_fibre_C=tmax,
                        bounds=found, wall_s=wall)
+
+
+def save_stored_sweep(name: str, result: SweepResult, inputs: Mapping[str, Any], force: bool = False):
+    """Store ``result`` as stored study ``name`` (:func:`tpfbook.stored.save`) without its bounds, which are a
+    stored study of their own and attached again by :func:`load_stored_sweep`."""
+    return stored.save(name, dataclasses.replace(result, bounds={}), inputs, force=force)
+
+
+def load_stored_sweep(name: str, inputs: Mapping[str, Any]) -> SweepResult:
+    """Stored sweep ``name`` (checked against ``inputs``), with the bounds stored now for its frequencies
+    (:func:`stored_bounds`)."""
+    result = stored.load(name, inputs, types=(SweepResult,))
+    return dataclasses.replace(result, bounds=stored_bounds(result.frequency_Hz.tolist()))
 
 
 def sweep_report(frequencies: Sequence[float] | None = None, controllers: Sequence[str] | None = None,
